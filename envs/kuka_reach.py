@@ -1,0 +1,252 @@
+"""``KukaReach-v0`` and ``KukaReachGoal-v0``: the reaching task of Dong et al. (2023), §4 and Fig. 6."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pybullet
+from gymnasium import spaces
+from pybullet_utils.bullet_client import BulletClient
+
+from .robot import HOME_POSITION, N_JOINTS, KukaIiwa
+
+#: Targets are drawn uniformly from this box (metres, robot base frame, table top at z = 0):
+#: in front of the robot, on and above the table, and reachable within the joint limits.
+WORKSPACE_LOW = np.array([0.35, -0.3, 0.1])
+WORKSPACE_HIGH = np.array([0.7, 0.3, 0.35])
+#: End-effector targets of ``control_mode="ee"`` are kept inside the workspace grown by this margin.
+EE_MARGIN = 0.1
+CONTROL_MODES = ("joints", "ee")
+REWARD_TYPES = ("dense", "sparse")
+#: Physics step in seconds; two substeps make one env step of 1/30 s.
+PHYSICS_TIMESTEP = 1 / 60
+
+
+class KukaReachEnv(gym.Env):
+    """Move the Kuka iiwa's end effector to a target drawn in the workspace in front of it.
+
+    Observation: joint positions (7), joint velocities (7), end-effector position (3), target
+    position (3) and target minus end effector (3), all float32. The episode terminates when the
+    end effector is within ``distance_threshold`` of the target.
+
+    :param control_mode: ``"joints"``: 7 joint-position deltas in [-1, 1], scaled by
+        ``max_joint_step``; ``"ee"``: 3 Cartesian end-effector deltas in [-1, 1], scaled by
+        ``max_ee_step`` and turned into joint targets by inverse kinematics
+    :param reward_type: ``"dense"``: minus the distance d in metres; ``"sparse"``: -1 until success, 0 on success
+    :param distance_threshold: success radius in metres
+    :param max_joint_step: largest joint move per step in radians
+    :param max_ee_step: largest end-effector move per step in metres
+    :param n_substeps: physics steps of ``PHYSICS_TIMESTEP`` (1/60 s) per env step
+    :param home_noise: half-width in radians of the uniform noise added to the home posture at reset
+    :param render_mode: ``"rgb_array"`` (headless, TinyRenderer) or ``"human"`` (PyBullet GUI)
+    :param render_width: image width of ``"rgb_array"`` renders
+    :param render_height: image height of ``"rgb_array"`` renders
+    """
+
+    metadata: dict[str, Any] = {
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 30,
+        # Read by HybridRewardWrapper: this env reports the distance to the target in ``info``.
+        "info_keys": ("is_success", "distance", "ee_position", "target_position"),
+    }
+
+    def __init__(
+        self,
+        control_mode: str = "joints",
+        reward_type: str = "dense",
+        distance_threshold: float = 0.05,
+        max_joint_step: float = 0.05,
+        max_ee_step: float = 0.02,
+        n_substeps: int = 2,
+        home_noise: float = 0.05,
+        render_mode: str | None = None,
+        render_width: int = 320,
+        render_height: int = 240,
+    ) -> None:
+        _check_choice("control_mode", control_mode, CONTROL_MODES)
+        _check_choice("reward_type", reward_type, REWARD_TYPES)
+        _check_choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
+        for name, value in [
+            ("distance_threshold", distance_threshold),
+            ("max_joint_step", max_joint_step),
+            ("max_ee_step", max_ee_step),
+        ]:
+            if not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value!r}")
+        if int(n_substeps) != n_substeps or n_substeps < 1:
+            raise ValueError(f"n_substeps must be an integer >= 1, got {n_substeps!r}")
+        if not home_noise >= 0:
+            raise ValueError(f"home_noise must be >= 0, got {home_noise!r}")
+        self.control_mode = control_mode
+        self.reward_type = reward_type
+        self.distance_threshold = float(distance_threshold)
+        self.max_joint_step = float(max_joint_step)
+        self.max_ee_step = float(max_ee_step)
+        self.n_substeps = int(n_substeps)
+        self.home_noise = float(home_noise)
+        self.render_mode = render_mode
+        self.render_width = render_width
+        self.render_height = render_height
+
+        if render_mode == "human" and not os.environ.get("DISPLAY"):
+            raise RuntimeError('render_mode="human" opens the PyBullet GUI and needs a display; use "rgb_array"')
+        mode = pybullet.GUI if render_mode == "human" else pybullet.DIRECT
+        self._client: BulletClient | None = BulletClient(connection_mode=mode)
+        self._client.setTimeStep(PHYSICS_TIMESTEP)
+        self._client.setGravity(0, 0, -9.81)
+        self.robot = KukaIiwa(self._client)
+        marker = self._client.createVisualShape(pybullet.GEOM_SPHERE, radius=0.02, rgbaColor=(0.1, 0.8, 0.1, 0.8))
+        self._marker = self._client.createMultiBody(0, baseVisualShapeIndex=marker)
+
+        n_actions = N_JOINTS if control_mode == "joints" else 3
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(n_actions,), dtype=np.float32)
+        self.observation_space = self._make_observation_space()
+        self.target = np.zeros(3)
+
+    def _make_observation_space(self) -> spaces.Space:
+        return _box(self._joint_bounds(), _position_bounds(3))
+
+    def _joint_bounds(self) -> np.ndarray:
+        # Velocities are clipped to the URDF's limit in the observation (collisions can exceed it).
+        limits = np.maximum(np.abs(self.robot.lower_limits), np.abs(self.robot.upper_limits))
+        return np.concatenate([limits, self.robot.max_velocities])
+
+    def _make_obs(self, joint_pos: np.ndarray, joint_vel: np.ndarray, ee: np.ndarray) -> Any:
+        joint_vel = np.clip(joint_vel, -self.robot.max_velocities, self.robot.max_velocities)
+        return np.concatenate([joint_pos, joint_vel, ee, self.target, self.target - ee]).astype(np.float32)
+
+    def _observe(self) -> tuple[Any, dict[str, Any]]:
+        joint_pos, joint_vel = self.robot.joint_state()
+        ee = self.robot.ee_position()
+        # From the float32 positions the observation holds, so compute_reward on them agrees bit for bit.
+        distance = goal_distance(ee.astype(np.float32), self.target.astype(np.float32))
+        info = {
+            "is_success": bool(distance < self.distance_threshold),
+            "distance": float(distance),
+            "ee_position": ee,
+            "target_position": self.target.copy(),
+        }
+        return self._make_obs(joint_pos, joint_vel, ee), info
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        """Start from the noisy home posture with a new target.
+
+        ``options={"target_position": xyz}`` fixes the target instead of drawing it.
+        """
+        super().reset(seed=seed)
+        options = options or {}
+        noise = self.np_random.uniform(-self.home_noise, self.home_noise, size=N_JOINTS)
+        self.robot.reset(np.clip(HOME_POSITION + noise, self.robot.lower_limits, self.robot.upper_limits))
+        if "target_position" in options:
+            self.target = np.asarray(options["target_position"], dtype=np.float64).reshape(3)
+        else:
+            self.target = self.np_random.uniform(WORKSPACE_LOW, WORKSPACE_HIGH)
+        self._require_client().resetBasePositionAndOrientation(self._marker, self.target.tolist(), (0, 0, 0, 1))
+        return self._observe()
+
+    def step(self, action: np.ndarray) -> tuple[Any, float, bool, bool, dict]:
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {action.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action must be finite, got {action}")
+        action = np.clip(action, -1.0, 1.0)
+        if self.control_mode == "joints":
+            joint_pos, _ = self.robot.joint_state()
+            self.robot.command(joint_pos + action * self.max_joint_step)
+        else:
+            ee_target = np.clip(
+                self.robot.ee_position() + action * self.max_ee_step,
+                WORKSPACE_LOW - EE_MARGIN,
+                WORKSPACE_HIGH + EE_MARGIN,
+            )
+            self.robot.command(self.robot.inverse_kinematics(ee_target))
+        client = self._require_client()
+        for _ in range(self.n_substeps):
+            client.stepSimulation()
+        obs, info = self._observe()
+        reward = float(self._reward(np.float32(info["distance"])))
+        return obs, reward, bool(info["is_success"]), False, info
+
+    def _reward(self, distance: np.ndarray) -> np.ndarray:
+        if self.reward_type == "sparse":
+            return -(distance >= self.distance_threshold).astype(np.float32)
+        return -distance.astype(np.float32)
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        client = self._require_client()
+        view = client.computeViewMatrixFromYawPitchRoll(
+            cameraTargetPosition=(0.45, 0.0, 0.25), distance=1.6, yaw=50, pitch=-30, roll=0, upAxisIndex=2
+        )
+        projection = client.computeProjectionMatrixFOV(
+            fov=60, aspect=self.render_width / self.render_height, nearVal=0.05, farVal=5.0
+        )
+        _, _, rgba, _, _ = client.getCameraImage(
+            self.render_width,
+            self.render_height,
+            viewMatrix=view,
+            projectionMatrix=projection,
+            renderer=pybullet.ER_TINY_RENDERER,
+        )
+        return np.asarray(rgba, dtype=np.uint8).reshape(self.render_height, self.render_width, 4)[:, :, :3]
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._client.disconnect()
+            self._client = None
+
+    def _require_client(self) -> BulletClient:
+        if self._client is None:
+            raise RuntimeError("the environment is closed")
+        return self._client
+
+
+class KukaReachGoalEnv(KukaReachEnv):
+    """``KukaReachEnv`` with a goal-conditioned ``Dict`` observation for HER.
+
+    ``observation``: joint positions, joint velocities and end-effector position (17);
+    ``achieved_goal``: end-effector position; ``desired_goal``: target position.
+    """
+
+    def _make_observation_space(self) -> spaces.Space:
+        goal = _box(_position_bounds(1))
+        return spaces.Dict(
+            {"observation": _box(self._joint_bounds(), _position_bounds(1)), "achieved_goal": goal, "desired_goal": goal}
+        )
+
+    def _make_obs(self, joint_pos: np.ndarray, joint_vel: np.ndarray, ee: np.ndarray) -> dict[str, np.ndarray]:
+        joint_vel = np.clip(joint_vel, -self.robot.max_velocities, self.robot.max_velocities)
+        return {
+            "observation": np.concatenate([joint_pos, joint_vel, ee]).astype(np.float32),
+            "achieved_goal": ee.astype(np.float32),
+            "desired_goal": self.target.astype(np.float32),
+        }
+
+    def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray:
+        """The native reward, vectorised over leading dimensions (as ``HerReplayBuffer`` calls it)."""
+        return self._reward(goal_distance(np.asarray(achieved_goal), np.asarray(desired_goal)))
+
+
+def goal_distance(achieved_goal: np.ndarray, desired_goal: np.ndarray) -> np.ndarray:
+    """Euclidean distance over the last axis (paper eq. 6), the same formula for one goal or a batch."""
+    return np.sqrt(np.sum(np.square(achieved_goal - desired_goal), axis=-1))
+
+
+def _position_bounds(n_vectors: int) -> np.ndarray:
+    # The arm reaches about 1.3 m from its base: 2 m bounds every position and difference of positions.
+    return np.full(3 * n_vectors, 2.0)
+
+
+def _box(*bounds: np.ndarray) -> spaces.Box:
+    high = np.concatenate(bounds).astype(np.float32)
+    return spaces.Box(-high, high, dtype=np.float32)
+
+
+def _check_choice(name: str, value: object, allowed: tuple) -> None:
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")

@@ -1,0 +1,235 @@
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from stable_baselines3 import DDPG, SAC, TD3
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.utils import set_random_seed
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+import sb3_hybrid_ddpg  # noqa: F401
+from sb3_hybrid_ddpg import RewardRankedDictReplayBuffer, RewardRankedReplayBuffer
+from sb3_hybrid_ddpg.buffers import DROPPED, PRIORITY, UNIFORM
+
+OBS = spaces.Box(-np.inf, np.inf, (20,), np.float32)
+ACT = spaces.Box(-1, 1, (7,), np.float32)
+
+
+def fill(buffer, n_adds, rewards=None, start=0, timeouts=False):
+    """Add transitions whose observation encodes (reward, add index, env) so tests can pair data and rank."""
+    n_envs = buffer.n_envs
+    for i in range(start, start + n_adds):
+        r = rewards[i] if rewards is not None else np.random.randn(n_envs)
+        obs = np.zeros((n_envs, 20), np.float32)
+        obs[:, 0], obs[:, 1], obs[:, 2] = r, i, np.arange(n_envs)
+        infos = [{"TimeLimit.truncated": timeouts}] * n_envs
+        buffer.add(obs, obs + 1, np.zeros((n_envs, 7)), np.asarray(r, np.float32), np.ones(n_envs), infos)
+
+
+def make(size=1000, n_envs=1, **kwargs):
+    return RewardRankedReplayBuffer(size, OBS, ACT, device="cpu", n_envs=n_envs, **kwargs)
+
+
+@pytest.mark.parametrize("n_envs", [1, 3])
+@pytest.mark.parametrize("n_adds", [50, 333, 500])  # not full, full, wrapped (for 3 envs: 333 rows)
+@pytest.mark.parametrize("optimize_memory_usage", [False, True])
+def test_shapes_dtypes_and_pairing(n_envs, n_adds, optimize_memory_usage):
+    buffer = make(999, n_envs, optimize_memory_usage=optimize_memory_usage,
+                  handle_timeout_termination=not optimize_memory_usage)
+    fill(buffer, n_adds)
+    batch = buffer.sample(64)
+    assert batch.observations.shape == (64, 20) and batch.next_observations.shape == (64, 20)
+    assert batch.actions.shape == (64, 7) and batch.rewards.shape == (64, 1) and batch.dones.shape == (64, 1)
+    assert batch.observations.dtype == batch.rewards.dtype == batch.observations.dtype
+    obs = batch.observations.numpy()
+    # What was ranked is what is returned: the reward belongs to the returned observation's transition.
+    np.testing.assert_array_equal(obs[:, 0], batch.rewards.numpy()[:, 0])
+    if not optimize_memory_usage:
+        np.testing.assert_array_equal(batch.next_observations.numpy(), obs + 1)
+
+
+def _tier_of(buffer, obs):
+    rows = obs[:, 1].astype(int) % buffer.buffer_size
+    return buffer.tiers[rows, obs[:, 2].astype(int)]
+
+
+@pytest.mark.parametrize("n_envs", [1, 3])
+@pytest.mark.parametrize("weight", [0.0, 0.3, 0.5, 1.0])
+def test_batches_follow_the_mix_and_never_contain_dropped(n_envs, weight):
+    buffer = make(3000, n_envs, priority_weight=weight, priority_fraction=0.2, drop_fraction=0.1)
+    fill(buffer, 1000 // n_envs)
+    rewards = buffer.rewards[: buffer.pos].ravel()
+    n = rewards.size
+    order = np.sort(rewards)[::-1]
+    keep, priority = order[n - int(0.1 * n) - 1], order[round(0.2 * (n - int(0.1 * n))) - 1]
+    shares = []
+    for _ in range(40):
+        batch = buffer.sample(100)
+        r = batch.rewards.numpy()[:, 0]
+        assert r.min() >= keep  # the lowest 10 % is never sampled
+        tiers = _tier_of(buffer, batch.observations.numpy())
+        assert not np.any(tiers == DROPPED)
+        np.testing.assert_array_equal(tiers == PRIORITY, r >= priority)
+        shares.append(np.mean(tiers == PRIORITY))
+    # Uniform sampling would give about 0.2 priority members; a ranked buffer gives w exactly.
+    assert np.allclose(shares, round(100 * weight) / 100)
+
+
+def test_sets_are_sampled_uniformly():
+    buffer = make(1000, priority_weight=0.5, priority_fraction=0.25, drop_fraction=0.2)
+    fill(buffer, 100)
+    ids = np.concatenate([buffer.sample(256).observations.numpy()[:, 1] for _ in range(200)]).astype(int)
+    counts = np.bincount(ids, minlength=100)
+    tiers = buffer.tiers[:100, 0]
+    assert counts[tiers == DROPPED].sum() == 0
+    # 20 priority members share half of 51,200 draws: 1,280 each; 60 uniform members 427 each.
+    for tier, expected in ((PRIORITY, 25600 / 20), (UNIFORM, 25600 / 60)):
+        observed = counts[tiers == tier]
+        assert np.all(np.abs(observed - expected) < 6 * np.sqrt(expected))
+
+
+def test_ties_are_broken_randomly_with_exact_set_sizes():
+    members = []
+    for seed in range(2):
+        set_random_seed(seed)
+        buffer = make(1000, priority_fraction=0.2, drop_fraction=0.1)
+        fill(buffer, 200, rewards=np.zeros((200, 1)))
+        buffer.sample(8)
+        tiers = buffer.tiers[:200, 0]
+        assert (np.sum(tiers == DROPPED), np.sum(tiers == UNIFORM), np.sum(tiers == PRIORITY)) == (20, 144, 36)
+        members.append(set(np.flatnonzero(tiers == PRIORITY)))
+    assert members[0] != members[1]
+
+
+def test_wrap_around_relabels_overwritten_rows():
+    buffer = make(100, rerank_fraction=1.0)
+    fill(buffer, 100, rewards=np.zeros((100, 1)))
+    buffer.sample(8)
+    # Overwrite 10 rows with rewards far above the old priority threshold: they join the priority set
+    # at the next sample, before any re-ranking.
+    fill(buffer, 10, rewards=np.full((110, 1), 5.0), start=100)
+    batch = buffer.sample(200)
+    assert buffer._n_ranked == 100  # no re-ranking happened
+    assert np.all(buffer.tiers[:10, 0] == PRIORITY)
+    tiers = _tier_of(buffer, batch.observations.numpy())
+    assert np.sum(tiers == PRIORITY) == 100
+    r = batch.rewards.numpy()[:, 0]
+    assert np.all(r[tiers == UNIFORM] == 0.0) and np.sum(r == 5.0) > 10
+
+
+def test_optimize_memory_usage_never_samples_the_invalid_row():
+    buffer = make(50, optimize_memory_usage=True, handle_timeout_termination=False)
+    rewards = np.arange(70, dtype=np.float32).reshape(-1, 1)  # the newest transition has the top reward
+    fill(buffer, 70, rewards=rewards)
+    assert buffer.full and buffer.pos == 20
+    rows = np.concatenate([buffer.sample(256).observations.numpy()[:, 1] for _ in range(50)]).astype(int) % 50
+    assert buffer.pos not in rows
+
+
+def test_timeouts_are_not_dones():
+    buffer = make(100)
+    fill(buffer, 30, timeouts=True)
+    assert buffer.sample(32).dones.sum() == 0
+    buffer = make(100)
+    fill(buffer, 30, timeouts=False)
+    assert buffer.sample(32).dones.min() == 1
+
+
+def test_small_buffers_fall_back_without_errors():
+    buffer = make(1, drop_fraction=0.5)
+    fill(buffer, 3)
+    assert buffer.sample(16).rewards.shape == (16, 1)
+    buffer = make(10, priority_fraction=0.0)  # no priority set: everything from the uniform set
+    fill(buffer, 4)
+    assert buffer.sample(16).rewards.shape == (16, 1)
+    buffer = make(10, drop_fraction=0.9)  # 2 stored, 1 dropped, 0 priority (round(0.2 * 1))
+    fill(buffer, 2, rewards=np.array([[1.0], [2.0]]))
+    assert set(buffer.sample(32).rewards.numpy()[:, 0]) == {2.0}
+
+
+def test_vecnormalize_ranks_raw_rewards():
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]), norm_obs=False)
+    venv.ret_rms.var = np.array(16.0)
+    buffer = make(100, priority_weight=1.0, priority_fraction=0.1, drop_fraction=0.0)
+    fill(buffer, 100, rewards=np.arange(100, dtype=np.float32).reshape(-1, 1))
+    batch = buffer.sample(64, env=venv)
+    raw = batch.observations.numpy()[:, 0]
+    assert raw.min() >= 90
+    np.testing.assert_allclose(batch.rewards.numpy()[:, 0], np.clip(raw / np.sqrt(16.0 + 1e-8), -10, 10), rtol=1e-5)
+
+
+def test_pickle_round_trip_continues_sampling_identically():
+    set_random_seed(0)
+    buffer = make(500, n_envs=2)
+    fill(buffer, 300)
+    buffer.sample(32)
+    copy = pickle.loads(pickle.dumps(buffer))
+    set_random_seed(7)
+    expected = [buffer.sample(32).observations.numpy() for _ in range(3)]
+    set_random_seed(7)
+    got = [copy.sample(32).observations.numpy() for _ in range(3)]
+    for a, b in zip(expected, got, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"priority_weight": 1.5}, "priority_weight"),
+        ({"priority_weight": -0.1}, "priority_weight"),
+        ({"priority_fraction": 1.0}, "priority_fraction"),
+        ({"drop_fraction": -0.2}, "drop_fraction"),
+        ({"drop_fraction": 1.0}, "drop_fraction"),
+        ({"rerank_fraction": 0.0}, "rerank_fraction"),
+    ],
+)
+def test_bad_arguments(kwargs, name):
+    with pytest.raises(ValueError, match=rf"{name} must be in"):
+        make(**kwargs)
+
+
+@pytest.mark.parametrize("algo", [DDPG, TD3, SAC])
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_algorithms_learn_with_it(algo, n_envs, tmp_path):
+    env = make_vec_env("KukaReach-v0", n_envs=n_envs, seed=0, env_kwargs={"max_episode_steps": 50})
+    model = algo("MlpPolicy", env, replay_buffer_class=RewardRankedReplayBuffer, buffer_size=400,
+                 learning_starts=40, batch_size=32, policy_kwargs={"net_arch": [32]}, seed=0)
+    model.learn(120)
+    assert isinstance(model.replay_buffer, RewardRankedReplayBuffer)
+    assert model.replay_buffer._n_adds == 120 // n_envs
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    model.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert model.replay_buffer._n_adds == 120 // n_envs
+    model.learn(40, reset_num_timesteps=False)
+    env.close()
+
+
+def test_save_load_continuation_through_the_model(tmp_path):
+    env = make_vec_env("KukaReach-v0", n_envs=1, seed=0, env_kwargs={"max_episode_steps": 50})
+    model = DDPG("MlpPolicy", env, replay_buffer_class=RewardRankedReplayBuffer, buffer_size=400, learning_starts=50,
+                 policy_kwargs={"net_arch": [32]}, seed=0)
+    model.learn(100)
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    set_random_seed(3)
+    expected = model.replay_buffer.sample(16).observations.numpy()
+    model.load_replay_buffer(tmp_path / "buffer.pkl")
+    set_random_seed(3)
+    np.testing.assert_array_equal(model.replay_buffer.sample(16).observations.numpy(), expected)
+    env.close()
+
+
+def test_dict_twin_with_multi_input_policy():
+    env = make_vec_env("KukaReachGoal-v0", n_envs=2, seed=0, env_kwargs={"max_episode_steps": 50})
+    model = DDPG("MultiInputPolicy", env, replay_buffer_class=RewardRankedDictReplayBuffer,
+                 replay_buffer_kwargs={"priority_weight": 0.7}, buffer_size=400, learning_starts=40, batch_size=20,
+                 policy_kwargs={"net_arch": [32]}, seed=0)
+    model.learn(100)
+    buffer = model.replay_buffer
+    batch = buffer.sample(20)
+    assert batch.observations["achieved_goal"].shape == (20, 3) and batch.rewards.shape == (20, 1)
+    # The returned reward is the native -d of the returned transition's next achieved and desired goals.
+    d = np.linalg.norm(batch.next_observations["achieved_goal"].numpy() - batch.next_observations["desired_goal"].numpy(), axis=1)
+    np.testing.assert_allclose(batch.rewards.numpy()[:, 0], -d, atol=1e-5)
+    env.close()

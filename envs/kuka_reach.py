@@ -216,7 +216,11 @@ class KukaReachGoalEnv(KukaReachEnv):
     def _make_observation_space(self) -> spaces.Space:
         goal = _box(_position_bounds(1))
         return spaces.Dict(
-            {"observation": _box(self._joint_bounds(), _position_bounds(1)), "achieved_goal": goal, "desired_goal": goal}
+            {
+                "observation": _box(self._joint_bounds(), _position_bounds(1)),
+                "achieved_goal": goal,
+                "desired_goal": goal,
+            }
         )
 
     def _make_obs(self, joint_pos: np.ndarray, joint_vel: np.ndarray, ee: np.ndarray) -> dict[str, np.ndarray]:

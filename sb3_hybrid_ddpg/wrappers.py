@@ -43,8 +43,8 @@ class HybridRewardWrapper(gym.Wrapper):
     observation. Success is ``info["is_success"]`` on a step and d < ``success_threshold`` in
     :meth:`compute_reward`, which HER calls with relabelled goals.
 
-    ``info["reward_terms"]`` holds the four terms of each step; :class:`~sb3_hybrid_ddpg.callbacks.RewardTermsCallback`
-    logs their episode sums.
+    ``info["reward_terms"]`` holds the four terms of each step;
+    :class:`~sb3_hybrid_ddpg.callbacks.RewardTermsCallback` logs their episode sums.
 
     :param env: the env to wrap
     :param sparse_reward: R_sparse, paid on success
@@ -91,7 +91,8 @@ class HybridRewardWrapper(gym.Wrapper):
             raise ValueError(f"zone_shaping must be one of {ZONE_SHAPINGS}, got {zone_shaping!r}")
         if not 0 < zone2_radius < zone1_radius:
             raise ValueError(
-                f"need 0 < zone2_radius < zone1_radius, got zone2_radius={zone2_radius!r}, zone1_radius={zone1_radius!r}"
+                "need 0 < zone2_radius < zone1_radius, "
+                f"got zone2_radius={zone2_radius!r}, zone1_radius={zone1_radius!r}"
             )
         if not 0 <= gamma <= 1:
             raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
@@ -102,7 +103,8 @@ class HybridRewardWrapper(gym.Wrapper):
         self._distance_in_info = "distance" in env.metadata.get("info_keys", ())
         if not (self._goal_conditioned or self._distance_in_info):
             raise TypeError(
-                "HybridRewardWrapper needs the end-effector-to-target distance: wrap an env whose metadata['info_keys'] "
+                "HybridRewardWrapper needs the end-effector-to-target distance: wrap an env whose "
+                "metadata['info_keys'] "
                 "lists 'distance' (reported in info['distance']), or one with a Dict observation holding "
                 f"'achieved_goal' and 'desired_goal'; got observation space {obs_space}"
             )
@@ -174,7 +176,7 @@ class HybridRewardWrapper(gym.Wrapper):
         distance = self._distance(obs, info)
         success = bool(info.get("is_success", distance < (self.success_threshold or 0.0)))
         terms = self.reward_terms(
-            np.float64(distance), np.float64(self._previous_distance), np.bool_(success), np.bool_(terminated)
+            np.asarray(distance), np.asarray(self._previous_distance), np.asarray(success), np.asarray(terminated)
         )
         info["reward_terms"] = {name: float(term) for name, term in terms.items()}
         # What compute_reward needs to redo this step's reward for a relabelled goal.

@@ -36,8 +36,9 @@ def make(size=1000, n_envs=1, **kwargs):
 @pytest.mark.parametrize("n_adds", [50, 333, 500])  # not full, full, wrapped (for 3 envs: 333 rows)
 @pytest.mark.parametrize("optimize_memory_usage", [False, True])
 def test_shapes_dtypes_and_pairing(n_envs, n_adds, optimize_memory_usage):
-    buffer = make(999, n_envs, optimize_memory_usage=optimize_memory_usage,
-                  handle_timeout_termination=not optimize_memory_usage)
+    buffer = make(
+        999, n_envs, optimize_memory_usage=optimize_memory_usage, handle_timeout_termination=not optimize_memory_usage
+    )
     fill(buffer, n_adds)
     batch = buffer.sample(64)
     assert batch.observations.shape == (64, 20) and batch.next_observations.shape == (64, 20)
@@ -194,8 +195,16 @@ def test_bad_arguments(kwargs, name):
 @pytest.mark.parametrize("n_envs", [1, 2])
 def test_algorithms_learn_with_it(algo, n_envs, tmp_path):
     env = make_vec_env("KukaReach-v0", n_envs=n_envs, seed=0, env_kwargs={"max_episode_steps": 50})
-    model = algo("MlpPolicy", env, replay_buffer_class=RewardRankedReplayBuffer, buffer_size=400,
-                 learning_starts=40, batch_size=32, policy_kwargs={"net_arch": [32]}, seed=0)
+    model = algo(
+        "MlpPolicy",
+        env,
+        replay_buffer_class=RewardRankedReplayBuffer,
+        buffer_size=400,
+        learning_starts=40,
+        batch_size=32,
+        policy_kwargs={"net_arch": [32]},
+        seed=0,
+    )
     model.learn(120)
     assert isinstance(model.replay_buffer, RewardRankedReplayBuffer)
     assert model.replay_buffer._n_adds == 120 // n_envs
@@ -208,8 +217,15 @@ def test_algorithms_learn_with_it(algo, n_envs, tmp_path):
 
 def test_save_load_continuation_through_the_model(tmp_path):
     env = make_vec_env("KukaReach-v0", n_envs=1, seed=0, env_kwargs={"max_episode_steps": 50})
-    model = DDPG("MlpPolicy", env, replay_buffer_class=RewardRankedReplayBuffer, buffer_size=400, learning_starts=50,
-                 policy_kwargs={"net_arch": [32]}, seed=0)
+    model = DDPG(
+        "MlpPolicy",
+        env,
+        replay_buffer_class=RewardRankedReplayBuffer,
+        buffer_size=400,
+        learning_starts=50,
+        policy_kwargs={"net_arch": [32]},
+        seed=0,
+    )
     model.learn(100)
     model.save_replay_buffer(tmp_path / "buffer.pkl")
     set_random_seed(3)
@@ -222,14 +238,24 @@ def test_save_load_continuation_through_the_model(tmp_path):
 
 def test_dict_twin_with_multi_input_policy():
     env = make_vec_env("KukaReachGoal-v0", n_envs=2, seed=0, env_kwargs={"max_episode_steps": 50})
-    model = DDPG("MultiInputPolicy", env, replay_buffer_class=RewardRankedDictReplayBuffer,
-                 replay_buffer_kwargs={"priority_weight": 0.7}, buffer_size=400, learning_starts=40, batch_size=20,
-                 policy_kwargs={"net_arch": [32]}, seed=0)
+    model = DDPG(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=RewardRankedDictReplayBuffer,
+        replay_buffer_kwargs={"priority_weight": 0.7},
+        buffer_size=400,
+        learning_starts=40,
+        batch_size=20,
+        policy_kwargs={"net_arch": [32]},
+        seed=0,
+    )
     model.learn(100)
     buffer = model.replay_buffer
     batch = buffer.sample(20)
     assert batch.observations["achieved_goal"].shape == (20, 3) and batch.rewards.shape == (20, 1)
     # The returned reward is the native -d of the returned transition's next achieved and desired goals.
-    d = np.linalg.norm(batch.next_observations["achieved_goal"].numpy() - batch.next_observations["desired_goal"].numpy(), axis=1)
+    d = np.linalg.norm(
+        batch.next_observations["achieved_goal"].numpy() - batch.next_observations["desired_goal"].numpy(), axis=1
+    )
     np.testing.assert_allclose(batch.rewards.numpy()[:, 0], -d, atol=1e-5)
     env.close()

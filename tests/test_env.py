@@ -1,4 +1,3 @@
-import os
 import resource
 import subprocess
 import sys
@@ -9,11 +8,11 @@ import numpy as np
 import pybullet
 import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
+from sb3_hybrid_ddpg.envs import WORKSPACE_HIGH, WORKSPACE_LOW
+from sb3_hybrid_ddpg.envs.robot import HOME_POSITION
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import sb3_hybrid_ddpg
-from sb3_hybrid_ddpg.envs import WORKSPACE_HIGH, WORKSPACE_LOW
-from sb3_hybrid_ddpg.envs.robot import HOME_POSITION
 
 ENV_IDS = list(sb3_hybrid_ddpg.ENV_IDS)
 
@@ -259,5 +258,3 @@ def test_bad_actions():
     step = env.unwrapped.robot.joint_state()[0] - q0
     env.close()
     assert np.abs(step).max() < 1.2 * env.unwrapped.max_joint_step
-
-

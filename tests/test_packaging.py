@@ -21,7 +21,9 @@ def test_wheel_installs_into_a_fresh_venv_and_makes_the_env(tmp_path):
     site = Path(
         subprocess.run(
             [python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-            capture_output=True, text=True, check=True,
+            capture_output=True,
+            text=True,
+            check=True,
         ).stdout.strip()
     )
     # The wheel ships the env as sb3_hybrid_ddpg/envs, never as a generic top-level "envs".

@@ -5,8 +5,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from stable_baselines3 import DDPG, HerReplayBuffer
-from stable_baselines3.common.env_checker import check_env
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_checker import check_env
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv

@@ -1,0 +1,41 @@
+# One-command set-up and jobs. `make train` and `make test` create .venv themselves.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+# The CPU build of torch first: a plain "torch" requirement would pull a multi-GB CUDA build.
+TORCH ?= torch==2.13.0
+
+.PHONY: install train test test-slow lint docs bench clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q $(TORCH)
+	$(PY) -m pip install -q -e ".[zoo,bench,dev]"
+	touch $@
+
+install: $(VENV)/.installed
+
+train: install
+	$(PY) -m sb3_hybrid_ddpg train
+
+test: install lint docs
+	$(PY) -m pytest -q
+
+test-slow: install
+	$(PY) -m pytest -q -m slow
+
+lint: install
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
+
+docs: install
+	$(VENV)/bin/mkdocs build --strict --quiet --site-dir site
+
+bench: install
+	$(PY) benchmarks/env_throughput.py
+	$(PY) benchmarks/buffer_throughput.py
+
+clean:
+	rm -rf $(VENV) site build dist *.egg-info

@@ -1,0 +1,137 @@
+"""RewardRankedReplayBuffer vs SB3's ReplayBuffer: add/sample cost and memory, interleaved in one run.
+
+    python benchmarks/buffer_throughput.py [--steps 20000] [--block 1000]
+
+Both buffers start full (and wrapped) at 1e5 and 1e6 transitions (obs dim 20, action dim 7), with
+n_envs 1 and 4, then run the realistic schedule of one ``add`` + one ``sample(256)`` per step, in
+alternating blocks of ``--block`` steps so machine noise hits both alike. Per-call times are medians
+over blocks, so the occasional re-ranking inside ``sample`` is amortised within a block. Rewards
+drift upwards over the run (as in learning), the worst case for stale ranking thresholds: the
+share of the stored transitions that sits in the wrong set because of staleness is reported too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import matplotlib
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from common import save  # noqa: E402
+from sb3_hybrid_ddpg import RewardRankedReplayBuffer  # noqa: E402
+from sb3_hybrid_ddpg.buffers import PRIORITY  # noqa: E402
+
+OBS = spaces.Box(-np.inf, np.inf, (20,), np.float32)
+ACT = spaces.Box(-1, 1, (7,), np.float32)
+BATCH = 256
+
+
+def filled(cls: type[ReplayBuffer], size: int, n_envs: int) -> ReplayBuffer:
+    buffer = cls(size, OBS, ACT, device="cpu", n_envs=n_envs)
+    rng = np.random.default_rng(0)
+    for name in ("observations", "next_observations", "actions", "rewards"):
+        array = getattr(buffer, name)
+        array[:] = rng.standard_normal(array.shape, dtype=np.float32)
+    buffer.full, buffer.pos = True, 0
+    if isinstance(buffer, RewardRankedReplayBuffer):
+        buffer._n_adds = buffer.buffer_size  # everything unlabelled: the first sample ranks it
+    return buffer
+
+
+def run_block(buffer: ReplayBuffer, n_steps: int, step0: int, rng: np.random.Generator) -> tuple[float, float]:
+    n_envs = buffer.n_envs
+    obs = rng.standard_normal((n_steps, n_envs, 20), dtype=np.float32)
+    actions = rng.standard_normal((n_steps, n_envs, 7), dtype=np.float32)
+    # Upward drift: later transitions earn more, as a learning agent's do.
+    rewards = rng.standard_normal((n_steps, n_envs), dtype=np.float32) + 1e-4 * (step0 + np.arange(n_steps))[:, None]
+    dones, infos = np.zeros(n_envs), [{}] * n_envs
+    add_time = sample_time = 0.0
+    for i in range(n_steps):
+        start = time.perf_counter()
+        buffer.add(obs[i], obs[i], actions[i], rewards[i], dones, infos)
+        middle = time.perf_counter()
+        buffer.sample(BATCH)
+        sample_time += time.perf_counter() - middle
+        add_time += middle - start
+    return add_time / n_steps * 1e6, sample_time / n_steps * 1e6
+
+
+def memory(buffer: ReplayBuffer) -> int:
+    return sum(v.nbytes for v in vars(buffer).values() if isinstance(v, np.ndarray))
+
+
+def misplaced_share(buffer: RewardRankedReplayBuffer) -> float:
+    """Share of stored transitions whose priority-set membership differs from an exact ranking now."""
+    rewards = buffer.rewards.ravel()
+    n_keep = rewards.size - int(buffer.drop_fraction * rewards.size)
+    n_priority = round(buffer.priority_fraction * n_keep)
+    exact = np.zeros(rewards.size, bool)
+    exact[np.argpartition(-rewards, n_priority - 1)[:n_priority]] = True
+    return float(np.mean(exact != (buffer.tiers.ravel() == PRIORITY)))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--steps", type=int, default=20000)
+    parser.add_argument("--block", type=int, default=1000)
+    args = parser.parse_args()
+    results = []
+    for size in (100_000, 1_000_000):
+        for n_envs in (1, 4):
+            stock, ranked = filled(ReplayBuffer, size, n_envs), filled(RewardRankedReplayBuffer, size, n_envs)
+            ranked.sample(BATCH)  # the initial full ranking, timed separately
+            start = time.perf_counter()
+            ranked._rerank()
+            rerank_ms = (time.perf_counter() - start) * 1e3
+            times: dict[str, list[tuple[float, float]]] = {"stock": [], "ranked": []}
+            rng = np.random.default_rng(1)
+            misplaced = []
+            for block in range(args.steps // args.block):
+                order = [("stock", stock), ("ranked", ranked)]
+                for name, buffer in order if block % 2 == 0 else order[::-1]:
+                    times[name].append(run_block(buffer, args.block, block * args.block, rng))
+                misplaced.append(misplaced_share(ranked))
+            row = {
+                "size": size,
+                "n_envs": n_envs,
+                "rerank_ms": rerank_ms,
+                "max_misplaced_share": max(misplaced),
+                "memory_ratio": memory(ranked) / memory(stock),
+            }
+            for name in times:
+                row[f"{name}_add_us"] = float(np.median([t[0] for t in times[name]]))
+                row[f"{name}_sample_us"] = float(np.median([t[1] for t in times[name]]))
+            row["add_ratio"] = float(np.median([r[0] / s[0] for r, s in zip(times["ranked"], times["stock"], strict=True)]))
+            row["sample_ratio"] = float(
+                np.median([r[1] / s[1] for r, s in zip(times["ranked"], times["stock"], strict=True)])
+            )
+            results.append(row)
+            print(
+                f"size {size:>9,} n_envs {n_envs}: add {row['stock_add_us']:.1f} -> {row['ranked_add_us']:.1f} us "
+                f"({row['add_ratio']:.3f}x), sample {row['stock_sample_us']:.1f} -> {row['ranked_sample_us']:.1f} us "
+                f"({row['sample_ratio']:.3f}x), memory {row['memory_ratio']:.4f}x, full re-rank {rerank_ms:.1f} ms, "
+                f"max misplaced {row['max_misplaced_share']:.4%}",
+                flush=True,
+            )
+            del stock, ranked
+    figure, axis = plt.subplots(figsize=(7, 3.5))
+    labels = [f"{r['size']:.0e}\nn_envs={r['n_envs']}" for r in results]
+    x = np.arange(len(results))
+    axis.bar(x - 0.2, [r["add_ratio"] for r in results], 0.4, label="add")
+    axis.bar(x + 0.2, [r["sample_ratio"] for r in results], 0.4, label="sample(256)")
+    axis.axhline(1.15, color="tab:orange", linestyle="--", label="sample target 1.15x")
+    axis.axhline(1.05, color="tab:blue", linestyle=":", label="add target 1.05x")
+    axis.set_xticks(x, labels)
+    axis.set_ylabel("ranked / stock time per call (median)")
+    axis.legend(fontsize=8)
+    save("buffer_throughput", {"steps": args.steps, "block": args.block, "batch_size": BATCH, "results": results}, figure)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,44 @@
+"""What every benchmark records next to its figures: commit, versions, machine, and where it saves."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+RESULTS = Path(__file__).resolve().parent / "results"
+PACKAGES = ("sb3-hybrid-ddpg", "stable-baselines3", "gymnasium", "pybullet", "torch", "numpy", "panda-gym")
+
+
+def run_metadata() -> dict[str, Any]:
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = "unknown"
+    versions = {}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return {
+        "commit": commit,
+        "versions": versions,
+        "python": platform.python_version(),
+        "machine": {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count()},
+    }
+
+
+def save(name: str, data: dict[str, Any], figure: Any) -> Path:
+    """Write ``results/<name>.json`` and ``results/<name>.png``; return the JSON path."""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / f"{name}.json"
+    path.write_text(json.dumps({**run_metadata(), **data}, indent=2) + "\n")
+    figure.savefig(RESULTS / f"{name}.png", dpi=120, bbox_inches="tight")
+    return path

@@ -1,0 +1,81 @@
+"""Single-process env steps/s with random actions: KukaReach-v0 vs panda-gym PandaReach-v3, interleaved.
+
+    python benchmarks/env_throughput.py [--steps 3000] [--repeats 7]
+
+Each repeat times both envs back to back (the order alternates), so machine noise hits both alike;
+the figure is the median over repeats of the per-repeat ratio. The raw ``stepSimulation`` rate of the
+Kuka scene (physics only, per env step of ``n_substeps`` calls) is the physical limit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import gymnasium as gym
+import matplotlib
+import numpy as np
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import panda_gym  # noqa: E402, F401
+
+import sb3_hybrid_ddpg  # noqa: E402, F401
+from common import save  # noqa: E402
+
+
+def steps_per_second(env: gym.Env, n_steps: int, seed: int) -> float:
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    actions = [env.action_space.sample() for _ in range(n_steps)]  # sampling is not part of the env's cost
+    start = time.perf_counter()
+    for action in actions:
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+    return n_steps / (time.perf_counter() - start)
+
+
+def physics_limit(env: gym.Env, n_steps: int) -> float:
+    unwrapped = env.unwrapped
+    client = unwrapped._client
+    start = time.perf_counter()
+    for _ in range(n_steps * unwrapped.n_substeps):
+        client.stepSimulation()
+    return n_steps / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--repeats", type=int, default=7)
+    args = parser.parse_args()
+    kuka, panda = gym.make("KukaReach-v0"), gym.make("PandaReach-v3")
+    rows = []
+    for repeat in range(args.repeats):
+        first, second = ((kuka, panda) if repeat % 2 == 0 else (panda, kuka))
+        rates = {id(first): steps_per_second(first, args.steps, repeat), id(second): steps_per_second(second, args.steps, repeat)}
+        row = {"kuka": rates[id(kuka)], "panda": rates[id(panda)], "kuka_physics_only": physics_limit(kuka, args.steps)}
+        row["ratio"] = row["kuka"] / row["panda"]
+        rows.append(row)
+        print(f"repeat {repeat}: " + ", ".join(f"{k} {v:.1f}" for k, v in row.items()), flush=True)
+    kuka.close()
+    panda.close()
+    median = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
+    print(
+        f"median steps/s: KukaReach-v0 {median['kuka']:.0f}, PandaReach-v3 {median['panda']:.0f}, "
+        f"ratio {median['ratio']:.2f}x (target >= 5x); Kuka physics only {median['kuka_physics_only']:.0f}"
+    )
+    figure, axis = plt.subplots(figsize=(6, 3.5))
+    labels = ["KukaReach-v0", "PandaReach-v3", "Kuka stepSimulation only"]
+    keys = ["kuka", "panda", "kuka_physics_only"]
+    axis.bar(labels, [median[k] for k in keys], color=["tab:blue", "tab:gray", "tab:green"])
+    for x, key in enumerate(keys):
+        axis.scatter([x] * len(rows), [r[key] for r in rows], color="black", s=8, zorder=3)
+    axis.set_ylabel("env steps / s (single process)")
+    axis.set_title(f"Env throughput, median of {args.repeats} interleaved repeats: ratio {median['ratio']:.1f}x")
+    save("env_throughput", {"steps": args.steps, "repeats": rows, "median": median}, figure)
+
+
+if __name__ == "__main__":
+    main()

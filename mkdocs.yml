@@ -1,0 +1,15 @@
+site_name: sb3-hybrid-ddpg
+docs_dir: docs
+strict: true
+nav:
+  - Home: index.md
+  - KukaReach env: env.md
+  - Hybrid reward: reward.md
+  - Ranked replay buffer: buffer.md
+  - Training and rl-zoo3: training.md
+  - Benchmarks: benchmarks.md
+  - Packaging: packaging.md
+validation:
+  links:
+    absolute_links: ignore
+    unrecognized_links: warn

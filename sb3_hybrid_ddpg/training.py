@@ -1,0 +1,198 @@
+"""Train and evaluate stock SB3 algorithms with the paper's parts, from rl-zoo3-style hyperparameters."""
+
+from __future__ import annotations
+
+import json
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import yaml
+from stable_baselines3 import DDPG, SAC, TD3
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.vec_env import VecEnv
+
+from .buffers import RewardRankedReplayBuffer
+from .callbacks import RewardTermsCallback
+from .wrappers import HybridRewardWrapper
+
+ALGOS: dict[str, type[BaseAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
+#: The ablation variants: which reward (None = the env's native dense -d) and whether the buffer is ranked.
+VARIANTS: dict[str, dict[str, Any]] = {
+    "original": {"zone_shaping": None, "ranked_buffer": False},
+    "hybrid": {"zone_shaping": "paper", "ranked_buffer": False},
+    "ranked": {"zone_shaping": None, "ranked_buffer": True},
+    "paper": {"zone_shaping": "paper", "ranked_buffer": True},
+    "potential": {"zone_shaping": "potential", "ranked_buffer": True},
+}
+# Keys of the rl-zoo3 entries that this module translates itself instead of passing to the algorithm.
+_ZOO_ONLY_KEYS = {
+    "n_timesteps",
+    "policy",
+    "env_wrapper",
+    "replay_buffer_class",
+    "replay_buffer_kwargs",
+    "noise_type",
+    "noise_std",
+    "env_kwargs",
+    "monitor_kwargs",
+    "n_envs",
+    "normalize",
+    "callback",
+}
+
+
+def load_hyperparams(algo: str, env_id: str = "KukaReach-v0") -> dict[str, Any]:
+    """The shipped rl-zoo3 entry ``hyperparams/<algo>.yml`` for ``env_id``."""
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {sorted(ALGOS)}, got {algo!r}")
+    # The top-level hyperparams/ folder, installed as the data package sb3_hybrid_ddpg.hyperparams.
+    entries = yaml.safe_load((resources.files("sb3_hybrid_ddpg.hyperparams") / f"{algo}.yml").read_text())
+    if env_id not in entries:
+        raise ValueError(f"hyperparams/{algo}.yml has no entry for {env_id!r}; it has {sorted(entries)}")
+    return dict(entries[env_id])
+
+
+def reward_kwargs_of(hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """The ``HybridRewardWrapper`` kwargs of an rl-zoo3 entry's ``env_wrapper`` (empty if none)."""
+    for wrapper in hyperparams.get("env_wrapper") or []:
+        if isinstance(wrapper, dict) and "sb3_hybrid_ddpg.wrappers.HybridRewardWrapper" in wrapper:
+            return dict(wrapper["sb3_hybrid_ddpg.wrappers.HybridRewardWrapper"] or {})
+    return {}
+
+
+def make_env(
+    env_id: str,
+    variant: str,
+    n_envs: int = 1,
+    seed: int | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    reward_kwargs: dict[str, Any] | None = None,
+) -> VecEnv:
+    """A vectorised env for ``variant``: Monitor outside the reward wrapper, so it reports the trained return."""
+    shaping = _variant(variant)["zone_shaping"]
+    env_kwargs = dict(env_kwargs or {})
+
+    def make() -> gym.Env:
+        env = gym.make(env_id, **env_kwargs)
+        if shaping is not None:
+            env = HybridRewardWrapper(env, **{**(reward_kwargs or {}), "zone_shaping": shaping})
+        return Monitor(env, info_keywords=("is_success",))
+
+    return make_vec_env(make, n_envs=n_envs, seed=seed)
+
+
+def build_model(
+    algo: str,
+    env: VecEnv,
+    variant: str,
+    hyperparams: dict[str, Any],
+    seed: int | None = None,
+    tensorboard_log: str | None = None,
+    verbose: int = 0,
+) -> BaseAlgorithm:
+    """Stock SB3 ``algo`` configured from an rl-zoo3 entry, with the variant's buffer."""
+    kwargs = {k: v for k, v in hyperparams.items() if k not in _ZOO_ONLY_KEYS}
+    if hyperparams.get("noise_type") == "normal":
+        n_actions = env.action_space.shape[-1]  # type: ignore[index]
+        std = float(hyperparams.get("noise_std", 0.1))
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), std * np.ones(n_actions))
+    if _variant(variant)["ranked_buffer"]:
+        kwargs["replay_buffer_class"] = RewardRankedReplayBuffer
+        kwargs["replay_buffer_kwargs"] = dict(hyperparams.get("replay_buffer_kwargs") or {})
+    return ALGOS[algo](
+        hyperparams.get("policy", "MlpPolicy"),
+        env,
+        seed=seed,
+        tensorboard_log=tensorboard_log,
+        verbose=verbose,
+        **kwargs,
+    )
+
+
+def default_callbacks() -> list[BaseCallback]:
+    return [RewardTermsCallback()]
+
+
+def evaluate(
+    model: BaseAlgorithm,
+    env_id: str = "KukaReach-v0",
+    n_episodes: int = 100,
+    seed: int = 10_000,
+    env_kwargs: dict[str, Any] | None = None,
+    frames: list[np.ndarray] | None = None,
+    n_recorded: int = 0,
+) -> dict[str, float]:
+    """Deterministic test episodes (the paper's "test rounds") on the native env.
+
+    :return: success rate with a Wilson 95 % interval, mean episode length and mean final distance
+    """
+    render = frames is not None and n_recorded > 0
+    env = gym.make(env_id, render_mode="rgb_array" if render else None, **(env_kwargs or {}))
+    successes, lengths, distances = [], [], []
+    for episode in range(n_episodes):
+        obs, info = env.reset(seed=seed + episode)
+        done, length = False, 0
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, info = env.step(action)
+            length += 1
+            done = terminated or truncated
+            if render and episode < n_recorded and frames is not None:
+                frames.append(env.render())  # type: ignore[arg-type]
+        successes.append(bool(info["is_success"]))
+        lengths.append(length)
+        distances.append(float(info["distance"]))
+    env.close()
+    rate = float(np.mean(successes))
+    low, high = wilson_interval(int(np.sum(successes)), n_episodes)
+    return {
+        "episodes": n_episodes,
+        "success_rate": rate,
+        "success_ci_low": low,
+        "success_ci_high": high,
+        "mean_episode_length": float(np.mean(lengths)),
+        "mean_final_distance": float(np.mean(distances)),
+    }
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def save_json(path: Path, data: dict[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=2) + "\n")
+
+
+def _variant(name: str) -> dict[str, Any]:
+    if name not in VARIANTS:
+        raise ValueError(f"variant must be one of {sorted(VARIANTS)}, got {name!r}")
+    return VARIANTS[name]
+
+
+__all__ = [
+    "ALGOS",
+    "VARIANTS",
+    "CallbackList",
+    "build_model",
+    "default_callbacks",
+    "evaluate",
+    "load_hyperparams",
+    "make_env",
+    "reward_kwargs_of",
+    "wilson_interval",
+]

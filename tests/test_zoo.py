@@ -1,0 +1,65 @@
+"""rl-zoo3 runs the shipped hyperparameters as subprocesses, with a few hundred steps."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+pytest.importorskip("rl_zoo3")
+
+ROOT = Path(__file__).resolve().parents[1]
+ENTRIES = [
+    (algo, env_id)
+    for algo in ("ddpg", "td3", "sac")
+    for env_id in yaml.safe_load((ROOT / "hyperparams" / f"{algo}.yml").read_text())
+    if env_id != "default"
+]
+SMALL = ["-params", "learning_starts:50", "batch_size:32", "buffer_size:1000", "policy_kwargs:dict(net_arch=[32])"]
+
+
+def zoo(*args, cwd):
+    return subprocess.run([sys.executable, "-m", *args], cwd=cwd, capture_output=True, text=True, check=False)
+
+
+def train(algo, env_id, folder, n=100):
+    return zoo(
+        "rl_zoo3.train", "--algo", algo, "--env", env_id, "--gym-packages", "sb3_hybrid_ddpg", "--conf-file",
+        str(ROOT / "hyperparams" / f"{algo}.yml"), "-n", str(n), "--log-folder", "logs", "--eval-freq", "-1",
+        "--seed", "0", "--env-kwargs", "max_episode_steps:25", *SMALL, cwd=folder,
+    )
+
+
+@pytest.mark.parametrize(("algo", "env_id"), ENTRIES)
+def test_every_shipped_entry_trains(algo, env_id, tmp_path):
+    result = train(algo, env_id, tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert (tmp_path / "logs" / algo / f"{env_id}_1" / f"{env_id}.zip").is_file()
+    config = (tmp_path / "logs" / algo / f"{env_id}_1" / env_id / "config.yml").read_text()
+    assert "HybridRewardWrapper" in config
+
+
+def test_train_enjoy_record_video(tmp_path):
+    assert train("ddpg", "KukaReach-v0", tmp_path, n=300).returncode == 0
+    monitor = (tmp_path / "logs" / "ddpg" / "KukaReach-v0_1" / "0.monitor.csv").read_text()
+    assert "is_success" in monitor.splitlines()[1]
+    enjoy = zoo("rl_zoo3.enjoy", "--algo", "ddpg", "--env", "KukaReach-v0", "--gym-packages", "sb3_hybrid_ddpg",
+                "-f", "logs", "-n", "50", "--no-render", cwd=tmp_path)
+    assert enjoy.returncode == 0, enjoy.stderr[-3000:]
+    video = zoo("sb3_hybrid_ddpg.zoo", "record_video", "--algo", "ddpg", "--env", "KukaReach-v0", "-f", "logs",
+                "-n", "20", "-o", "videos", cwd=tmp_path)
+    assert video.returncode == 0, video.stderr[-3000:]
+    (mp4,) = (tmp_path / "videos").glob("*.mp4")
+    assert mp4.stat().st_size > 1000
+
+
+def test_replay_buffer_class_string_resolves_in_rl_zoo3s_namespace():
+    from rl_zoo3 import exp_manager
+
+    from sb3_hybrid_ddpg import RewardRankedReplayBuffer
+
+    entry = yaml.safe_load((ROOT / "hyperparams" / "ddpg.yml").read_text())["KukaReach-v0"]
+    assert eval(entry["replay_buffer_class"], vars(exp_manager)) is RewardRankedReplayBuffer
+    with pytest.raises(NameError):
+        eval("sb3_hybrid_ddpg.buffers.RewardRankedReplayBuffer", vars(exp_manager))

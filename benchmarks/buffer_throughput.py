@@ -15,17 +15,14 @@ from __future__ import annotations
 import argparse
 import time
 
-import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
+from common import save
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from common import save  # noqa: E402
-from sb3_hybrid_ddpg import RewardRankedReplayBuffer  # noqa: E402
-from sb3_hybrid_ddpg.buffers import PRIORITY  # noqa: E402
+from sb3_hybrid_ddpg import RewardRankedReplayBuffer
+from sb3_hybrid_ddpg.buffers import PRIORITY
 
 OBS = spaces.Box(-np.inf, np.inf, (20,), np.float32)
 ACT = spaces.Box(-1, 1, (7,), np.float32)
@@ -96,6 +93,8 @@ def main() -> None:
                 order = [("stock", stock), ("ranked", ranked)]
                 for name, buffer in order if block % 2 == 0 else order[::-1]:
                     times[name].append(run_block(buffer, args.block, block * args.block, rng))
+                # Staleness peaks just before a re-ranking: probe at a step count that is not a multiple of it.
+                run_block(ranked, 137, block * args.block, rng)
                 misplaced.append(misplaced_share(ranked))
             row = {
                 "size": size,
@@ -107,7 +106,9 @@ def main() -> None:
             for name in times:
                 row[f"{name}_add_us"] = float(np.median([t[0] for t in times[name]]))
                 row[f"{name}_sample_us"] = float(np.median([t[1] for t in times[name]]))
-            row["add_ratio"] = float(np.median([r[0] / s[0] for r, s in zip(times["ranked"], times["stock"], strict=True)]))
+            row["add_ratio"] = float(
+                np.median([r[0] / s[0] for r, s in zip(times["ranked"], times["stock"], strict=True)])
+            )
             row["sample_ratio"] = float(
                 np.median([r[1] / s[1] for r, s in zip(times["ranked"], times["stock"], strict=True)])
             )
@@ -130,7 +131,9 @@ def main() -> None:
     axis.set_xticks(x, labels)
     axis.set_ylabel("ranked / stock time per call (median)")
     axis.legend(fontsize=8)
-    save("buffer_throughput", {"steps": args.steps, "block": args.block, "batch_size": BATCH, "results": results}, figure)
+    save(
+        "buffer_throughput", {"steps": args.steps, "block": args.block, "batch_size": BATCH, "results": results}, figure
+    )
 
 
 if __name__ == "__main__":

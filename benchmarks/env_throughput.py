@@ -13,15 +13,12 @@ import argparse
 import time
 
 import gymnasium as gym
-import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
+import panda_gym  # noqa: F401
+from common import save
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import panda_gym  # noqa: E402, F401
-
-import sb3_hybrid_ddpg  # noqa: E402, F401
-from common import save  # noqa: E402
+import sb3_hybrid_ddpg  # noqa: F401
 
 
 def steps_per_second(env: gym.Env, n_steps: int, seed: int) -> float:
@@ -53,8 +50,11 @@ def main() -> None:
     kuka, panda = gym.make("KukaReach-v0"), gym.make("PandaReach-v3")
     rows = []
     for repeat in range(args.repeats):
-        first, second = ((kuka, panda) if repeat % 2 == 0 else (panda, kuka))
-        rates = {id(first): steps_per_second(first, args.steps, repeat), id(second): steps_per_second(second, args.steps, repeat)}
+        first, second = (kuka, panda) if repeat % 2 == 0 else (panda, kuka)
+        rates = {
+            id(first): steps_per_second(first, args.steps, repeat),
+            id(second): steps_per_second(second, args.steps, repeat),
+        }
         row = {"kuka": rates[id(kuka)], "panda": rates[id(panda)], "kuka_physics_only": physics_limit(kuka, args.steps)}
         row["ratio"] = row["kuka"] / row["panda"]
         rows.append(row)

@@ -1,6 +1,6 @@
 """Learning curve of one (algo, variant, seed): test success every --eval-every steps, saved as JSON.
 
-    python benchmarks/learning_curve.py --variant potential --seed 0 --timesteps 30000 --out runs/curves
+python benchmarks/learning_curve.py --variant potential --seed 0 --timesteps 30000 --out runs/curves
 """
 
 from __future__ import annotations
@@ -45,7 +45,9 @@ def main() -> None:
     torch.set_num_threads(1)
     hp = load_hyperparams(args.algo)
     env_kwargs = hp.get("env_kwargs", {})
-    env = make_env("KukaReach-v0", args.variant, seed=args.seed, env_kwargs=env_kwargs, reward_kwargs=reward_kwargs_of(hp))
+    env = make_env(
+        "KukaReach-v0", args.variant, seed=args.seed, env_kwargs=env_kwargs, reward_kwargs=reward_kwargs_of(hp)
+    )
     model = build_model(args.algo, env, args.variant, hp, seed=args.seed)
     meta = {"algo": args.algo, "variant": args.variant, "seed": args.seed}
     path = args.out / f"{args.algo}_{args.variant}_{args.seed}.json"

@@ -50,9 +50,11 @@ class _RewardRanking:
         self.drop_fraction = float(drop_fraction)
         self.rerank_fraction = float(rerank_fraction)
         self.tiers = np.full((self.buffer_size, self.n_envs), EMPTY, dtype=np.int8)
-        self._counts = np.array([0, 0, 0, self.tiers.size])  # transitions per tier
-        self._thresholds = (np.inf, np.inf)  # (keep, priority): reward > keep is kept, > priority is priority
+        self._counts = np.zeros(4, dtype=np.int64)  # transitions per tier at the last re-ranking
+        # Sorted (keep, priority): a reward above keep is kept, above priority is in the priority set.
+        self._thresholds = np.array([np.inf, np.inf], dtype=np.float32)
         self._tie_shares = (0.0, 0.0)  # chance that a reward equal to a threshold goes above it
+        self._bands: list[tuple[Any, Any] | None] = [None, None]  # see _kth_largest
         self._n_adds = 0
         self._n_labelled = 0  # adds whose rows carry labels
         self._n_ranked = 0  # adds at the last re-ranking
@@ -62,30 +64,60 @@ class _RewardRanking:
 
     def _sync_ranking(self) -> None:
         """Re-rank if the thresholds are stale, else label the rows added since the last call."""
-        stored_rows = self._stored_rows()
-        if self._n_adds - self._n_ranked >= max(1.0, self.rerank_fraction * stored_rows):
+        if self._n_adds - self._n_ranked >= max(1.0, self.rerank_fraction * self._stored_rows()):
             self._rerank()
             return
         new_rows = self._n_adds - self._n_labelled
-        if new_rows:
+        if new_rows == 1:  # the usual case: one add per sample
+            row = (self.pos - 1) % self.buffer_size
+            self.tiers[row] = self._label(self.rewards[row])
+        elif new_rows:
             rows = (self.pos - 1 - np.arange(min(new_rows, self.buffer_size))) % self.buffer_size
-            self._relabel(rows, self._label(self.rewards[rows]))
-            self._n_labelled = self._n_adds
+            self.tiers[rows] = self._label(self.rewards[rows])
+        self._n_labelled = self._n_adds
 
     def _label(self, rewards: np.ndarray) -> np.ndarray:
-        keep, priority = self._thresholds
-        tiers = (rewards > keep).astype(np.int8) + (rewards > priority)
-        for threshold, share, tier in ((keep, self._tie_shares[0], UNIFORM), (priority, self._tie_shares[1], PRIORITY)):
-            # Only a tie already in the set below can move up, so the sets stay nested when keep == priority.
-            ties = (rewards == threshold) & (tiers == tier - 1)
-            if ties.any():
-                tiers[ties] += np.random.random(int(ties.sum())) < share
+        # The number of thresholds strictly below a reward is its tier.
+        tiers = np.searchsorted(self._thresholds, rewards, side="left")
+        ties = np.searchsorted(self._thresholds, rewards, side="right") != tiers
+        if ties.any():
+            keep, priority = self._thresholds
+            for threshold, share, tier in ((keep, self._tie_shares[0], UNIFORM), (priority, self._tie_shares[1], PRIORITY)):
+                # Only a tie already in the set below can move up, so the sets stay nested when keep == priority.
+                up = (rewards == threshold) & (tiers == tier - 1)
+                tiers[up] += np.random.random(int(up.sum())) < share
         return tiers
 
-    def _relabel(self, rows: np.ndarray, tiers: np.ndarray) -> None:
-        self._counts -= np.bincount(self.tiers[rows].ravel(), minlength=4)
-        self._counts += np.bincount(tiers.ravel(), minlength=4)
-        self.tiers[rows] = tiers
+    def _kth_largest(self, rewards: np.ndarray, k: int, slot: int) -> np.float32:
+        """The k-th largest reward, searched first in the band of values around the last ranking's answer.
+
+        Since the last ranking at most ``rerank_fraction`` of the transitions changed, so the answer's
+        rank moved by at most that much: partitioning the few values in the band is exact and about
+        ten times cheaper than partitioning all of them (benchmarks/buffer_throughput.py).
+        """
+        n = rewards.size
+        margin = int(2 * self.rerank_fraction * n) + 16
+        band = self._bands[slot]
+        if band is not None:
+            low, high = band
+            above = int(np.count_nonzero(rewards > high))
+            inside = rewards[(rewards > low) & (rewards <= high)]
+            index = inside.size - (k - above)  # ascending position of the answer within the band
+            if 0 <= index < inside.size:
+                edges = [i for i in (index - margin, index + margin) if 0 <= i < inside.size]
+                ordered = np.partition(inside, [index, *edges])
+                self._bands[slot] = (
+                    ordered[index - margin] if index - margin >= 0 else low,
+                    ordered[index + margin] if index + margin < inside.size else high,
+                )
+                return ordered[index]
+        index = n - k
+        kth = sorted({i for i in (index - margin, index, index + margin) if 0 <= i < n})
+        ordered = np.partition(rewards, kth)
+        low = ordered[index - margin] if index - margin >= 0 else -np.inf
+        high = ordered[index + margin] if index + margin < n else np.inf
+        self._bands[slot] = (low, high)
+        return ordered[index]
 
     def _rerank(self) -> None:
         n_rows = self._stored_rows()
@@ -93,11 +125,9 @@ class _RewardRanking:
         n = rewards.size
         n_keep = n - int(self.drop_fraction * n)
         n_priority = round(self.priority_fraction * n_keep)
-        kth = sorted({k - 1 for k in (n_keep, n_priority) if k > 0})
-        ordered = -np.partition(-rewards, kth) if kth else rewards
-        keep = ordered[n_keep - 1] if n_keep > 0 else np.inf
-        priority = ordered[n_priority - 1] if n_priority > 0 else np.inf
-        self._thresholds = (keep, priority)
+        keep = self._kth_largest(rewards, n_keep, 0) if n_keep > 0 else np.inf
+        priority = self._kth_largest(rewards, n_priority, 1) if n_priority > 0 else np.inf
+        self._thresholds = np.array([keep, priority], dtype=np.float32)
         tiers = (rewards > keep).astype(np.int8) + (rewards > priority)
         # Random tie-breaking: of the rewards equal to a threshold, exactly as many go above it as fill the set.
         shares = []
@@ -108,64 +138,74 @@ class _RewardRanking:
                 tiers[np.random.permutation(ties)[:need]] += 1
             shares.append(need / len(ties) if len(ties) else 0.0)
         self._tie_shares = (shares[0], shares[1])
-        self._relabel(np.arange(n_rows), tiers.reshape(n_rows, self.n_envs))
+        self.tiers[:n_rows] = tiers.reshape(n_rows, self.n_envs)
+        self._counts = np.array([np.count_nonzero(tiers == t) for t in range(4)])
         self._n_ranked = self._n_labelled = self._n_adds
 
-    def _valid_rows(self, size: int) -> np.ndarray:
-        """Uniform row indices that may be sampled (as ``ReplayBuffer.sample`` draws them)."""
+    def _valid_draw(self, size: int) -> np.ndarray:
+        """Uniform flat indices (row * n_envs + env) over the transitions that may be sampled."""
+        # Scaled uniform floats: NumPy's legacy randint costs ~9 us per call whatever its size.
+        uniform = np.random.random(size)
+        n_envs = self.n_envs
         if self.full and self.optimize_memory_usage:
-            # The row at pos holds a next observation that was overwritten.
-            return (np.random.randint(1, self.buffer_size, size=size) + self.pos) % self.buffer_size
-        return np.random.randint(0, self._stored_rows(), size=size)
+            # The row at pos holds a next observation that was overwritten: draw from the rows after it.
+            flat = (uniform * ((self.buffer_size - 1) * n_envs)).astype(np.intp) + (self.pos + 1) * n_envs
+            return flat % (self.buffer_size * n_envs)
+        return (uniform * (self._stored_rows() * n_envs)).astype(np.intp)
 
-    def _valid_count(self, tier: int) -> int:
-        count = int(self._counts[tier])
+    def _members(self, tier: int) -> np.ndarray:
+        mask = self.tiers == tier
         if self.full and self.optimize_memory_usage:
-            count -= int(np.count_nonzero(self.tiers[self.pos] == tier))
-        return count
+            mask[self.pos] = False
+        return np.flatnonzero(mask)
 
-    def _draw(self, tier: int, size: int, n_valid: int) -> tuple[np.ndarray, np.ndarray]:
-        if size == 0:
-            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-        share = self._valid_count(tier) / n_valid
-        if share < _REJECTION_MIN_SHARE:
-            mask = self.tiers == tier
-            if self.full and self.optimize_memory_usage:
-                mask[self.pos] = False
-            rows, envs = np.nonzero(mask)
-            chosen = np.random.randint(0, len(rows), size=size)
-            return rows[chosen], envs[chosen]
-        picked_rows, picked_envs, missing = [], [], size
-        while missing > 0:
-            n_candidates = int(missing / share * 1.25) + 8
-            rows = self._valid_rows(n_candidates)
-            envs = np.random.randint(0, self.n_envs, size=n_candidates)
-            hit = np.flatnonzero(self.tiers[rows, envs] == tier)[:missing]
-            picked_rows.append(rows[hit])
-            picked_envs.append(envs[hit])
-            missing -= len(hit)
-        return np.concatenate(picked_rows), np.concatenate(picked_envs)
+    def _sample_indices(self, batch_size: int) -> np.ndarray:
+        """Flat indices: ``round(batch_size * priority_weight)`` from the priority set, the rest uniform.
 
-    def _sample_indices(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
-        """Rows and env indices: ``round(batch_size * priority_weight)`` from the priority set, the rest uniform.
-
-        Fallbacks, so that training never stops on a small buffer: if one set has no member, the whole
-        batch comes from the other; if neither has one (everything dropped), from all transitions.
+        Each set is sampled by rejection from uniform draws over the valid transitions, or from its
+        index list when it is small. Fallbacks, so that training never stops on a small buffer: if
+        one set has no member, the whole batch comes from the other; if neither has one (everything
+        dropped), from all valid transitions.
         """
         self._sync_ranking()
-        n_valid = (self._stored_rows() - int(self.full and self.optimize_memory_usage)) * self.n_envs
-        if n_valid == 0:
+        if self._stored_rows() - int(self.full and self.optimize_memory_usage) <= 0:
             raise ValueError("cannot sample from a replay buffer that holds no valid transition")
         n_priority = round(batch_size * self.priority_weight)
-        has_priority, has_uniform = self._valid_count(PRIORITY) > 0, self._valid_count(UNIFORM) > 0
-        if not (has_priority or has_uniform):
-            return self._valid_rows(batch_size), np.random.randint(0, self.n_envs, size=batch_size)
-        if not has_priority:
-            n_priority = 0
-        elif not has_uniform:
-            n_priority = batch_size
-        parts = [self._draw(PRIORITY, n_priority, n_valid), self._draw(UNIFORM, batch_size - n_priority, n_valid)]
-        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+        missing = {PRIORITY: n_priority, UNIFORM: batch_size - n_priority}
+        picked: list[np.ndarray] = []
+        stored = max(1, int(self._counts[:3].sum()))
+        shares = {tier: self._counts[tier] / stored for tier in missing}
+        flat_tiers = self.tiers.reshape(-1)
+        # Rejection needs about missing / share candidates: one round of draws serves both sets.
+        if all(shares[t] >= _REJECTION_MIN_SHARE for t in missing if missing[t]):
+            size = int(max(missing[t] / shares[t] for t in missing if missing[t]) * 1.15) + 8
+            for _ in range(4):
+                candidates = self._valid_draw(size)
+                labels = flat_tiers[candidates]
+                for tier in missing:
+                    if missing[tier]:
+                        hit = candidates[labels == tier][: missing[tier]]
+                        picked.append(hit)
+                        missing[tier] -= len(hit)
+                if not any(missing.values()):
+                    break
+        for tier, other in ((PRIORITY, UNIFORM), (UNIFORM, PRIORITY)):
+            if missing[tier]:  # a small set, or rejection ran short: draw from the index list
+                members = self._members(tier)
+                if not len(members):
+                    members = self._members(other)
+                if not len(members):
+                    members = self._valid_draw(missing[tier])
+                picked.append(members[np.random.randint(0, len(members), size=missing[tier])])
+        return np.concatenate(picked) if picked else np.zeros(0, dtype=np.intp)
+
+    def _flat(self, array: np.ndarray) -> np.ndarray:
+        """A (buffer_size * n_envs, ...) view: one fancy index on it is cheaper than (rows, envs) on the array."""
+        return array.reshape(self.buffer_size * self.n_envs, *array.shape[2:])
+
+    def _next_flat(self, flat: np.ndarray) -> np.ndarray:
+        # With optimize_memory_usage the next observation is the same env's in the next row.
+        return (flat + self.n_envs) % (self.buffer_size * self.n_envs)
 
 
 class RewardRankedReplayBuffer(_RewardRanking, ReplayBuffer):
@@ -200,23 +240,31 @@ class RewardRankedReplayBuffer(_RewardRanking, ReplayBuffer):
         super().__init__(*args, **kwargs)
         self._init_ranking(priority_weight, priority_fraction, drop_fraction, rerank_fraction)
 
-    def add(self, *args: Any, **kwargs: Any) -> None:
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
         self._n_adds += 1
-        super().add(*args, **kwargs)
+        ReplayBuffer.add(self, obs, next_obs, action, reward, done, infos)
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
-        rows, envs = self._sample_indices(batch_size)
+        flat = self._sample_indices(batch_size)
         if self.optimize_memory_usage:
-            next_obs = self.observations[(rows + 1) % self.buffer_size, envs, :]
+            next_obs = self._flat(self.observations)[self._next_flat(flat)]
         else:
-            next_obs = self.next_observations[rows, envs, :]
+            next_obs = self._flat(self.next_observations)[flat]
         data = (
-            self._normalize_obs(self.observations[rows, envs, :], env),
-            self.actions[rows, envs, :],
+            self._normalize_obs(self._flat(self.observations)[flat], env),
+            self._flat(self.actions)[flat],
             self._normalize_obs(next_obs, env),
             # Only dones that are not due to timeouts, as in ReplayBuffer._get_samples.
-            (self.dones[rows, envs] * (1 - self.timeouts[rows, envs])).reshape(-1, 1),
-            self._normalize_reward(self.rewards[rows, envs].reshape(-1, 1), env),
+            (self._flat(self.dones)[flat] * (1 - self._flat(self.timeouts)[flat])).reshape(-1, 1),
+            self._normalize_reward(self._flat(self.rewards)[flat].reshape(-1, 1), env),
         )
         return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
 
@@ -243,21 +291,30 @@ class RewardRankedDictReplayBuffer(_RewardRanking, DictReplayBuffer):
         super().__init__(*args, **kwargs)
         self._init_ranking(priority_weight, priority_fraction, drop_fraction, rerank_fraction)
 
-    def add(self, *args: Any, **kwargs: Any) -> None:
+    def add(  # type: ignore[override]
+        self,
+        obs: dict[str, np.ndarray],
+        next_obs: dict[str, np.ndarray],
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
         self._n_adds += 1
-        super().add(*args, **kwargs)
+        DictReplayBuffer.add(self, obs, next_obs, action, reward, done, infos)
 
     def sample(  # type: ignore[override]
         self, batch_size: int, env: VecNormalize | None = None
     ) -> DictReplayBufferSamples:
-        rows, envs = self._sample_indices(batch_size)
-        obs = self._normalize_obs({k: v[rows, envs, :] for k, v in self.observations.items()}, env)
-        next_obs = self._normalize_obs({k: v[rows, envs, :] for k, v in self.next_observations.items()}, env)
+        flat = self._sample_indices(batch_size)
+        obs = self._normalize_obs({k: self._flat(v)[flat] for k, v in self.observations.items()}, env)
+        next_obs = self._normalize_obs({k: self._flat(v)[flat] for k, v in self.next_observations.items()}, env)
         assert isinstance(obs, dict) and isinstance(next_obs, dict)
+        dones = self._flat(self.dones)[flat] * (1 - self._flat(self.timeouts)[flat])
         return DictReplayBufferSamples(
             observations={k: self.to_torch(v) for k, v in obs.items()},
-            actions=self.to_torch(self.actions[rows, envs]),
+            actions=self.to_torch(self._flat(self.actions)[flat]),
             next_observations={k: self.to_torch(v) for k, v in next_obs.items()},
-            dones=self.to_torch((self.dones[rows, envs] * (1 - self.timeouts[rows, envs])).reshape(-1, 1)),
-            rewards=self.to_torch(self._normalize_reward(self.rewards[rows, envs].reshape(-1, 1), env)),
+            dones=self.to_torch(dones.reshape(-1, 1)),
+            rewards=self.to_torch(self._normalize_reward(self._flat(self.rewards)[flat].reshape(-1, 1), env)),
         )

@@ -44,16 +44,14 @@ class EpisodeLog(BaseCallback):
 
 
 def plot_learning_curve(episodes: list[tuple[int, float, float]], path: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    steps, success, _ = (np.array(column) for column in zip(*episodes, strict=True)) if episodes else ([], [], [])
+    steps = np.array([e[0] for e in episodes])
+    success = np.array([e[1] for e in episodes])
     window = max(1, min(20, len(success)))
-    smoothed = np.convolve(success, np.ones(window) / window, mode="valid") if len(success) else []
+    smoothed = np.convolve(success, np.ones(window) / window, mode="valid")
     figure, axis = plt.subplots(figsize=(6, 3.5))
-    axis.plot(steps[window - 1 :] if len(steps) else [], smoothed)
+    axis.plot(steps[window - 1 :], smoothed)
     axis.set_xlabel("env steps")
     axis.set_ylabel(f"training success rate ({window}-episode mean)")
     axis.set_ylim(-0.02, 1.02)
@@ -81,8 +79,18 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     else:
         model = build_model(args.algo, env, args.variant, hp, seed=args.seed, tensorboard_log=str(out / "tb"))
         remaining = timesteps
-    save_json(out / "run.json", {"algo": args.algo, "variant": args.variant, "seed": args.seed, "env_id": ENV_ID,
-                                 "timesteps": timesteps, "n_envs": args.n_envs, "hyperparams": hp})
+    save_json(
+        out / "run.json",
+        {
+            "algo": args.algo,
+            "variant": args.variant,
+            "seed": args.seed,
+            "env_id": ENV_ID,
+            "timesteps": timesteps,
+            "n_envs": args.n_envs,
+            "hyperparams": hp,
+        },
+    )
     episodes = EpisodeLog()
     try:
         model.learn(
@@ -95,8 +103,11 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     except KeyboardInterrupt:
         model.save(checkpoint)
         model.save_replay_buffer(checkpoint_buffer)
-        print(f"\ninterrupted at {model.num_timesteps} steps: checkpoint saved, continue with --resume "
-              f"--output-dir {out}", file=sys.stderr)
+        print(
+            f"\ninterrupted at {model.num_timesteps} steps: checkpoint saved, continue with --resume "
+            f"--output-dir {out}",
+            file=sys.stderr,
+        )
         raise SystemExit(130) from None
     finally:
         env.close()
@@ -125,8 +136,9 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
     algo = args.algo or (json.loads(run_file.read_text())["algo"] if run_file.exists() else "ddpg")
     model = ALGOS[algo].load(model_path)
     frames: list[np.ndarray] = []
-    result = evaluate(model, ENV_ID, n_episodes=args.episodes, frames=frames, n_recorded=args.record_episodes
-                      if args.gif else 0)
+    result = evaluate(
+        model, ENV_ID, n_episodes=args.episodes, frames=frames, n_recorded=args.record_episodes if args.gif else 0
+    )
     print_result(result, model_path)
     if args.gif:
         from PIL import Image
@@ -142,9 +154,13 @@ def parser() -> argparse.ArgumentParser:
     commands = main.add_subparsers(dest="command", required=True)
     train_p = commands.add_parser("train", help=f"train on {ENV_ID} and evaluate")
     train_p.add_argument("--algo", choices=sorted(ALGOS), default="ddpg")
-    train_p.add_argument("--variant", choices=sorted(VARIANTS), default=DEFAULT_VARIANT,
-                         help="original: native reward, stock buffer; hybrid: paper reward; ranked: ranked buffer; "
-                         "paper: both; potential: hover-trap-free reward + ranked buffer")
+    train_p.add_argument(
+        "--variant",
+        choices=sorted(VARIANTS),
+        default=DEFAULT_VARIANT,
+        help="original: native reward, stock buffer; hybrid: paper reward; ranked: ranked buffer; "
+        "paper: both; potential: hover-trap-free reward + ranked buffer",
+    )
     train_p.add_argument("--timesteps", type=int, help="default: n_timesteps of hyperparams/<algo>.yml")
     train_p.add_argument("--seed", type=int, default=0)
     train_p.add_argument("--n-envs", type=int, default=1)

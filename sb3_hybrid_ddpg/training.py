@@ -12,18 +12,18 @@ import gymnasium as gym
 import numpy as np
 import yaml
 from stable_baselines3 import DDPG, SAC, TD3
-from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
 from .buffers import RewardRankedReplayBuffer
 from .callbacks import RewardTermsCallback
 from .wrappers import HybridRewardWrapper
 
-ALGOS: dict[str, type[BaseAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
+ALGOS: dict[str, type[OffPolicyAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
 #: The ablation variants: which reward (None = the env's native dense -d) and whether the buffer is ranked.
 VARIANTS: dict[str, dict[str, Any]] = {
     "original": {"zone_shaping": None, "ranked_buffer": False},
@@ -97,7 +97,7 @@ def build_model(
     seed: int | None = None,
     tensorboard_log: str | None = None,
     verbose: int = 0,
-) -> BaseAlgorithm:
+) -> OffPolicyAlgorithm:
     """Stock SB3 ``algo`` configured from an rl-zoo3 entry, with the variant's buffer."""
     kwargs = {k: v for k, v in hyperparams.items() if k not in _ZOO_ONLY_KEYS}
     if hyperparams.get("noise_type") == "normal":
@@ -122,7 +122,7 @@ def default_callbacks() -> list[BaseCallback]:
 
 
 def evaluate(
-    model: BaseAlgorithm,
+    model: OffPolicyAlgorithm,
     env_id: str = "KukaReach-v0",
     n_episodes: int = 100,
     seed: int = 10_000,

@@ -259,3 +259,23 @@ def test_dict_twin_with_multi_input_policy():
     )
     np.testing.assert_allclose(batch.rewards.numpy()[:, 0], -d, atol=1e-5)
     env.close()
+
+
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_incremental_reranking_finds_the_exact_thresholds(n_envs):
+    buffer = make(4000, n_envs, priority_fraction=0.2, drop_fraction=0.1, rerank_fraction=0.01)
+    rng = np.random.default_rng(0)
+    for block in range(60):
+        # Drifting rewards with many ties (one decimal), wrapping the ring several times.
+        rewards = np.round(rng.normal(block * 0.05, 1.0, size=(100, n_envs)), 1)
+        fill(buffer, 100, rewards=rewards)
+        buffer.sample(8)
+        if buffer._n_ranked != buffer._n_adds:
+            continue
+        stored = np.sort(buffer.rewards[: buffer._stored_rows()].ravel())[::-1]
+        n_keep = stored.size - int(0.1 * stored.size)
+        assert buffer._thresholds[0] == stored[n_keep - 1]
+        assert buffer._thresholds[1] == stored[round(0.2 * n_keep) - 1]
+        tiers = buffer.tiers[: buffer._stored_rows()]
+        assert np.count_nonzero(tiers >= UNIFORM) == n_keep
+        assert np.count_nonzero(tiers == PRIORITY) == round(0.2 * n_keep)

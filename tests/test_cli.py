@@ -57,10 +57,23 @@ def test_wilson_interval():
 
 def test_ctrl_c_saves_a_checkpoint_that_resume_continues(tmp_path):
     out = tmp_path / "run"
-    command = [sys.executable, "-m", "sb3_hybrid_ddpg", "train", "--output-dir", str(out), "--no-progress-bar",
-               "--eval-episodes", "1"]
-    process = subprocess.Popen([*command, "--timesteps", "100000"], stderr=subprocess.PIPE, text=True,
-                               env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    command = [
+        sys.executable,
+        "-m",
+        "sb3_hybrid_ddpg",
+        "train",
+        "--output-dir",
+        str(out),
+        "--no-progress-bar",
+        "--eval-episodes",
+        "1",
+    ]
+    process = subprocess.Popen(
+        [*command, "--timesteps", "100000"],
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     deadline = time.time() + 120
     while not (out / "run.json").exists() and time.time() < deadline:
         time.sleep(0.5)
@@ -72,8 +85,9 @@ def test_ctrl_c_saves_a_checkpoint_that_resume_continues(tmp_path):
     assert (out / "checkpoint.zip").is_file() and (out / "checkpoint_replay_buffer.pkl").is_file()
     interrupted_at = DDPG.load(out / "checkpoint.zip").num_timesteps
     assert interrupted_at > 0
-    done = subprocess.run([*command, "--timesteps", str(interrupted_at + 150), "--resume"], capture_output=True,
-                          text=True, check=True)
+    done = subprocess.run(
+        [*command, "--timesteps", str(interrupted_at + 150), "--resume"], capture_output=True, text=True, check=True
+    )
     assert f"resuming from {out / 'checkpoint.zip'} at {interrupted_at} steps, 150 to go" in done.stdout
     assert DDPG.load(out / "model.zip").num_timesteps == interrupted_at + 150
 

@@ -25,9 +25,27 @@ def zoo(*args, cwd):
 
 def train(algo, env_id, folder, n=100):
     return zoo(
-        "rl_zoo3.train", "--algo", algo, "--env", env_id, "--gym-packages", "sb3_hybrid_ddpg", "--conf-file",
-        str(ROOT / "hyperparams" / f"{algo}.yml"), "-n", str(n), "--log-folder", "logs", "--eval-freq", "-1",
-        "--seed", "0", "--env-kwargs", "max_episode_steps:25", *SMALL, cwd=folder,
+        "rl_zoo3.train",
+        "--algo",
+        algo,
+        "--env",
+        env_id,
+        "--gym-packages",
+        "sb3_hybrid_ddpg",
+        "--conf-file",
+        str(ROOT / "hyperparams" / f"{algo}.yml"),
+        "-n",
+        str(n),
+        "--log-folder",
+        "logs",
+        "--eval-freq",
+        "-1",
+        "--seed",
+        "0",
+        "--env-kwargs",
+        "max_episode_steps:25",
+        *SMALL,
+        cwd=folder,
     )
 
 
@@ -44,11 +62,37 @@ def test_train_enjoy_record_video(tmp_path):
     assert train("ddpg", "KukaReach-v0", tmp_path, n=300).returncode == 0
     monitor = (tmp_path / "logs" / "ddpg" / "KukaReach-v0_1" / "0.monitor.csv").read_text()
     assert "is_success" in monitor.splitlines()[1]
-    enjoy = zoo("rl_zoo3.enjoy", "--algo", "ddpg", "--env", "KukaReach-v0", "--gym-packages", "sb3_hybrid_ddpg",
-                "-f", "logs", "-n", "50", "--no-render", cwd=tmp_path)
+    enjoy = zoo(
+        "rl_zoo3.enjoy",
+        "--algo",
+        "ddpg",
+        "--env",
+        "KukaReach-v0",
+        "--gym-packages",
+        "sb3_hybrid_ddpg",
+        "-f",
+        "logs",
+        "-n",
+        "50",
+        "--no-render",
+        cwd=tmp_path,
+    )
     assert enjoy.returncode == 0, enjoy.stderr[-3000:]
-    video = zoo("sb3_hybrid_ddpg.zoo", "record_video", "--algo", "ddpg", "--env", "KukaReach-v0", "-f", "logs",
-                "-n", "20", "-o", "videos", cwd=tmp_path)
+    video = zoo(
+        "sb3_hybrid_ddpg.zoo",
+        "record_video",
+        "--algo",
+        "ddpg",
+        "--env",
+        "KukaReach-v0",
+        "-f",
+        "logs",
+        "-n",
+        "20",
+        "-o",
+        "videos",
+        cwd=tmp_path,
+    )
     assert video.returncode == 0, video.stderr[-3000:]
     (mp4,) = (tmp_path / "videos").glob("*.mp4")
     assert mp4.stat().st_size > 1000

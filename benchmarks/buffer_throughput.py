@@ -35,9 +35,7 @@ def filled(cls: type[ReplayBuffer], size: int, n_envs: int) -> ReplayBuffer:
     for name in ("observations", "next_observations", "actions", "rewards"):
         array = getattr(buffer, name)
         array[:] = rng.standard_normal(array.shape, dtype=np.float32)
-    buffer.full, buffer.pos = True, 0
-    if isinstance(buffer, RewardRankedReplayBuffer):
-        buffer._n_adds = buffer.buffer_size  # everything unlabelled: the first sample ranks it
+    buffer.full, buffer.pos = True, 0  # the first sample of the ranked buffer ranks everything
     return buffer
 
 

@@ -19,11 +19,11 @@ class _RewardRanking:
 
     Pool B1 is SB3's ring buffer, untouched. Pool B2 is a view of it: every stored transition (each
     (position, env) pair) carries a tier label in ``tiers``: dropped, uniform set or priority set.
-    A re-ranking (two ``np.partition`` calls) finds the reward thresholds that split what is stored
-    exactly, with random tie-breaking; it runs in :meth:`sample` once ``rerank_fraction`` of the
-    stored rows were added since the last one. Transitions added in between are labelled
-    against the current thresholds when the next batch is sampled, so a label is never more stale
-    than the thresholds, and ``add`` costs one counter increment more than SB3's.
+    A re-ranking finds the reward thresholds that split what is stored exactly, with random
+    tie-breaking; it runs in :meth:`sample` once ``rerank_fraction`` of the stored rows were added (or
+    as many batches sampled) since the last one. Rows added in between are labelled against the
+    current thresholds when the next batch is sampled, so a label is never more stale than the
+    thresholds. ``add`` is SB3's own: the new rows are read off ``pos`` and ``full``.
     """
 
     # Set by the buffer classes' __init__ (SB3's ReplayBuffer attributes and ours).
@@ -55,26 +55,45 @@ class _RewardRanking:
         self._thresholds = np.array([np.inf, np.inf], dtype=np.float32)
         self._tie_shares = (0.0, 0.0)  # chance that a reward equal to a threshold goes above it
         self._bands: list[tuple[Any, Any] | None] = [None, None]  # see _kth_largest
-        self._n_adds = 0
-        self._n_labelled = 0  # adds whose rows carry labels
-        self._n_ranked = 0  # adds at the last re-ranking
+        self._seen = (0, False)  # (pos, full) at the last sync: the rows after it are new
+        self._ranked = False
+        self._since_rerank = 0  # new rows plus samples since the last re-ranking
 
     def _stored_rows(self) -> int:
         return self.buffer_size if self.full else self.pos
 
+    def _new_rows(self) -> int:
+        """Rows written since the last sync, read off ``pos`` and ``full`` so that ``add`` stays SB3's own.
+
+        Exact unless ``buffer_size`` rows or more were added between two samples (``train_freq`` of at
+        least the buffer's size), which reads as 0 or as fewer rows: then the labels of those rows may be
+        stale until the next re-ranking, which the sample count alone brings within ``rerank_fraction``
+        of the stored rows.
+        """
+        last_pos, last_full = self._seen
+        if not self.full:
+            if self.pos < last_pos:  # reset() emptied the buffer: rank afresh
+                self._ranked = False
+                return self.pos
+            return self.pos - last_pos
+        if not last_full:
+            return min(self.buffer_size, self.buffer_size - last_pos + self.pos)
+        return (self.pos - last_pos) % self.buffer_size
+
     def _sync_ranking(self) -> None:
         """Re-rank if the thresholds are stale, else label the rows added since the last call."""
-        if self._n_adds - self._n_ranked >= max(1.0, self.rerank_fraction * self._stored_rows()):
+        new_rows = self._new_rows()
+        self._seen = (self.pos, self.full)
+        # Counting samples too bounds the staleness even when new rows went unseen (see _new_rows).
+        self._since_rerank += max(new_rows, 1)
+        if not self._ranked or self._since_rerank >= max(1.0, self.rerank_fraction * self._stored_rows()):
             self._rerank()
-            return
-        new_rows = self._n_adds - self._n_labelled
-        if new_rows == 1:  # the usual case: one add per sample
+        elif new_rows == 1:  # the usual case: one add per sample
             row = (self.pos - 1) % self.buffer_size
             self.tiers[row] = self._label(self.rewards[row])
         elif new_rows:
-            rows = (self.pos - 1 - np.arange(min(new_rows, self.buffer_size))) % self.buffer_size
+            rows = (self.pos - 1 - np.arange(new_rows)) % self.buffer_size
             self.tiers[rows] = self._label(self.rewards[rows])
-        self._n_labelled = self._n_adds
 
     def _label(self, rewards: np.ndarray) -> np.ndarray:
         # The number of thresholds strictly below a reward is its tier.
@@ -82,7 +101,10 @@ class _RewardRanking:
         ties = np.searchsorted(self._thresholds, rewards, side="right") != tiers
         if ties.any():
             keep, priority = self._thresholds
-            for threshold, share, tier in ((keep, self._tie_shares[0], UNIFORM), (priority, self._tie_shares[1], PRIORITY)):
+            for threshold, share, tier in (
+                (keep, self._tie_shares[0], UNIFORM),
+                (priority, self._tie_shares[1], PRIORITY),
+            ):
                 # Only a tie already in the set below can move up, so the sets stay nested when keep == priority.
                 up = (rewards == threshold) & (tiers == tier - 1)
                 tiers[up] += np.random.random(int(up.sum())) < share
@@ -140,7 +162,7 @@ class _RewardRanking:
         self._tie_shares = (shares[0], shares[1])
         self.tiers[:n_rows] = tiers.reshape(n_rows, self.n_envs)
         self._counts = np.array([np.count_nonzero(tiers == t) for t in range(4)])
-        self._n_ranked = self._n_labelled = self._n_adds
+        self._ranked, self._since_rerank = True, 0
 
     def _valid_draw(self, size: int) -> np.ndarray:
         """Uniform flat indices (row * n_envs + env) over the transitions that may be sampled."""
@@ -225,7 +247,7 @@ class RewardRankedReplayBuffer(_RewardRanking, ReplayBuffer):
     :param priority_fraction: share of the kept transitions in the priority set
     :param drop_fraction: share of the lowest-reward transitions excluded from sampling
     :param rerank_fraction: the ranking thresholds are re-derived once this share of the stored
-        rows has been added since the last re-ranking (labels of new rows are always current)
+        rows has been added (or as many batches sampled) since the last re-ranking
     """
 
     def __init__(
@@ -239,18 +261,6 @@ class RewardRankedReplayBuffer(_RewardRanking, ReplayBuffer):
     ) -> None:
         super().__init__(*args, **kwargs)
         self._init_ranking(priority_weight, priority_fraction, drop_fraction, rerank_fraction)
-
-    def add(
-        self,
-        obs: np.ndarray,
-        next_obs: np.ndarray,
-        action: np.ndarray,
-        reward: np.ndarray,
-        done: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
-        self._n_adds += 1
-        ReplayBuffer.add(self, obs, next_obs, action, reward, done, infos)
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
         flat = self._sample_indices(batch_size)
@@ -290,18 +300,6 @@ class RewardRankedDictReplayBuffer(_RewardRanking, DictReplayBuffer):
     ) -> None:
         super().__init__(*args, **kwargs)
         self._init_ranking(priority_weight, priority_fraction, drop_fraction, rerank_fraction)
-
-    def add(  # type: ignore[override]
-        self,
-        obs: dict[str, np.ndarray],
-        next_obs: dict[str, np.ndarray],
-        action: np.ndarray,
-        reward: np.ndarray,
-        done: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
-        self._n_adds += 1
-        DictReplayBuffer.add(self, obs, next_obs, action, reward, done, infos)
 
     def sample(  # type: ignore[override]
         self, batch_size: int, env: VecNormalize | None = None

@@ -5,13 +5,14 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 from stable_baselines3 import DDPG, SAC, TD3
+from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import sb3_hybrid_ddpg  # noqa: F401
 from sb3_hybrid_ddpg import RewardRankedDictReplayBuffer, RewardRankedReplayBuffer
-from sb3_hybrid_ddpg.buffers import DROPPED, PRIORITY, UNIFORM
+from sb3_hybrid_ddpg.buffers import DROPPED, EMPTY, PRIORITY, UNIFORM
 
 OBS = spaces.Box(-np.inf, np.inf, (20,), np.float32)
 ACT = spaces.Box(-1, 1, (7,), np.float32)
@@ -112,7 +113,7 @@ def test_wrap_around_relabels_overwritten_rows():
     # at the next sample, before any re-ranking.
     fill(buffer, 10, rewards=np.full((110, 1), 5.0), start=100)
     batch = buffer.sample(200)
-    assert buffer._n_ranked == 100  # no re-ranking happened
+    assert buffer._since_rerank == 10  # no re-ranking happened since the 10 new rows
     assert np.all(buffer.tiers[:10, 0] == PRIORITY)
     tiers = _tier_of(buffer, batch.observations.numpy())
     assert np.sum(tiers == PRIORITY) == 100
@@ -207,10 +208,12 @@ def test_algorithms_learn_with_it(algo, n_envs, tmp_path):
     )
     model.learn(120)
     assert isinstance(model.replay_buffer, RewardRankedReplayBuffer)
-    assert model.replay_buffer._n_adds == 120 // n_envs
+    buffer = model.replay_buffer
+    labelled = np.count_nonzero(buffer.tiers[: buffer.pos] != EMPTY)
+    assert labelled >= (120 // n_envs - 1) * n_envs  # all but the row added after the last sample
     model.save_replay_buffer(tmp_path / "buffer.pkl")
     model.load_replay_buffer(tmp_path / "buffer.pkl")
-    assert model.replay_buffer._n_adds == 120 // n_envs
+    np.testing.assert_array_equal(model.replay_buffer.tiers, buffer.tiers)
     model.learn(40, reset_num_timesteps=False)
     env.close()
 
@@ -270,7 +273,7 @@ def test_incremental_reranking_finds_the_exact_thresholds(n_envs):
         rewards = np.round(rng.normal(block * 0.05, 1.0, size=(100, n_envs)), 1)
         fill(buffer, 100, rewards=rewards)
         buffer.sample(8)
-        if buffer._n_ranked != buffer._n_adds:
+        if buffer._since_rerank:
             continue
         stored = np.sort(buffer.rewards[: buffer._stored_rows()].ravel())[::-1]
         n_keep = stored.size - int(0.1 * stored.size)
@@ -279,3 +282,26 @@ def test_incremental_reranking_finds_the_exact_thresholds(n_envs):
         tiers = buffer.tiers[: buffer._stored_rows()]
         assert np.count_nonzero(tiers >= UNIFORM) == n_keep
         assert np.count_nonzero(tiers == PRIORITY) == round(0.2 * n_keep)
+
+
+def test_add_is_sb3s_own_and_a_full_lap_between_samples_heals_within_rerank_fraction():
+    assert RewardRankedReplayBuffer.add is ReplayBuffer.add
+    assert RewardRankedDictReplayBuffer.add is DictReplayBuffer.add
+    buffer = make(1000, rerank_fraction=0.01)
+    fill(buffer, 1000, rewards=np.zeros((1000, 1)))
+    buffer.sample(8)
+    # Exactly buffer_size adds between two samples leave pos and full unchanged: unseen, by design.
+    fill(buffer, 1000, rewards=np.ones((2000, 1)), start=1000)
+    for _ in range(10):  # the sample count alone triggers a re-ranking within 1 % of the stored rows
+        buffer.sample(8)
+    assert not buffer._since_rerank
+    assert np.count_nonzero(buffer.tiers == PRIORITY) == round(0.2 * 900)
+
+
+def test_reset_buffer_is_ranked_afresh():
+    buffer = make(100)
+    fill(buffer, 50, rewards=np.zeros((50, 1)))
+    buffer.sample(8)
+    buffer.reset()
+    fill(buffer, 20, rewards=np.arange(20, dtype=np.float32).reshape(-1, 1))
+    assert buffer.sample(64).rewards.min() >= 2  # the lowest 10 % of the 20 new rewards are dropped

@@ -1,0 +1,131 @@
+"""The paper's ablation (Table 1, Figs. 11-14) on KukaReach-v0, over seeds, in parallel workers, resumable.
+
+    python benchmarks/ablation.py --quick          # smoke run, minutes
+    python benchmarks/ablation.py                  # default: see CONFIGS below
+    python benchmarks/ablation.py --methods original ranked --seeds 0 1 2 --timesteps 15000
+
+Each run trains one method with one seed and, every ``eval_every`` steps, runs ``eval_episodes``
+deterministic test episodes on the native env (1,000-step limit, test seeds 10,000 + i). Its curve is
+written to ``results/ablation/<method>_seed<seed>.json`` after every evaluation; a finished run is
+skipped when the command is run again. ``benchmarks/report.py`` turns the results into docs/benchmarks.md.
+Methods ``buffer:<key>=<value>,...`` run the ranked variant with other buffer kwargs (the defaults sweep).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from common import RESULTS, run_metadata
+
+#: method -> (algo, variant)
+METHODS: dict[str, tuple[str, str]] = {
+    "original": ("ddpg", "original"),
+    "hybrid": ("ddpg", "hybrid"),
+    "ranked": ("ddpg", "ranked"),
+    "paper": ("ddpg", "paper"),
+    "potential": ("ddpg", "potential"),
+}
+CONFIGS: dict[str, dict[str, Any]] = {
+    "quick": {"timesteps": 2000, "eval_every": 1000, "eval_episodes": 5, "seeds": [0, 1]},
+    "default": {"timesteps": 15000, "eval_every": 2500, "eval_episodes": 30, "seeds": [0, 1, 2]},
+    "full": {"timesteps": 100000, "eval_every": 5000, "eval_episodes": 100, "seeds": [0, 1, 2, 3, 4]},
+}
+
+
+def parse_method(method: str) -> tuple[str, str, dict[str, float]]:
+    if method.startswith("buffer:"):
+        kwargs = {k: float(v) for k, v in (item.split("=") for item in method[len("buffer:") :].split(","))}
+        return "ddpg", "ranked", kwargs
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {sorted(METHODS)} or buffer:key=value,..., got {method!r}")
+    return (*METHODS[method], {})
+
+
+def run(method: str, seed: int, config: dict[str, Any], folder: Path) -> Path:
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from sb3_hybrid_ddpg.training import build_model, evaluate, load_hyperparams, make_env, reward_kwargs_of
+
+    torch.set_num_threads(1)  # two threads per process collapse as soon as anything else runs
+    path = folder / f"{method.replace(':', '_').replace(',', '_').replace('=', '')}_seed{seed}.json"
+    if path.exists() and json.loads(path.read_text()).get("finished"):
+        return path
+    algo, variant, buffer_kwargs = parse_method(method)
+    hp = load_hyperparams(algo)
+    hp["replay_buffer_kwargs"] = {**(hp.get("replay_buffer_kwargs") or {}), **buffer_kwargs}
+    env = make_env(
+        "KukaReach-v0", variant, seed=seed, env_kwargs=hp.get("env_kwargs"), reward_kwargs=reward_kwargs_of(hp)
+    )
+    model = build_model(algo, env, variant, hp, seed=seed)
+    record: dict[str, Any] = {
+        "method": method,
+        "algo": algo,
+        "variant": variant,
+        "seed": seed,
+        "config": config,
+        "buffer_kwargs": hp["replay_buffer_kwargs"],
+        "curve": [],
+        "episodes": [],
+    }
+    start = time.perf_counter()
+
+    class Curve(BaseCallback):
+        def _on_step(self) -> bool:
+            for info in self.locals["infos"]:
+                if "episode" in info:
+                    record["episodes"].append([self.num_timesteps, info["episode"]["l"], float(info["is_success"])])
+            if self.num_timesteps % config["eval_every"] == 0:
+                result = evaluate(self.model, n_episodes=config["eval_episodes"])
+                result.update(timesteps=self.num_timesteps, wall_s=time.perf_counter() - start)
+                record["curve"].append(result)
+                path.write_text(json.dumps(record))
+                print(
+                    f"{method} seed {seed}: {self.num_timesteps} steps, success {result['success_rate']:.2f}",
+                    flush=True,
+                )
+            return True
+
+    model.learn(config["timesteps"], callback=Curve())
+    env.close()
+    record.update(finished=True, wall_s=time.perf_counter() - start)
+    path.write_text(json.dumps(record))
+    return path
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--full", action="store_true")
+    parser.add_argument("--methods", nargs="+", default=list(METHODS))
+    parser.add_argument("--seeds", nargs="+", type=int)
+    parser.add_argument("--timesteps", type=int)
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--name", default="ablation", help="results folder under benchmarks/results/")
+    args = parser.parse_args()
+    config = dict(CONFIGS["quick" if args.quick else "full" if args.full else "default"])
+    if args.seeds:
+        config["seeds"] = args.seeds
+    if args.timesteps:
+        config["timesteps"] = args.timesteps
+    for method in args.methods:
+        parse_method(method)
+    folder = RESULTS / args.name
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "meta.json").write_text(
+        json.dumps({**run_metadata(), "config": config, "methods": args.methods}, indent=2)
+    )
+    jobs = [(m, s) for s in config["seeds"] for m in args.methods]
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        for path in pool.map(run, *zip(*jobs, strict=True), [config] * len(jobs), [folder] * len(jobs)):
+            print(f"done: {path.name}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

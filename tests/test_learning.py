@@ -1,0 +1,30 @@
+"""Learning works: the shipped defaults on a bounded budget (``make test-slow``, a few minutes per test)."""
+
+import numpy as np
+import pytest
+
+from sb3_hybrid_ddpg.cli import DEFAULT_VARIANT
+from sb3_hybrid_ddpg.training import build_model, evaluate, load_hyperparams, make_env, reward_kwargs_of
+
+
+class RandomPolicy:
+    def __init__(self, seed):
+        self.rng = np.random.default_rng(seed)
+
+    def predict(self, obs, deterministic=True):
+        return self.rng.uniform(-1, 1, size=7), None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_default_configuration_learns_to_reach(seed):
+    hp = load_hyperparams("ddpg")
+    env = make_env(
+        "KukaReach-v0", DEFAULT_VARIANT, seed=seed, env_kwargs=hp["env_kwargs"], reward_kwargs=reward_kwargs_of(hp)
+    )
+    model = build_model("ddpg", env, DEFAULT_VARIANT, hp, seed=seed)
+    model.learn(12_000)
+    env.close()
+    trained = evaluate(model, n_episodes=20)["success_rate"]
+    random = evaluate(RandomPolicy(seed), n_episodes=20)["success_rate"]
+    assert trained >= 0.6 and trained > random + 0.4, (trained, random)

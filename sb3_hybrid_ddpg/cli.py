@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -49,9 +50,9 @@ def plot_learning_curve(episodes: list[tuple[int, float, float]], path: Path, ti
     steps = np.array([e[0] for e in episodes])
     success = np.array([e[1] for e in episodes])
     window = max(1, min(20, len(success)))
-    smoothed = np.convolve(success, np.ones(window) / window, mode="valid")
     figure, axis = plt.subplots(figsize=(6, 3.5))
-    axis.plot(steps[window - 1 :], smoothed)
+    if len(success):
+        axis.plot(steps[window - 1 :], np.convolve(success, np.ones(window) / window, mode="valid"))
     axis.set_xlabel("env steps")
     axis.set_ylabel(f"training success rate ({window}-episode mean)")
     axis.set_ylim(-0.02, 1.02)
@@ -92,6 +93,9 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         },
     )
     episodes = EpisodeLog()
+    episodes_file = out / "episodes.json"
+    if args.resume and episodes_file.exists():
+        episodes.episodes = [tuple(e) for e in json.loads(episodes_file.read_text())]
     try:
         model.learn(
             remaining,
@@ -103,6 +107,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     except KeyboardInterrupt:
         model.save(checkpoint)
         model.save_replay_buffer(checkpoint_buffer)
+        episodes_file.write_text(json.dumps(episodes.episodes))
         print(
             f"\ninterrupted at {model.num_timesteps} steps: checkpoint saved, continue with --resume "
             f"--output-dir {out}",
@@ -112,6 +117,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     finally:
         env.close()
     model.save(out / "model.zip")
+    episodes_file.write_text(json.dumps(episodes.episodes))
     if args.save_replay_buffer:
         model.save_replay_buffer(out / "replay_buffer.pkl")
     plot_learning_curve(episodes.episodes, out / "learning_curve.png", f"{args.algo} {args.variant} seed {args.seed}")
@@ -149,6 +155,45 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
     return result
 
 
+def tune_command(args: argparse.Namespace) -> None:
+    from .tuning import TuneConfig, plot_sweep, run_study, write_best
+
+    torch.set_num_threads(args.threads)
+    out = Path(args.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    config = TuneConfig(
+        algo=args.algo,
+        variant=args.variant,
+        timesteps=args.timesteps,
+        eval_every=args.eval_every,
+        eval_episodes=args.eval_episodes,
+        eval_max_episode_steps=args.eval_max_episode_steps,
+        tune_learning_rates=args.tune_learning_rates,
+        seed=args.seed,
+        hyperparams=json.loads(args.hyperparams) if args.hyperparams else {},
+    )
+    try:
+        study = run_study(
+            config,
+            args.n_trials,
+            args.storage,
+            args.study_name,
+            args.sweep,
+            args.sampler_seed,
+            args.heartbeat_interval,
+            args.grace_period,
+        )
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: run the same command to resume study {args.study_name!r}", file=sys.stderr)
+        raise SystemExit(130) from None
+    if args.sweep:
+        plot_sweep(study, out / "sweep.png")
+        print(f"wrote {out / 'sweep.png'}")
+    if any(t.value is not None for t in study.trials):
+        json_path, yaml_path = write_best(study, config, out)
+        print(f"best trial {study.best_trial.number}: score {study.best_value:.4f}; wrote {json_path} and {yaml_path}")
+
+
 def parser() -> argparse.ArgumentParser:
     main = argparse.ArgumentParser(prog="sb3-hybrid-ddpg", description=__doc__)
     commands = main.add_subparsers(dest="command", required=True)
@@ -176,12 +221,41 @@ def parser() -> argparse.ArgumentParser:
     eval_p.add_argument("--algo", choices=sorted(ALGOS), help="default: from run.json beside the model")
     eval_p.add_argument("--gif", help="write a GIF of the first --record-episodes episodes")
     eval_p.add_argument("--record-episodes", type=int, default=3)
+    tune_p = commands.add_parser("tune", help="Optuna study of the reward and buffer constants (paper 4.1)")
+    tune_p.add_argument("--n-trials", type=int, default=20, help="finished trials the study should hold")
+    tune_p.add_argument(
+        "--storage",
+        default="sqlite:///runs/tune.db",
+        help="RDB URL (sqlite:///file.db, postgresql://...) or journal:<file>",
+    )
+    tune_p.add_argument("--study-name", default="kuka-reach")
+    tune_p.add_argument("--sweep", action="store_true", help="the paper's one-at-a-time sweeps (GridSampler)")
+    tune_p.add_argument("--algo", choices=sorted(ALGOS), default="ddpg")
+    tune_p.add_argument("--variant", choices=["hybrid", "paper", "potential"], default="paper")
+    tune_p.add_argument("--timesteps", type=int, default=10_000, help="env steps per trial")
+    tune_p.add_argument("--eval-every", type=int, default=2_500)
+    tune_p.add_argument("--eval-episodes", type=int, default=20)
+    tune_p.add_argument("--eval-max-episode-steps", type=int, default=1000)
+    tune_p.add_argument("--tune-learning-rates", action="store_true")
+    tune_p.add_argument("--hyperparams", help="JSON overrides of the rl-zoo3 entry, e.g. '{\"batch_size\": 64}'")
+    tune_p.add_argument("--seed", type=int, default=0, help="trial n trains with seed + n")
+    tune_p.add_argument("--sampler-seed", type=int)
+    tune_p.add_argument("--output-dir", default="runs/tune")
+    tune_p.add_argument("--heartbeat-interval", type=int, default=30, help="seconds (RDB storages)")
+    tune_p.add_argument(
+        "--grace-period",
+        type=int,
+        default=120,
+        help="seconds without heartbeat after which a worker's trial is failed and retried",
+    )
+    tune_p.add_argument("--threads", type=int, default=1)
     return main
 
 
 def main(argv: list[str] | None = None) -> None:
     args = parser().parse_args(argv)
-    if args.command == "train":
-        train(args)
-    else:
-        evaluate_command(args)
+    # A process started in the background of a non-interactive shell inherits SIGINT ignored;
+    # Ctrl-C (and `kill -INT`) must still save the checkpoint or stop the study cleanly.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    commands = {"train": train, "evaluate": evaluate_command, "tune": tune_command}
+    commands[args.command](args)

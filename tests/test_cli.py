@@ -86,8 +86,9 @@ def test_ctrl_c_saves_a_checkpoint_that_resume_continues(tmp_path):
     interrupted_at = DDPG.load(out / "checkpoint.zip").num_timesteps
     assert interrupted_at > 0
     done = subprocess.run(
-        [*command, "--timesteps", str(interrupted_at + 150), "--resume"], capture_output=True, text=True, check=True
+        [*command, "--timesteps", str(interrupted_at + 150), "--resume"], capture_output=True, text=True, check=False
     )
+    assert done.returncode == 0, done.stderr[-3000:]
     assert f"resuming from {out / 'checkpoint.zip'} at {interrupted_at} steps, 150 to go" in done.stdout
     assert DDPG.load(out / "model.zip").num_timesteps == interrupted_at + 150
 

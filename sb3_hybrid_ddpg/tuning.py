@@ -1,0 +1,290 @@
+"""Optuna studies for the reward and buffer constants (paper §4.1), from one process to many machines."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import optuna
+import yaml
+from optuna.storages import JournalStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
+from optuna.storages.journal import JournalFileBackend
+from optuna.trial import TrialState
+from stable_baselines3.common.callbacks import BaseCallback
+
+from .training import VARIANTS, build_model, evaluate, load_hyperparams, make_env, reward_kwargs_of, save_json
+
+ENV_ID = "KukaReach-v0"
+#: The paper's one-at-a-time sweeps (Figs. 7-10): values around its choice (the middle one).
+SWEEP_VALUES: dict[str, list[float]] = {
+    "sparse_reward": [10.0, 20.0, 30.0, 40.0, 50.0],
+    "direction_reward": [0.001, 0.002, 0.003, 0.004, 0.005],
+    "zone1_reward": [0.0, 0.5, 1.0, 1.5, 2.0],
+    "zone2_reward": [1.0, 3.0, 5.0, 7.0, 9.0],
+}
+
+
+@dataclass
+class TuneConfig:
+    """What one study trains and how it scores a trial.
+
+    :param algo: ``ddpg``, ``td3`` or ``sac``
+    :param variant: the training variant whose reward and buffer constants are tuned
+    :param timesteps: env steps per trial
+    :param eval_every: env steps between two intermediate evaluations (reported to the pruner)
+    :param eval_episodes: deterministic test episodes per evaluation
+    :param eval_max_episode_steps: step limit of a test episode (the paper's 1,000 by default)
+    :param tune_learning_rates: also sample the learning rate
+    :param seed: trial ``n`` trains with seed ``seed + n``
+    :param hyperparams: overrides of the rl-zoo3 entry (tests shrink the networks and buffers)
+    """
+
+    algo: str = "ddpg"
+    variant: str = "paper"
+    timesteps: int = 10_000
+    eval_every: int = 2_500
+    eval_episodes: int = 20
+    eval_max_episode_steps: int = 1000
+    tune_learning_rates: bool = False
+    seed: int = 0
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+
+
+def sample_params(trial: optuna.trial.BaseTrial, tune_learning_rates: bool = False) -> dict[str, Any]:
+    """The search space: the four reward constants, the zone radii and the buffer's three constants."""
+    zone2_radius = trial.suggest_float("zone2_radius", 0.03, 0.08)
+    params = {
+        "sparse_reward": trial.suggest_float("sparse_reward", 1.0, 100.0, log=True),
+        "direction_reward": trial.suggest_float("direction_reward", 1e-4, 0.1, log=True),
+        "zone1_reward": trial.suggest_float("zone1_reward", 0.0, 5.0),
+        "zone2_reward": trial.suggest_float("zone2_reward", 0.0, 20.0),
+        "zone2_radius": zone2_radius,
+        "zone1_radius": zone2_radius + trial.suggest_float("zone1_width", 0.01, 0.15),
+        "priority_weight": trial.suggest_float("priority_weight", 0.0, 1.0),
+        "priority_fraction": trial.suggest_float("priority_fraction", 0.05, 0.5),
+        "drop_fraction": trial.suggest_float("drop_fraction", 0.0, 0.5),
+    }
+    if tune_learning_rates:
+        params["learning_rate"] = trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True)
+    return params
+
+
+def sweep_params(trial: optuna.Trial) -> dict[str, Any]:
+    """One constant away from the paper's value, the others at it (for ``GridSampler``)."""
+    name = trial.suggest_categorical("constant", list(SWEEP_VALUES))
+    index = trial.suggest_int("value_index", 0, len(SWEEP_VALUES[name]) - 1)
+    trial.set_user_attr("value", SWEEP_VALUES[name][index])
+    return {name: SWEEP_VALUES[name][index]}
+
+
+def apply_params(hyperparams: dict[str, Any], params: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Split sampled params into (hyperparams with buffer kwargs and learning rate, reward kwargs)."""
+    hp = dict(hyperparams)
+    buffer_keys = {"priority_weight", "priority_fraction", "drop_fraction"}
+    hp["replay_buffer_kwargs"] = {
+        **(hp.get("replay_buffer_kwargs") or {}),
+        **{k: v for k, v in params.items() if k in buffer_keys},
+    }
+    if "learning_rate" in params:
+        hp["learning_rate"] = params["learning_rate"]
+    reward = {**reward_kwargs_of(hp), **{k: v for k, v in params.items() if k not in buffer_keys | {"learning_rate"}}}
+    return hp, reward
+
+
+class _ReportEvaluations(BaseCallback):
+    """Evaluate every ``eval_every`` steps, report to the trial and stop it when the pruner says so."""
+
+    def __init__(self, trial: optuna.Trial, config: TuneConfig) -> None:
+        super().__init__()
+        self.trial, self.config = trial, config
+        self.last: dict[str, float] = {}
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.config.eval_every:
+            return True
+        self.last = evaluate(
+            self.model,  # type: ignore[arg-type]
+            ENV_ID,
+            n_episodes=self.config.eval_episodes,
+            env_kwargs={"max_episode_steps": self.config.eval_max_episode_steps},
+        )
+        self.trial.report(score(self.last, self.config), self.num_timesteps)
+        if self.trial.should_prune():
+            raise optuna.TrialPruned()
+        return True
+
+
+def score(result: dict[str, float], config: TuneConfig) -> float:
+    """Test success rate, with a shorter mean episode length (time to reach) as the tie-breaker."""
+    return result["success_rate"] - 1e-3 * result["mean_episode_length"] / config.eval_max_episode_steps
+
+
+def check_config(config: TuneConfig) -> None:
+    if VARIANTS.get(config.variant, {}).get("zone_shaping") is None:
+        tunable = sorted(v for v, spec in VARIANTS.items() if spec["zone_shaping"])
+        raise ValueError(f"variant must use the hybrid reward to tune it, one of {tunable}; got {config.variant!r}")
+
+
+def objective(trial: optuna.Trial, config: TuneConfig, sweep: bool = False) -> float:
+    """Train one trial through the same code path as ``train`` and return its final score."""
+    params = sweep_params(trial) if sweep else sample_params(trial, config.tune_learning_rates)
+    seed = config.seed + trial.number
+    trial.set_user_attr("seed", seed)
+    hp, reward = apply_params({**load_hyperparams(config.algo, ENV_ID), **config.hyperparams}, params)
+    env = make_env(ENV_ID, config.variant, seed=seed, env_kwargs=hp.get("env_kwargs"), reward_kwargs=reward)
+    model = build_model(config.algo, env, config.variant, hp, seed=seed)
+    callback = _ReportEvaluations(trial, config)
+    episodes: list[tuple[float, float]] = []
+
+    class Episodes(BaseCallback):
+        def _on_step(self) -> bool:
+            episodes.extend(
+                (i["episode"]["l"], float(i.get("is_success", 0.0))) for i in self.locals["infos"] if "episode" in i
+            )
+            return True
+
+    try:
+        model.learn(config.timesteps, callback=[callback, Episodes()])
+    finally:
+        env.close()
+    result = callback.last or evaluate(
+        model, ENV_ID, n_episodes=config.eval_episodes, env_kwargs={"max_episode_steps": config.eval_max_episode_steps}
+    )
+    if not all(math.isfinite(float(p.detach().sum())) for p in model.policy.parameters()):
+        raise FloatingPointError("the policy's parameters are not finite (diverged training)")
+    for key, value in result.items():
+        trial.set_user_attr(key, value)
+    trial.set_user_attr("training_successes", sum(s for _, s in episodes))
+    trial.set_user_attr("convergence_episode", convergence_episode([length for length, _ in episodes]))
+    return score(result, config)
+
+
+def convergence_episode(lengths: list[float], window: int = 100, tolerance: float = 0.1) -> int | None:
+    """The paper's "convergence round": the first episode after which the ``window``-episode mean length
+    stays within ``tolerance`` of its final value (None with fewer than ``window`` episodes)."""
+    if len(lengths) < window:
+        return None
+    means = np.convolve(lengths, np.ones(window) / window, mode="valid")
+    outside = np.flatnonzero(np.abs(means - means[-1]) > tolerance * means[-1])
+    return int(window + (outside[-1] + 1 if len(outside) else 0))
+
+
+def make_storage(url: str, heartbeat_interval: int = 30, grace_period: int = 120) -> optuna.storages.BaseStorage:
+    """Any Optuna storage: an RDB URL (``sqlite:///``, ``postgresql://``) with heartbeats and retries of
+    the trials of killed workers, or ``journal:<path>`` for Optuna's journal file storage."""
+    if url.startswith("journal:"):
+        return JournalStorage(JournalFileBackend(url[len("journal:") :]))
+    with warnings.catch_warnings():
+        # Heartbeats are marked experimental in Optuna 5; they are what requeues a killed worker's trial.
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        return RDBStorage(
+            url,
+            heartbeat_interval=heartbeat_interval,
+            grace_period=grace_period,
+            heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=2),
+        )
+
+
+def run_study(
+    config: TuneConfig,
+    n_trials: int,
+    storage: str,
+    study_name: str,
+    sweep: bool = False,
+    sampler_seed: int | None = None,
+    heartbeat_interval: int = 30,
+    grace_period: int = 120,
+) -> optuna.Study:
+    """Join (or create) the study and run trials until it holds ``n_trials`` finished ones.
+
+    A failing trial is recorded as failed and the study goes on. ``Ctrl-C`` marks the running trial
+    failed and queues its parameters again, so that running the same command resumes the study.
+    """
+    check_config(config)
+    if sweep:
+        space: dict[str, list[Any]] = {"constant": list(SWEEP_VALUES), "value_index": list(range(5))}
+        sampler: optuna.samplers.BaseSampler = optuna.samplers.GridSampler(space, seed=sampler_seed)
+        n_trials = min(n_trials, len(SWEEP_VALUES) * 5)
+    else:
+        sampler = optuna.samplers.TPESampler(seed=sampler_seed, n_startup_trials=5)
+    study = optuna.create_study(
+        study_name=study_name,
+        storage=make_storage(storage, heartbeat_interval, grace_period),
+        load_if_exists=True,
+        direction="maximize",
+        sampler=sampler,
+        pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=config.eval_every),
+    )
+    study.set_user_attr("config", vars(config))
+    finished = (TrialState.COMPLETE, TrialState.PRUNED)
+    running: list[optuna.Trial] = []
+
+    def run_trial(trial: optuna.Trial) -> float:
+        running[:] = [trial]
+        return objective(trial, config, sweep)
+
+    try:
+        study.optimize(
+            run_trial,
+            callbacks=[optuna.study.MaxTrialsCallback(n_trials, states=finished)],
+            catch=(Exception,),
+            gc_after_trial=True,
+        )
+    except KeyboardInterrupt:
+        # Optuna has marked the running trial failed: queue its parameters so that a rerun trains them.
+        if running and running[0].params:
+            study.enqueue_trial(running[0].params, user_attrs={"retry_of": running[0].number})
+        raise
+    return study
+
+
+def write_best(study: optuna.Study, config: TuneConfig, out: Path) -> tuple[Path, Path]:
+    """The best trial as JSON and as a ready-to-use rl-zoo3 hyperparameters file."""
+    best = study.best_trial
+    params = sample_params(optuna.trial.FixedTrial(best.params), config.tune_learning_rates)
+    hp, reward = apply_params(load_hyperparams(config.algo, ENV_ID), params)
+    entry = {k: v for k, v in hp.items() if k not in ("env_wrapper", "replay_buffer_class")}
+    reward["zone_shaping"] = VARIANTS[config.variant]["zone_shaping"]
+    entry["env_wrapper"] = [{"sb3_hybrid_ddpg.wrappers.HybridRewardWrapper": reward}]
+    entry["replay_buffer_class"] = "importlib.import_module('sb3_hybrid_ddpg.buffers').RewardRankedReplayBuffer"
+    out.mkdir(parents=True, exist_ok=True)
+    json_path, yaml_path = out / "best_trial.json", out / f"best_{config.algo}.yml"
+    save_json(
+        json_path,
+        {
+            "number": best.number,
+            "value": best.value,
+            "params": best.params,
+            "user_attrs": best.user_attrs,
+            "hyperparams": entry,
+        },
+    )
+    yaml_path.write_text(
+        f"# Best trial {best.number} of study {study.study_name!r} (score {best.value:.4f}).\n"
+        + yaml.safe_dump({ENV_ID: entry}, sort_keys=False)
+    )
+    return json_path, yaml_path
+
+
+def plot_sweep(study: optuna.Study, path: Path) -> None:
+    """Figs. 7-10: convergence episode and number of training successes per value of each constant."""
+    import matplotlib.pyplot as plt
+
+    trials = [t for t in study.trials if t.state == TrialState.COMPLETE and "constant" in t.params]
+    figure, axes = plt.subplots(1, len(SWEEP_VALUES), figsize=(4 * len(SWEEP_VALUES), 3.2))
+    for axis, name in zip(axes, SWEEP_VALUES, strict=True):
+        rows = sorted((t.user_attrs["value"], t) for t in trials if t.params["constant"] == name)
+        labels = [f"{v:g}" for v, _ in rows]
+        axis.bar(labels, [t.user_attrs.get("training_successes", 0) for _, t in rows], color="tab:blue")
+        axis.set_title(name)
+        axis.set_ylabel("training successes")
+        twin = axis.twinx()
+        twin.plot(labels, [t.user_attrs.get("convergence_episode") or np.nan for _, t in rows], "o-", color="tab:red")
+        twin.set_ylabel("convergence episode", color="tab:red")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)

@@ -1,0 +1,226 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import optuna
+import pytest
+import yaml
+from optuna.trial import TrialState
+
+from sb3_hybrid_ddpg import tuning
+from sb3_hybrid_ddpg.tuning import SWEEP_VALUES, TuneConfig, plot_sweep, run_study, write_best
+
+TINY = {
+    "learning_starts": 30,
+    "batch_size": 16,
+    "buffer_size": 500,
+    "policy_kwargs": {"net_arch": [16]},
+    "env_kwargs": {"max_episode_steps": 25},
+}
+CONFIG = TuneConfig(timesteps=100, eval_every=50, eval_episodes=2, eval_max_episode_steps=20, hyperparams=TINY)
+
+
+def tune_command(storage, n_trials, *extra, timesteps=100):
+    return [
+        sys.executable,
+        "-m",
+        "sb3_hybrid_ddpg",
+        "tune",
+        "--storage",
+        storage,
+        "--n-trials",
+        str(n_trials),
+        "--timesteps",
+        str(timesteps),
+        "--eval-every",
+        "50",
+        "--eval-episodes",
+        "2",
+        "--eval-max-episode-steps",
+        "20",
+        "--hyperparams",
+        json.dumps(TINY),
+        *extra,
+    ]
+
+
+def finished(study):
+    return [t for t in study.trials if t.state in (TrialState.COMPLETE, TrialState.PRUNED)]
+
+
+def test_two_trial_study_end_to_end_writes_best_json_and_yaml(tmp_path):
+    study = run_study(CONFIG, 2, f"sqlite:///{tmp_path / 'tune.db'}", "s")
+    assert len(finished(study)) == 2
+    assert [t.user_attrs["seed"] for t in study.trials] == [0, 1]
+    assert all("success_rate" in t.user_attrs for t in finished(study))
+    json_path, yaml_path = write_best(study, CONFIG, tmp_path)
+    best = json.loads(json_path.read_text())
+    assert best["number"] == study.best_trial.number
+    entry = yaml.safe_load(yaml_path.read_text())["KukaReach-v0"]
+    reward = entry["env_wrapper"][0]["sb3_hybrid_ddpg.wrappers.HybridRewardWrapper"]
+    assert reward["zone_shaping"] == "paper"
+    assert reward["sparse_reward"] == pytest.approx(study.best_params["sparse_reward"])
+    assert entry["replay_buffer_kwargs"]["priority_weight"] == pytest.approx(study.best_params["priority_weight"])
+
+
+def test_a_failing_trial_is_recorded_and_the_study_goes_on(tmp_path, monkeypatch):
+    real_build = tuning.build_model
+    calls = []
+
+    def flaky(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            raise RuntimeError("simulated NaN loss")
+        return real_build(*args, **kwargs)
+
+    monkeypatch.setattr(tuning, "build_model", flaky)
+    study = run_study(CONFIG, 2, f"sqlite:///{tmp_path / 'tune.db'}", "s")
+    states = [t.state for t in study.trials]
+    assert states.count(TrialState.FAIL) == 1 and len(finished(study)) == 2
+
+
+def test_bad_variant_for_tuning():
+    with pytest.raises(ValueError, match="hybrid reward"):
+        run_study(TuneConfig(variant="original"), 1, "sqlite:///:memory:", "s")
+
+
+def test_two_workers_share_one_storage(tmp_path):
+    storage = f"sqlite:///{tmp_path / 'tune.db'}"
+    workers = [
+        subprocess.Popen(
+            tune_command(storage, 4, "--output-dir", str(tmp_path / f"w{i}")),
+            cwd=tmp_path,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(2)
+    ]
+    for worker in workers:
+        _, err = worker.communicate(timeout=300)
+        assert worker.returncode == 0, err[-2000:]
+    study = optuna.load_study(study_name="kuka-reach", storage=storage)
+    numbers = [t.number for t in study.trials]
+    assert len(numbers) == len(set(numbers))
+    assert len({t.user_attrs["seed"] for t in study.trials}) == len(numbers)
+    assert 4 <= len(finished(study)) <= 5  # both workers may start the last trial at once
+
+
+def test_interrupted_study_resumes_where_it_stopped(tmp_path):
+    storage = f"sqlite:///{tmp_path / 'tune.db'}"
+    command = tune_command(storage, 3, "--output-dir", str(tmp_path), timesteps=600)
+    process = subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 200
+    while time.time() < deadline:
+        time.sleep(1)
+        try:
+            study = optuna.load_study(study_name="kuka-reach", storage=storage)
+        except KeyError:
+            continue
+        if finished(study) and any(t.state == TrialState.RUNNING for t in study.trials):
+            break
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130, err[-2000:]
+    study = optuna.load_study(study_name="kuka-reach", storage=storage)
+    interrupted = [t for t in study.trials if t.state == TrialState.FAIL]
+    assert len(interrupted) == 1 and len(finished(study)) >= 1
+    subprocess.run(command, cwd=tmp_path, check=True, capture_output=True)
+    study = optuna.load_study(study_name="kuka-reach", storage=storage)
+    assert len(finished(study)) == 3
+    # The interrupted trial's parameters were queued again and trained to the end.
+    assert any(t.params == interrupted[0].params for t in finished(study))
+
+
+def test_killed_workers_trial_is_retried_through_heartbeats(tmp_path):
+    storage = f"sqlite:///{tmp_path / 'tune.db'}"
+    beat = ["--heartbeat-interval", "1", "--grace-period", "3"]
+    process = subprocess.Popen(
+        tune_command(storage, 1, *beat, timesteps=5000),
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        time.sleep(1)
+        try:
+            study = optuna.load_study(study_name="kuka-reach", storage=storage)
+        except KeyError:
+            continue
+        if any(t.state == TrialState.RUNNING for t in study.trials):
+            break
+    process.kill()  # no chance to clean up: only the missing heartbeat tells
+    process.wait()
+    time.sleep(4)
+    subprocess.run(tune_command(storage, 1, *beat), cwd=tmp_path, check=True, capture_output=True)
+    study = optuna.load_study(study_name="kuka-reach", storage=storage)
+    first = study.trials[0]
+    assert first.state == TrialState.FAIL
+    retried = [t for t in study.trials if t.system_attrs.get("failed_trial") == first.number]
+    assert retried and retried[0].params == first.params and retried[0].state == TrialState.COMPLETE
+
+
+def test_sweep_runs_the_grid_and_plots(tmp_path):
+    study = run_study(CONFIG, 3, f"sqlite:///{tmp_path / 'tune.db'}", "sweep", sweep=True, sampler_seed=0)
+    points = {(t.params["constant"], t.params["value_index"]) for t in study.trials}
+    assert len(points) == 3 and all(c in SWEEP_VALUES for c, _ in points)
+    assert all(
+        t.user_attrs["value"] == SWEEP_VALUES[t.params["constant"]][t.params["value_index"]] for t in study.trials
+    )
+    plot_sweep(study, tmp_path / "sweep.png")
+    assert (tmp_path / "sweep.png").stat().st_size > 5000
+
+
+def test_best_yaml_trains_in_rl_zoo3(tmp_path):
+    pytest.importorskip("rl_zoo3")
+    study = run_study(CONFIG, 1, f"sqlite:///{tmp_path / 'tune.db'}", "s")
+    _, yaml_path = write_best(study, CONFIG, tmp_path)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rl_zoo3.train",
+            "--algo",
+            "ddpg",
+            "--env",
+            "KukaReach-v0",
+            "--gym-packages",
+            "sb3_hybrid_ddpg",
+            "--conf-file",
+            str(yaml_path),
+            "-n",
+            "80",
+            "--eval-freq",
+            "-1",
+            "--log-folder",
+            "logs",
+            "--env-kwargs",
+            "max_episode_steps:25",
+            "-params",
+            "learning_starts:40",
+            "batch_size:16",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert (tmp_path / "logs" / "ddpg" / "KukaReach-v0_1" / "KukaReach-v0.zip").is_file()
+
+
+def test_postgresql_storage():
+    url = os.environ.get("SB3_HYBRID_DDPG_POSTGRES_URL")
+    if not url:
+        if os.environ.get("CI"):
+            pytest.fail("CI must provide SB3_HYBRID_DDPG_POSTGRES_URL (.ci/run starts a PostgreSQL server)")
+        pytest.skip("no PostgreSQL server: set SB3_HYBRID_DDPG_POSTGRES_URL")
+    name = f"pg-{os.getpid()}-{time.time_ns()}"
+    study = run_study(CONFIG, 2, url, name)
+    assert len(finished(study)) == 2
+    assert optuna.load_study(study_name=name, storage=url).best_trial.number in (0, 1)
+    optuna.delete_study(study_name=name, storage=url)

@@ -7,6 +7,7 @@ nav:
   - Hybrid reward: reward.md
   - Ranked replay buffer: buffer.md
   - Training and rl-zoo3: training.md
+  - Tuning with Optuna: tuning.md
   - Benchmarks: benchmarks.md
   - Packaging: packaging.md
 validation:

@@ -114,6 +114,32 @@ def buffer_section() -> list[str]:
     return lines
 
 
+def tune_section() -> list[str]:
+    path = RESULTS / "tune_scaling.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    shutil.copy(RESULTS / "tune_scaling.png", IMG / "tune_scaling.png")
+    m = data["median"]
+    return [
+        "## Tuning scaling",
+        "",
+        f"`python benchmarks/tune_scaling.py` — `tune` workers on one SQLite study, {data['trials_per_worker']} trials "
+        f"per worker of {data['timesteps']} env steps each, {len(data['repeats'])} alternating repeats "
+        f"(commit `{data['commit']}`, {data['machine']['cpus']} CPUs).",
+        "",
+        "| workers | finished trials / hour (median) |",
+        "| --- | --- |",
+        f"| 1 | {m['one_worker']:.0f} |",
+        f"| 2 | {m['two_workers']:.0f} |",
+        "",
+        f"Median ratio: **{m['ratio']:.2f}x** (target ≥ 1.8x).",
+        "",
+        "![tuning scaling](img/tune_scaling.png)",
+        "",
+    ]
+
+
 def load_runs(name: str) -> dict[str, list[dict[str, Any]]]:
     runs: dict[str, list[dict[str, Any]]] = {}
     for path in sorted((RESULTS / name).glob("*_seed*.json")):
@@ -208,6 +234,7 @@ def main() -> None:
         "",
         *env_section(),
         *buffer_section(),
+        *tune_section(),
         *ablation_section("ablation"),
         *ablation_section("buffer_sweep"),
     ]

@@ -1,0 +1,100 @@
+"""Optuna trials per hour with 1 and 2 worker processes sharing one storage.
+
+    python benchmarks/tune_scaling.py [--trials-per-worker 4] [--repeats 2] [--timesteps 1500]
+
+Each measurement starts W `python -m sb3_hybrid_ddpg tune` processes on a fresh SQLite study that
+should hold W x trials-per-worker finished trials, and times them until all have exited. The 1- and
+2-worker measurements alternate, and the figure is the median ratio of their throughputs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+
+import matplotlib.pyplot as plt
+import numpy as np
+from common import save
+
+SMALL = {"learning_starts": 300, "env_kwargs": {"max_episode_steps": 100}}
+
+
+def measure(workers: int, trials_per_worker: int, timesteps: int) -> float:
+    """Finished trials per hour."""
+    with tempfile.TemporaryDirectory() as folder:
+        total = workers * trials_per_worker
+        command = [
+            sys.executable,
+            "-m",
+            "sb3_hybrid_ddpg",
+            "tune",
+            "--storage",
+            f"sqlite:///{folder}/tune.db",
+            "--n-trials",
+            str(total),
+            "--timesteps",
+            str(timesteps),
+            "--eval-every",
+            str(timesteps),
+            "--eval-episodes",
+            "5",
+            "--eval-max-episode-steps",
+            "100",
+            "--hyperparams",
+            json.dumps(SMALL),
+            "--output-dir",
+            folder,
+        ]
+        start = time.perf_counter()
+        processes = [
+            subprocess.Popen(command, cwd=folder, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            for _ in range(workers)
+        ]
+        for process in processes:
+            if process.wait() != 0:
+                raise RuntimeError(f"a worker failed: {command}")
+        elapsed = time.perf_counter() - start
+        import optuna
+
+        study = optuna.load_study(study_name="kuka-reach", storage=f"sqlite:///{folder}/tune.db")
+        n_finished = sum(t.state.is_finished() and t.state.name != "FAIL" for t in study.trials)
+        return n_finished / elapsed * 3600
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--trials-per-worker", type=int, default=4)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--timesteps", type=int, default=1500)
+    args = parser.parse_args()
+    rows = []
+    for repeat in range(args.repeats):
+        order = (1, 2) if repeat % 2 == 0 else (2, 1)
+        rates = {w: measure(w, args.trials_per_worker, args.timesteps) for w in order}
+        rows.append({"one_worker": rates[1], "two_workers": rates[2], "ratio": rates[2] / rates[1]})
+        print(
+            f"repeat {repeat}: 1 worker {rates[1]:.0f} trials/h, 2 workers {rates[2]:.0f} trials/h, "
+            f"ratio {rates[2] / rates[1]:.2f}x",
+            flush=True,
+        )
+    median = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
+    print(
+        f"median: {median['one_worker']:.0f} -> {median['two_workers']:.0f} trials/h, {median['ratio']:.2f}x (target >= 1.8x)"
+    )
+    figure, axis = plt.subplots(figsize=(4.5, 3.5))
+    axis.bar(["1 worker", "2 workers"], [median["one_worker"], median["two_workers"]], color=["tab:gray", "tab:blue"])
+    axis.set_ylabel("finished trials per hour")
+    axis.set_title(f"Optuna on one SQLite storage: {median['ratio']:.2f}x")
+    save(
+        "tune_scaling",
+        {"trials_per_worker": args.trials_per_worker, "timesteps": args.timesteps, "repeats": rows, "median": median},
+        figure,
+    )
+
+
+if __name__ == "__main__":
+    main()

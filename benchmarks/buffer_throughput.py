@@ -17,12 +17,13 @@ import time
 
 import matplotlib.pyplot as plt
 import numpy as np
-from common import save
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 
 from sb3_hybrid_ddpg import RewardRankedReplayBuffer
 from sb3_hybrid_ddpg.buffers import PRIORITY
+
+from common import save
 
 OBS = spaces.Box(-np.inf, np.inf, (20,), np.float32)
 ACT = spaces.Box(-1, 1, (7,), np.float32)

@@ -16,9 +16,10 @@ import gymnasium as gym
 import matplotlib.pyplot as plt
 import numpy as np
 import panda_gym  # noqa: F401
-from common import save
 
 import sb3_hybrid_ddpg  # noqa: F401
+
+from common import save
 
 
 def steps_per_second(env: gym.Env, n_steps: int, seed: int) -> float:

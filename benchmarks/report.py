@@ -12,6 +12,9 @@ from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
+
+from sb3_hybrid_ddpg.tuning import convergence_episode
+
 from common import RESULTS
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -39,16 +42,6 @@ def iqm_ci(values: list[float], n_boot: int = 2000, seed: int = 0) -> tuple[floa
     rng = np.random.default_rng(seed)
     boots = [iqm(rng.choice(data, size=len(data))) for _ in range(n_boot)]
     return iqm(data), float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))
-
-
-def convergence_episode(lengths: list[float], window: int = 100, tolerance: float = 0.1) -> int | None:
-    """First episode after which the ``window``-episode mean length stays within ``tolerance`` of its final value."""
-    if len(lengths) < window:
-        return None
-    means = np.convolve(lengths, np.ones(window) / window, mode="valid")
-    final = means[-1]
-    outside = np.flatnonzero(np.abs(means - final) > tolerance * final)
-    return int(window + (outside[-1] + 1 if len(outside) else 0))
 
 
 def env_section() -> list[str]:

@@ -18,6 +18,7 @@ import time
 
 import matplotlib.pyplot as plt
 import numpy as np
+
 from common import save
 
 SMALL = {"learning_starts": 300, "env_kwargs": {"max_episode_steps": 100}}

@@ -26,7 +26,7 @@ class _RewardRanking:
     thresholds. ``add`` is SB3's own: the new rows are read off ``pos`` and ``full``.
     """
 
-    # Set by the buffer classes' __init__ (SB3's ReplayBuffer attributes and ours).
+    # Set by SB3's buffer __init__.
     buffer_size: int
     n_envs: int
     pos: int
@@ -34,8 +34,14 @@ class _RewardRanking:
     optimize_memory_usage: bool
     rewards: np.ndarray
 
-    def _init_ranking(
-        self, priority_weight: float, priority_fraction: float, drop_fraction: float, rerank_fraction: float
+    def __init__(
+        self,
+        *args: Any,
+        priority_weight: float = 0.5,
+        priority_fraction: float = 0.2,
+        drop_fraction: float = 0.1,
+        rerank_fraction: float = 0.01,
+        **kwargs: Any,
     ) -> None:
         for name, value, allowed, ok in [
             ("priority_weight", priority_weight, "[0, 1]", 0 <= priority_weight <= 1),
@@ -45,6 +51,8 @@ class _RewardRanking:
         ]:
             if not ok:
                 raise ValueError(f"{name} must be in {allowed}, got {value!r}")
+        # The arguments of OffPolicyAlgorithm._setup_model go to SB3's buffer, as in its NStepReplayBuffer.
+        super().__init__(*args, **kwargs)
         self.priority_weight = float(priority_weight)
         self.priority_fraction = float(priority_fraction)
         self.drop_fraction = float(drop_fraction)
@@ -250,18 +258,6 @@ class RewardRankedReplayBuffer(_RewardRanking, ReplayBuffer):
         rows has been added (or as many batches sampled) since the last re-ranking
     """
 
-    def __init__(
-        self,
-        *args: Any,
-        priority_weight: float = 0.5,
-        priority_fraction: float = 0.2,
-        drop_fraction: float = 0.1,
-        rerank_fraction: float = 0.01,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(*args, **kwargs)
-        self._init_ranking(priority_weight, priority_fraction, drop_fraction, rerank_fraction)
-
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
         flat = self._sample_indices(batch_size)
         if self.optimize_memory_usage:
@@ -288,18 +284,6 @@ class RewardRankedDictReplayBuffer(_RewardRanking, DictReplayBuffer):
     :param drop_fraction: share of the lowest-reward transitions excluded from sampling
     :param rerank_fraction: see :class:`RewardRankedReplayBuffer`
     """
-
-    def __init__(
-        self,
-        *args: Any,
-        priority_weight: float = 0.5,
-        priority_fraction: float = 0.2,
-        drop_fraction: float = 0.1,
-        rerank_fraction: float = 0.01,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(*args, **kwargs)
-        self._init_ranking(priority_weight, priority_fraction, drop_fraction, rerank_fraction)
 
     def sample(  # type: ignore[override]
         self, batch_size: int, env: VecNormalize | None = None

@@ -8,11 +8,11 @@ import numpy as np
 import pybullet
 import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
-from sb3_hybrid_ddpg.envs import WORKSPACE_HIGH, WORKSPACE_LOW
-from sb3_hybrid_ddpg.envs.robot import HOME_POSITION
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import sb3_hybrid_ddpg
+from sb3_hybrid_ddpg.envs import WORKSPACE_HIGH, WORKSPACE_LOW
+from sb3_hybrid_ddpg.envs.robot import HOME_POSITION
 
 ENV_IDS = list(sb3_hybrid_ddpg.ENV_IDS)
 

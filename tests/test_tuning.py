@@ -47,6 +47,20 @@ def tune_command(storage, n_trials, *extra, timesteps=100):
     ]
 
 
+def wait_until(storage, predicate, timeout=200):
+    """Poll the study until ``predicate(study)`` holds."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        time.sleep(1)
+        try:
+            study = optuna.load_study(study_name="kuka-reach", storage=storage)
+        except KeyError:
+            continue
+        if predicate(study):
+            return
+    raise TimeoutError("the study did not get there in time")
+
+
 def finished(study):
     return [t for t in study.trials if t.state in (TrialState.COMPLETE, TrialState.PRUNED)]
 
@@ -113,15 +127,7 @@ def test_interrupted_study_resumes_where_it_stopped(tmp_path):
     storage = f"sqlite:///{tmp_path / 'tune.db'}"
     command = tune_command(storage, 3, "--output-dir", str(tmp_path), timesteps=600)
     process = subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 200
-    while time.time() < deadline:
-        time.sleep(1)
-        try:
-            study = optuna.load_study(study_name="kuka-reach", storage=storage)
-        except KeyError:
-            continue
-        if finished(study) and any(t.state == TrialState.RUNNING for t in study.trials):
-            break
+    wait_until(storage, lambda s: finished(s) and any(t.state == TrialState.RUNNING for t in s.trials))
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=120)
     assert process.returncode == 130, err[-2000:]
@@ -144,15 +150,7 @@ def test_killed_workers_trial_is_retried_through_heartbeats(tmp_path):
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        time.sleep(1)
-        try:
-            study = optuna.load_study(study_name="kuka-reach", storage=storage)
-        except KeyError:
-            continue
-        if any(t.state == TrialState.RUNNING for t in study.trials):
-            break
+    wait_until(storage, lambda s: any(t.state == TrialState.RUNNING for t in s.trials))
     process.kill()  # no chance to clean up: only the missing heartbeat tells
     process.wait()
     time.sleep(4)

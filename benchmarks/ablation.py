@@ -8,7 +8,7 @@ Each run trains one method with one seed and, every ``eval_every`` steps, runs `
 deterministic test episodes on the native env (1,000-step limit, test seeds 10,000 + i). Its curve is
 written to ``results/ablation/<method>_seed<seed>.json`` after every evaluation; a finished run is
 skipped when the command is run again. ``benchmarks/report.py`` turns the results into docs/benchmarks.md.
-Methods ``buffer:<key>=<value>,...`` run the ranked variant with other buffer kwargs (the defaults sweep).
+``<method>:<key>=<value>,...`` runs a method with other buffer kwargs (the sweep of the buffer defaults).
 """
 
 from __future__ import annotations
@@ -23,14 +23,19 @@ from typing import Any
 
 from common import RESULTS, run_metadata
 
-#: method -> (algo, variant)
-METHODS: dict[str, tuple[str, str]] = {
-    "original": ("ddpg", "original"),
-    "hybrid": ("ddpg", "hybrid"),
-    "ranked": ("ddpg", "ranked"),
-    "paper": ("ddpg", "paper"),
-    "potential": ("ddpg", "potential"),
+#: method -> (algo, variant, env id): the 2 x 2 ablation, the hover-trap-free reward, and the peers a
+#: practitioner would pick instead (DDPG + HER on the goal-conditioned id, TD3, SAC; native reward).
+METHODS: dict[str, tuple[str, str, str]] = {
+    "original": ("ddpg", "original", "KukaReach-v0"),
+    "hybrid": ("ddpg", "hybrid", "KukaReach-v0"),
+    "ranked": ("ddpg", "ranked", "KukaReach-v0"),
+    "paper": ("ddpg", "paper", "KukaReach-v0"),
+    "potential": ("ddpg", "potential", "KukaReach-v0"),
+    "her": ("ddpg", "original", "KukaReachGoal-v0"),
+    "td3": ("td3", "original", "KukaReach-v0"),
+    "sac": ("sac", "original", "KukaReach-v0"),
 }
+ABLATION = ["original", "hybrid", "ranked", "paper", "potential"]
 CONFIGS: dict[str, dict[str, Any]] = {
     "quick": {"timesteps": 2000, "eval_every": 1000, "eval_episodes": 5, "seeds": [0, 1]},
     "default": {"timesteps": 15000, "eval_every": 2500, "eval_episodes": 30, "seeds": [0, 1, 2]},
@@ -38,13 +43,13 @@ CONFIGS: dict[str, dict[str, Any]] = {
 }
 
 
-def parse_method(method: str) -> tuple[str, str, dict[str, float]]:
-    if method.startswith("buffer:"):
-        kwargs = {k: float(v) for k, v in (item.split("=") for item in method[len("buffer:") :].split(","))}
-        return "ddpg", "ranked", kwargs
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {sorted(METHODS)} or buffer:key=value,..., got {method!r}")
-    return (*METHODS[method], {})
+def parse_method(method: str) -> tuple[str, str, str, dict[str, float]]:
+    """``<method>`` or ``<method>:<buffer kwarg>=<value>,...`` (e.g. ``ranked:priority_weight=0.25``)."""
+    name, _, overrides = method.partition(":")
+    if name not in METHODS:
+        raise ValueError(f"method must be one of {sorted(METHODS)}, optionally with :key=value,...; got {method!r}")
+    kwargs = {k: float(v) for k, v in (item.split("=") for item in overrides.split(","))} if overrides else {}
+    return (*METHODS[name], kwargs)
 
 
 def run(method: str, seed: int, config: dict[str, Any], folder: Path) -> Path:
@@ -57,12 +62,11 @@ def run(method: str, seed: int, config: dict[str, Any], folder: Path) -> Path:
     path = folder / f"{method.replace(':', '_').replace(',', '_').replace('=', '')}_seed{seed}.json"
     if path.exists() and json.loads(path.read_text()).get("finished"):
         return path
-    algo, variant, buffer_kwargs = parse_method(method)
-    hp = load_hyperparams(algo)
-    hp["replay_buffer_kwargs"] = {**(hp.get("replay_buffer_kwargs") or {}), **buffer_kwargs}
-    env = make_env(
-        "KukaReach-v0", variant, seed=seed, env_kwargs=hp.get("env_kwargs"), reward_kwargs=reward_kwargs_of(hp)
-    )
+    algo, variant, env_id, buffer_kwargs = parse_method(method)
+    hp = load_hyperparams(algo, env_id)
+    if buffer_kwargs:
+        hp["replay_buffer_kwargs"] = {**(hp.get("replay_buffer_kwargs") or {}), **buffer_kwargs}
+    env = make_env(env_id, variant, seed=seed, env_kwargs=hp.get("env_kwargs"), reward_kwargs=reward_kwargs_of(hp))
     model = build_model(algo, env, variant, hp, seed=seed)
     record: dict[str, Any] = {
         "method": method,
@@ -82,7 +86,7 @@ def run(method: str, seed: int, config: dict[str, Any], folder: Path) -> Path:
                 if "episode" in info:
                     record["episodes"].append([self.num_timesteps, info["episode"]["l"], float(info["is_success"])])
             if self.num_timesteps % config["eval_every"] == 0:
-                result = evaluate(self.model, n_episodes=config["eval_episodes"])
+                result = evaluate(self.model, env_id, n_episodes=config["eval_episodes"])
                 result.update(timesteps=self.num_timesteps, wall_s=time.perf_counter() - start)
                 record["curve"].append(result)
                 path.write_text(json.dumps(record))
@@ -103,7 +107,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--full", action="store_true")
-    parser.add_argument("--methods", nargs="+", default=list(METHODS))
+    parser.add_argument("--methods", nargs="+", default=ABLATION, help=f"default: {ABLATION}; peers: her td3 sac")
     parser.add_argument("--seeds", nargs="+", type=int)
     parser.add_argument("--timesteps", type=int)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)

@@ -27,6 +27,9 @@ LABELS = {
     "ranked": "native −d, ranked buffer (paper: improved pool)",
     "paper": "paper reward, ranked buffer (paper: both)",
     "potential": "hover-trap-free reward, ranked buffer",
+    "her": "DDPG + HER on KukaReachGoal-v0, native −d",
+    "td3": "TD3, native −d, stock buffer",
+    "sac": "SAC, native −d, stock buffer",
 }
 
 

@@ -11,7 +11,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import yaml
-from stable_baselines3 import DDPG, SAC, TD3
+from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.monitor import Monitor
@@ -19,7 +19,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
-from .buffers import RewardRankedReplayBuffer
+from .buffers import RewardRankedDictReplayBuffer, RewardRankedReplayBuffer
 from .callbacks import RewardTermsCallback
 from .wrappers import HybridRewardWrapper
 
@@ -105,8 +105,12 @@ def build_model(
         std = float(hyperparams.get("noise_std", 0.1))
         kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), std * np.ones(n_actions))
     if _variant(variant)["ranked_buffer"]:
-        kwargs["replay_buffer_class"] = RewardRankedReplayBuffer
-        kwargs["replay_buffer_kwargs"] = dict(hyperparams.get("replay_buffer_kwargs") or {})
+        dict_obs = isinstance(env.observation_space, gym.spaces.Dict)
+        kwargs["replay_buffer_class"] = RewardRankedDictReplayBuffer if dict_obs else RewardRankedReplayBuffer
+        kwargs["replay_buffer_kwargs"] = _zoo_dict(hyperparams.get("replay_buffer_kwargs"))
+    elif hyperparams.get("replay_buffer_class") == "HerReplayBuffer":  # the goal-conditioned entries
+        kwargs["replay_buffer_class"] = HerReplayBuffer
+        kwargs["replay_buffer_kwargs"] = _zoo_dict(hyperparams.get("replay_buffer_kwargs"))
     return ALGOS[algo](
         hyperparams.get("policy", "MlpPolicy"),
         env,
@@ -176,6 +180,13 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
 def save_json(path: Path, data: dict[str, Any]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(data, indent=2) + "\n")
+
+
+def _zoo_dict(value: dict[str, Any] | str | None) -> dict[str, Any]:
+    """An rl-zoo3 kwargs entry: a dict, or a string such as "dict(n_sampled_goal=4)"."""
+    if isinstance(value, str):
+        return dict(eval(value, {"__builtins__": {}, "dict": dict}))
+    return dict(value or {})
 
 
 def _variant(name: str) -> dict[str, Any]:

@@ -8,7 +8,7 @@ Each run trains one method with one seed and, every ``eval_every`` steps, runs `
 deterministic test episodes on the native env (1,000-step limit, test seeds 10,000 + i). Its curve is
 written to ``results/ablation/<method>_seed<seed>.json`` after every evaluation; a finished run is
 skipped when the command is run again. ``benchmarks/report.py`` turns the results into docs/benchmarks.md.
-``<method>:<key>=<value>,...`` runs a method with other buffer kwargs (the sweep of the buffer defaults).
+``<method>:<key>=<value>,...`` runs a method with other buffer kwargs or hyperparameters (the sweeps).
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ METHODS: dict[str, tuple[str, str, str]] = {
     "sac": ("sac", "original", "KukaReach-v0"),
 }
 ABLATION = ["original", "hybrid", "ranked", "paper", "potential"]
+BUFFER_KEYS = {"priority_weight", "priority_fraction", "drop_fraction", "rerank_fraction"}
 CONFIGS: dict[str, dict[str, Any]] = {
     "quick": {"timesteps": 2000, "eval_every": 1000, "eval_episodes": 5, "seeds": [0, 1]},
     "default": {"timesteps": 15000, "eval_every": 2500, "eval_episodes": 30, "seeds": [0, 1, 2]},
@@ -44,7 +45,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
 
 
 def parse_method(method: str) -> tuple[str, str, str, dict[str, float]]:
-    """``<method>`` or ``<method>:<buffer kwarg>=<value>,...`` (e.g. ``ranked:priority_weight=0.25``)."""
+    """``<method>`` or ``<method>:<key>=<value>,...``: buffer kwargs or hyperparameters (``ranked:priority_weight=0.25``,
+    ``original:learning_rate=0.0003``)."""
     name, _, overrides = method.partition(":")
     if name not in METHODS:
         raise ValueError(f"method must be one of {sorted(METHODS)}, optionally with :key=value,...; got {method!r}")
@@ -62,10 +64,12 @@ def run(method: str, seed: int, config: dict[str, Any], folder: Path) -> Path:
     path = folder / f"{method.replace(':', '_').replace(',', '_').replace('=', '')}_seed{seed}.json"
     if path.exists() and json.loads(path.read_text()).get("finished"):
         return path
-    algo, variant, env_id, buffer_kwargs = parse_method(method)
+    algo, variant, env_id, overrides = parse_method(method)
     hp = load_hyperparams(algo, env_id)
+    buffer_kwargs = {k: v for k, v in overrides.items() if k in BUFFER_KEYS}
     if buffer_kwargs:
         hp["replay_buffer_kwargs"] = {**(hp.get("replay_buffer_kwargs") or {}), **buffer_kwargs}
+    hp.update({k: v for k, v in overrides.items() if k not in BUFFER_KEYS})
     env = make_env(env_id, variant, seed=seed, env_kwargs=hp.get("env_kwargs"), reward_kwargs=reward_kwargs_of(hp))
     model = build_model(algo, env, variant, hp, seed=seed)
     record: dict[str, Any] = {

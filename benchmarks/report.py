@@ -233,6 +233,7 @@ def main() -> None:
         *tune_section(),
         *ablation_section("ablation"),
         *ablation_section("buffer_sweep"),
+        *ablation_section("lr_sweep"),
     ]
     (DOCS / "benchmarks.md").write_text("\n".join(lines).rstrip() + "\n")
     print(f"wrote {DOCS / 'benchmarks.md'}")

@@ -107,3 +107,41 @@ def test_replay_buffer_class_string_resolves_in_rl_zoo3s_namespace():
     assert eval(entry["replay_buffer_class"], vars(exp_manager)) is RewardRankedReplayBuffer
     with pytest.raises(NameError):
         eval("sb3_hybrid_ddpg.buffers.RewardRankedReplayBuffer", vars(exp_manager))
+
+
+def test_rl_zoo3_optimize_runs_on_the_shipped_entry(tmp_path):
+    result = zoo(
+        "rl_zoo3.train",
+        "--algo",
+        "ddpg",
+        "--env",
+        "KukaReach-v0",
+        "--gym-packages",
+        "sb3_hybrid_ddpg",
+        "--conf-file",
+        str(ROOT / "hyperparams" / "ddpg.yml"),
+        "-optimize",
+        "--n-trials",
+        "1",
+        "--n-jobs",
+        "1",
+        "-n",
+        "100",
+        "--sampler",
+        "random",
+        "--pruner",
+        "none",
+        "--eval-episodes",
+        "1",
+        "--n-evaluations",
+        "1",
+        "--env-kwargs",
+        "max_episode_steps:25",
+        "-params",
+        "learning_starts:50",
+        "--log-folder",
+        "logs",
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert list((tmp_path / "logs" / "ddpg").glob("report_KukaReach-v0_1-trials-100-random-none_*"))

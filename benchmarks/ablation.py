@@ -78,7 +78,8 @@ def run(method: str, seed: int, config: dict[str, Any], folder: Path) -> Path:
         "variant": variant,
         "seed": seed,
         "config": config,
-        "buffer_kwargs": hp["replay_buffer_kwargs"],
+        "buffer_kwargs": hp.get("replay_buffer_kwargs"),
+        "hyperparams": {k: v for k, v in hp.items() if isinstance(v, (int, float, str, list, dict))},
         "curve": [],
         "episodes": [],
     }

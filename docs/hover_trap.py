@@ -21,7 +21,7 @@ for shaping in ("paper", "potential"):
         finish = step_reward(wrapper, 0.04, 0.07, success=True)
         wrapper.close()
         print(f"| {shaping} | {gamma} | {hover:.2f} | {finish:.2f} | {'hovering' if hover > finish else 'finishing'} |")
-wrapper = HybridRewardWrapper(gym.make("KukaReach-v0"))
+wrapper = HybridRewardWrapper(gym.make("KukaReach-v0"), zone_shaping="paper")
 threshold = 1 - step_reward(wrapper, 0.07, 0.07) / step_reward(wrapper, 0.04, 0.07, True)
 print(f"\nPaper constants: hovering wins for gamma > {threshold:.4f}")
 wrapper.close()

@@ -4,10 +4,12 @@
 # rl-zoo3 eval()s replay_buffer_class strings in its own module, which imports importlib but not
 # this package: importlib.import_module(...) is the form that resolves there (docs/rl-zoo3.md).
 default: &default
-  n_timesteps: 30000
+  # 15k steps and learning rate 3e-4: measured in docs/benchmarks.md (lr_sweep): with the ranked buffer,
+  # 94 % +- 8 % test success at 15k steps over 3 seeds, no collapse; 1e-3 collapsed in 1 of 3 seeds.
+  n_timesteps: 15000
   policy: MlpPolicy
   gamma: 0.98
-  learning_rate: 0.001
+  learning_rate: 0.0003
   buffer_size: 100000
   batch_size: 256
   learning_starts: 1000
@@ -24,6 +26,9 @@ default: &default
 
 KukaReach-v0:
   <<: *default
+  # Both parts of the paper. Measured (docs/benchmarks.md): the hybrid reward (paper or potential shaping)
+  # learns slower than the native -d at 15k steps; delete env_wrapper for the best measured configuration
+  # (what `python -m sb3_hybrid_ddpg train` runs by default: --variant ranked).
   env_wrapper:
     - sb3_hybrid_ddpg.wrappers.HybridRewardWrapper: {zone_shaping: potential, gamma: 0.98}
   replay_buffer_class: importlib.import_module('sb3_hybrid_ddpg.buffers').RewardRankedReplayBuffer

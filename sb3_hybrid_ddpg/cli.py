@@ -26,8 +26,8 @@ from .training import (
 )
 
 ENV_ID = "KukaReach-v0"
-#: The variant the measurements support as default (docs/benchmarks.md).
-DEFAULT_VARIANT = "potential"
+#: The variant the measurements support as default (docs/benchmarks.md): the ranked buffer on the native reward.
+DEFAULT_VARIANT = "ranked"
 
 
 class EpisodeLog(BaseCallback):

@@ -31,12 +31,13 @@ class HybridRewardWrapper(gym.Wrapper):
     - r4 (eq. 10) = ``zone1_reward`` (R_zone1) for ``zone2_radius`` < d <= ``zone1_radius``,
       ``zone2_reward`` (R_zone2) for 0 < d <= ``zone2_radius``, else 0.
 
-    With ``zone_shaping="paper"`` r4 is paid on every step spent in a zone. When success ends the
+    With ``zone_shaping="paper"`` (the paper's eq. 10) r4 is paid on every step spent in a zone. When success ends the
     episode, that makes hovering in the outer zone worth about R_zone1 / (1 - gamma) against about
     R_sparse + R_zone2 for finishing: for gamma above about 0.975 the literal reward prefers not to
     finish (the hover trap, ``docs/reward.md``). ``zone_shaping="potential"`` pays instead
     F = gamma Phi(d') - Phi(d) with Phi = the zone bonus and Phi = 0 after termination
-    (Ng, Harada & Russell 1999), which keeps the zones' pull but leaves the optimal policy unchanged.
+    (Ng, Harada & Russell 1999), which keeps the zones' pull but leaves the optimal policy unchanged;
+    it is the default, as it also learned faster in the benchmarks (``docs/benchmarks.md``).
 
     The distance comes from the wrapped env's ``info["distance"]`` when the env declares it in
     ``metadata["info_keys"]``, else from the ``achieved_goal`` / ``desired_goal`` entries of a ``Dict``
@@ -56,7 +57,7 @@ class HybridRewardWrapper(gym.Wrapper):
     :param distance_scale: the 2 of eq. 7
     :param distance_decay: the 0.99 of eq. 7, per metre
     :param direction_tolerance: a change of d smaller than this (metres) counts as unchanged
-    :param zone_shaping: ``"paper"`` (eq. 10 on every step) or ``"potential"`` (hover-trap free)
+    :param zone_shaping: ``"potential"`` (hover-trap free, default) or ``"paper"`` (eq. 10 on every step)
     :param gamma: discount of the potential-based shaping; use the algorithm's gamma
     :param use_distance: include r1
     :param use_sparse: include r2
@@ -78,7 +79,7 @@ class HybridRewardWrapper(gym.Wrapper):
         distance_scale: float = 2.0,
         distance_decay: float = 0.99,
         direction_tolerance: float = 1e-6,
-        zone_shaping: str = "paper",
+        zone_shaping: str = "potential",
         gamma: float = 0.98,
         use_distance: bool = True,
         use_sparse: bool = True,

@@ -23,7 +23,7 @@ def test_default_configuration_learns_to_reach(seed):
         "KukaReach-v0", DEFAULT_VARIANT, seed=seed, env_kwargs=hp["env_kwargs"], reward_kwargs=reward_kwargs_of(hp)
     )
     model = build_model("ddpg", env, DEFAULT_VARIANT, hp, seed=seed)
-    model.learn(12_000)
+    model.learn(hp["n_timesteps"])  # the shipped budget
     env.close()
     trained = evaluate(model, n_episodes=20)["success_rate"]
     random = evaluate(RandomPolicy(seed), n_episodes=20)["success_rate"]

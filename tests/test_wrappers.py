@@ -22,7 +22,7 @@ def r1(d):
 
 @pytest.fixture
 def wrapper():
-    env = HybridRewardWrapper(gym.make("KukaReach-v0"))
+    env = HybridRewardWrapper(gym.make("KukaReach-v0"), zone_shaping="paper")
     yield env
     env.close()
 
@@ -49,7 +49,7 @@ def test_direction_sign_and_tolerance(wrapper):
     assert _terms(wrapper, 0.2, 0.2)["direction"] == 0.0
     assert _terms(wrapper, 0.2, 0.2 + 5e-7)["direction"] == 0.0  # inside the 1e-6 tolerance
     assert _terms(wrapper, 0.2, 0.2 + 5e-6)["direction"] == pytest.approx(0.003)
-    loose = HybridRewardWrapper(gym.make("KukaReach-v0"), direction_tolerance=1e-4)
+    loose = HybridRewardWrapper(gym.make("KukaReach-v0"), zone_shaping="paper", direction_tolerance=1e-4)
     assert _terms(loose, 0.2, 0.2 + 5e-5)["direction"] == 0.0
     loose.close()
 
@@ -61,11 +61,17 @@ def test_sparse_bonus_only_on_success(wrapper):
 
 @pytest.mark.parametrize("off", ["distance", "sparse", "direction", "zone"])
 def test_switched_off_terms(off):
-    env = HybridRewardWrapper(gym.make("KukaReach-v0"), **{f"use_{off}": False})
+    env = HybridRewardWrapper(gym.make("KukaReach-v0"), zone_shaping="paper", **{f"use_{off}": False})
     terms = _terms(env, 0.04, 0.06, success=True)
     env.close()
     assert terms[off] == 0.0
     assert all(v != 0.0 for k, v in terms.items() if k != off)
+
+
+def test_default_shaping_is_the_hover_trap_free_one():
+    env = HybridRewardWrapper(gym.make("KukaReach-v0"))
+    assert env.zone_shaping == "potential"
+    env.close()
 
 
 def test_paper_defaults(wrapper):
@@ -247,7 +253,7 @@ def test_hover_trap_and_the_potential_variant_removes_it(gamma):
 
 
 def test_hover_trap_threshold_gamma():
-    env = HybridRewardWrapper(gym.make("KukaReach-v0"))
+    env = HybridRewardWrapper(gym.make("KukaReach-v0"), zone_shaping="paper")
     hover = sum(_terms(env, 0.07, 0.07).values())
     finish = sum(_terms(env, 0.04, 0.07, success=True, terminated=True).values())
     env.close()

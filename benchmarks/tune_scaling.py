@@ -1,9 +1,10 @@
 """Optuna trials per hour with 1 and 2 worker processes sharing one storage.
 
-    python benchmarks/tune_scaling.py [--trials-per-worker 4] [--repeats 2] [--timesteps 1500]
+    python benchmarks/tune_scaling.py [--trials-per-worker 6] [--repeats 2] [--timesteps 1500]
 
 Each measurement starts W `python -m sb3_hybrid_ddpg tune` processes on a fresh SQLite study that
-should hold W x trials-per-worker finished trials, and times them until all have exited. The 1- and
+should hold W x trials-per-worker finished trials, and times the study from its first trial's start to
+its last trial's end (process start-up excluded). The 1- and
 2-worker measurements alternate, and the figure is the median ratio of their throughputs.
 """
 
@@ -15,6 +16,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from multiprocessing import Pool
+from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -50,25 +53,41 @@ def measure(workers: int, trials_per_worker: int, timesteps: int) -> float:
             "--output-dir",
             folder,
         ]
-        start = time.perf_counter()
+        logs = [Path(folder) / f"worker{i}.log" for i in range(workers)]
         processes = [
-            subprocess.Popen(command, cwd=folder, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            for _ in range(workers)
+            subprocess.Popen(command, cwd=folder, stdout=log.open("w"), stderr=subprocess.STDOUT) for log in logs
         ]
-        for process in processes:
+        for process, log in zip(processes, logs, strict=True):
             if process.wait() != 0:
-                raise RuntimeError(f"a worker failed: {command}")
-        elapsed = time.perf_counter() - start
+                raise RuntimeError(f"a worker failed:\n{log.read_text()[-3000:]}")
         import optuna
 
         study = optuna.load_study(study_name="kuka-reach", storage=f"sqlite:///{folder}/tune.db")
-        n_finished = sum(t.state.is_finished() and t.state.name != "FAIL" for t in study.trials)
-        return n_finished / elapsed * 3600
+        trials = [t for t in study.trials if t.state.is_finished() and t.state.name != "FAIL"]
+        # From the first trial's start to the last one's end: process start-up is not the study's throughput.
+        elapsed = (max(t.datetime_complete for t in trials) - min(t.datetime_start for t in trials)).total_seconds()
+        return len(trials) / elapsed * 3600
+
+
+def spin(_: int) -> float:
+    start = time.perf_counter()
+    total = 0
+    for i in range(10_000_000):
+        total += i
+    return time.perf_counter() - start
+
+
+def cpu_ceiling() -> float:
+    """How much two processes of pure Python get done together against one: the machine's own limit."""
+    one = spin(0)
+    with Pool(2) as pool:
+        two = max(pool.map(spin, [0, 1]))
+    return 2 * one / two
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--trials-per-worker", type=int, default=4)
+    parser.add_argument("--trials-per-worker", type=int, default=6)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--timesteps", type=int, default=1500)
     args = parser.parse_args()

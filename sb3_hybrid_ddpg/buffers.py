@@ -58,7 +58,7 @@ class _RewardRanking:
         self.drop_fraction = float(drop_fraction)
         self.rerank_fraction = float(rerank_fraction)
         self.tiers = np.full((self.buffer_size, self.n_envs), EMPTY, dtype=np.int8)
-        self._counts = np.zeros(4, dtype=np.int64)  # transitions per tier at the last re-ranking
+        self._shares = {UNIFORM: 0.0, PRIORITY: 0.0}  # of the stored transitions, at the last re-ranking
         # Sorted (keep, priority): a reward above keep is kept, above priority is in the priority set.
         self._thresholds = np.array([np.inf, np.inf], dtype=np.float32)
         self._tie_shares = (0.0, 0.0)  # chance that a reward equal to a threshold goes above it
@@ -96,7 +96,15 @@ class _RewardRanking:
         self._since_rerank += max(new_rows, 1)
         if not self._ranked or self._since_rerank >= max(1.0, self.rerank_fraction * self._stored_rows()):
             self._rerank()
-        elif new_rows == 1:  # the usual case: one add per sample
+        elif new_rows == 1 and self.n_envs == 1:  # the usual case: one add per sample, in plain Python
+            row = (self.pos - 1) % self.buffer_size
+            reward = self.rewards[row, 0]
+            keep, priority = self._thresholds
+            if reward in (keep, priority):
+                self.tiers[row] = self._label(self.rewards[row])
+            else:
+                self.tiers[row, 0] = (reward > keep) + (reward > priority)
+        elif new_rows == 1:
             row = (self.pos - 1) % self.buffer_size
             self.tiers[row] = self._label(self.rewards[row])
         elif new_rows:
@@ -169,7 +177,8 @@ class _RewardRanking:
             shares.append(need / len(ties) if len(ties) else 0.0)
         self._tie_shares = (shares[0], shares[1])
         self.tiers[:n_rows] = tiers.reshape(n_rows, self.n_envs)
-        self._counts = np.array([np.count_nonzero(tiers == t) for t in range(4)])
+        counts = [int(np.count_nonzero(tiers == t)) for t in (UNIFORM, PRIORITY)]
+        self._shares = {tier: count / max(1, n) for tier, count in zip((UNIFORM, PRIORITY), counts, strict=True)}
         self._ranked, self._since_rerank = True, 0
 
     def _valid_draw(self, size: int) -> np.ndarray:
@@ -203,8 +212,11 @@ class _RewardRanking:
         n_priority = round(batch_size * self.priority_weight)
         missing = {PRIORITY: n_priority, UNIFORM: batch_size - n_priority}
         picked: list[np.ndarray] = []
-        stored = max(1, int(self._counts[:3].sum()))
-        shares = {tier: self._counts[tier] / stored for tier in missing}
+        shares = self._shares
+        for tier, other in ((PRIORITY, UNIFORM), (UNIFORM, PRIORITY)):
+            if not shares[tier] and shares[other]:  # an empty set: its share of the batch goes to the other
+                missing[other] += missing[tier]
+                missing[tier] = 0
         flat_tiers = self.tiers.reshape(-1)
         # Rejection needs about missing / share candidates: one round of draws serves both sets.
         if all(shares[t] >= _REJECTION_MIN_SHARE for t in missing if missing[t]):

@@ -102,7 +102,9 @@ def buffer_section() -> list[str]:
         "",
         "Targets: sample ≤ 1.15x, add ≤ 1.05x, memory ≤ +5 %. *max misplaced* is the largest share of stored "
         "transitions whose priority-set membership differed from an exact ranking at a probe between two "
-        "re-rankings, with rewards drifting upwards; the bound is `rerank_fraction` (1 %).",
+        "re-rankings, with rewards drifting upwards; the bound is 2 × `rerank_fraction` (2 %): the new transitions plus "
+        "as many old ones that the exact thresholds moved past. The stock buffer's own times vary by tens of percent "
+        "between runs on this machine; compare ratios from one run.",
         "",
         "![buffer throughput](img/buffer_throughput.png)",
         "",

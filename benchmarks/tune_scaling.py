@@ -95,15 +95,19 @@ def main() -> None:
     for repeat in range(args.repeats):
         order = (1, 2) if repeat % 2 == 0 else (2, 1)
         rates = {w: measure(w, args.trials_per_worker, args.timesteps) for w in order}
-        rows.append({"one_worker": rates[1], "two_workers": rates[2], "ratio": rates[2] / rates[1]})
+        ceiling = cpu_ceiling()
+        rows.append(
+            {"one_worker": rates[1], "two_workers": rates[2], "ratio": rates[2] / rates[1], "cpu_ceiling": ceiling}
+        )
         print(
             f"repeat {repeat}: 1 worker {rates[1]:.0f} trials/h, 2 workers {rates[2]:.0f} trials/h, "
-            f"ratio {rates[2] / rates[1]:.2f}x",
+            f"ratio {rates[2] / rates[1]:.2f}x; two pure-Python processes vs one: {ceiling:.2f}x",
             flush=True,
         )
     median = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
     print(
-        f"median: {median['one_worker']:.0f} -> {median['two_workers']:.0f} trials/h, {median['ratio']:.2f}x (target >= 1.8x)"
+        f"median: {median['one_worker']:.0f} -> {median['two_workers']:.0f} trials/h, {median['ratio']:.2f}x "
+        f"(target >= 1.8x); the machine's ceiling: {median['cpu_ceiling']:.2f}x"
     )
     figure, axis = plt.subplots(figsize=(4.5, 3.5))
     axis.bar(["1 worker", "2 workers"], [median["one_worker"], median["two_workers"]], color=["tab:gray", "tab:blue"])

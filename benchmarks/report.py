@@ -131,9 +131,10 @@ def tune_section() -> list[str]:
         f"| 1 | {m['one_worker']:.0f} |",
         f"| 2 | {m['two_workers']:.0f} |",
         "",
-        f"Median ratio: **{m['ratio']:.2f}x** (target ≥ 1.8x). The machine's own ceiling, measured in the same run: two "
-        f"processes of a pure-Python loop get {m['cpu_ceiling']:.2f}x the work of one done (its two vCPUs do not "
-        "scale linearly), so the study's own overhead (SQLite locking, trial bookkeeping) is the rest of the gap.",
+        f"Median ratio: **{m['ratio']:.2f}x** (target ≥ 1.8x), **not met**. In the same run two processes of a pure-Python "
+        f"loop got {m['cpu_ceiling']:.2f}x the work of one done, so the two vCPUs are not the limit by themselves; "
+        "not yet investigated: memory-bandwidth contention of two torch processes, the last trial running alone, "
+        "SQLite locking.",
         "",
         "![tuning scaling](img/tune_scaling.png)",
         "",

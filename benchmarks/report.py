@@ -122,7 +122,8 @@ def tune_section() -> list[str]:
     return [
         "## Tuning scaling",
         "",
-        f"`python benchmarks/tune_scaling.py` — `tune` workers on one SQLite study, {data['trials_per_worker']} trials "
+        f"`python benchmarks/tune_scaling.py --trials-per-worker {data['trials_per_worker']} --repeats {len(data['repeats'])} "
+        f"--timesteps {data['timesteps']}` — `tune` workers on one SQLite study, {data['trials_per_worker']} trials "
         f"per worker of {data['timesteps']} env steps each, {len(data['repeats'])} alternating repeats "
         f"(commit `{data['commit']}`, {data['machine']['cpus']} CPUs).",
         "",

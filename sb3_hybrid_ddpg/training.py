@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 import yaml
 from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
@@ -198,7 +198,6 @@ def _variant(name: str) -> dict[str, Any]:
 __all__ = [
     "ALGOS",
     "VARIANTS",
-    "CallbackList",
     "build_model",
     "default_callbacks",
     "evaluate",

@@ -103,7 +103,7 @@ class _RewardRanking:
             if reward in (keep, priority):
                 self.tiers[row] = self._label(self.rewards[row])
             else:
-                self.tiers[row, 0] = (reward > keep) + (reward > priority)
+                self.tiers[row, 0] = int(reward > keep) + int(reward > priority)  # NumPy bools would add as "or"
         elif new_rows == 1:
             row = (self.pos - 1) % self.buffer_size
             self.tiers[row] = self._label(self.rewards[row])

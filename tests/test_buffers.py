@@ -305,3 +305,15 @@ def test_reset_buffer_is_ranked_afresh():
     buffer.reset()
     fill(buffer, 20, rewards=np.arange(20, dtype=np.float32).reshape(-1, 1))
     assert buffer.sample(64).rewards.min() >= 2  # the lowest 10 % of the 20 new rewards are dropped
+
+
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_rows_added_one_per_sample_are_labelled_like_a_ranking(n_envs):
+    buffer = make(1000, n_envs, rerank_fraction=1.0)
+    fill(buffer, 100, rewards=np.zeros((100, n_envs)))
+    buffer.sample(8)
+    for i, reward in enumerate([5.0, -5.0, 0.5]):  # above priority, below keep, between: one add per sample
+        fill(buffer, 1, rewards=np.full((101 + i, n_envs), reward), start=100 + i)
+        buffer.sample(8)
+    assert buffer._since_rerank == 3  # labelled incrementally, no re-ranking
+    np.testing.assert_array_equal(buffer.tiers[100:103], [[PRIORITY] * n_envs, [DROPPED] * n_envs, [PRIORITY] * n_envs])

@@ -1,13 +1,17 @@
 """The paper's ablation (Table 1, Figs. 11-14) on KukaReach-v0, over seeds, in parallel workers, resumable.
 
     python benchmarks/ablation.py --quick          # smoke run, minutes
-    python benchmarks/ablation.py                  # default: see CONFIGS below
+    python benchmarks/ablation.py                  # default: 8 methods x 5 seeds x 20k steps, ~2 h on 2 cores
+    python benchmarks/ablation.py --full           # the paper's 5,000 training episodes, for more cores
     python benchmarks/ablation.py --methods original ranked --seeds 0 1 2 --timesteps 15000
 
 Each run trains one method with one seed and, every ``eval_every`` steps, runs ``eval_episodes``
-deterministic test episodes on the native env (1,000-step limit, test seeds 10,000 + i). Its curve is
-written to ``results/ablation/<method>_seed<seed>.json`` after every evaluation; a finished run is
-skipped when the command is run again. ``benchmarks/report.py`` turns the results into docs/benchmarks.md.
+deterministic test episodes on the method's native env (test seeds 10,000 + i, at most ``test_max_steps``
+steps, the training episodes' limit); at the ``checkpoints`` (the Table 1 analogue) it runs
+``checkpoint_episodes`` instead. Training stops at ``timesteps`` or after ``episodes`` training episodes.
+Its curve is written to ``results/<name>/<method>_seed<seed>.json`` after every evaluation; a finished
+run is skipped when the command is run again. Jobs are ordered seed by seed, so that all methods share
+the machine's load alike. ``benchmarks/report.py`` turns the results into docs/benchmarks.md.
 ``<method>:<key>=<value>,...`` runs a method with other buffer kwargs or hyperparameters (the sweeps).
 """
 
@@ -36,11 +40,36 @@ METHODS: dict[str, tuple[str, str, str]] = {
     "sac": ("sac", "original", "KukaReach-v0"),
 }
 ABLATION = ["original", "hybrid", "ranked", "paper", "potential"]
+PEERS = ["her", "td3", "sac"]
 BUFFER_KEYS = {"priority_weight", "priority_fraction", "drop_fraction", "rerank_fraction"}
+_TEST = {"test_max_steps": 200, "checkpoint_episodes": 1000}
 CONFIGS: dict[str, dict[str, Any]] = {
-    "quick": {"timesteps": 2000, "eval_every": 1000, "eval_episodes": 5, "seeds": [0, 1]},
-    "default": {"timesteps": 15000, "eval_every": 2500, "eval_episodes": 30, "seeds": [0, 1, 2]},
-    "full": {"timesteps": 100000, "eval_every": 5000, "eval_episodes": 100, "seeds": [0, 1, 2, 3, 4]},
+    "quick": {
+        **_TEST,
+        "timesteps": 1500,
+        "eval_every": 500,
+        "eval_episodes": 5,
+        "checkpoints": [500, 1000, 1500],
+        "checkpoint_episodes": 20,
+        "seeds": [0, 1],
+    },
+    "default": {
+        **_TEST,
+        "timesteps": 20000,
+        "eval_every": 2500,
+        "eval_episodes": 50,
+        "checkpoints": [5000, 10000, 20000],
+        "seeds": [0, 1, 2, 3, 4],
+    },
+    "full": {
+        **_TEST,
+        "timesteps": 200000,
+        "episodes": 5000,
+        "eval_every": 5000,
+        "eval_episodes": 100,
+        "checkpoints": [25000, 50000, 100000],
+        "seeds": [0, 1, 2, 3, 4],
+    },
 }
 
 
@@ -84,25 +113,37 @@ def run(method: str, seed: int, config: dict[str, Any], folder: Path) -> Path:
         "episodes": [],
     }
     start = time.perf_counter()
+    evaluating = 0.0  # seconds spent in test episodes, left out of the training wall-clock
+
+    def test() -> None:
+        nonlocal evaluating
+        begin = time.perf_counter()
+        n = config["checkpoint_episodes"] if model.num_timesteps in config["checkpoints"] else config["eval_episodes"]
+        result = evaluate(model, env_id, n_episodes=n, env_kwargs={"max_episode_steps": config["test_max_steps"]})
+        evaluating += time.perf_counter() - begin
+        wall = time.perf_counter() - start
+        result.update(timesteps=model.num_timesteps, wall_s=wall, train_s=wall - evaluating)
+        record["curve"].append(result)
+        path.write_text(json.dumps(record))
+        print(f"{method} seed {seed}: {model.num_timesteps} steps, success {result['success_rate']:.2f}", flush=True)
 
     class Curve(BaseCallback):
         def _on_step(self) -> bool:
             for info in self.locals["infos"]:
                 if "episode" in info:
-                    record["episodes"].append([self.num_timesteps, info["episode"]["l"], float(info["is_success"])])
-            if self.num_timesteps % config["eval_every"] == 0:
-                result = evaluate(self.model, env_id, n_episodes=config["eval_episodes"])
-                result.update(timesteps=self.num_timesteps, wall_s=time.perf_counter() - start)
-                record["curve"].append(result)
-                path.write_text(json.dumps(record))
-                print(
-                    f"{method} seed {seed}: {self.num_timesteps} steps, success {result['success_rate']:.2f}",
-                    flush=True,
-                )
-            return True
+                    episode = info["episode"]
+                    record["episodes"].append(
+                        [self.num_timesteps, episode["l"], float(info["is_success"]), episode["r"]]
+                    )
+            if self.num_timesteps % config["eval_every"] == 0 or self.num_timesteps in config["checkpoints"]:
+                test()
+            return len(record["episodes"]) < config.get("episodes", float("inf"))
 
     model.learn(config["timesteps"], callback=Curve())
     env.close()
+    if record["curve"][-1]["timesteps"] != model.num_timesteps:  # stopped by the episode count
+        config = {**config, "checkpoints": [*config["checkpoints"], model.num_timesteps]}
+        test()
     record.update(finished=True, wall_s=time.perf_counter() - start)
     path.write_text(json.dumps(record))
     return path
@@ -112,7 +153,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--full", action="store_true")
-    parser.add_argument("--methods", nargs="+", default=ABLATION, help=f"default: {ABLATION}; peers: her td3 sac")
+    parser.add_argument("--methods", nargs="+", default=ABLATION + PEERS, help=f"default: {ABLATION + PEERS}")
     parser.add_argument("--seeds", nargs="+", type=int)
     parser.add_argument("--timesteps", type=int)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
@@ -122,7 +163,8 @@ def main() -> None:
     if args.seeds:
         config["seeds"] = args.seeds
     if args.timesteps:
-        config["timesteps"] = args.timesteps
+        # Three checkpoints: a quarter, half and all of the budget.
+        config.update(timesteps=args.timesteps, checkpoints=[args.timesteps // 4, args.timesteps // 2, args.timesteps])
     for method in args.methods:
         parse_method(method)
     folder = RESULTS / args.name

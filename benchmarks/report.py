@@ -13,6 +13,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
+from sb3_hybrid_ddpg.training import VARIANTS
 from sb3_hybrid_ddpg.tuning import convergence_episode
 
 from common import RESULTS
@@ -127,15 +128,23 @@ def tune_section() -> list[str]:
         f"per worker of {data['timesteps']} env steps each, {len(data['repeats'])} alternating repeats "
         f"(commit `{data['commit']}`, {data['machine']['cpus']} CPUs).",
         "",
-        "| workers | finished trials / hour (median) |",
-        "| --- | --- |",
-        f"| 1 | {m['one_worker']:.0f} |",
-        f"| 2 | {m['two_workers']:.0f} |",
+        "| workers | finished trials / hour, study span (median) | summed over the workers' own spans (median) |",
+        "| --- | --- | --- |",
+        f"| 1 | {m['study_1']:.0f} | {m['steady_1']:.0f} |",
+        f"| 2 | {m['study_2']:.0f} | {m['steady_2']:.0f} |",
         "",
-        f"Median ratio: **{m['ratio']:.2f}x** (target ≥ 1.8x), **not met**. In the same run two processes of a pure-Python "
-        f"loop got {m['cpu_ceiling']:.2f}x the work of one done, so the two vCPUs are not the limit by themselves; "
-        "not yet investigated: memory-bandwidth contention of two torch processes, the last trial running alone, "
-        "SQLite locking.",
+        "| repeat | study ratio | steady-state ratio | two pure-Python processes vs one (the machine's ceiling) |",
+        "| --- | --- | --- | --- |",
+        *(
+            f"| {i} | {r['study_ratio']:.2f}x | {r['steady_ratio']:.2f}x | {r['cpu_ceiling']:.2f}x |"
+            for i, r in enumerate(data["repeats"])
+        ),
+        "",
+        f"Median ratios: study **{m['study_ratio']:.2f}x**, steady state **{m['steady_ratio']:.2f}x** (target ≥ 1.8x: "
+        f"{'met' if m['steady_ratio'] >= 1.8 else 'not met'}); the machine's ceiling in the same run "
+        f"{m['cpu_ceiling']:.2f}x, i.e. two workers get {m['steady_ratio'] / m['cpu_ceiling']:.0%} of what two "
+        "processes of pure Python get done here. The study span includes the staggered start and the tail in which one "
+        "worker has stopped and the other finishes the last trial; the steady-state figure leaves them out.",
         "",
         "![tuning scaling](img/tune_scaling.png)",
         "",
@@ -151,73 +160,150 @@ def load_runs(name: str) -> dict[str, list[dict[str, Any]]]:
     return runs
 
 
+def checkpoint_points(record: dict[str, Any]) -> list[dict[str, Any]]:
+    """The Table 1 evaluations of a run: its three checkpoints (older runs: a third, two thirds, the end)."""
+    curve = record["curve"]
+    if "checkpoints" in record["config"]:
+        wanted = set(record["config"]["checkpoints"])
+        return [c for c in curve if c["timesteps"] in wanted][-3:]
+    return [curve[len(curve) // 3 - 1], curve[2 * len(curve) // 3 - 1], curve[-1]]
+
+
+def first_reaching(record: dict[str, Any], level: float = 0.95) -> dict[str, Any] | None:
+    return next((c for c in record["curve"] if c["success_rate"] >= level), None)
+
+
+def collapsed(record: dict[str, Any]) -> bool:
+    """Reached 95 % test success and later fell below 80 %."""
+    rates = [c["success_rate"] for c in record["curve"]]
+    first = next((i for i, r in enumerate(rates) if r >= 0.95), None)
+    return first is not None and min(rates[first:]) < 0.8
+
+
+def per_episode(records: list[dict[str, Any]], column: int, window: int = 100, block: bool = False) -> np.ndarray:
+    """Mean over seeds of a training-episode column: a moving average, or sums per ``window`` episodes."""
+    series = []
+    for record in records:
+        x = np.array([e[column] for e in record["episodes"] if len(e) > column], dtype=float)
+        if block:
+            series.append(x[: len(x) // window * window].reshape(-1, window).sum(1))
+        else:
+            series.append(np.convolve(x, np.ones(window) / window, mode="valid"))
+    shortest = min(len(x) for x in series)
+    return np.mean([x[:shortest] for x in series], axis=0)
+
+
 def ablation_section(name: str = "ablation") -> list[str]:
     runs = load_runs(name)
     if not runs:
         return []
     meta = json.loads((RESULTS / name / "meta.json").read_text())
     config = meta["config"]
-    figure, axes = plt.subplots(1, 2, figsize=(11, 3.8))
-    rows = []
-    for method, records in runs.items():
+    figure, axes = plt.subplots(2, 3, figsize=(15, 8))
+    rows, summary = [], {}
+    steps_at = [c["timesteps"] for c in checkpoint_points(next(iter(runs.values()))[0])]
+    for index, (method, records) in enumerate(runs.items()):
         steps = np.array([c["timesteps"] for c in records[0]["curve"]])
         success = np.array([[c["success_rate"] for c in r["curve"]] for r in records])
-        axes[0].plot(steps, success.mean(0), label=method)
-        axes[0].fill_between(steps, success.mean(0) - success.std(0), success.mean(0) + success.std(0), alpha=0.2)
-        lengths = [np.convolve([e[1] for e in r["episodes"]], np.ones(100) / 100, mode="valid") for r in records]
-        shortest = min(len(x) for x in lengths)
-        if shortest:
-            axes[1].plot(np.arange(shortest) + 100, np.mean([x[:shortest] for x in lengths], axis=0), label=method)
-        checkpoints = [len(steps) // 3 - 1, 2 * len(steps) // 3 - 1, len(steps) - 1]
-        cells = []
-        for index in checkpoints:
-            values = success[:, index]
-            cells.append(f"{values.mean():.0%} ± {values.std():.0%}")
-        final = success[:, -1]
-        iqm, low, high = iqm_ci(list(final))
+        axes[0, 0].plot(steps, success.mean(0), label=method)
+        axes[0, 0].fill_between(steps, success.mean(0) - success.std(0), success.mean(0) + success.std(0), alpha=0.15)
+        table = np.array([[c["success_rate"] for c in checkpoint_points(r)] for r in records])
+        for column, panel, block in ((1, axes[0, 1], False), (3, axes[0, 2], False), (2, axes[1, 1], True)):
+            values = per_episode(records, column, block=block)
+            x = np.arange(1, len(values) + 1) * 100 if block else np.arange(len(values)) + 100
+            if len(values):
+                panel.plot(x, values, label=method)
+        width = 0.8 / len(runs)
+        axes[1, 0].bar(np.arange(3) + index * width, table.mean(0), width, yerr=table.std(0), label=method, capsize=2)
+        iqm, low, high = iqm_ci(list(table[:, -1]))
         convergence = [convergence_episode([e[1] for e in r["episodes"]]) for r in records]
-        to95 = [next((c["wall_s"] for c in r["curve"] if c["success_rate"] >= 0.95), None) for r in records]
-        reached = [t for t in to95 if t is not None]
-        collapsed = sum(1 for s in success if (s >= 0.95).any() and (s[int(np.argmax(s >= 0.95)) :] < 0.8).any())
+        reached = [first_reaching(r) for r in records]
+        to95 = [c.get("train_s", c["wall_s"]) for c in reached if c is not None]
+        collapses = sum(collapsed(r) for r in records)
+        summary[method] = {"final": table[:, -1], "to95": to95, "reached": len(to95), "collapses": collapses}
         paper = PAPER.get(method)
         rows.append(
-            f"| {method} | {LABELS.get(method, method)} | {' | '.join(cells)} | {iqm:.0%} [{low:.0%}, {high:.0%}] | "
-            f"{_median_or_dash(convergence)} | {len(reached)}/{len(records)}, "
-            f"{_median_or_dash(reached, '{:.0f} s')} | {collapsed} | "
+            f"| {method} | {LABELS.get(method, method)} | "
+            + " | ".join(f"{v.mean():.1%} ± {v.std():.1%}" for v in table.T)
+            + f" | {iqm:.1%} [{low:.1%}, {high:.1%}] | {_median_or_dash(convergence)} | {len(to95)}/{len(records)}, "
+            f"{_median_or_dash(to95, '{:.0f} s')} | {collapses} | "
             f"{f'{paper[0]:.1f} % / {paper[1]}' if paper else '—'} |"
         )
-    axes[0].set_xlabel("env steps")
-    axes[0].set_ylabel(f"test success ({config['eval_episodes']} episodes), mean ± std")
-    axes[0].legend(fontsize=8)
-    axes[1].set_xlabel("training episode")
-    axes[1].set_ylabel("steps per episode (100-episode mean)")
-    axes[1].legend(fontsize=8)
+    titles = [
+        ("env steps", "test success, mean ± std over seeds"),
+        ("training episode", "steps per episode, 100-episode mean (Fig. 11)"),
+        ("training episode", "return per episode, 100-episode mean (Fig. 12)"),
+        ("checkpoint", "test success at the checkpoints (Fig. 13)"),
+        ("training episode", "successes per 100 training episodes (Fig. 14)"),
+    ]
+    for panel, (xlabel, title) in zip(axes.flat, titles, strict=False):
+        panel.set_xlabel(xlabel)
+        panel.set_title(title, fontsize=9)
+        panel.legend(fontsize=7)
+    axes[1, 0].set_xticks(np.arange(3) + 0.4 - width / 2, [f"{s // 1000}k" for s in steps_at])
+    axes[1, 2].axis("off")
     figure.tight_layout()
-    figure.savefig(IMG / f"{name}.png", dpi=110)
+    figure.savefig(IMG / f"{name}.png", dpi=100)
     plt.close(figure)
     seeds = sorted({r["seed"] for records in runs.values() for r in records})
-    third = config["timesteps"] // 3
+    record = next(iter(runs.values()))[0]
+    episodes = record["curve"][-1]["episodes"]
+    learning_rates = ", ".join(
+        sorted({f"{r['algo']} {r['hyperparams'].get('learning_rate')}" for rs in runs.values() for r in rs})
+    )
     return [
         f"## Ablation ({name})",
         "",
         f"`python benchmarks/ablation.py --name {name} --methods {' '.join(runs)} --seeds {' '.join(map(str, seeds))} "
-        f"--timesteps {config['timesteps']}` then `python benchmarks/report.py` (commit `{meta['commit']}`). "
-        f"DDPG with `hyperparams/ddpg.yml`, {config['timesteps']} env steps, training episodes of at most 200 steps, "
-        f"test: {config['eval_episodes']} deterministic episodes of at most 1,000 steps every {config['eval_every']} "
-        f"steps. Seeds: {seeds}.",
+        f"--timesteps {config['timesteps']}` then `python benchmarks/report.py` (commit `{meta['commit']}`, "
+        f"{meta['machine']['cpus']} CPUs, stable-baselines3 {meta['versions']['stable-baselines3']}, "
+        f"torch {meta['versions']['torch']}). Hyperparameters from `hyperparams/<algo>.yml` "
+        f"(learning rate: {learning_rates}), {config['timesteps']} env steps, training "
+        f"episodes of at most 200 steps; test: deterministic episodes on the native env, "
+        f"at most {config.get('test_max_steps', 1000)} steps, {episodes} at each checkpoint "
+        f"and {config['eval_episodes']} every {config['eval_every']} steps in between. Seeds: {seeds}.",
         "",
-        f"| method | what | success @ {third} | @ {2 * third} | @ {config['timesteps']} | IQM @ end [95 % CI] | "
-        "convergence episode (median) | runs reaching 95 %, wall-clock to it (median) | collapses | paper: success / convergence |",
+        f"| method | what | success @ {steps_at[0]} | @ {steps_at[1]} | @ {steps_at[2]} | IQM @ end [95 % CI] | "
+        "convergence episode (median) | runs reaching 95 %, training wall-clock to it (median) | collapses | "
+        "paper: success / convergence |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         *rows,
         "",
-        "Success: mean ± std over seeds of the test success rate at each checkpoint. Convergence episode: the first "
-        "training episode after which the 100-episode mean episode length stays within 10 % of its final value. "
-        "Collapses: runs that reached 95 % test success and later fell below 80 %.",
+        "Success: mean ± std over seeds of the test success rate at each checkpoint; IQM: interquartile mean over "
+        "seeds with a percentile-bootstrap 95 % interval. Convergence episode (the paper's rule, made exact): the "
+        "first training episode after which the 100-episode mean episode length stays within 10 % of its final "
+        "value. Wall-clock: training seconds (test episodes left out) until the first evaluation at ≥ 95 %; the "
+        "methods ran side by side on the same machine, seed by seed. Collapses: runs that reached 95 % test "
+        "success and later fell below 80 %. Returns are each method's own reward, so they compare only within a "
+        "reward.",
         "",
+        *(goal_lines(summary, config["timesteps"]) if name == "ablation" else []),
         f"![ablation curves](img/{name}.png)",
         "",
     ]
+
+
+def goal_lines(summary: dict[str, dict[str, Any]], timesteps: int) -> list[str]:
+    """The issue's goal, checked on the measured runs: best configuration by mean final success."""
+    ours = {m: s for m, s in summary.items() if m in VARIANTS}
+    if not ours:
+        return []
+    best = max(ours, key=lambda m: float(np.mean(ours[m]["final"])))
+    s = ours[best]
+    lines = [
+        f"Goal check (≥ 98 % test success within 50k steps, no collapse after 95 %, faster than DDPG + HER to 95 %): "
+        f"the best of the paper's variants here is **{best}**, {np.mean(s['final']):.1%} mean test success at "
+        f"{timesteps} steps ({'meets' if np.mean(s['final']) >= 0.98 else 'misses'} 98 %), {s['collapses']} "
+        f"collapse(s) in {len(s['final'])} seeds, {s['reached']} of {len(s['final'])} runs reached 95 %"
+        + (f", median {np.median(s['to95']):.0f} s of training to do so" if s["to95"] else "")
+    ]
+    if "her" in summary:
+        her = summary["her"]
+        lines[0] += f"; DDPG + HER: {np.mean(her['final']):.1%}, {her['reached']} runs reached 95 %" + (
+            f", median {np.median(her['to95']):.0f} s" if her["to95"] else ""
+        )
+    lines[0] += "."
+    return [*lines, ""]
 
 
 def _median_or_dash(values: list[Any], fmt: str = "{:.0f}") -> str:
@@ -239,6 +325,7 @@ def main() -> None:
         *tune_section(),
         *ablation_section("ablation"),
         *ablation_section("buffer_sweep"),
+        *ablation_section("buffer_fractions"),
         *ablation_section("lr_sweep"),
     ]
     (DOCS / "benchmarks.md").write_text("\n".join(lines).rstrip() + "\n")

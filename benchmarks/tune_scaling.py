@@ -3,9 +3,11 @@
     python benchmarks/tune_scaling.py [--trials-per-worker 6] [--repeats 2] [--timesteps 1500]
 
 Each measurement starts W `python -m sb3_hybrid_ddpg tune` processes on a fresh SQLite study that
-should hold W x trials-per-worker finished trials, and times the study from its first trial's start to
-its last trial's end (process start-up excluded). The 1- and
-2-worker measurements alternate, and the figure is the median ratio of their throughputs.
+should hold W x trials-per-worker finished trials. Two throughputs: the study's (its trials over the span
+from its first trial's start to its last trial's end; process start-up excluded) and the steady-state one
+(each worker's trials over that worker's own span, summed: no staggered start, no tail where one worker
+has stopped and the other finishes the last trial; the tail shrinks as a study gets longer). The 1- and
+2-worker measurements alternate, and the figures are the median ratios of their throughputs.
 """
 
 from __future__ import annotations
@@ -21,14 +23,15 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
+from optuna.trial import FrozenTrial
 
 from common import save
 
 SMALL = {"learning_starts": 300, "env_kwargs": {"max_episode_steps": 100}}
 
 
-def measure(workers: int, trials_per_worker: int, timesteps: int) -> float:
-    """Finished trials per hour."""
+def measure(workers: int, trials_per_worker: int, timesteps: int) -> dict[str, float]:
+    """Finished trials per hour: over the study's span, and summed over the workers' own spans."""
     with tempfile.TemporaryDirectory() as folder:
         total = workers * trials_per_worker
         command = [
@@ -64,9 +67,20 @@ def measure(workers: int, trials_per_worker: int, timesteps: int) -> float:
 
         study = optuna.load_study(study_name="kuka-reach", storage=f"sqlite:///{folder}/tune.db")
         trials = [t for t in study.trials if t.state.is_finished() and t.state.name != "FAIL"]
-        # From the first trial's start to the last one's end: process start-up is not the study's throughput.
-        elapsed = (max(t.datetime_complete for t in trials) - min(t.datetime_start for t in trials)).total_seconds()
-        return len(trials) / elapsed * 3600
+        return {"study": per_hour(trials), "steady": sum(per_hour(ts) for ts in by_worker(trials).values())}
+
+
+def per_hour(trials: list[FrozenTrial]) -> float:
+    """From the first trial's start to the last one's end: process start-up is not the study's throughput."""
+    elapsed = (max(t.datetime_complete for t in trials) - min(t.datetime_start for t in trials)).total_seconds()
+    return len(trials) / elapsed * 3600
+
+
+def by_worker(trials: list[FrozenTrial]) -> dict[str, list[FrozenTrial]]:
+    groups: dict[str, list[FrozenTrial]] = {}
+    for trial in trials:
+        groups.setdefault(trial.user_attrs["worker"], []).append(trial)
+    return groups
 
 
 def spin(_: int) -> float:
@@ -95,24 +109,34 @@ def main() -> None:
     for repeat in range(args.repeats):
         order = (1, 2) if repeat % 2 == 0 else (2, 1)
         rates = {w: measure(w, args.trials_per_worker, args.timesteps) for w in order}
-        ceiling = cpu_ceiling()
-        rows.append(
-            {"one_worker": rates[1], "two_workers": rates[2], "ratio": rates[2] / rates[1], "cpu_ceiling": ceiling}
+        row = {f"{kind}_{w}": rates[w][kind] for w in (1, 2) for kind in ("study", "steady")}
+        row.update(
+            study_ratio=rates[2]["study"] / rates[1]["study"],
+            steady_ratio=rates[2]["steady"] / rates[1]["steady"],
+            cpu_ceiling=cpu_ceiling(),
         )
+        rows.append(row)
         print(
-            f"repeat {repeat}: 1 worker {rates[1]:.0f} trials/h, 2 workers {rates[2]:.0f} trials/h, "
-            f"ratio {rates[2] / rates[1]:.2f}x; two pure-Python processes vs one: {ceiling:.2f}x",
+            f"repeat {repeat}: 1 worker {rates[1]['study']:.0f} trials/h, 2 workers {rates[2]['study']:.0f} trials/h "
+            f"(study {row['study_ratio']:.2f}x, steady state {row['steady_ratio']:.2f}x); "
+            f"two pure-Python processes vs one: {row['cpu_ceiling']:.2f}x",
             flush=True,
         )
     median = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
     print(
-        f"median: {median['one_worker']:.0f} -> {median['two_workers']:.0f} trials/h, {median['ratio']:.2f}x "
-        f"(target >= 1.8x); the machine's ceiling: {median['cpu_ceiling']:.2f}x"
+        f"median: {median['study_1']:.0f} -> {median['study_2']:.0f} trials/h, study {median['study_ratio']:.2f}x, "
+        f"steady state {median['steady_ratio']:.2f}x (target >= 1.8x); the machine's ceiling: "
+        f"{median['cpu_ceiling']:.2f}x"
     )
-    figure, axis = plt.subplots(figsize=(4.5, 3.5))
-    axis.bar(["1 worker", "2 workers"], [median["one_worker"], median["two_workers"]], color=["tab:gray", "tab:blue"])
+    figure, axis = plt.subplots(figsize=(5, 3.5))
+    x = np.arange(2)
+    for offset, kind in ((-0.2, "study"), (0.2, "steady")):
+        values = [median[f"{kind}_1"], median[f"{kind}_2"]]
+        axis.bar(x + offset, values, width=0.4, label=f"{kind}: {median[f'{kind}_ratio']:.2f}x")
+    axis.set_xticks(x, ["1 worker", "2 workers"])
     axis.set_ylabel("finished trials per hour")
-    axis.set_title(f"Optuna on one SQLite storage: {median['ratio']:.2f}x")
+    axis.set_title("Optuna on one SQLite storage")
+    axis.legend()
     save(
         "tune_scaling",
         {"trials_per_worker": args.trials_per_worker, "timesteps": args.timesteps, "repeats": rows, "median": median},

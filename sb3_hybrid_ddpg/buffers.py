@@ -10,7 +10,7 @@ from stable_baselines3.common.type_aliases import DictReplayBufferSamples, Repla
 from stable_baselines3.common.vec_env import VecNormalize
 
 DROPPED, UNIFORM, PRIORITY, EMPTY = 0, 1, 2, 3
-#: Below this share of the valid transitions a set is sampled from its index list instead of by rejection.
+#: Below this share of the valid transitions the uniform set is sampled from its index list, not by rejection.
 _REJECTION_MIN_SHARE = 0.05
 
 
@@ -24,6 +24,11 @@ class _RewardRanking:
     as many batches sampled) since the last one. Rows added in between are labelled against the
     current thresholds when the next batch is sampled, so a label is never more stale than the
     thresholds. ``add`` is SB3's own: the new rows are read off ``pos`` and ``full``.
+
+    The priority set is sampled from an index pool: its members' flat indices, listed at each
+    re-ranking, with rows that join it in between appended. A row that was overwritten by a transition
+    outside the set stays listed until the next re-ranking and is rejected when drawn, so every
+    current member is listed exactly once and drawn uniformly.
     """
 
     # Set by SB3's buffer __init__.
@@ -66,6 +71,8 @@ class _RewardRanking:
         self._seen = (0, False)  # (pos, full) at the last sync: the rows after it are new
         self._ranked = False
         self._since_rerank = 0  # new rows plus samples since the last re-ranking
+        self._pool = np.zeros(0, dtype=np.intp)  # flat indices of the priority set (and stale ones), see above
+        self._pool_size = 0
 
     def _stored_rows(self) -> int:
         return self.buffer_size if self.full else self.pos
@@ -96,20 +103,36 @@ class _RewardRanking:
         self._since_rerank += max(new_rows, 1)
         if not self._ranked or self._since_rerank >= max(1.0, self.rerank_fraction * self._stored_rows()):
             self._rerank()
-        elif new_rows == 1 and self.n_envs == 1:  # the usual case: one add per sample, in plain Python
+        elif new_rows == 1:  # the usual case, one add per sample: plain Python, as NumPy calls cost µs each
             row = (self.pos - 1) % self.buffer_size
-            reward = self.rewards[row, 0]
-            keep, priority = self._thresholds
-            if reward in (keep, priority):
-                self.tiers[row] = self._label(self.rewards[row])
-            else:
-                self.tiers[row, 0] = int(reward > keep) + int(reward > priority)  # NumPy bools would add as "or"
-        elif new_rows == 1:
-            row = (self.pos - 1) % self.buffer_size
-            self.tiers[row] = self._label(self.rewards[row])
+            keep, priority = self._thresholds.tolist()
+            joined = []
+            for env, reward in enumerate(self.rewards[row].tolist()):
+                if reward in (keep, priority):
+                    tier = int(self._label(self.rewards[row, env : env + 1])[0])
+                else:
+                    tier = int(reward > keep) + int(reward > priority)
+                if tier == PRIORITY and self.tiers[row, env] != PRIORITY:
+                    joined.append(row * self.n_envs + env)
+                self.tiers[row, env] = tier
+            if joined:
+                self._pool_append(np.array(joined, dtype=np.intp))
         elif new_rows:
             rows = (self.pos - 1 - np.arange(new_rows)) % self.buffer_size
-            self.tiers[rows] = self._label(self.rewards[rows])
+            old, tiers = self.tiers[rows], self._label(self.rewards[rows])
+            self.tiers[rows] = tiers
+            at, envs = np.nonzero((tiers == PRIORITY) & (old != PRIORITY))
+            if len(at):
+                self._pool_append(rows[at] * self.n_envs + envs)
+
+    def _pool_append(self, flat: np.ndarray) -> None:
+        end = self._pool_size + len(flat)
+        if end > len(self._pool):
+            grown = np.empty(max(end, 2 * len(self._pool) + 16), dtype=np.intp)
+            grown[: self._pool_size] = self._pool[: self._pool_size]
+            self._pool = grown
+        self._pool[self._pool_size : end] = flat
+        self._pool_size = end
 
     def _label(self, rewards: np.ndarray) -> np.ndarray:
         # The number of thresholds strictly below a reward is its tier.
@@ -177,6 +200,11 @@ class _RewardRanking:
             shares.append(need / len(ties) if len(ties) else 0.0)
         self._tie_shares = (shares[0], shares[1])
         self.tiers[:n_rows] = tiers.reshape(n_rows, self.n_envs)
+        members = np.flatnonzero(tiers == PRIORITY)
+        # Room for the rows that may join before the next re-ranking.
+        self._pool = np.empty(len(members) + int(self.rerank_fraction * n) + 2 * self.n_envs + 16, dtype=np.intp)
+        self._pool[: len(members)] = members
+        self._pool_size = len(members)
         counts = [int(np.count_nonzero(tiers == t)) for t in (UNIFORM, PRIORITY)]
         self._shares = {tier: count / max(1, n) for tier, count in zip((UNIFORM, PRIORITY), counts, strict=True)}
         self._ranked, self._since_rerank = True, 0
@@ -198,41 +226,63 @@ class _RewardRanking:
             mask[self.pos] = False
         return np.flatnonzero(mask)
 
+    def _draw_priority(self, size: int) -> np.ndarray:
+        """Up to ``size`` uniform members of the priority set, drawn from the index pool."""
+        pool = self._pool[: self._pool_size]
+        if not len(pool):
+            return pool
+        flat_tiers = self.tiers.reshape(-1)
+        picked = np.zeros(0, dtype=np.intp)
+        for _ in range(4):
+            need = size - len(picked)
+            candidates = pool[(np.random.random(int(need * 1.1) + 4) * len(pool)).astype(np.intp)]
+            ok = flat_tiers[candidates] == PRIORITY  # stale entries: rows overwritten since they were listed
+            if self.full and self.optimize_memory_usage:
+                ok &= candidates // self.n_envs != self.pos
+            picked = np.concatenate([picked, candidates[ok][:need]])
+            if len(picked) == size:
+                break
+        return picked
+
+    def _draw_uniform_set(self, size: int) -> np.ndarray:
+        """Up to ``size`` uniform members of the uniform set, by rejection from draws over the valid transitions."""
+        flat_tiers = self.tiers.reshape(-1)
+        picked = np.zeros(0, dtype=np.intp)
+        for _ in range(4):
+            need = size - len(picked)
+            candidates = self._valid_draw(int(need / self._shares[UNIFORM] * 1.15) + 8)
+            picked = np.concatenate([picked, candidates[flat_tiers[candidates] == UNIFORM][:need]])
+            if len(picked) == size:
+                break
+        return picked
+
     def _sample_indices(self, batch_size: int) -> np.ndarray:
         """Flat indices: ``round(batch_size * priority_weight)`` from the priority set, the rest uniform.
 
-        Each set is sampled by rejection from uniform draws over the valid transitions, or from its
-        index list when it is small. Fallbacks, so that training never stops on a small buffer: if
-        one set has no member, the whole batch comes from the other; if neither has one (everything
-        dropped), from all valid transitions.
+        The priority set is sampled from its index pool, the uniform set by rejection from uniform
+        draws over the valid transitions, or from its index list when it is small. Fallbacks, so that
+        training never stops on a small buffer: if one set has no member, the whole batch comes from
+        the other; if neither has one (everything dropped), from all valid transitions.
         """
         self._sync_ranking()
         if self._stored_rows() - int(self.full and self.optimize_memory_usage) <= 0:
             raise ValueError("cannot sample from a replay buffer that holds no valid transition")
         n_priority = round(batch_size * self.priority_weight)
         missing = {PRIORITY: n_priority, UNIFORM: batch_size - n_priority}
-        picked: list[np.ndarray] = []
         shares = self._shares
         for tier, other in ((PRIORITY, UNIFORM), (UNIFORM, PRIORITY)):
             if not shares[tier] and shares[other]:  # an empty set: its share of the batch goes to the other
                 missing[other] += missing[tier]
                 missing[tier] = 0
-        flat_tiers = self.tiers.reshape(-1)
-        # Rejection needs about missing / share candidates: one round of draws serves both sets.
-        if all(shares[t] >= _REJECTION_MIN_SHARE for t in missing if missing[t]):
-            size = int(max(missing[t] / shares[t] for t in missing if missing[t]) * 1.15) + 8
-            for _ in range(4):
-                candidates = self._valid_draw(size)
-                labels = flat_tiers[candidates]
-                for tier in missing:
-                    if missing[tier]:
-                        hit = candidates[labels == tier][: missing[tier]]
-                        picked.append(hit)
-                        missing[tier] -= len(hit)
-                if not any(missing.values()):
-                    break
+        picked: list[np.ndarray] = []
+        if missing[PRIORITY]:
+            picked.append(self._draw_priority(missing[PRIORITY]))
+            missing[PRIORITY] -= len(picked[-1])
+        if missing[UNIFORM] and shares[UNIFORM] >= _REJECTION_MIN_SHARE:
+            picked.append(self._draw_uniform_set(missing[UNIFORM]))
+            missing[UNIFORM] -= len(picked[-1])
         for tier, other in ((PRIORITY, UNIFORM), (UNIFORM, PRIORITY)):
-            if missing[tier]:  # a small set, or rejection ran short: draw from the index list
+            if missing[tier]:  # a small set, or the draws ran short: draw from the index list
                 members = self._members(tier)
                 if not len(members):
                     members = self._members(other)

@@ -133,28 +133,44 @@ def evaluate(
     env_kwargs: dict[str, Any] | None = None,
     frames: list[np.ndarray] | None = None,
     n_recorded: int = 0,
+    batch: int = 32,
 ) -> dict[str, float]:
     """Deterministic test episodes (the paper's "test rounds") on the native env.
+
+    Episode ``i`` starts from ``reset(seed=seed + i)``; up to ``batch`` episodes run side by side so that
+    the policy is queried once per step for all of them (1 when frames are recorded).
 
     :return: success rate with a Wilson 95 % interval, mean episode length and mean final distance
     """
     render = frames is not None and n_recorded > 0
-    env = gym.make(env_id, render_mode="rgb_array" if render else None, **(env_kwargs or {}))
+    envs = [
+        gym.make(env_id, render_mode="rgb_array" if render else None, **(env_kwargs or {}))
+        for _ in range(1 if render else max(1, min(batch, n_episodes)))
+    ]
     successes, lengths, distances = [], [], []
-    for episode in range(n_episodes):
-        obs, info = env.reset(seed=seed + episode)
-        done, length = False, 0
-        while not done:
-            action, _ = model.predict(obs, deterministic=True)
-            obs, _, terminated, truncated, info = env.step(action)
-            length += 1
-            done = terminated or truncated
+    # slot -> (episode index, observation, length so far); episodes are dealt to slots as they free up.
+    slots: dict[int, tuple[int, Any, int]] = {}
+    next_episode = 0
+    while slots or next_episode < n_episodes:
+        for slot, env in enumerate(envs):
+            if slot not in slots and next_episode < n_episodes:
+                slots[slot] = (next_episode, env.reset(seed=seed + next_episode)[0], 0)
+                next_episode += 1
+        order = sorted(slots)
+        actions, _ = model.predict(_stack([slots[slot][1] for slot in order]), deterministic=True)
+        for slot, action in zip(order, actions, strict=True):
+            episode, _, length = slots[slot]
+            obs, _, terminated, truncated, info = envs[slot].step(action)
             if render and episode < n_recorded and frames is not None:
-                frames.append(env.render())  # type: ignore[arg-type]
-        successes.append(bool(info["is_success"]))
-        lengths.append(length)
-        distances.append(float(info["distance"]))
-    env.close()
+                frames.append(envs[slot].render())  # type: ignore[arg-type]
+            slots[slot] = (episode, obs, length + 1)
+            if terminated or truncated:
+                del slots[slot]
+                successes.append(bool(info["is_success"]))
+                lengths.append(length + 1)
+                distances.append(float(info["distance"]))
+    for env in envs:
+        env.close()
     rate = float(np.mean(successes))
     low, high = wilson_interval(int(np.sum(successes)), n_episodes)
     return {
@@ -165,6 +181,13 @@ def evaluate(
         "mean_episode_length": float(np.mean(lengths)),
         "mean_final_distance": float(np.mean(distances)),
     }
+
+
+def _stack(observations: list[Any]) -> Any:
+    """A batch of observations, flat or ``Dict``, as ``model.predict`` takes it."""
+    if isinstance(observations[0], dict):
+        return {key: np.stack([o[key] for o in observations]) for key in observations[0]}
+    return np.stack(observations)
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:

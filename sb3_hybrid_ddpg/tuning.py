@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import os
 import random
+import socket
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -57,16 +59,23 @@ class TuneConfig:
     hyperparams: dict[str, Any] = field(default_factory=dict)
 
 
-def sample_params(trial: optuna.trial.BaseTrial, tune_learning_rates: bool = False) -> dict[str, Any]:
-    """The search space: the four reward constants, the zone radii and the buffer's three constants."""
+def sample_reward_params(trial: optuna.trial.BaseTrial) -> dict[str, Any]:
+    """The ``HybridRewardWrapper`` part of the search space: the four reward constants and the zone radii."""
     zone2_radius = trial.suggest_float("zone2_radius", 0.03, 0.08)
-    params = {
+    return {
         "sparse_reward": trial.suggest_float("sparse_reward", 1.0, 100.0, log=True),
         "direction_reward": trial.suggest_float("direction_reward", 1e-4, 0.1, log=True),
         "zone1_reward": trial.suggest_float("zone1_reward", 0.0, 5.0),
         "zone2_reward": trial.suggest_float("zone2_reward", 0.0, 20.0),
         "zone2_radius": zone2_radius,
         "zone1_radius": zone2_radius + trial.suggest_float("zone1_width", 0.01, 0.15),
+    }
+
+
+def sample_params(trial: optuna.trial.BaseTrial, tune_learning_rates: bool = False) -> dict[str, Any]:
+    """The search space: the four reward constants, the zone radii and the buffer's three constants."""
+    params = {
+        **sample_reward_params(trial),
         "priority_weight": trial.suggest_float("priority_weight", 0.0, 1.0),
         "priority_fraction": trial.suggest_float("priority_fraction", 0.05, 0.5),
         "drop_fraction": trial.suggest_float("drop_fraction", 0.0, 0.5),
@@ -137,6 +146,7 @@ def objective(trial: optuna.Trial, config: TuneConfig, sweep: bool = False) -> f
     params = sweep_params(trial) if sweep else sample_params(trial, config.tune_learning_rates)
     seed = config.seed + trial.number
     trial.set_user_attr("seed", seed)
+    trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")  # who ran it, in multi-machine studies
     hp, reward = apply_params({**load_hyperparams(config.algo, ENV_ID), **config.hyperparams}, params)
     env = make_env(ENV_ID, config.variant, seed=seed, env_kwargs=hp.get("env_kwargs"), reward_kwargs=reward)
     model = build_model(config.algo, env, config.variant, hp, seed=seed)

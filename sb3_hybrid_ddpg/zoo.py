@@ -1,25 +1,70 @@
 """Run an rl-zoo3 script with this package's env ids registered.
 
     python -m sb3_hybrid_ddpg.zoo record_video --algo ddpg --env KukaReach-v0 -f logs -n 300
+    python -m sb3_hybrid_ddpg.zoo tune_reward --algo ddpg --env KukaReach-v0 -optimize --n-trials 50 ...
 
 ``rl_zoo3.train`` and ``rl_zoo3.enjoy`` take ``--gym-packages sb3_hybrid_ddpg``, but ``rl_zoo3.record_video``
 and ``rl_zoo3.record_training`` have no such option and look the id up before importing anything of ours.
+``tune_reward`` is ``rl_zoo3.train`` whose ``-optimize`` also samples the reward constants (see
+:class:`RewardTuningExperimentManager`).
 """
 
 from __future__ import annotations
 
+import functools
 import runpy
 import sys
+from typing import Any
+
+import rl_zoo3.train
+from rl_zoo3.exp_manager import ExperimentManager
 
 import sb3_hybrid_ddpg  # noqa: F401  (registers KukaReach-v0 and KukaReachGoal-v0)
 
-SCRIPTS = ("train", "enjoy", "record_video", "record_training")
+from .tuning import sample_reward_params
+from .wrappers import HybridRewardWrapper
+
+SCRIPTS = ("train", "enjoy", "record_video", "record_training", "tune_reward")
+
+
+class RewardTuningExperimentManager(ExperimentManager):
+    """rl-zoo3's ``ExperimentManager`` whose ``-optimize`` trials also sample ``HybridRewardWrapper``'s constants.
+
+    rl-zoo3 has no sampler hook for env-wrapper kwargs. Each trial trains on the env wrapped in
+    ``HybridRewardWrapper(zone_shaping="potential", gamma=<the entry's gamma>, **sampled)``, with the
+    constants of :func:`sb3_hybrid_ddpg.tuning.sample_reward_params` next to rl-zoo3's own
+    hyperparameters in the trial; its evaluation env is the native one (no ``env_wrapper``), so every
+    trial is scored on the same reward, whatever constants it trained with.
+    """
+
+    _trial_wrapper: Any = None
+
+    def objective(self, trial: Any) -> float:
+        constants = sample_reward_params(trial)
+        gamma = self._hyperparams.get("gamma", 0.99)
+        self._trial_wrapper = functools.partial(HybridRewardWrapper, zone_shaping="potential", gamma=gamma, **constants)
+        return float(super().objective(trial))
+
+    def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> Any:
+        if self._trial_wrapper is None:  # not optimising: the entry's own wrappers
+            return super().create_envs(n_envs, eval_env, no_log)
+        entry_wrapper, self.env_wrapper = self.env_wrapper, None if eval_env else self._trial_wrapper
+        try:
+            return super().create_envs(n_envs, eval_env, no_log)
+        finally:
+            self.env_wrapper = entry_wrapper
 
 
 def main() -> None:
     if len(sys.argv) < 2 or sys.argv[1] not in SCRIPTS:
         raise SystemExit(f"usage: python -m sb3_hybrid_ddpg.zoo {{{','.join(SCRIPTS)}}} [rl-zoo3 arguments]")
-    module = f"rl_zoo3.{sys.argv.pop(1)}"
+    script = sys.argv.pop(1)
+    if script == "tune_reward":
+        sys.argv[0] = "rl_zoo3.train"
+        rl_zoo3.train.ExperimentManager = RewardTuningExperimentManager  # type: ignore[misc]
+        rl_zoo3.train.train()
+        return
+    module = f"rl_zoo3.{script}"
     sys.argv[0] = module
     runpy.run_module(module, run_name="__main__", alter_sys=True)
 

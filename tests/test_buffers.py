@@ -317,3 +317,17 @@ def test_rows_added_one_per_sample_are_labelled_like_a_ranking(n_envs):
         buffer.sample(8)
     assert buffer._since_rerank == 3  # labelled incrementally, no re-ranking
     np.testing.assert_array_equal(buffer.tiers[100:103], [[PRIORITY] * n_envs, [DROPPED] * n_envs, [PRIORITY] * n_envs])
+
+
+@pytest.mark.parametrize("n_envs", [1, 3])
+def test_priority_pool_lists_each_member_once_between_rerankings(n_envs):
+    buffer = make(200, n_envs, rerank_fraction=0.5)
+    rewards = np.random.randn(900, n_envs) + np.linspace(0, 3, 900)[:, None]  # drifting upwards, wrapping 4x
+    for start in range(0, 900, 3):
+        fill(buffer, 3, rewards=rewards, start=start)
+        buffer.sample(16)
+        pool = buffer._pool[: buffer._pool_size]
+        listed = pool[buffer.tiers.reshape(-1)[pool] == PRIORITY]  # stale entries are rejected when drawn
+        members = np.flatnonzero(buffer.tiers == PRIORITY)
+        assert len(listed) == len(set(listed)) and set(listed) == set(members)
+    assert buffer._pool_size > len(members)  # there were stale entries, and rows that joined in between

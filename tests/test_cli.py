@@ -9,7 +9,7 @@ import pytest
 from stable_baselines3 import DDPG
 
 from sb3_hybrid_ddpg.cli import main
-from sb3_hybrid_ddpg.training import VARIANTS, build_model, load_hyperparams, make_env, wilson_interval
+from sb3_hybrid_ddpg.training import VARIANTS, build_model, evaluate, load_hyperparams, make_env, wilson_interval
 
 FAST = ["--timesteps", "300", "--eval-episodes", "2", "--no-progress-bar"]
 
@@ -47,6 +47,19 @@ def test_every_variant_and_algo_builds_and_learns(variant, algo):
 def test_bad_variant_is_rejected():
     with pytest.raises(ValueError, match="variant"):
         make_env("KukaReach-v0", "best")
+
+
+@pytest.mark.parametrize(
+    ("env_id", "policy"), [("KukaReach-v0", "MlpPolicy"), ("KukaReachGoal-v0", "MultiInputPolicy")]
+)
+def test_batched_evaluation_runs_the_same_episodes_as_one_by_one(env_id, policy):
+    model = DDPG(policy, make_env(env_id, "original", seed=0), seed=0)
+    limit = {"max_episode_steps": 15}
+    one_by_one = evaluate(model, env_id, n_episodes=5, env_kwargs=limit, batch=1)
+    batched = evaluate(model, env_id, n_episodes=5, env_kwargs=limit, batch=3)
+    assert batched == pytest.approx(one_by_one, rel=1e-5)
+    other_seeds = evaluate(model, env_id, n_episodes=5, env_kwargs=limit, seed=0)
+    assert other_seeds["mean_final_distance"] != pytest.approx(one_by_one["mean_final_distance"], rel=1e-5)
 
 
 def test_wilson_interval():

@@ -12,7 +12,7 @@ class RandomPolicy:
         self.rng = np.random.default_rng(seed)
 
     def predict(self, obs, deterministic=True):
-        return self.rng.uniform(-1, 1, size=7), None
+        return self.rng.uniform(-1, 1, size=(len(obs), 7)), None
 
 
 @pytest.mark.slow

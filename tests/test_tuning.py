@@ -120,6 +120,7 @@ def test_two_workers_share_one_storage(tmp_path):
     numbers = [t.number for t in study.trials]
     assert len(numbers) == len(set(numbers))
     assert len({t.user_attrs["seed"] for t in study.trials}) == len(numbers)
+    assert len({t.user_attrs["worker"] for t in study.trials}) == 2  # both did trials, each is named
     assert 4 <= len(finished(study)) <= 5  # both workers may start the last trial at once
 
 

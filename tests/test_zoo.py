@@ -109,9 +109,10 @@ def test_replay_buffer_class_string_resolves_in_rl_zoo3s_namespace():
         eval("sb3_hybrid_ddpg.buffers.RewardRankedReplayBuffer", vars(exp_manager))
 
 
-def test_rl_zoo3_optimize_runs_on_the_shipped_entry(tmp_path):
+@pytest.mark.parametrize("script", [["rl_zoo3.train"], ["sb3_hybrid_ddpg.zoo", "tune_reward"]])
+def test_rl_zoo3_optimize_runs_on_the_shipped_entry(tmp_path, script):
     result = zoo(
-        "rl_zoo3.train",
+        *script,
         "--algo",
         "ddpg",
         "--env",
@@ -144,4 +145,8 @@ def test_rl_zoo3_optimize_runs_on_the_shipped_entry(tmp_path):
         cwd=tmp_path,
     )
     assert result.returncode == 0, result.stderr[-3000:]
-    assert list((tmp_path / "logs" / "ddpg").glob("report_KukaReach-v0_1-trials-100-random-none_*"))
+    (report,) = (tmp_path / "logs" / "ddpg").glob("report_KukaReach-v0_1-trials-100-random-none_*.csv")
+    columns = report.read_text().splitlines()[0].split(",")
+    assert "params_learning_rate" in columns  # rl-zoo3's own sampler
+    # tune_reward also samples the reward constants, in the same trial
+    assert ("params_sparse_reward" in columns) == (script[-1] == "tune_reward")

@@ -1,7 +1,7 @@
 """The paper's ablation (Table 1, Figs. 11-14) on KukaReach-v0, over seeds, in parallel workers, resumable.
 
     python benchmarks/ablation.py --quick          # smoke run, minutes
-    python benchmarks/ablation.py                  # default: 8 methods x 5 seeds x 20k steps, ~2 h on 2 cores
+    python benchmarks/ablation.py                  # default: 8 methods x 5 seeds x 15k steps, ~2 h on 2 cores
     python benchmarks/ablation.py --full           # the paper's 5,000 training episodes, for more cores
     python benchmarks/ablation.py --methods original ranked --seeds 0 1 2 --timesteps 15000
 
@@ -55,10 +55,10 @@ CONFIGS: dict[str, dict[str, Any]] = {
     },
     "default": {
         **_TEST,
-        "timesteps": 20000,
+        "timesteps": 15000,
         "eval_every": 2500,
         "eval_episodes": 50,
-        "checkpoints": [5000, 10000, 20000],
+        "checkpoints": [5000, 10000, 15000],
         "seeds": [0, 1, 2, 3, 4],
     },
     "full": {

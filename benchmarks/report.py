@@ -133,18 +133,20 @@ def tune_section() -> list[str]:
         f"| 1 | {m['study_1']:.0f} | {m['steady_1']:.0f} |",
         f"| 2 | {m['study_2']:.0f} | {m['steady_2']:.0f} |",
         "",
-        "| repeat | study ratio | steady-state ratio | two pure-Python processes vs one (the machine's ceiling) |",
-        "| --- | --- | --- | --- |",
+        "| repeat | study ratio | steady-state ratio | two vs one: pure Python | two vs one: plain training |",
+        "| --- | --- | --- | --- | --- |",
         *(
-            f"| {i} | {r['study_ratio']:.2f}x | {r['steady_ratio']:.2f}x | {r['cpu_ceiling']:.2f}x |"
+            f"| {i} | {r['study_ratio']:.2f}x | {r['steady_ratio']:.2f}x | {r['cpu_ceiling']:.2f}x | "
+            f"{r['training_ceiling']:.2f}x |"
             for i, r in enumerate(data["repeats"])
         ),
         "",
         f"Median ratios: study **{m['study_ratio']:.2f}x**, steady state **{m['steady_ratio']:.2f}x** (target ≥ 1.8x: "
-        f"{'met' if m['steady_ratio'] >= 1.8 else 'not met'}); the machine's ceiling in the same run "
-        f"{m['cpu_ceiling']:.2f}x, i.e. two workers get {m['steady_ratio'] / m['cpu_ceiling']:.0%} of what two "
-        "processes of pure Python get done here. The study span includes the staggered start and the tail in which one "
-        "worker has stopped and the other finishes the last trial; the steady-state figure leaves them out.",
+        f"{'met' if m['steady_ratio'] >= 1.8 else 'not met'}). Two processes against one, in the same repeats: pure "
+        f"Python {m['cpu_ceiling']:.2f}x, plain training without Optuna {m['training_ceiling']:.2f}x, so the study "
+        f"gets {m['steady_ratio'] / m['training_ceiling']:.0%} of what this workload itself scales to here. The study "
+        "span includes the staggered start and the tail in which one worker has stopped and the other finishes the "
+        "last trial; the steady-state figure leaves them out.",
         "",
         "![tuning scaling](img/tune_scaling.png)",
         "",

@@ -7,7 +7,9 @@ should hold W x trials-per-worker finished trials. Two throughputs: the study's 
 from its first trial's start to its last trial's end; process start-up excluded) and the steady-state one
 (each worker's trials over that worker's own span, summed: no staggered start, no tail where one worker
 has stopped and the other finishes the last trial; the tail shrinks as a study gets longer). The 1- and
-2-worker measurements alternate, and the figures are the median ratios of their throughputs.
+2-worker measurements alternate, and the figures are the median ratios of their throughputs. Two controls
+run in each repeat: two processes of pure Python against one (the CPUs' limit), and two plain training
+processes (a trial's training without Optuna) against one (the limit for this workload on this machine).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from optuna.trial import FrozenTrial
 from common import save
 
 SMALL = {"learning_starts": 300, "env_kwargs": {"max_episode_steps": 100}}
+TRAIN_STEPS = 1500  # as many as one trial of the default --timesteps
 
 
 def measure(workers: int, trials_per_worker: int, timesteps: int) -> dict[str, float]:
@@ -91,6 +94,29 @@ def spin(_: int) -> float:
     return time.perf_counter() - start
 
 
+def train(_: int) -> float:
+    """Seconds for one trial's training alone, without Optuna: the same workload as a trial."""
+    import torch
+
+    from sb3_hybrid_ddpg.training import build_model, load_hyperparams, make_env
+
+    torch.set_num_threads(1)
+    hp = {**load_hyperparams("ddpg"), **SMALL}
+    env = make_env("KukaReach-v0", "paper", seed=0, env_kwargs=hp["env_kwargs"])
+    model = build_model("ddpg", env, "paper", hp, seed=0)  # tune's default variant
+    start = time.perf_counter()
+    model.learn(TRAIN_STEPS)
+    return time.perf_counter() - start
+
+
+def training_ceiling() -> float:
+    """How much two plain training processes get done together against one: the limit for this workload."""
+    one = train(0)
+    with Pool(2) as pool:
+        two = max(pool.map(train, [0, 1]))
+    return 2 * one / two
+
+
 def cpu_ceiling() -> float:
     """How much two processes of pure Python get done together against one: the machine's own limit."""
     one = spin(0)
@@ -114,19 +140,20 @@ def main() -> None:
             study_ratio=rates[2]["study"] / rates[1]["study"],
             steady_ratio=rates[2]["steady"] / rates[1]["steady"],
             cpu_ceiling=cpu_ceiling(),
+            training_ceiling=training_ceiling(),
         )
         rows.append(row)
         print(
             f"repeat {repeat}: 1 worker {rates[1]['study']:.0f} trials/h, 2 workers {rates[2]['study']:.0f} trials/h "
             f"(study {row['study_ratio']:.2f}x, steady state {row['steady_ratio']:.2f}x); "
-            f"two pure-Python processes vs one: {row['cpu_ceiling']:.2f}x",
+            f"two processes vs one: pure Python {row['cpu_ceiling']:.2f}x, plain training {row['training_ceiling']:.2f}x",
             flush=True,
         )
     median = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
     print(
         f"median: {median['study_1']:.0f} -> {median['study_2']:.0f} trials/h, study {median['study_ratio']:.2f}x, "
-        f"steady state {median['steady_ratio']:.2f}x (target >= 1.8x); the machine's ceiling: "
-        f"{median['cpu_ceiling']:.2f}x"
+        f"steady state {median['steady_ratio']:.2f}x (target >= 1.8x); two processes vs one: pure Python "
+        f"{median['cpu_ceiling']:.2f}x, plain training (no Optuna) {median['training_ceiling']:.2f}x"
     )
     figure, axis = plt.subplots(figsize=(5, 3.5))
     x = np.arange(2)

@@ -229,17 +229,15 @@ class _RewardRanking:
     def _draw_priority(self, size: int) -> np.ndarray:
         """Up to ``size`` uniform members of the priority set, drawn from the index pool."""
         pool = self._pool[: self._pool_size]
-        if not len(pool):
-            return pool
         flat_tiers = self.tiers.reshape(-1)
-        picked = np.zeros(0, dtype=np.intp)
-        for _ in range(4):
+        picked = pool[:0]
+        for _ in range(4 if len(pool) else 0):
             need = size - len(picked)
             candidates = pool[(np.random.random(int(need * 1.1) + 4) * len(pool)).astype(np.intp)]
             ok = flat_tiers[candidates] == PRIORITY  # stale entries: rows overwritten since they were listed
             if self.full and self.optimize_memory_usage:
                 ok &= candidates // self.n_envs != self.pos
-            picked = np.concatenate([picked, candidates[ok][:need]])
+            picked = _extend(picked, candidates[ok], size)
             if len(picked) == size:
                 break
         return picked
@@ -251,7 +249,7 @@ class _RewardRanking:
         for _ in range(4):
             need = size - len(picked)
             candidates = self._valid_draw(int(need / self._shares[UNIFORM] * 1.15) + 8)
-            picked = np.concatenate([picked, candidates[flat_tiers[candidates] == UNIFORM][:need]])
+            picked = _extend(picked, candidates[flat_tiers[candidates] == UNIFORM], size)
             if len(picked) == size:
                 break
         return picked
@@ -298,6 +296,11 @@ class _RewardRanking:
     def _next_flat(self, flat: np.ndarray) -> np.ndarray:
         # With optimize_memory_usage the next observation is the same env's in the next row.
         return (flat + self.n_envs) % (self.buffer_size * self.n_envs)
+
+
+def _extend(picked: np.ndarray, hits: np.ndarray, size: int) -> np.ndarray:
+    """``picked`` followed by ``hits``, at most ``size`` long (no copy in the usual first round)."""
+    return hits[:size] if not len(picked) else np.concatenate([picked, hits])[:size]
 
 
 class RewardRankedReplayBuffer(_RewardRanking, ReplayBuffer):

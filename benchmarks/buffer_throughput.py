@@ -4,7 +4,9 @@
 
 Both buffers start full (and wrapped) at 1e5 and 1e6 transitions (obs dim 20, action dim 7), with
 n_envs 1 and 4, then run the realistic schedule of one ``add`` + one ``sample(256)`` per step, in
-alternating blocks of ``--block`` steps so machine noise hits both alike. Per-call times are medians
+alternating blocks of ``--block`` steps so machine noise hits both alike; between them, blocks of adds
+alone (no sample), since ``add`` is SB3's own code in both and only the interleaved sample's memory
+traffic can make it differ. Per-call times are medians
 over blocks, so the occasional re-ranking inside ``sample`` is amortised within a block. Rewards
 drift upwards over the run (as in learning), the worst case for stale ranking thresholds: the
 share of the stored transitions that sits in the wrong set because of staleness is reported too.
@@ -40,7 +42,9 @@ def filled(cls: type[ReplayBuffer], size: int, n_envs: int) -> ReplayBuffer:
     return buffer
 
 
-def run_block(buffer: ReplayBuffer, n_steps: int, step0: int, rng: np.random.Generator) -> tuple[float, float]:
+def run_block(
+    buffer: ReplayBuffer, n_steps: int, step0: int, rng: np.random.Generator, sample: bool = True
+) -> tuple[float, float]:
     n_envs = buffer.n_envs
     obs = rng.standard_normal((n_steps, n_envs, 20), dtype=np.float32)
     actions = rng.standard_normal((n_steps, n_envs, 7), dtype=np.float32)
@@ -52,7 +56,8 @@ def run_block(buffer: ReplayBuffer, n_steps: int, step0: int, rng: np.random.Gen
         start = time.perf_counter()
         buffer.add(obs[i], obs[i], actions[i], rewards[i], dones, infos)
         middle = time.perf_counter()
-        buffer.sample(BATCH)
+        if sample:
+            buffer.sample(BATCH)
         sample_time += time.perf_counter() - middle
         add_time += middle - start
     return add_time / n_steps * 1e6, sample_time / n_steps * 1e6
@@ -86,12 +91,18 @@ def main() -> None:
             ranked._rerank()
             rerank_ms = (time.perf_counter() - start) * 1e3
             times: dict[str, list[tuple[float, float]]] = {"stock": [], "ranked": []}
+            adds_alone: dict[str, list[float]] = {"stock": [], "ranked": []}
             rng = np.random.default_rng(1)
             misplaced = []
             for block in range(args.steps // args.block):
                 order = [("stock", stock), ("ranked", ranked)]
                 for name, buffer in order if block % 2 == 0 else order[::-1]:
                     times[name].append(run_block(buffer, args.block, block * args.block, rng))
+                # add without the interleaved sample: what the sample's memory traffic does to the next add
+                for name, buffer in order if block % 2 == 0 else order[::-1]:
+                    adds_alone[name].append(
+                        run_block(buffer, args.block // 4, block * args.block, rng, sample=False)[0]
+                    )
                 # Staleness peaks just before a re-ranking: probe at a step count that is not a multiple of it.
                 run_block(ranked, 137, block * args.block, rng)
                 misplaced.append(misplaced_share(ranked))
@@ -111,11 +122,18 @@ def main() -> None:
             row["sample_ratio"] = float(
                 np.median([r[1] / s[1] for r, s in zip(times["ranked"], times["stock"], strict=True)])
             )
+            row["add_alone_ratio"] = float(
+                np.median([r / s for r, s in zip(adds_alone["ranked"], adds_alone["stock"], strict=True)])
+            )
+            row["step_ratio"] = float(
+                np.median([sum(r) / sum(s) for r, s in zip(times["ranked"], times["stock"], strict=True)])
+            )
             results.append(row)
             print(
                 f"size {size:>9,} n_envs {n_envs}: add {row['stock_add_us']:.1f} -> {row['ranked_add_us']:.1f} us "
                 f"({row['add_ratio']:.3f}x), sample {row['stock_sample_us']:.1f} -> {row['ranked_sample_us']:.1f} us "
-                f"({row['sample_ratio']:.3f}x), memory {row['memory_ratio']:.4f}x, full re-rank {rerank_ms:.1f} ms, "
+                f"({row['sample_ratio']:.3f}x), add + sample {row['step_ratio']:.3f}x, add alone "
+                f"{row['add_alone_ratio']:.3f}x, memory {row['memory_ratio']:.4f}x, full re-rank {rerank_ms:.1f} ms, "
                 f"max misplaced {row['max_misplaced_share']:.4%}",
                 flush=True,
             )

@@ -89,19 +89,23 @@ def buffer_section() -> list[str]:
         f"{data['steps']} steps per buffer in alternating blocks of {data['block']}, medians over blocks "
         f"(commit `{data['commit']}`). Obs dim 20, action dim 7, buffers start full.",
         "",
-        "| size | n_envs | add stock → ranked (µs) | add ratio | sample stock → ranked (µs) | sample ratio | memory | full re-rank | max misplaced |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| size | n_envs | add stock → ranked (µs) | add ratio | add alone ratio | sample stock → ranked (µs) | "
+        "sample ratio | add + sample ratio | memory | full re-rank | max misplaced |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in data["results"]:
         lines.append(
             f"| {r['size']:.0e} | {r['n_envs']} | {r['stock_add_us']:.1f} → {r['ranked_add_us']:.1f} | "
-            f"{r['add_ratio']:.3f}x | {r['stock_sample_us']:.0f} → {r['ranked_sample_us']:.0f} | "
-            f"{r['sample_ratio']:.3f}x | {r['memory_ratio']:.4f}x | {r['rerank_ms']:.1f} ms | "
+            f"{r['add_ratio']:.3f}x | {r.get('add_alone_ratio', float('nan')):.3f}x | "
+            f"{r['stock_sample_us']:.0f} → {r['ranked_sample_us']:.0f} | {r['sample_ratio']:.3f}x | "
+            f"{r.get('step_ratio', float('nan')):.3f}x | {r['memory_ratio']:.4f}x | {r['rerank_ms']:.1f} ms | "
             f"{r['max_misplaced_share']:.2%} |"
         )
     lines += [
         "",
-        "Targets: sample ≤ 1.15x, add ≤ 1.05x, memory ≤ +5 %. *max misplaced* is the largest share of stored "
+        "Targets: sample ≤ 1.15x, add ≤ 1.05x, memory ≤ +5 %. *add alone*: blocks of adds with no sample in between "
+        "(`add` is SB3's own code in both buffers); *add + sample*: the amortised cost of one training step's buffer "
+        "work. *max misplaced* is the largest share of stored "
         "transitions whose priority-set membership differed from an exact ranking at a probe between two "
         "re-rankings, with rewards drifting upwards; the bound is 2 × `rerank_fraction` (2 %): the new transitions plus "
         "as many old ones that the exact thresholds moved past. The stock buffer's own times vary by tens of percent "

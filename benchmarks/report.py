@@ -191,7 +191,9 @@ def per_episode(records: list[dict[str, Any]], column: int, window: int = 100, b
     series = []
     for record in records:
         x = np.array([e[column] for e in record["episodes"] if len(e) > column], dtype=float)
-        if block:
+        if len(x) < window:  # runs recorded before the column existed
+            series.append(x[:0])
+        elif block:
             series.append(x[: len(x) // window * window].reshape(-1, window).sum(1))
         else:
             series.append(np.convolve(x, np.ones(window) / window, mode="valid"))
@@ -255,7 +257,13 @@ def ablation_section(name: str = "ablation") -> list[str]:
     record = next(iter(runs.values()))[0]
     episodes = record["curve"][-1]["episodes"]
     learning_rates = ", ".join(
-        sorted({f"{r['algo']} {r['hyperparams'].get('learning_rate')}" for rs in runs.values() for r in rs})
+        sorted(
+            {
+                f"{r['algo']} {r.get('hyperparams', {}).get('learning_rate', 'from the YAML')}"
+                for rs in runs.values()
+                for r in rs
+            }
+        )
     )
     return [
         f"## Ablation ({name})",

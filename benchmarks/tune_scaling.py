@@ -20,6 +20,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from multiprocessing import Pool
 from pathlib import Path
 
@@ -109,19 +110,11 @@ def train(_: int) -> float:
     return time.perf_counter() - start
 
 
-def training_ceiling() -> float:
-    """How much two plain training processes get done together against one: the limit for this workload."""
-    one = train(0)
+def ceiling(work: Callable[[int], float]) -> float:
+    """How much two processes of ``work`` get done together against one."""
+    one = work(0)
     with Pool(2) as pool:
-        two = max(pool.map(train, [0, 1]))
-    return 2 * one / two
-
-
-def cpu_ceiling() -> float:
-    """How much two processes of pure Python get done together against one: the machine's own limit."""
-    one = spin(0)
-    with Pool(2) as pool:
-        two = max(pool.map(spin, [0, 1]))
+        two = max(pool.map(work, [0, 1]))
     return 2 * one / two
 
 
@@ -139,8 +132,8 @@ def main() -> None:
         row.update(
             study_ratio=rates[2]["study"] / rates[1]["study"],
             steady_ratio=rates[2]["steady"] / rates[1]["steady"],
-            cpu_ceiling=cpu_ceiling(),
-            training_ceiling=training_ceiling(),
+            cpu_ceiling=ceiling(spin),  # the CPUs' limit
+            training_ceiling=ceiling(train),  # the limit for this workload
         )
         rows.append(row)
         print(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -226,30 +227,16 @@ class _RewardRanking:
             mask[self.pos] = False
         return np.flatnonzero(mask)
 
-    def _draw_priority(self, size: int) -> np.ndarray:
-        """Up to ``size`` uniform members of the priority set, drawn from the index pool."""
-        pool = self._pool[: self._pool_size]
-        flat_tiers = self.tiers.reshape(-1)
-        picked = pool[:0]
-        for _ in range(4 if len(pool) else 0):
-            need = size - len(picked)
-            candidates = pool[(np.random.random(int(need * 1.1) + 4) * len(pool)).astype(np.intp)]
-            ok = flat_tiers[candidates] == PRIORITY  # stale entries: rows overwritten since they were listed
-            if self.full and self.optimize_memory_usage:
-                ok &= candidates // self.n_envs != self.pos
-            picked = _extend(picked, candidates[ok], size)
-            if len(picked) == size:
-                break
-        return picked
-
-    def _draw_uniform_set(self, size: int) -> np.ndarray:
-        """Up to ``size`` uniform members of the uniform set, by rejection from draws over the valid transitions."""
+    def _draw_set(self, tier: int, size: int, draw: Callable[[int], np.ndarray]) -> np.ndarray:
+        """Up to ``size`` uniform members of ``tier``, by rejection from ``draw(need)``'s candidate indices."""
         flat_tiers = self.tiers.reshape(-1)
         picked = np.zeros(0, dtype=np.intp)
         for _ in range(4):
-            need = size - len(picked)
-            candidates = self._valid_draw(int(need / self._shares[UNIFORM] * 1.15) + 8)
-            picked = _extend(picked, candidates[flat_tiers[candidates] == UNIFORM], size)
+            candidates = draw(size - len(picked))
+            ok = flat_tiers[candidates] == tier  # pool: rejects rows overwritten since they were listed
+            if tier == PRIORITY and self.full and self.optimize_memory_usage:
+                ok &= candidates // self.n_envs != self.pos
+            picked = _extend(picked, candidates[ok], size)
             if len(picked) == size:
                 break
         return picked
@@ -273,11 +260,14 @@ class _RewardRanking:
                 missing[other] += missing[tier]
                 missing[tier] = 0
         picked: list[np.ndarray] = []
-        if missing[PRIORITY]:
-            picked.append(self._draw_priority(missing[PRIORITY]))
+        pool = self._pool[: self._pool_size]
+        if missing[PRIORITY] and len(pool):
+            draw = lambda need: pool[(np.random.random(int(need * 1.1) + 4) * len(pool)).astype(np.intp)]  # noqa: E731
+            picked.append(self._draw_set(PRIORITY, missing[PRIORITY], draw))
             missing[PRIORITY] -= len(picked[-1])
         if missing[UNIFORM] and shares[UNIFORM] >= _REJECTION_MIN_SHARE:
-            picked.append(self._draw_uniform_set(missing[UNIFORM]))
+            draw = lambda need: self._valid_draw(int(need / shares[UNIFORM] * 1.15) + 8)  # noqa: E731
+            picked.append(self._draw_set(UNIFORM, missing[UNIFORM], draw))
             missing[UNIFORM] -= len(picked[-1])
         for tier, other in ((PRIORITY, UNIFORM), (UNIFORM, PRIORITY)):
             if missing[tier]:  # a small set, or the draws ran short: draw from the index list

@@ -1,7 +1,7 @@
 """The paper's ablation (Table 1, Figs. 11-14) on KukaReach-v0, over seeds, in parallel workers, resumable.
 
     python benchmarks/ablation.py --quick          # smoke run, minutes
-    python benchmarks/ablation.py                  # default: 8 methods x 5 seeds x 15k steps, ~2 h on 2 cores
+    python benchmarks/ablation.py                  # default: 9 methods x 5 seeds x 15k steps, ~2.3 h on 2 cores
     python benchmarks/ablation.py --full           # the paper's 5,000 training episodes, for more cores
     python benchmarks/ablation.py --methods original ranked --seeds 0 1 2 --timesteps 15000
 
@@ -27,8 +27,9 @@ from typing import Any
 
 from common import RESULTS, run_metadata
 
-#: method -> (algo, variant, env id): the 2 x 2 ablation, the hover-trap-free reward, and the peers a
-#: practitioner would pick instead (DDPG + HER on the goal-conditioned id, TD3, SAC; native reward).
+#: method -> (algo, variant, env id): the 2 x 2 ablation, the hover-trap-free reward, the peers a
+#: practitioner would pick instead (DDPG + HER on the goal-conditioned id, TD3, SAC; native reward), and
+#: the ranked buffer on the strongest peer (TD3).
 METHODS: dict[str, tuple[str, str, str]] = {
     "original": ("ddpg", "original", "KukaReach-v0"),
     "hybrid": ("ddpg", "hybrid", "KukaReach-v0"),
@@ -38,9 +39,11 @@ METHODS: dict[str, tuple[str, str, str]] = {
     "her": ("ddpg", "original", "KukaReachGoal-v0"),
     "td3": ("td3", "original", "KukaReach-v0"),
     "sac": ("sac", "original", "KukaReach-v0"),
+    "td3_ranked": ("td3", "ranked", "KukaReach-v0"),
 }
 ABLATION = ["original", "hybrid", "ranked", "paper", "potential"]
 PEERS = ["her", "td3", "sac"]
+EXTENSIONS = ["td3_ranked"]
 BUFFER_KEYS = {"priority_weight", "priority_fraction", "drop_fraction", "rerank_fraction"}
 _TEST = {"test_max_steps": 200, "checkpoint_episodes": 1000}
 CONFIGS: dict[str, dict[str, Any]] = {
@@ -153,7 +156,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--full", action="store_true")
-    parser.add_argument("--methods", nargs="+", default=ABLATION + PEERS, help=f"default: {ABLATION + PEERS}")
+    parser.add_argument("--methods", nargs="+", default=ABLATION + PEERS + EXTENSIONS, help="default: all")
     parser.add_argument("--seeds", nargs="+", type=int)
     parser.add_argument("--timesteps", type=int)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)

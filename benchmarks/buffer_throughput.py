@@ -1,12 +1,14 @@
 """RewardRankedReplayBuffer vs SB3's ReplayBuffer: add/sample cost and memory, interleaved in one run.
 
-    python benchmarks/buffer_throughput.py [--steps 20000] [--block 1000]
+    python benchmarks/buffer_throughput.py [--steps 24000] [--block 1000]
 
 Both buffers start full (and wrapped) at 1e5 and 1e6 transitions (obs dim 20, action dim 7), with
 n_envs 1 and 4, then run the realistic schedule of one ``add`` + one ``sample(256)`` per step, in
-alternating blocks of ``--block`` steps so machine noise hits both alike; between them, blocks of adds
+rotating blocks of ``--block`` steps so machine noise hits all alike; between them, blocks of adds
 alone (no sample), since ``add`` is SB3's own code in both and only the interleaved sample's memory
-traffic can make it differ. Per-call times are medians
+traffic can make it differ. A second stock buffer (the *twin*, allocated after the ranked one) runs in the
+same rotation: its ratio to the first is what the measurement reads for identical code, the floor under
+every other ratio. Per-call times are medians
 over blocks, so the occasional re-ranking inside ``sample`` is amortised within a block. Rewards
 drift upwards over the run (as in learning), the worst case for stale ranking thresholds: the
 share of the stored transitions that sits in the wrong set because of staleness is reported too.
@@ -79,29 +81,33 @@ def misplaced_share(buffer: RewardRankedReplayBuffer) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--steps", type=int, default=20000)
+    parser.add_argument("--steps", type=int, default=24000)
     parser.add_argument("--block", type=int, default=1000)
     args = parser.parse_args()
     results = []
     for size in (100_000, 1_000_000):
         for n_envs in (1, 4):
-            stock, ranked = filled(ReplayBuffer, size, n_envs), filled(RewardRankedReplayBuffer, size, n_envs)
+            stock = filled(ReplayBuffer, size, n_envs)
+            ranked = filled(RewardRankedReplayBuffer, size, n_envs)
+            twin = filled(ReplayBuffer, size, n_envs)
             ranked.sample(BATCH)  # the initial full ranking, timed separately
             start = time.perf_counter()
             ranked._rerank()
             rerank_ms = (time.perf_counter() - start) * 1e3
-            times: dict[str, list[tuple[float, float]]] = {"stock": [], "ranked": []}
-            adds_alone: dict[str, list[float]] = {"stock": [], "ranked": []}
+            buffers = {"stock": stock, "ranked": ranked, "twin": twin}
+            times: dict[str, list[tuple[float, float]]] = {name: [] for name in buffers}
+            adds_alone: dict[str, list[float]] = {name: [] for name in buffers}
             rng = np.random.default_rng(1)
             misplaced = []
             for block in range(args.steps // args.block):
-                order = [("stock", stock), ("ranked", ranked)]
-                for name, buffer in order if block % 2 == 0 else order[::-1]:
-                    times[name].append(run_block(buffer, args.block, block * args.block, rng))
+                names = list(buffers)
+                order = names[block % 3 :] + names[: block % 3]  # each buffer first, middle and last alike
+                for name in order:
+                    times[name].append(run_block(buffers[name], args.block, block * args.block, rng))
                 # add without the interleaved sample: what the sample's memory traffic does to the next add
-                for name, buffer in order if block % 2 == 0 else order[::-1]:
+                for name in order:
                     adds_alone[name].append(
-                        run_block(buffer, args.block // 4, block * args.block, rng, sample=False)[0]
+                        run_block(buffers[name], args.block // 4, block * args.block, rng, sample=False)[0]
                     )
                 # Staleness peaks just before a re-ranking: probe at a step count that is not a multiple of it.
                 run_block(ranked, 137, block * args.block, rng)
@@ -116,33 +122,32 @@ def main() -> None:
             for name in times:
                 row[f"{name}_add_us"] = float(np.median([t[0] for t in times[name]]))
                 row[f"{name}_sample_us"] = float(np.median([t[1] for t in times[name]]))
-            row["add_ratio"] = float(
-                np.median([r[0] / s[0] for r, s in zip(times["ranked"], times["stock"], strict=True)])
-            )
-            row["sample_ratio"] = float(
-                np.median([r[1] / s[1] for r, s in zip(times["ranked"], times["stock"], strict=True)])
-            )
-            row["add_alone_ratio"] = float(
-                np.median([r / s for r, s in zip(adds_alone["ranked"], adds_alone["stock"], strict=True)])
-            )
-            row["step_ratio"] = float(
-                np.median([sum(r) / sum(s) for r, s in zip(times["ranked"], times["stock"], strict=True)])
-            )
+            for prefix, name in (("", "ranked"), ("twin_", "twin")):
+                ratios = {
+                    "add_ratio": [r[0] / s[0] for r, s in zip(times[name], times["stock"], strict=True)],
+                    "sample_ratio": [r[1] / s[1] for r, s in zip(times[name], times["stock"], strict=True)],
+                    "add_alone_ratio": [r / s for r, s in zip(adds_alone[name], adds_alone["stock"], strict=True)],
+                    "step_ratio": [sum(r) / sum(s) for r, s in zip(times[name], times["stock"], strict=True)],
+                }
+                row.update({prefix + key: float(np.median(values)) for key, values in ratios.items()})
             results.append(row)
             print(
                 f"size {size:>9,} n_envs {n_envs}: add {row['stock_add_us']:.1f} -> {row['ranked_add_us']:.1f} us "
                 f"({row['add_ratio']:.3f}x), sample {row['stock_sample_us']:.1f} -> {row['ranked_sample_us']:.1f} us "
                 f"({row['sample_ratio']:.3f}x), add + sample {row['step_ratio']:.3f}x, add alone "
-                f"{row['add_alone_ratio']:.3f}x, memory {row['memory_ratio']:.4f}x, full re-rank {rerank_ms:.1f} ms, "
+                f"{row['add_alone_ratio']:.3f}x (twin stock: add {row['twin_add_ratio']:.3f}x, sample "
+                f"{row['twin_sample_ratio']:.3f}x, add alone {row['twin_add_alone_ratio']:.3f}x), "
+                f"memory {row['memory_ratio']:.4f}x, full re-rank {rerank_ms:.1f} ms, "
                 f"max misplaced {row['max_misplaced_share']:.4%}",
                 flush=True,
             )
-            del stock, ranked
+            del stock, ranked, twin, buffers
     figure, axis = plt.subplots(figsize=(7, 3.5))
     labels = [f"{r['size']:.0e}\nn_envs={r['n_envs']}" for r in results]
     x = np.arange(len(results))
-    axis.bar(x - 0.2, [r["add_ratio"] for r in results], 0.4, label="add")
-    axis.bar(x + 0.2, [r["sample_ratio"] for r in results], 0.4, label="sample(256)")
+    axis.bar(x - 0.27, [r["twin_add_ratio"] for r in results], 0.27, label="add, stock twin (floor)", color="tab:gray")
+    axis.bar(x, [r["add_ratio"] for r in results], 0.27, label="add")
+    axis.bar(x + 0.27, [r["sample_ratio"] for r in results], 0.27, label="sample(256)")
     axis.axhline(1.15, color="tab:orange", linestyle="--", label="sample target 1.15x")
     axis.axhline(1.05, color="tab:blue", linestyle=":", label="add target 1.05x")
     axis.set_xticks(x, labels)

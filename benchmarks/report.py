@@ -13,7 +13,6 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
-from sb3_hybrid_ddpg.training import VARIANTS
 from sb3_hybrid_ddpg.tuning import convergence_episode
 
 from common import RESULTS
@@ -22,6 +21,8 @@ DOCS = Path(__file__).resolve().parents[1] / "docs"
 IMG = DOCS / "img"
 #: Paper, Table 1: average test success rate (%) and convergence episode (Fig. 11).
 PAPER = {"original": (43.76, 2200), "hybrid": (61.34, 1100), "ranked": (70.96, 1400), "paper": (91.27, 200)}
+#: Peers with the stock buffer and native reward: not candidates for the goal's "best hybrid configuration".
+STOCK_PEERS = {"her", "td3", "sac"}
 LABELS = {
     "original": "native −d, stock buffer (paper: original DDPG)",
     "hybrid": "paper reward, stock buffer (paper: improved reward)",
@@ -30,6 +31,7 @@ LABELS = {
     "potential": "hover-trap-free reward, ranked buffer",
     "her": "DDPG + HER on KukaReachGoal-v0, native −d",
     "td3": "TD3, native −d, stock buffer",
+    "td3_ranked": "TD3, native −d, ranked buffer",
     "sac": "SAC, native −d, stock buffer",
 }
 
@@ -86,26 +88,31 @@ def buffer_section() -> list[str]:
         "## Replay buffer",
         "",
         f"`python benchmarks/buffer_throughput.py` — one `add` + one `sample({data['batch_size']})` per step, "
-        f"{data['steps']} steps per buffer in alternating blocks of {data['block']}, medians over blocks "
+        f"{data['steps']} steps per buffer in rotating blocks of {data['block']}, medians over blocks "
         f"(commit `{data['commit']}`). Obs dim 20, action dim 7, buffers start full.",
         "",
         "| size | n_envs | add stock → ranked (µs) | add ratio | add alone ratio | sample stock → ranked (µs) | "
-        "sample ratio | add + sample ratio | memory | full re-rank | max misplaced |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "sample ratio | add + sample ratio | twin stock: add / add alone / sample | memory | full re-rank | "
+        "max misplaced |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in data["results"]:
         lines.append(
             f"| {r['size']:.0e} | {r['n_envs']} | {r['stock_add_us']:.1f} → {r['ranked_add_us']:.1f} | "
             f"{r['add_ratio']:.3f}x | {r.get('add_alone_ratio', float('nan')):.3f}x | "
             f"{r['stock_sample_us']:.0f} → {r['ranked_sample_us']:.0f} | {r['sample_ratio']:.3f}x | "
-            f"{r.get('step_ratio', float('nan')):.3f}x | {r['memory_ratio']:.4f}x | {r['rerank_ms']:.1f} ms | "
+            f"{r.get('step_ratio', float('nan')):.3f}x | {r.get('twin_add_ratio', float('nan')):.3f}x / "
+            f"{r.get('twin_add_alone_ratio', float('nan')):.3f}x / {r.get('twin_sample_ratio', float('nan')):.3f}x | "
+            f"{r['memory_ratio']:.4f}x | {r['rerank_ms']:.1f} ms | "
             f"{r['max_misplaced_share']:.2%} |"
         )
     lines += [
         "",
         "Targets: sample ≤ 1.15x, add ≤ 1.05x, memory ≤ +5 %. *add alone*: blocks of adds with no sample in between "
         "(`add` is SB3's own code in both buffers); *add + sample*: the amortised cost of one training step's buffer "
-        "work. *max misplaced* is the largest share of stored "
+        "work; *twin stock*: a second stock `ReplayBuffer`, allocated after the ranked one and run in the same "
+        "rotation, against the first: what the measurement reads for identical code. *max misplaced* is the largest "
+        "share of stored "
         "transitions whose priority-set membership differed from an exact ranking at a probe between two "
         "re-rankings, with rewards drifting upwards; the bound is 2 × `rerank_fraction` (2 %): the new transitions plus "
         "as many old ones that the exact thresholds moved past. The stock buffer's own times vary by tens of percent "
@@ -208,7 +215,7 @@ def ablation_section(name: str = "ablation") -> list[str]:
     meta = json.loads((RESULTS / name / "meta.json").read_text())
     config = meta["config"]
     figure, axes = plt.subplots(2, 3, figsize=(15, 8))
-    rows, summary = [], {}
+    rows, summary, short = [], {}, []
     steps_at = [c["timesteps"] for c in checkpoint_points(next(iter(runs.values()))[0])]
     for index, (method, records) in enumerate(runs.items()):
         steps = np.array([c["timesteps"] for c in records[0]["curve"]])
@@ -221,20 +228,29 @@ def ablation_section(name: str = "ablation") -> list[str]:
             x = np.arange(1, len(values) + 1) * 100 if block else np.arange(len(values)) + 100
             if len(values):
                 panel.plot(x, values, label=method)
+            elif method not in short:
+                short.append(method)
         width = 0.8 / len(runs)
         axes[1, 0].bar(np.arange(3) + index * width, table.mean(0), width, yerr=table.std(0), label=method, capsize=2)
         iqm, low, high = iqm_ci(list(table[:, -1]))
         convergence = [convergence_episode([e[1] for e in r["episodes"]]) for r in records]
         reached = [first_reaching(r) for r in records]
         to95 = [c.get("train_s", c["wall_s"]) for c in reached if c is not None]
+        steps95 = [c["timesteps"] for c in reached if c is not None]
         collapses = sum(collapsed(r) for r in records)
-        summary[method] = {"final": table[:, -1], "to95": to95, "reached": len(to95), "collapses": collapses}
+        summary[method] = {
+            "final": table[:, -1],
+            "to95": to95,
+            "steps95": steps95,
+            "reached": len(to95),
+            "collapses": collapses,
+        }
         paper = PAPER.get(method)
         rows.append(
             f"| {method} | {LABELS.get(method, method)} | "
             + " | ".join(f"{v.mean():.1%} ± {v.std():.1%}" for v in table.T)
             + f" | {iqm:.1%} [{low:.1%}, {high:.1%}] | {_median_or_dash(convergence)} | {len(to95)}/{len(records)}, "
-            f"{_median_or_dash(to95, '{:.0f} s')} | {collapses} | "
+            f"{_median_or_dash(steps95)} steps, {_median_or_dash(to95, '{:.0f} s')} | {collapses} | "
             f"{f'{paper[0]:.1f} % / {paper[1]}' if paper else '—'} |"
         )
     titles = [
@@ -247,7 +263,8 @@ def ablation_section(name: str = "ablation") -> list[str]:
     for panel, (xlabel, title) in zip(axes.flat, titles, strict=False):
         panel.set_xlabel(xlabel)
         panel.set_title(title, fontsize=9)
-        panel.legend(fontsize=7)
+        if panel.get_legend_handles_labels()[0]:
+            panel.legend(fontsize=7)
     axes[1, 0].set_xticks(np.arange(3) + 0.4 - width / 2, [f"{s // 1000}k" for s in steps_at])
     axes[1, 2].axis("off")
     figure.tight_layout()
@@ -278,7 +295,8 @@ def ablation_section(name: str = "ablation") -> list[str]:
         f"and {config['eval_episodes']} every {config['eval_every']} steps in between. Seeds: {seeds}.",
         "",
         f"| method | what | success @ {steps_at[0]} | @ {steps_at[1]} | @ {steps_at[2]} | IQM @ end [95 % CI] | "
-        "convergence episode (median) | runs reaching 95 %, training wall-clock to it (median) | collapses | "
+        "convergence episode (median) | runs reaching 95 %, env steps and training wall-clock to it (medians) | "
+        "collapses | "
         "paper: success / convergence |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         *rows,
@@ -286,12 +304,19 @@ def ablation_section(name: str = "ablation") -> list[str]:
         "Success: mean ± std over seeds of the test success rate at each checkpoint; IQM: interquartile mean over "
         "seeds with a percentile-bootstrap 95 % interval. Convergence episode (the paper's rule, made exact): the "
         "first training episode after which the 100-episode mean episode length stays within 10 % of its final "
-        "value. Wall-clock: training seconds (test episodes left out) until the first evaluation at ≥ 95 %; the "
-        "methods ran side by side on the same machine, seed by seed. Collapses: runs that reached 95 % test "
+        "value. Steps and wall-clock to 95 %: env steps and training seconds (test episodes left out) until the "
+        "first evaluation at ≥ 95 %; the methods ran side by side on the same machine, seed by seed, but the "
+        "machine's speed varied by up to 2x over the hours (the steps are the machine-independent figure). "
+        "Collapses: runs that reached 95 % test "
         "success and later fell below 80 %. Returns are each method's own reward, so they compare only within a "
-        "reward.",
+        "reward."
+        + (
+            f" Not in the per-episode panels (a seed with fewer than 100 training episodes): {', '.join(short)}."
+            if short
+            else ""
+        ),
         "",
-        *(goal_lines(summary, config["timesteps"]) if name == "ablation" else []),
+        *(goal_lines(summary, config["timesteps"]) if name.startswith("ablation") else []),
         f"![ablation curves](img/{name}.png)",
         "",
     ]
@@ -299,22 +324,27 @@ def ablation_section(name: str = "ablation") -> list[str]:
 
 def goal_lines(summary: dict[str, dict[str, Any]], timesteps: int) -> list[str]:
     """The issue's goal, checked on the measured runs: best configuration by mean final success."""
-    ours = {m: s for m, s in summary.items() if m in VARIANTS}
+    ours = {m: s for m, s in summary.items() if m.partition(":")[0] not in STOCK_PEERS}
     if not ours:
         return []
     best = max(ours, key=lambda m: float(np.mean(ours[m]["final"])))
     s = ours[best]
     lines = [
         f"Goal check (≥ 98 % test success within 50k steps, no collapse after 95 %, faster than DDPG + HER to 95 %): "
-        f"the best of the paper's variants here is **{best}**, {np.mean(s['final']):.1%} mean test success at "
+        f"the best configuration built with the paper's parts (all but the stock peers) is **{best}**, "
+        f"{np.mean(s['final']):.1%} mean test success at "
         f"{timesteps} steps ({'meets' if np.mean(s['final']) >= 0.98 else 'misses'} 98 %), {s['collapses']} "
         f"collapse(s) in {len(s['final'])} seeds, {s['reached']} of {len(s['final'])} runs reached 95 %"
-        + (f", median {np.median(s['to95']):.0f} s of training to do so" if s["to95"] else "")
+        + (
+            f", median {np.median(s['steps95']):.0f} env steps and {np.median(s['to95']):.0f} s of training to do so"
+            if s["to95"]
+            else ""
+        )
     ]
     if "her" in summary:
         her = summary["her"]
         lines[0] += f"; DDPG + HER: {np.mean(her['final']):.1%}, {her['reached']} runs reached 95 %" + (
-            f", median {np.median(her['to95']):.0f} s" if her["to95"] else ""
+            f", median {np.median(her['steps95']):.0f} steps and {np.median(her['to95']):.0f} s" if her["to95"] else ""
         )
     lines[0] += "."
     return [*lines, ""]

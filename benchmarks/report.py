@@ -186,6 +186,15 @@ def first_reaching(record: dict[str, Any], level: float = 0.95) -> dict[str, Any
     return next((c for c in record["curve"] if c["success_rate"] >= level), None)
 
 
+def converged_at(record: dict[str, Any]) -> int | None:
+    """The convergence episode; None with under two windows of episodes or lengths settled at the episode limit."""
+    lengths = [e[1] for e in record["episodes"]]
+    limit = (record.get("hyperparams", {}).get("env_kwargs") or {}).get("max_episode_steps", 1000)
+    if len(lengths) < 200 or np.mean(lengths[-100:]) >= 0.95 * limit:
+        return None
+    return convergence_episode(lengths)
+
+
 def collapsed(record: dict[str, Any]) -> bool:
     """Reached 95 % test success and later fell below 80 %."""
     rates = [c["success_rate"] for c in record["curve"]]
@@ -193,17 +202,15 @@ def collapsed(record: dict[str, Any]) -> bool:
     return first is not None and min(rates[first:]) < 0.8
 
 
-def per_episode(records: list[dict[str, Any]], column: int, window: int = 100, block: bool = False) -> np.ndarray:
-    """Mean over seeds of a training-episode column: a moving average, or sums per ``window`` episodes."""
+def per_episode(records: list[dict[str, Any]], column: int, window: int = 100) -> np.ndarray:
+    """Mean over seeds of a training-episode column, averaged over the last ``window`` episodes (fewer at
+    the start), cut to the shortest seed."""
     series = []
     for record in records:
-        x = np.array([e[column] for e in record["episodes"] if len(e) > column], dtype=float)
-        if len(x) < window:  # runs recorded before the column existed
-            series.append(x[:0])
-        elif block:
-            series.append(x[: len(x) // window * window].reshape(-1, window).sum(1))
-        else:
-            series.append(np.convolve(x, np.ones(window) / window, mode="valid"))
+        x = np.array([e[column] for e in record["episodes"] if len(e) > column], dtype=float)  # older runs: no returns
+        sums = np.cumsum(x)
+        sums[window:] -= sums[:-window].copy()
+        series.append(sums / np.minimum(np.arange(1, len(x) + 1), window))
     shortest = min(len(x) for x in series)
     return np.mean([x[:shortest] for x in series], axis=0)
 
@@ -215,25 +222,27 @@ def ablation_section(name: str = "ablation") -> list[str]:
     meta = json.loads((RESULTS / name / "meta.json").read_text())
     config = meta["config"]
     figure, axes = plt.subplots(2, 3, figsize=(15, 8))
-    rows, summary, short = [], {}, []
+    rows, summary = [], {}
     steps_at = [c["timesteps"] for c in checkpoint_points(next(iter(runs.values()))[0])]
     for index, (method, records) in enumerate(runs.items()):
         steps = np.array([c["timesteps"] for c in records[0]["curve"]])
         success = np.array([[c["success_rate"] for c in r["curve"]] for r in records])
-        axes[0, 0].plot(steps, success.mean(0), label=method)
-        axes[0, 0].fill_between(steps, success.mean(0) - success.std(0), success.mean(0) + success.std(0), alpha=0.15)
+        color = f"C{index}"
+        axes[0, 0].plot(steps, success.mean(0), label=method, color=color)
+        axes[0, 0].fill_between(
+            steps, success.mean(0) - success.std(0), success.mean(0) + success.std(0), alpha=0.15, color=color
+        )
         table = np.array([[c["success_rate"] for c in checkpoint_points(r)] for r in records])
-        for column, panel, block in ((1, axes[0, 1], False), (3, axes[0, 2], False), (2, axes[1, 1], True)):
-            values = per_episode(records, column, block=block)
-            x = np.arange(1, len(values) + 1) * 100 if block else np.arange(len(values)) + 100
+        for column, panel, scale in ((1, axes[0, 1], 1), (3, axes[0, 2], 1), (2, axes[1, 1], 100)):
+            values = per_episode(records, column) * scale
             if len(values):
-                panel.plot(x, values, label=method)
-            elif method not in short:
-                short.append(method)
+                panel.plot(np.arange(1, len(values) + 1), values, label=method, color=color)
         width = 0.8 / len(runs)
-        axes[1, 0].bar(np.arange(3) + index * width, table.mean(0), width, yerr=table.std(0), label=method, capsize=2)
+        axes[1, 0].bar(
+            np.arange(3) + index * width, table.mean(0), width, yerr=table.std(0), label=method, capsize=2, color=color
+        )
         iqm, low, high = iqm_ci(list(table[:, -1]))
-        convergence = [convergence_episode([e[1] for e in r["episodes"]]) for r in records]
+        convergence = [converged_at(r) for r in records]
         reached = [first_reaching(r) for r in records]
         to95 = [c.get("train_s", c["wall_s"]) for c in reached if c is not None]
         steps95 = [c["timesteps"] for c in reached if c is not None]
@@ -255,10 +264,10 @@ def ablation_section(name: str = "ablation") -> list[str]:
         )
     titles = [
         ("env steps", "test success, mean ± std over seeds"),
-        ("training episode", "steps per episode, 100-episode mean (Fig. 11)"),
-        ("training episode", "return per episode, 100-episode mean (Fig. 12)"),
+        ("training episode", "steps per episode, last-100-episode mean (Fig. 11)"),
+        ("training episode", "return per episode, last-100-episode mean (Fig. 12)"),
         ("checkpoint", "test success at the checkpoints (Fig. 13)"),
-        ("training episode", "successes per 100 training episodes (Fig. 14)"),
+        ("training episode", "successes in the last 100 training episodes, % (Fig. 14)"),
     ]
     for panel, (xlabel, title) in zip(axes.flat, titles, strict=False):
         panel.set_xlabel(xlabel)
@@ -304,17 +313,13 @@ def ablation_section(name: str = "ablation") -> list[str]:
         "Success: mean ± std over seeds of the test success rate at each checkpoint; IQM: interquartile mean over "
         "seeds with a percentile-bootstrap 95 % interval. Convergence episode (the paper's rule, made exact): the "
         "first training episode after which the 100-episode mean episode length stays within 10 % of its final "
-        "value. Steps and wall-clock to 95 %: env steps and training seconds (test episodes left out) until the "
+        "value (—: fewer than 200 training episodes, too few to tell, or settled at the episode limit). Steps and wall-clock to 95 %: env steps and training seconds (test episodes left out) until the "
         "first evaluation at ≥ 95 %; the methods ran side by side on the same machine, seed by seed, but the "
         "machine's speed varied by up to 2x over the hours (the steps are the machine-independent figure). "
         "Collapses: runs that reached 95 % test "
         "success and later fell below 80 %. Returns are each method's own reward, so they compare only within a "
-        "reward."
-        + (
-            f" Not in the per-episode panels (a seed with fewer than 100 training episodes): {', '.join(short)}."
-            if short
-            else ""
-        ),
+        "reward. Per-episode panels: the mean over the last 100 training episodes (fewer before the 100th), "
+        "averaged over seeds up to the shortest seed's episode count.",
         "",
         *(goal_lines(summary, config["timesteps"]) if name.startswith("ablation") else []),
         f"![ablation curves](img/{name}.png)",

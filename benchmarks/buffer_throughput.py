@@ -1,6 +1,6 @@
 """RewardRankedReplayBuffer vs SB3's ReplayBuffer: add/sample cost and memory, interleaved in one run.
 
-    python benchmarks/buffer_throughput.py [--steps 24000] [--block 1000]
+    python benchmarks/buffer_throughput.py [--steps 24000] [--block 1000] [--repeats 3]
 
 Both buffers start full (and wrapped) at 1e5 and 1e6 transitions (obs dim 20, action dim 7), with
 n_envs 1 and 4, then run the realistic schedule of one ``add`` + one ``sample(256)`` per step, in
@@ -12,6 +12,8 @@ every other ratio. Per-call times are medians
 over blocks, so the occasional re-ranking inside ``sample`` is amortised within a block. Rewards
 drift upwards over the run (as in learning), the worst case for stale ranking thresholds: the
 share of the stored transitions that sits in the wrong set because of staleness is reported too.
+The whole measurement runs ``--repeats`` times, all sizes in turn; the figures are medians over the repeats,
+with their range.
 """
 
 from __future__ import annotations
@@ -79,82 +81,112 @@ def misplaced_share(buffer: RewardRankedReplayBuffer) -> float:
     return float(np.mean(exact != (buffer.tiers.ravel() == PRIORITY)))
 
 
+def measure(size: int, n_envs: int, steps: int, block_steps: int) -> dict[str, float]:
+    """One interleaved measurement of the three buffers at one size."""
+    stock = filled(ReplayBuffer, size, n_envs)
+    ranked = filled(RewardRankedReplayBuffer, size, n_envs)
+    twin = filled(ReplayBuffer, size, n_envs)
+    ranked.sample(BATCH)  # the initial full ranking, timed separately
+    start = time.perf_counter()
+    ranked._rerank()
+    rerank_ms = (time.perf_counter() - start) * 1e3
+    buffers = {"stock": stock, "ranked": ranked, "twin": twin}
+    times: dict[str, list[tuple[float, float]]] = {name: [] for name in buffers}
+    adds_alone: dict[str, list[float]] = {name: [] for name in buffers}
+    rng = np.random.default_rng(1)
+    misplaced = []
+    for block in range(steps // block_steps):
+        names = list(buffers)
+        order = names[block % 3 :] + names[: block % 3]  # each buffer first, middle and last alike
+        for name in order:
+            times[name].append(run_block(buffers[name], block_steps, block * block_steps, rng))
+        # add without the interleaved sample: what the sample's memory traffic does to the next add
+        for name in order:
+            adds_alone[name].append(
+                run_block(buffers[name], block_steps // 4, block * block_steps, rng, sample=False)[0]
+            )
+        # Staleness peaks just before a re-ranking: probe at a step count that is not a multiple of it.
+        run_block(ranked, 137, block * block_steps, rng)
+        misplaced.append(misplaced_share(ranked))
+    row = {
+        "size": size,
+        "n_envs": n_envs,
+        "rerank_ms": rerank_ms,
+        "max_misplaced_share": max(misplaced),
+        "memory_ratio": memory(ranked) / memory(stock),
+    }
+    for name in times:
+        row[f"{name}_add_us"] = float(np.median([t[0] for t in times[name]]))
+        row[f"{name}_sample_us"] = float(np.median([t[1] for t in times[name]]))
+    for prefix, name in (("", "ranked"), ("twin_", "twin")):
+        ratios = {
+            "add_ratio": [r[0] / s[0] for r, s in zip(times[name], times["stock"], strict=True)],
+            "sample_ratio": [r[1] / s[1] for r, s in zip(times[name], times["stock"], strict=True)],
+            "add_alone_ratio": [r / s for r, s in zip(adds_alone[name], adds_alone["stock"], strict=True)],
+            "step_ratio": [sum(r) / sum(s) for r, s in zip(times[name], times["stock"], strict=True)],
+        }
+        row.update({prefix + key: float(np.median(values)) for key, values in ratios.items()})
+    return row
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--steps", type=int, default=24000)
     parser.add_argument("--block", type=int, default=1000)
+    parser.add_argument("--repeats", type=int, default=3, help="whole measurements, all sizes in turn")
     args = parser.parse_args()
-    results = []
-    for size in (100_000, 1_000_000):
-        for n_envs in (1, 4):
-            stock = filled(ReplayBuffer, size, n_envs)
-            ranked = filled(RewardRankedReplayBuffer, size, n_envs)
-            twin = filled(ReplayBuffer, size, n_envs)
-            ranked.sample(BATCH)  # the initial full ranking, timed separately
-            start = time.perf_counter()
-            ranked._rerank()
-            rerank_ms = (time.perf_counter() - start) * 1e3
-            buffers = {"stock": stock, "ranked": ranked, "twin": twin}
-            times: dict[str, list[tuple[float, float]]] = {name: [] for name in buffers}
-            adds_alone: dict[str, list[float]] = {name: [] for name in buffers}
-            rng = np.random.default_rng(1)
-            misplaced = []
-            for block in range(args.steps // args.block):
-                names = list(buffers)
-                order = names[block % 3 :] + names[: block % 3]  # each buffer first, middle and last alike
-                for name in order:
-                    times[name].append(run_block(buffers[name], args.block, block * args.block, rng))
-                # add without the interleaved sample: what the sample's memory traffic does to the next add
-                for name in order:
-                    adds_alone[name].append(
-                        run_block(buffers[name], args.block // 4, block * args.block, rng, sample=False)[0]
-                    )
-                # Staleness peaks just before a re-ranking: probe at a step count that is not a multiple of it.
-                run_block(ranked, 137, block * args.block, rng)
-                misplaced.append(misplaced_share(ranked))
-            row = {
-                "size": size,
-                "n_envs": n_envs,
-                "rerank_ms": rerank_ms,
-                "max_misplaced_share": max(misplaced),
-                "memory_ratio": memory(ranked) / memory(stock),
-            }
-            for name in times:
-                row[f"{name}_add_us"] = float(np.median([t[0] for t in times[name]]))
-                row[f"{name}_sample_us"] = float(np.median([t[1] for t in times[name]]))
-            for prefix, name in (("", "ranked"), ("twin_", "twin")):
-                ratios = {
-                    "add_ratio": [r[0] / s[0] for r, s in zip(times[name], times["stock"], strict=True)],
-                    "sample_ratio": [r[1] / s[1] for r, s in zip(times[name], times["stock"], strict=True)],
-                    "add_alone_ratio": [r / s for r, s in zip(adds_alone[name], adds_alone["stock"], strict=True)],
-                    "step_ratio": [sum(r) / sum(s) for r, s in zip(times[name], times["stock"], strict=True)],
-                }
-                row.update({prefix + key: float(np.median(values)) for key, values in ratios.items()})
-            results.append(row)
+    sizes = [(size, n_envs) for size in (100_000, 1_000_000) for n_envs in (1, 4)]
+    repeats: list[list[dict[str, float]]] = [[] for _ in sizes]
+    for repeat in range(args.repeats):
+        for index, (size, n_envs) in enumerate(sizes):
+            row = measure(size, n_envs, args.steps, args.block)
+            repeats[index].append(row)
             print(
-                f"size {size:>9,} n_envs {n_envs}: add {row['stock_add_us']:.1f} -> {row['ranked_add_us']:.1f} us "
-                f"({row['add_ratio']:.3f}x), sample {row['stock_sample_us']:.1f} -> {row['ranked_sample_us']:.1f} us "
-                f"({row['sample_ratio']:.3f}x), add + sample {row['step_ratio']:.3f}x, add alone "
-                f"{row['add_alone_ratio']:.3f}x (twin stock: add {row['twin_add_ratio']:.3f}x, sample "
+                f"repeat {repeat} size {size:>9,} n_envs {n_envs}: add {row['stock_add_us']:.1f} -> "
+                f"{row['ranked_add_us']:.1f} us ({row['add_ratio']:.3f}x), sample {row['stock_sample_us']:.1f} -> "
+                f"{row['ranked_sample_us']:.1f} us ({row['sample_ratio']:.3f}x), add + sample {row['step_ratio']:.3f}x, "
+                f"add alone {row['add_alone_ratio']:.3f}x (twin stock: add {row['twin_add_ratio']:.3f}x, sample "
                 f"{row['twin_sample_ratio']:.3f}x, add alone {row['twin_add_alone_ratio']:.3f}x), "
-                f"memory {row['memory_ratio']:.4f}x, full re-rank {rerank_ms:.1f} ms, "
+                f"memory {row['memory_ratio']:.4f}x, full re-rank {row['rerank_ms']:.1f} ms, "
                 f"max misplaced {row['max_misplaced_share']:.4%}",
                 flush=True,
             )
-            del stock, ranked, twin, buffers
+    # Per size: the median over repeats of every figure, and the range of the ratios.
+    results = []
+    for rows in repeats:
+        summary = {key: float(np.median([r[key] for r in rows])) for key in rows[0]}
+        summary["max_misplaced_share"] = max(r["max_misplaced_share"] for r in rows)
+        summary.update(
+            {f"{k}_range": [min(r[k] for r in rows), max(r[k] for r in rows)] for k in rows[0] if "ratio" in k}
+        )
+        results.append(summary)
     figure, axis = plt.subplots(figsize=(7, 3.5))
     labels = [f"{r['size']:.0e}\nn_envs={r['n_envs']}" for r in results]
     x = np.arange(len(results))
-    axis.bar(x - 0.27, [r["twin_add_ratio"] for r in results], 0.27, label="add, stock twin (floor)", color="tab:gray")
-    axis.bar(x, [r["add_ratio"] for r in results], 0.27, label="add")
-    axis.bar(x + 0.27, [r["sample_ratio"] for r in results], 0.27, label="sample(256)")
+    for offset, key, label in (
+        (-0.27, "twin_add_ratio", "add, stock twin (identical code)"),
+        (0.0, "add_ratio", "add"),
+        (0.27, "sample_ratio", "sample(256)"),
+    ):
+        values = np.array([r[key] for r in results])
+        spread = np.abs(np.array([r[f"{key}_range"] for r in results]).T - values)  # the range over repeats
+        axis.bar(x + offset, values, 0.27, yerr=spread, capsize=2, label=label)
     axis.axhline(1.15, color="tab:orange", linestyle="--", label="sample target 1.15x")
     axis.axhline(1.05, color="tab:blue", linestyle=":", label="add target 1.05x")
     axis.set_xticks(x, labels)
-    axis.set_ylabel("ranked / stock time per call (median)")
+    axis.set_ylabel("/ stock time per call (median, range over repeats)")
     axis.legend(fontsize=8)
     save(
-        "buffer_throughput", {"steps": args.steps, "block": args.block, "batch_size": BATCH, "results": results}, figure
+        "buffer_throughput",
+        {
+            "steps": args.steps,
+            "block": args.block,
+            "repeats": args.repeats,
+            "batch_size": BATCH,
+            "results": results,
+            "per_repeat": repeats,
+        },
+        figure,
     )
 
 

@@ -78,6 +78,14 @@ def env_section() -> list[str]:
     ]
 
 
+def _ratio(row: dict[str, Any], key: str) -> str:
+    """A median ratio, with its range over repeats where the run had several."""
+    if key not in row:
+        return "—"
+    low, high = row.get(f"{key}_range", (None, None))
+    return f"{row[key]:.3f}x" + (f" ({low:.2f}–{high:.2f})" if low is not None and low != high else "")
+
+
 def buffer_section() -> list[str]:
     path = RESULTS / "buffer_throughput.json"
     if not path.exists():
@@ -88,7 +96,8 @@ def buffer_section() -> list[str]:
         "## Replay buffer",
         "",
         f"`python benchmarks/buffer_throughput.py` — one `add` + one `sample({data['batch_size']})` per step, "
-        f"{data['steps']} steps per buffer in rotating blocks of {data['block']}, medians over blocks "
+        f"{data['steps']} steps per buffer in rotating blocks of {data['block']}, medians over blocks; "
+        f"{data.get('repeats', 1)} repeat(s) of the whole measurement: medians over them, their range in brackets "
         f"(commit `{data['commit']}`). Obs dim 20, action dim 7, buffers start full.",
         "",
         "| size | n_envs | add stock → ranked (µs) | add ratio | add alone ratio | sample stock → ranked (µs) | "
@@ -99,11 +108,10 @@ def buffer_section() -> list[str]:
     for r in data["results"]:
         lines.append(
             f"| {r['size']:.0e} | {r['n_envs']} | {r['stock_add_us']:.1f} → {r['ranked_add_us']:.1f} | "
-            f"{r['add_ratio']:.3f}x | {r.get('add_alone_ratio', float('nan')):.3f}x | "
-            f"{r['stock_sample_us']:.0f} → {r['ranked_sample_us']:.0f} | {r['sample_ratio']:.3f}x | "
-            f"{r.get('step_ratio', float('nan')):.3f}x | {r.get('twin_add_ratio', float('nan')):.3f}x / "
-            f"{r.get('twin_add_alone_ratio', float('nan')):.3f}x / {r.get('twin_sample_ratio', float('nan')):.3f}x | "
-            f"{r['memory_ratio']:.4f}x | {r['rerank_ms']:.1f} ms | "
+            f"{_ratio(r, 'add_ratio')} | {_ratio(r, 'add_alone_ratio')} | "
+            f"{r['stock_sample_us']:.0f} → {r['ranked_sample_us']:.0f} | {_ratio(r, 'sample_ratio')} | "
+            f"{_ratio(r, 'step_ratio')} | {_ratio(r, 'twin_add_ratio')} / {_ratio(r, 'twin_add_alone_ratio')} / "
+            f"{_ratio(r, 'twin_sample_ratio')} | {r['memory_ratio']:.4f}x | {r['rerank_ms']:.1f} ms | "
             f"{r['max_misplaced_share']:.2%} |"
         )
     lines += [

@@ -155,6 +155,7 @@ def main() -> None:
     results = []
     for rows in repeats:
         summary = {key: float(np.median([r[key] for r in rows])) for key in rows[0]}
+        summary.update(size=rows[0]["size"], n_envs=rows[0]["n_envs"])
         summary["max_misplaced_share"] = max(r["max_misplaced_share"] for r in rows)
         summary.update(
             {f"{k}_range": [min(r[k] for r in rows), max(r[k] for r in rows)] for k in rows[0] if "ratio" in k}

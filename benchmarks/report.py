@@ -107,7 +107,7 @@ def buffer_section() -> list[str]:
     ]
     for r in data["results"]:
         lines.append(
-            f"| {r['size']:.0e} | {r['n_envs']} | {r['stock_add_us']:.1f} → {r['ranked_add_us']:.1f} | "
+            f"| {r['size']:.0e} | {int(r['n_envs'])} | {r['stock_add_us']:.1f} → {r['ranked_add_us']:.1f} | "
             f"{_ratio(r, 'add_ratio')} | {_ratio(r, 'add_alone_ratio')} | "
             f"{r['stock_sample_us']:.0f} → {r['ranked_sample_us']:.0f} | {_ratio(r, 'sample_ratio')} | "
             f"{_ratio(r, 'step_ratio')} | {_ratio(r, 'twin_add_ratio')} / {_ratio(r, 'twin_add_alone_ratio')} / "
@@ -322,8 +322,9 @@ def ablation_section(name: str = "ablation") -> list[str]:
         "seeds with a percentile-bootstrap 95 % interval. Convergence episode (the paper's rule, made exact): the "
         "first training episode after which the 100-episode mean episode length stays within 10 % of its final "
         "value (—: fewer than 200 training episodes, too few to tell, or settled at the episode limit). Steps and wall-clock to 95 %: env steps and training seconds (test episodes left out) until the "
-        "first evaluation at ≥ 95 %; the methods ran side by side on the same machine, seed by seed, but the "
-        "machine's speed varied by up to 2x over the hours (the steps are the machine-independent figure). "
+        "first evaluation at ≥ 95 %. The methods of one `ablation.py` invocation ran side by side, seed by seed; "
+        "methods added by a later invocation ran at another time, and the machine's speed varied by up to 2x over "
+        "the hours, so wall-clock compares only within one invocation (the steps are machine-independent). "
         "Collapses: runs that reached 95 % test "
         "success and later fell below 80 %. Returns are each method's own reward, so they compare only within a "
         "reward. Per-episode panels: the mean over the last 100 training episodes (fewer before the 100th), "

@@ -355,12 +355,34 @@ def goal_lines(summary: dict[str, dict[str, Any]], timesteps: int) -> list[str]:
             else ""
         )
     ]
-    if "her" in summary:
-        her = summary["her"]
-        lines[0] += f"; DDPG + HER: {np.mean(her['final']):.1%}, {her['reached']} runs reached 95 %" + (
-            f", median {np.median(her['steps95']):.0f} steps and {np.median(her['to95']):.0f} s" if her["to95"] else ""
+    her = summary.get("her")
+    if her:
+        lines[0] += (
+            f"; DDPG + HER: {np.mean(her['final']):.1%}, {her['collapses']} collapse(s), {her['reached']} runs "
+            + (
+                f"reached 95 %, median {np.median(her['steps95']):.0f} steps and {np.median(her['to95']):.0f} s"
+                if her["to95"]
+                else "reached 95 %"
+            )
         )
     lines[0] += "."
+    # The three conditions, as measured; "faster" needs every run of both to reach 95 %, compared by median.
+    reached_all = s["reached"] == len(s["final"])
+    faster = (
+        "not measured here (no DDPG + HER runs)"
+        if not her
+        else "no (not every run reached 95 %)"
+        if not reached_all
+        else f"{'yes' if np.median(s['to95']) < np.median(her['to95']) else 'no'} by training wall-clock, "
+        f"{'yes' if np.median(s['steps95']) < np.median(her['steps95']) else 'no'} by env steps"
+        if her["to95"]
+        else "yes (DDPG + HER never reached 95 %)"
+    )
+    lines += [
+        "",
+        f"- ≥ 98 %: {'yes' if np.mean(s['final']) >= 0.98 else 'no'}; no collapse: "
+        f"{'yes' if reached_all and not s['collapses'] else 'no'}; faster than DDPG + HER: {faster}.",
+    ]
     return [*lines, ""]
 
 
@@ -382,6 +404,7 @@ def main() -> None:
         *buffer_section(),
         *tune_section(),
         *ablation_section("ablation"),
+        *ablation_section("ablation_50k"),
         *ablation_section("buffer_sweep"),
         *ablation_section("buffer_fractions"),
         *ablation_section("lr_sweep"),

@@ -7,7 +7,7 @@ n_envs 1 and 4, then run the realistic schedule of one ``add`` + one ``sample(25
 rotating blocks of ``--block`` steps so machine noise hits all alike; between them, blocks of adds
 alone (no sample), since ``add`` is SB3's own code in both and only the interleaved sample's memory
 traffic can make it differ. A second stock buffer (the *twin*, allocated after the ranked one) runs in the
-same rotation: its ratio to the first is what the measurement reads for identical code, the floor under
+same rotation: its ratio to the first is what the measurement reads for identical code, the resolution of
 every other ratio. Per-call times are medians
 over blocks, so the occasional re-ranking inside ``sample`` is amortised within a block. Rewards
 drift upwards over the run (as in learning), the worst case for stale ranking thresholds: the

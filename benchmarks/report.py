@@ -21,6 +21,8 @@ DOCS = Path(__file__).resolve().parents[1] / "docs"
 IMG = DOCS / "img"
 #: Paper, Table 1: average test success rate (%) and convergence episode (Fig. 11).
 PAPER = {"original": (43.76, 2200), "hybrid": (61.34, 1100), "ranked": (70.96, 1400), "paper": (91.27, 200)}
+#: Episodes per moving window: the paper's 100-episode averages (Figs. 11, 14 and its convergence rule).
+WINDOW = 100
 #: Peers with the stock buffer and native reward: not candidates for the goal's "best hybrid configuration".
 STOCK_PEERS = {"her", "td3", "sac"}
 LABELS = {
@@ -198,9 +200,9 @@ def converged_at(record: dict[str, Any]) -> int | None:
     """The convergence episode; None with under two windows of episodes or lengths settled at the episode limit."""
     lengths = [e[1] for e in record["episodes"]]
     limit = (record.get("hyperparams", {}).get("env_kwargs") or {}).get("max_episode_steps", 1000)
-    if len(lengths) < 200 or np.mean(lengths[-100:]) >= 0.95 * limit:
+    if len(lengths) < 2 * WINDOW or np.mean(lengths[-WINDOW:]) >= 0.95 * limit:
         return None
-    return convergence_episode(lengths)
+    return convergence_episode(lengths, WINDOW)
 
 
 def collapsed(record: dict[str, Any]) -> bool:
@@ -210,14 +212,14 @@ def collapsed(record: dict[str, Any]) -> bool:
     return first is not None and min(rates[first:]) < 0.8
 
 
-def per_episode(records: list[dict[str, Any]], column: int, window: int = 100) -> np.ndarray:
+def per_episode(records: list[dict[str, Any]], column: int, window: int = WINDOW) -> np.ndarray:
     """Mean over seeds of a training-episode column, averaged over the last ``window`` episodes (fewer at
     the start), cut to the shortest seed."""
     series = []
     for record in records:
         x = np.array([e[column] for e in record["episodes"] if len(e) > column], dtype=float)  # older runs: no returns
         sums = np.cumsum(x)
-        sums[window:] -= sums[:-window].copy()
+        sums[window:] -= sums[:-window].copy()  # a sum over the last ``window`` episodes
         series.append(sums / np.minimum(np.arange(1, len(x) + 1), window))
     shortest = min(len(x) for x in series)
     return np.mean([x[:shortest] for x in series], axis=0)
@@ -251,6 +253,7 @@ def ablation_section(name: str = "ablation") -> list[str]:
         )
         iqm, low, high = iqm_ci(list(table[:, -1]))
         convergence = [converged_at(r) for r in records]
+        n_episodes = [len(r["episodes"]) for r in records]
         reached = [first_reaching(r) for r in records]
         to95 = [c.get("train_s", c["wall_s"]) for c in reached if c is not None]
         steps95 = [c["timesteps"] for c in reached if c is not None]
@@ -266,7 +269,8 @@ def ablation_section(name: str = "ablation") -> list[str]:
         rows.append(
             f"| {method} | {LABELS.get(method, method)} | "
             + " | ".join(f"{v.mean():.1%} ± {v.std():.1%}" for v in table.T)
-            + f" | {iqm:.1%} [{low:.1%}, {high:.1%}] | {_median_or_dash(convergence)} | {len(to95)}/{len(records)}, "
+            + f" | {iqm:.1%} [{low:.1%}, {high:.1%}] | {min(n_episodes)}–{max(n_episodes)} | "
+            f"{_median_or_dash(convergence)} | {len(to95)}/{len(records)}, "
             f"{_median_or_dash(steps95)} steps, {_median_or_dash(to95, '{:.0f} s')} | {collapses} | "
             f"{f'{paper[0]:.1f} % / {paper[1]}' if paper else '—'} |"
         )
@@ -312,16 +316,18 @@ def ablation_section(name: str = "ablation") -> list[str]:
         f"and {config['eval_episodes']} every {config['eval_every']} steps in between. Seeds: {seeds}.",
         "",
         f"| method | what | success @ {steps_at[0]} | @ {steps_at[1]} | @ {steps_at[2]} | IQM @ end [95 % CI] | "
-        "convergence episode (median) | runs reaching 95 %, env steps and training wall-clock to it (medians) | "
+        "training episodes | convergence episode (median) | runs reaching 95 %, env steps and training wall-clock to it (medians) | "
         "collapses | "
         "paper: success / convergence |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         *rows,
         "",
         "Success: mean ± std over seeds of the test success rate at each checkpoint; IQM: interquartile mean over "
         "seeds with a percentile-bootstrap 95 % interval. Convergence episode (the paper's rule, made exact): the "
         "first training episode after which the 100-episode mean episode length stays within 10 % of its final "
-        "value (—: fewer than 200 training episodes, too few to tell, or settled at the episode limit). Steps and wall-clock to 95 %: env steps and training seconds (test episodes left out) until the "
+        "value (—: fewer than 200 training episodes, too few to tell, or settled at the episode limit). Training "
+        "episodes: their number in the run, min–max over seeds. Steps and wall-clock to 95 %: env steps and "
+        "training seconds (test episodes left out) until the "
         "first evaluation at ≥ 95 %. The methods of one `ablation.py` invocation ran side by side, seed by seed; "
         "methods added by a later invocation ran at another time, and the machine's speed varied by up to 2x over "
         "the hours, so wall-clock compares only within one invocation (the steps are machine-independent). "
@@ -366,18 +372,17 @@ def goal_lines(summary: dict[str, dict[str, Any]], timesteps: int) -> list[str]:
             )
         )
     lines[0] += "."
-    # The three conditions, as measured; "faster" needs every run of both to reach 95 %, compared by median.
+    # The three conditions, as measured; "faster" needs every run to reach 95 %, and compares medians.
     reached_all = s["reached"] == len(s["final"])
-    faster = (
-        "not measured here (no DDPG + HER runs)"
-        if not her
-        else "no (not every run reached 95 %)"
-        if not reached_all
-        else f"{'yes' if np.median(s['to95']) < np.median(her['to95']) else 'no'} by training wall-clock, "
-        f"{'yes' if np.median(s['steps95']) < np.median(her['steps95']) else 'no'} by env steps"
-        if her["to95"]
-        else "yes (DDPG + HER never reached 95 %)"
-    )
+    if not her:
+        faster = "not measured here (no DDPG + HER runs)"
+    elif not reached_all:
+        faster = "no (not every run reached 95 %)"
+    elif not her["to95"]:
+        faster = "yes (DDPG + HER never reached 95 %)"
+    else:
+        by_time, by_steps = (bool(np.median(s[k]) < np.median(her[k])) for k in ("to95", "steps95"))
+        faster = f"{'yes' if by_time else 'no'} by training wall-clock, {'yes' if by_steps else 'no'} by env steps"
     lines += [
         "",
         f"- ≥ 98 %: {'yes' if np.mean(s['final']) >= 0.98 else 'no'}; no collapse: "

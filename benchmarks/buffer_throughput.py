@@ -1,6 +1,6 @@
 """RewardRankedReplayBuffer vs SB3's ReplayBuffer: add/sample cost and memory, interleaved in one run.
 
-    python benchmarks/buffer_throughput.py [--steps 24000] [--block 1000] [--repeats 3]
+    python benchmarks/buffer_throughput.py [--steps 24000] [--block 1000] [--warmup 200] [--repeats 3]
 
 Both buffers start full (and wrapped) at 1e5 and 1e6 transitions (obs dim 20, action dim 7), with
 n_envs 1 and 4, then run the realistic schedule of one ``add`` + one ``sample(256)`` per step, in
@@ -8,7 +8,15 @@ rotating blocks of ``--block`` steps so machine noise hits all alike; between th
 alone (no sample), since ``add`` is SB3's own code in both and only the interleaved sample's memory
 traffic can make it differ. A second stock buffer (the *twin*, allocated after the ranked one) runs in the
 same rotation: its ratio to the first is what the measurement reads for identical code, the resolution of
-every other ratio. Per-call times are medians
+every other ratio. The rotation runs through all 24 orders of the four buffers, so each follows each of
+the others equally often, and every block starts with ``--warmup`` untimed steps: CPython 3.11
+specialises the bytecode of ``ReplayBuffer.add`` for the type it last ran on, so a buffer timed right after
+one of the other type pays for re-specialising (without the warm-up the twin, which in a cyclic rotation
+always followed the ranked buffer, read 1.04x in adds alone). A training process holds one buffer and never
+pays this. A third stock buffer, *busy*, draws two arrays of ``batch_size`` random floats before each
+sample (a few µs of work that touches nothing ``add`` uses): its add ratio is how much of the work done in a
+``sample`` the timing of the ``add`` after it picks up, for SB3's code on SB3's instance layout. Per-call times
+are medians
 over blocks, so the occasional re-ranking inside ``sample`` is amortised within a block. Rewards
 drift upwards over the run (as in learning), the worst case for stale ranking thresholds: the
 share of the stored transitions that sits in the wrong set because of staleness is reported too.
@@ -19,12 +27,15 @@ with their range.
 from __future__ import annotations
 
 import argparse
+import itertools
 import time
 
 import matplotlib.pyplot as plt
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
+from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_hybrid_ddpg import RewardRankedReplayBuffer
 from sb3_hybrid_ddpg.buffers import PRIORITY
@@ -34,6 +45,14 @@ from common import save
 OBS = spaces.Box(-np.inf, np.inf, (20,), np.float32)
 ACT = spaces.Box(-1, 1, (7,), np.float32)
 BATCH = 256
+
+
+class BusyReplayBuffer(ReplayBuffer):
+    """The control for extra work in ``sample``: SB3's buffer, two unrelated random draws before each sample."""
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
+        np.random.random(batch_size), np.random.random(batch_size)  # noqa: NPY002 (the global stream, as the ranked buffer draws)
+        return super().sample(batch_size, env)
 
 
 def filled(cls: type[ReplayBuffer], size: int, n_envs: int) -> ReplayBuffer:
@@ -64,7 +83,7 @@ def run_block(
             buffer.sample(BATCH)
         sample_time += time.perf_counter() - middle
         add_time += middle - start
-    return add_time / n_steps * 1e6, sample_time / n_steps * 1e6
+    return add_time / max(n_steps, 1) * 1e6, sample_time / max(n_steps, 1) * 1e6
 
 
 def memory(buffer: ReplayBuffer) -> int:
@@ -81,30 +100,32 @@ def misplaced_share(buffer: RewardRankedReplayBuffer) -> float:
     return float(np.mean(exact != (buffer.tiers.ravel() == PRIORITY)))
 
 
-def measure(size: int, n_envs: int, steps: int, block_steps: int) -> dict[str, float]:
-    """One interleaved measurement of the three buffers at one size."""
+def measure(size: int, n_envs: int, steps: int, block_steps: int, warmup: int) -> dict[str, float]:
+    """One interleaved measurement of the four buffers at one size."""
     stock = filled(ReplayBuffer, size, n_envs)
     ranked = filled(RewardRankedReplayBuffer, size, n_envs)
     twin = filled(ReplayBuffer, size, n_envs)
+    busy = filled(BusyReplayBuffer, size, n_envs)
     ranked.sample(BATCH)  # the initial full ranking, timed separately
     start = time.perf_counter()
     ranked._rerank()
     rerank_ms = (time.perf_counter() - start) * 1e3
-    buffers = {"stock": stock, "ranked": ranked, "twin": twin}
+    buffers = {"stock": stock, "ranked": ranked, "twin": twin, "busy": busy}
     times: dict[str, list[tuple[float, float]]] = {name: [] for name in buffers}
     adds_alone: dict[str, list[float]] = {name: [] for name in buffers}
     rng = np.random.default_rng(1)
     misplaced = []
+    orders = list(itertools.permutations(buffers))
     for block in range(steps // block_steps):
-        names = list(buffers)
-        order = names[block % 3 :] + names[: block % 3]  # each buffer first, middle and last alike
+        order = orders[block % len(orders)]
+        step0 = block * block_steps
         for name in order:
-            times[name].append(run_block(buffers[name], block_steps, block * block_steps, rng))
+            run_block(buffers[name], warmup, step0, rng)
+            times[name].append(run_block(buffers[name], block_steps, step0, rng))
         # add without the interleaved sample: what the sample's memory traffic does to the next add
         for name in order:
-            adds_alone[name].append(
-                run_block(buffers[name], block_steps // 4, block * block_steps, rng, sample=False)[0]
-            )
+            run_block(buffers[name], warmup, step0, rng, sample=False)
+            adds_alone[name].append(run_block(buffers[name], block_steps // 4, step0, rng, sample=False)[0])
         # Staleness peaks just before a re-ranking: probe at a step count that is not a multiple of it.
         run_block(ranked, 137, block * block_steps, rng)
         misplaced.append(misplaced_share(ranked))
@@ -118,7 +139,7 @@ def measure(size: int, n_envs: int, steps: int, block_steps: int) -> dict[str, f
     for name in times:
         row[f"{name}_add_us"] = float(np.median([t[0] for t in times[name]]))
         row[f"{name}_sample_us"] = float(np.median([t[1] for t in times[name]]))
-    for prefix, name in (("", "ranked"), ("twin_", "twin")):
+    for prefix, name in (("", "ranked"), ("twin_", "twin"), ("busy_", "busy")):
         ratios = {
             "add_ratio": [r[0] / s[0] for r, s in zip(times[name], times["stock"], strict=True)],
             "sample_ratio": [r[1] / s[1] for r, s in zip(times[name], times["stock"], strict=True)],
@@ -133,20 +154,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--steps", type=int, default=24000)
     parser.add_argument("--block", type=int, default=1000)
+    parser.add_argument("--warmup", type=int, default=200, help="untimed steps at the start of every block")
     parser.add_argument("--repeats", type=int, default=3, help="whole measurements, all sizes in turn")
     args = parser.parse_args()
     sizes = [(size, n_envs) for size in (100_000, 1_000_000) for n_envs in (1, 4)]
     repeats: list[list[dict[str, float]]] = [[] for _ in sizes]
     for repeat in range(args.repeats):
         for index, (size, n_envs) in enumerate(sizes):
-            row = measure(size, n_envs, args.steps, args.block)
+            row = measure(size, n_envs, args.steps, args.block, args.warmup)
             repeats[index].append(row)
             print(
                 f"repeat {repeat} size {size:>9,} n_envs {n_envs}: add {row['stock_add_us']:.1f} -> "
                 f"{row['ranked_add_us']:.1f} us ({row['add_ratio']:.3f}x), sample {row['stock_sample_us']:.1f} -> "
                 f"{row['ranked_sample_us']:.1f} us ({row['sample_ratio']:.3f}x), add + sample {row['step_ratio']:.3f}x, "
                 f"add alone {row['add_alone_ratio']:.3f}x (twin stock: add {row['twin_add_ratio']:.3f}x, sample "
-                f"{row['twin_sample_ratio']:.3f}x, add alone {row['twin_add_alone_ratio']:.3f}x), "
+                f"{row['twin_sample_ratio']:.3f}x, add alone {row['twin_add_alone_ratio']:.3f}x; busy: add "
+                f"{row['busy_add_ratio']:.3f}x, sample {row['busy_sample_ratio']:.3f}x), "
                 f"memory {row['memory_ratio']:.4f}x, full re-rank {row['rerank_ms']:.1f} ms, "
                 f"max misplaced {row['max_misplaced_share']:.4%}",
                 flush=True,
@@ -165,13 +188,14 @@ def main() -> None:
     labels = [f"{r['size']:.0e}\nn_envs={r['n_envs']}" for r in results]
     x = np.arange(len(results))
     for offset, key, label in (
-        (-0.27, "twin_add_ratio", "add, stock twin (identical code)"),
-        (0.0, "add_ratio", "add"),
-        (0.27, "sample_ratio", "sample(256)"),
+        (-0.3, "twin_add_ratio", "add, stock twin (identical code)"),
+        (-0.1, "add_alone_ratio", "add, adds alone"),
+        (0.1, "add_ratio", "add, between samples"),
+        (0.3, "sample_ratio", "sample(256)"),
     ):
         values = np.array([r[key] for r in results])
         spread = np.abs(np.array([r[f"{key}_range"] for r in results]).T - values)  # the range over repeats
-        axis.bar(x + offset, values, 0.27, yerr=spread, capsize=2, label=label)
+        axis.bar(x + offset, values, 0.2, yerr=spread, capsize=2, label=label)
     axis.axhline(1.15, color="tab:orange", linestyle="--", label="sample target 1.15x")
     axis.axhline(1.05, color="tab:blue", linestyle=":", label="add target 1.05x")
     axis.set_xticks(x, labels)
@@ -182,6 +206,7 @@ def main() -> None:
         {
             "steps": args.steps,
             "block": args.block,
+            "warmup": args.warmup,
             "repeats": args.repeats,
             "batch_size": BATCH,
             "results": results,

@@ -107,17 +107,17 @@ class _RewardRanking:
         elif new_rows == 1:  # the usual case, one add per sample: plain Python, as NumPy calls cost µs each
             row = (self.pos - 1) % self.buffer_size
             keep, priority = self._thresholds.tolist()
-            joined = []
-            for env, reward in enumerate(self.rewards[row].tolist()):
-                if reward in (keep, priority):
-                    tier = int(self._label(self.rewards[row, env : env + 1])[0])
-                else:
-                    tier = int(reward > keep) + int(reward > priority)
-                if tier == PRIORITY and self.tiers[row, env] != PRIORITY:
-                    joined.append(row * self.n_envs + env)
-                self.tiers[row, env] = tier
+            rewards = self.rewards[row].tolist()
+            if keep in rewards or priority in rewards:  # a tie: broken at random, as in a re-ranking
+                tiers = self._label(self.rewards[row]).tolist()
+            else:
+                tiers = [(reward > keep) + (reward > priority) for reward in rewards]
+            old = self.tiers[row].tolist()
+            self.tiers[row] = tiers
+            first = row * self.n_envs
+            joined = [first + env for env, tier in enumerate(tiers) if tier == PRIORITY and old[env] != PRIORITY]
             if joined:
-                self._pool_append(np.array(joined, dtype=np.intp))
+                self._pool_append(joined)
         elif new_rows:
             rows = (self.pos - 1 - np.arange(new_rows)) % self.buffer_size
             old, tiers = self.tiers[rows], self._label(self.rewards[rows])
@@ -126,7 +126,7 @@ class _RewardRanking:
             if len(at):
                 self._pool_append(rows[at] * self.n_envs + envs)
 
-    def _pool_append(self, flat: np.ndarray) -> None:
+    def _pool_append(self, flat: np.ndarray | list[int]) -> None:
         end = self._pool_size + len(flat)
         if end > len(self._pool):
             grown = np.empty(max(end, 2 * len(self._pool) + 16), dtype=np.intp)
@@ -230,15 +230,19 @@ class _RewardRanking:
     def _draw_set(self, tier: int, size: int, draw: Callable[[int], np.ndarray]) -> np.ndarray:
         """Up to ``size`` uniform members of ``tier``, by rejection from ``draw(need)``'s candidate indices."""
         flat_tiers = self.tiers.reshape(-1)
-        picked = np.zeros(0, dtype=np.intp)
-        for _ in range(4):
-            candidates = draw(size - len(picked))
+
+        def hits(need: int) -> np.ndarray:
+            candidates = draw(need)
             ok = flat_tiers[candidates] == tier  # pool: rejects rows overwritten since they were listed
             if tier == PRIORITY and self.full and self.optimize_memory_usage:
                 ok &= candidates // self.n_envs != self.pos
-            picked = _extend(picked, candidates[ok], size)
+            return candidates[ok]
+
+        picked = hits(size)[:size]  # no copy in the usual case, where the first round suffices
+        for _ in range(3):
             if len(picked) == size:
                 break
+            picked = np.concatenate([picked, hits(size - len(picked))])[:size]
         return picked
 
     def _sample_indices(self, batch_size: int) -> np.ndarray:
@@ -286,11 +290,6 @@ class _RewardRanking:
     def _next_flat(self, flat: np.ndarray) -> np.ndarray:
         # With optimize_memory_usage the next observation is the same env's in the next row.
         return (flat + self.n_envs) % (self.buffer_size * self.n_envs)
-
-
-def _extend(picked: np.ndarray, hits: np.ndarray, size: int) -> np.ndarray:
-    """``picked`` followed by ``hits``, at most ``size`` long (no copy in the usual first round)."""
-    return hits[:size] if not len(picked) else np.concatenate([picked, hits])[:size]
 
 
 class RewardRankedReplayBuffer(_RewardRanking, ReplayBuffer):

@@ -2,23 +2,24 @@
 
     python benchmarks/buffer_throughput.py [--steps 24000] [--block 1000] [--warmup 200] [--repeats 3]
 
-Both buffers start full (and wrapped) at 1e5 and 1e6 transitions (obs dim 20, action dim 7), with
+The buffers start full (and wrapped) at 1e5 and 1e6 transitions (obs dim 20, action dim 7), with
 n_envs 1 and 4, then run the realistic schedule of one ``add`` + one ``sample(256)`` per step, in
-rotating blocks of ``--block`` steps so machine noise hits all alike; between them, blocks of adds
-alone (no sample), since ``add`` is SB3's own code in both and only the interleaved sample's memory
-traffic can make it differ. A second stock buffer (the *twin*, allocated after the ranked one) runs in the
-same rotation: its ratio to the first is what the measurement reads for identical code, the resolution of
-every other ratio. The rotation runs through all 24 orders of the four buffers, so each follows each of
-the others equally often, and every block starts with ``--warmup`` untimed steps: CPython 3.11
-specialises the bytecode of ``ReplayBuffer.add`` for the type it last ran on, so a buffer timed right after
-one of the other type pays for re-specialising (without the warm-up the twin, which in a cyclic rotation
-always followed the ranked buffer, read 1.04x in adds alone). A training process holds one buffer and never
-pays this. A third stock buffer, *busy*, draws two arrays of ``batch_size`` random floats before each
-sample (a few µs of work that touches nothing ``add`` uses): its add ratio is how much of the work done in a
-``sample`` the timing of the ``add`` after it picks up, for SB3's code on SB3's instance layout. Per-call times
-are medians
-over blocks, so the occasional re-ranking inside ``sample`` is amortised within a block. Rewards
-drift upwards over the run (as in learning), the worst case for stale ranking thresholds: the
+blocks of ``--block`` steps, all buffers in a random order per block so machine noise hits all alike;
+between them, blocks of adds alone (no sample). Every block starts with ``--warmup`` untimed steps:
+CPython 3.11 specialises the bytecode of ``ReplayBuffer.add`` for the type it last ran on, so a buffer timed
+right after one of another type pays for re-specialising, which a training process, holding one buffer,
+never does (without the warm-up the twin read 1.04x in adds alone). Next to the stock buffer run:
+
+- the ranked buffer;
+- *twin*: a second stock buffer; its ratio to the first is what the measurement reads for identical code;
+- *busy*: stock, drawing two arrays of ``batch_size`` random floats before each sample (work that touches
+  nothing ``add`` uses): its add ratio is how much of the work done in a ``sample`` the timing of the ``add``
+  after it picks up;
+- *no copy*: stock, handing its (freshly gathered) batches to torch without a second copy, as the ranked
+  buffer does: the ranked buffer against it is the cost of the ranking alone.
+
+Per-call times are medians over blocks, so the occasional re-ranking inside ``sample`` is amortised within a
+block. Rewards drift upwards over the run (as in learning), the worst case for stale ranking thresholds: the
 share of the stored transitions that sits in the wrong set because of staleness is reported too.
 The whole measurement runs ``--repeats`` times, all sizes in turn; the figures are medians over the repeats,
 with their range.
@@ -27,11 +28,11 @@ with their range.
 from __future__ import annotations
 
 import argparse
-import itertools
 import time
 
 import matplotlib.pyplot as plt
 import numpy as np
+import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
@@ -45,6 +46,13 @@ from common import save
 OBS = spaces.Box(-np.inf, np.inf, (20,), np.float32)
 ACT = spaces.Box(-1, 1, (7,), np.float32)
 BATCH = 256
+
+
+class NoCopyReplayBuffer(ReplayBuffer):
+    """SB3's buffer converting its batches as the ranked buffer does: fancy indexing made them fresh arrays."""
+
+    def to_torch(self, array: np.ndarray, copy: bool = False) -> th.Tensor:
+        return super().to_torch(array, copy=copy)
 
 
 class BusyReplayBuffer(ReplayBuffer):
@@ -101,23 +109,24 @@ def misplaced_share(buffer: RewardRankedReplayBuffer) -> float:
 
 
 def measure(size: int, n_envs: int, steps: int, block_steps: int, warmup: int) -> dict[str, float]:
-    """One interleaved measurement of the four buffers at one size."""
+    """One interleaved measurement of the five buffers at one size."""
     stock = filled(ReplayBuffer, size, n_envs)
     ranked = filled(RewardRankedReplayBuffer, size, n_envs)
     twin = filled(ReplayBuffer, size, n_envs)
     busy = filled(BusyReplayBuffer, size, n_envs)
+    no_copy = filled(NoCopyReplayBuffer, size, n_envs)
     ranked.sample(BATCH)  # the initial full ranking, timed separately
     start = time.perf_counter()
     ranked._rerank()
     rerank_ms = (time.perf_counter() - start) * 1e3
-    buffers = {"stock": stock, "ranked": ranked, "twin": twin, "busy": busy}
+    buffers = {"stock": stock, "ranked": ranked, "twin": twin, "busy": busy, "no_copy": no_copy}
     times: dict[str, list[tuple[float, float]]] = {name: [] for name in buffers}
     adds_alone: dict[str, list[float]] = {name: [] for name in buffers}
     rng = np.random.default_rng(1)
     misplaced = []
-    orders = list(itertools.permutations(buffers))
+    orders = np.random.default_rng(2)
     for block in range(steps // block_steps):
-        order = orders[block % len(orders)]
+        order = orders.permutation(list(buffers))
         step0 = block * block_steps
         for name in order:
             run_block(buffers[name], warmup, step0, rng)
@@ -139,12 +148,18 @@ def measure(size: int, n_envs: int, steps: int, block_steps: int, warmup: int) -
     for name in times:
         row[f"{name}_add_us"] = float(np.median([t[0] for t in times[name]]))
         row[f"{name}_sample_us"] = float(np.median([t[1] for t in times[name]]))
-    for prefix, name in (("", "ranked"), ("twin_", "twin"), ("busy_", "busy")):
+    for prefix, name, base in (
+        ("", "ranked", "stock"),
+        ("twin_", "twin", "stock"),
+        ("busy_", "busy", "stock"),
+        ("no_copy_", "no_copy", "stock"),
+        ("ranking_", "ranked", "no_copy"),
+    ):
         ratios = {
-            "add_ratio": [r[0] / s[0] for r, s in zip(times[name], times["stock"], strict=True)],
-            "sample_ratio": [r[1] / s[1] for r, s in zip(times[name], times["stock"], strict=True)],
-            "add_alone_ratio": [r / s for r, s in zip(adds_alone[name], adds_alone["stock"], strict=True)],
-            "step_ratio": [sum(r) / sum(s) for r, s in zip(times[name], times["stock"], strict=True)],
+            "add_ratio": [r[0] / s[0] for r, s in zip(times[name], times[base], strict=True)],
+            "sample_ratio": [r[1] / s[1] for r, s in zip(times[name], times[base], strict=True)],
+            "add_alone_ratio": [r / s for r, s in zip(adds_alone[name], adds_alone[base], strict=True)],
+            "step_ratio": [sum(r) / sum(s) for r, s in zip(times[name], times[base], strict=True)],
         }
         row.update({prefix + key: float(np.median(values)) for key, values in ratios.items()})
     return row
@@ -169,7 +184,9 @@ def main() -> None:
                 f"{row['ranked_sample_us']:.1f} us ({row['sample_ratio']:.3f}x), add + sample {row['step_ratio']:.3f}x, "
                 f"add alone {row['add_alone_ratio']:.3f}x (twin stock: add {row['twin_add_ratio']:.3f}x, sample "
                 f"{row['twin_sample_ratio']:.3f}x, add alone {row['twin_add_alone_ratio']:.3f}x; busy: add "
-                f"{row['busy_add_ratio']:.3f}x, sample {row['busy_sample_ratio']:.3f}x), "
+                f"{row['busy_add_ratio']:.3f}x, sample {row['busy_sample_ratio']:.3f}x; no copy: sample "
+                f"{row['no_copy_sample_ratio']:.3f}x; ranking alone: add {row['ranking_add_ratio']:.3f}x, sample "
+                f"{row['ranking_sample_ratio']:.3f}x), "
                 f"memory {row['memory_ratio']:.4f}x, full re-rank {row['rerank_ms']:.1f} ms, "
                 f"max misplaced {row['max_misplaced_share']:.4%}",
                 flush=True,

@@ -98,14 +98,15 @@ def buffer_section() -> list[str]:
         "## Replay buffer",
         "",
         f"`python benchmarks/buffer_throughput.py` — one `add` + one `sample({data['batch_size']})` per step, "
-        f"{data['steps']} steps per buffer in rotating blocks of {data['block']}, medians over blocks; "
+        f"{data['steps']} steps per buffer in rotating blocks of {data['block']} after {data.get('warmup', 0)} untimed "
+        "steps each, medians over blocks; "
         f"{data.get('repeats', 1)} repeat(s) of the whole measurement: medians over them, their range in brackets "
         f"(commit `{data['commit']}`). Obs dim 20, action dim 7, buffers start full.",
         "",
         "| size | n_envs | add stock → ranked (µs) | add ratio | add alone ratio | sample stock → ranked (µs) | "
-        "sample ratio | add + sample ratio | twin stock: add / add alone / sample | memory | full re-rank | "
-        "max misplaced |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "sample ratio | add + sample ratio | twin stock: add / add alone / sample | busy stock: add / sample | "
+        "memory | full re-rank | max misplaced |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in data["results"]:
         lines.append(
@@ -113,7 +114,8 @@ def buffer_section() -> list[str]:
             f"{_ratio(r, 'add_ratio')} | {_ratio(r, 'add_alone_ratio')} | "
             f"{r['stock_sample_us']:.0f} → {r['ranked_sample_us']:.0f} | {_ratio(r, 'sample_ratio')} | "
             f"{_ratio(r, 'step_ratio')} | {_ratio(r, 'twin_add_ratio')} / {_ratio(r, 'twin_add_alone_ratio')} / "
-            f"{_ratio(r, 'twin_sample_ratio')} | {r['memory_ratio']:.4f}x | {r['rerank_ms']:.1f} ms | "
+            f"{_ratio(r, 'twin_sample_ratio')} | {_ratio(r, 'busy_add_ratio')} / {_ratio(r, 'busy_sample_ratio')} | "
+            f"{r['memory_ratio']:.4f}x | {r['rerank_ms']:.1f} ms | "
             f"{r['max_misplaced_share']:.2%} |"
         )
     lines += [
@@ -121,7 +123,11 @@ def buffer_section() -> list[str]:
         "Targets: sample ≤ 1.15x, add ≤ 1.05x, memory ≤ +5 %. *add alone*: blocks of adds with no sample in between "
         "(`add` is SB3's own code in both buffers); *add + sample*: the amortised cost of one training step's buffer "
         "work; *twin stock*: a second stock `ReplayBuffer`, allocated after the ranked one and run in the same "
-        "rotation, against the first: what the measurement reads for identical code. *max misplaced* is the largest "
+        "rotation, against the first: what the measurement reads for identical code; *busy stock*: a stock "
+        "`ReplayBuffer` that draws two arrays of batch-size random floats before each sample, work that touches "
+        "nothing `add` uses: its add ratio is how much of a sample's extra work the timing of the next `add` picks "
+        "up. Every block starts with untimed warm-up steps, so that CPython's per-type bytecode specialisation "
+        "settles on the buffer being timed. *max misplaced* is the largest "
         "share of stored "
         "transitions whose priority-set membership differed from an exact ranking at a probe between two "
         "re-rankings, with rewards drifting upwards; the bound is 2 × `rerank_fraction` (2 %): the new transitions plus "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -326,7 +327,8 @@ class RewardRankedReplayBuffer(_RewardRanking, ReplayBuffer):
             (self._flat(self.dones)[flat] * (1 - self._flat(self.timeouts)[flat])).reshape(-1, 1),
             self._normalize_reward(self._flat(self.rewards)[flat].reshape(-1, 1), env),
         )
-        return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
+        # Fancy indexing gathered fresh arrays, not views of the buffer: torch may take them without a second copy.
+        return ReplayBufferSamples(*map(partial(self.to_torch, copy=False), data))
 
 
 class RewardRankedDictReplayBuffer(_RewardRanking, DictReplayBuffer):
@@ -347,10 +349,12 @@ class RewardRankedDictReplayBuffer(_RewardRanking, DictReplayBuffer):
         next_obs = self._normalize_obs({k: self._flat(v)[flat] for k, v in self.next_observations.items()}, env)
         assert isinstance(obs, dict) and isinstance(next_obs, dict)
         dones = self._flat(self.dones)[flat] * (1 - self._flat(self.timeouts)[flat])
+        rewards = self._normalize_reward(self._flat(self.rewards)[flat].reshape(-1, 1), env)
+        # Fresh arrays, as in RewardRankedReplayBuffer.sample: no second copy.
         return DictReplayBufferSamples(
-            observations={k: self.to_torch(v) for k, v in obs.items()},
-            actions=self.to_torch(self._flat(self.actions)[flat]),
-            next_observations={k: self.to_torch(v) for k, v in next_obs.items()},
-            dones=self.to_torch(dones.reshape(-1, 1)),
-            rewards=self.to_torch(self._normalize_reward(self._flat(self.rewards)[flat].reshape(-1, 1), env)),
+            observations={k: self.to_torch(v, copy=False) for k, v in obs.items()},
+            actions=self.to_torch(self._flat(self.actions)[flat], copy=False),
+            next_observations={k: self.to_torch(v, copy=False) for k, v in next_obs.items()},
+            dones=self.to_torch(dones.reshape(-1, 1), copy=False),
+            rewards=self.to_torch(rewards, copy=False),
         )

@@ -52,6 +52,29 @@ def test_shapes_dtypes_and_pairing(n_envs, n_adds, optimize_memory_usage):
         np.testing.assert_array_equal(batch.next_observations.numpy(), obs + 1)
 
 
+@pytest.mark.parametrize("optimize_memory_usage", [False, True])
+def test_batches_do_not_share_memory_with_the_buffer(optimize_memory_usage):
+    buffer = make(100, 2, optimize_memory_usage=optimize_memory_usage, handle_timeout_termination=False)
+    fill(buffer, 150)
+    stored = {name: getattr(buffer, name).copy() for name in ("observations", "actions", "rewards", "dones")}
+    batch = buffer.sample(64)  # handed to torch without a second copy: they must be fresh arrays
+    for tensor in (batch.observations, batch.actions, batch.next_observations, batch.dones, batch.rewards):
+        tensor.add_(1.0)
+    for name, before in stored.items():
+        np.testing.assert_array_equal(getattr(buffer, name), before)
+    spaces_dict = spaces.Dict({"a": OBS, "b": spaces.Box(-1, 1, (3,), np.float32)})
+    dict_buffer = RewardRankedDictReplayBuffer(50, spaces_dict, ACT, device="cpu")
+    for i in range(60):
+        obs = {"a": np.full((1, 20), i, np.float32), "b": np.zeros((1, 3), np.float32)}
+        dict_buffer.add(obs, obs, np.zeros((1, 7)), np.array([float(i)]), np.zeros(1), [{}])
+    before = {k: v.copy() for k, v in dict_buffer.observations.items()}
+    batch = dict_buffer.sample(16)
+    for tensor in [*batch.observations.values(), *batch.next_observations.values(), batch.rewards]:
+        tensor.add_(1.0)
+    for k, v in before.items():
+        np.testing.assert_array_equal(dict_buffer.observations[k], v)
+
+
 def _tier_of(buffer, obs):
     rows = obs[:, 1].astype(int) % buffer.buffer_size
     return buffer.tiers[rows, obs[:, 2].astype(int)]

@@ -201,23 +201,25 @@ def main() -> None:
             {f"{k}_range": [min(r[k] for r in rows), max(r[k] for r in rows)] for k in rows[0] if "ratio" in k}
         )
         results.append(summary)
-    figure, axis = plt.subplots(figsize=(7, 3.5))
+    figure, axis = plt.subplots(figsize=(8, 4))
     labels = [f"{r['size']:.0e}\nn_envs={r['n_envs']}" for r in results]
     x = np.arange(len(results))
     for offset, key, label in (
-        (-0.3, "twin_add_ratio", "add, stock twin (identical code)"),
-        (-0.1, "add_alone_ratio", "add, adds alone"),
-        (0.1, "add_ratio", "add, between samples"),
-        (0.3, "sample_ratio", "sample(256)"),
+        (-0.32, "twin_add_ratio", "add, stock twin (identical code)"),
+        (-0.16, "add_alone_ratio", "add, adds alone"),
+        (0.0, "add_ratio", "add, between samples"),
+        (0.16, "sample_ratio", "sample(256)"),
+        (0.32, "ranking_sample_ratio", "sample, the ranking alone (vs stock without the copy)"),
     ):
         values = np.array([r[key] for r in results])
         spread = np.abs(np.array([r[f"{key}_range"] for r in results]).T - values)  # the range over repeats
-        axis.bar(x + offset, values, 0.2, yerr=spread, capsize=2, label=label)
+        axis.bar(x + offset, values, 0.16, yerr=spread, capsize=2, label=label)
     axis.axhline(1.15, color="tab:orange", linestyle="--", label="sample target 1.15x")
     axis.axhline(1.05, color="tab:blue", linestyle=":", label="add target 1.05x")
     axis.set_xticks(x, labels)
     axis.set_ylabel("/ stock time per call (median, range over repeats)")
-    axis.legend(fontsize=8)
+    axis.set_ylim(0, 1.45)
+    axis.legend(fontsize=7, ncol=2, loc="upper center")
     save(
         "buffer_throughput",
         {

@@ -29,11 +29,13 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from matplotlib.figure import Figure
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
@@ -165,6 +167,29 @@ def measure(size: int, n_envs: int, steps: int, block_steps: int, warmup: int) -
     return row
 
 
+def plot(results: list[dict[str, Any]]) -> Figure:
+    """The ratios per size, medians over repeats with their range."""
+    figure, axis = plt.subplots(figsize=(8, 4))
+    labels = [f"{r['size']:.0e}\nn_envs={r['n_envs']}" for r in results]
+    x = np.arange(len(results))
+    for offset, key, label in (
+        (-0.32, "twin_add_ratio", "add, stock twin (identical code)"),
+        (-0.16, "add_alone_ratio", "add, adds alone"),
+        (0.0, "add_ratio", "add, between samples"),
+        (0.16, "sample_ratio", "sample(256)"),
+        (0.32, "ranking_sample_ratio", "sample, the ranking alone (vs stock without the copy)"),
+    ):
+        values = np.array([r[key] for r in results])
+        spread = np.abs(np.array([r[f"{key}_range"] for r in results]).T - values)  # the range over repeats
+        axis.bar(x + offset, values, 0.16, yerr=spread, capsize=2, label=label)
+    axis.axhline(1.15, color="tab:orange", linestyle="--", label="sample target 1.15x")
+    axis.axhline(1.05, color="tab:blue", linestyle=":", label="add target 1.05x")
+    axis.set_xticks(x, labels)
+    axis.set_ylabel("/ stock time per call (median, range over repeats)")
+    axis.legend(fontsize=7, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.2))
+    return figure
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--steps", type=int, default=24000)
@@ -201,25 +226,6 @@ def main() -> None:
             {f"{k}_range": [min(r[k] for r in rows), max(r[k] for r in rows)] for k in rows[0] if "ratio" in k}
         )
         results.append(summary)
-    figure, axis = plt.subplots(figsize=(8, 4))
-    labels = [f"{r['size']:.0e}\nn_envs={r['n_envs']}" for r in results]
-    x = np.arange(len(results))
-    for offset, key, label in (
-        (-0.32, "twin_add_ratio", "add, stock twin (identical code)"),
-        (-0.16, "add_alone_ratio", "add, adds alone"),
-        (0.0, "add_ratio", "add, between samples"),
-        (0.16, "sample_ratio", "sample(256)"),
-        (0.32, "ranking_sample_ratio", "sample, the ranking alone (vs stock without the copy)"),
-    ):
-        values = np.array([r[key] for r in results])
-        spread = np.abs(np.array([r[f"{key}_range"] for r in results]).T - values)  # the range over repeats
-        axis.bar(x + offset, values, 0.16, yerr=spread, capsize=2, label=label)
-    axis.axhline(1.15, color="tab:orange", linestyle="--", label="sample target 1.15x")
-    axis.axhline(1.05, color="tab:blue", linestyle=":", label="add target 1.05x")
-    axis.set_xticks(x, labels)
-    axis.set_ylabel("/ stock time per call (median, range over repeats)")
-    axis.set_ylim(0, 1.45)
-    axis.legend(fontsize=7, ncol=2, loc="upper center")
     save(
         "buffer_throughput",
         {
@@ -231,7 +237,7 @@ def main() -> None:
             "results": results,
             "per_repeat": repeats,
         },
-        figure,
+        plot(results),
     )
 
 

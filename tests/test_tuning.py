@@ -151,7 +151,8 @@ def test_killed_workers_trial_is_retried_through_heartbeats(tmp_path):
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    wait_until(storage, lambda s: any(t.state == TrialState.RUNNING for t in s.trials))
+    # "worker" is recorded once every parameter is sampled: a kill before that would leave none to retry with.
+    wait_until(storage, lambda s: any(t.state == TrialState.RUNNING and "worker" in t.user_attrs for t in s.trials))
     process.kill()  # no chance to clean up: only the missing heartbeat tells
     process.wait()
     time.sleep(4)

@@ -8,7 +8,8 @@ blocks of ``--block`` steps, all buffers in a random order per block so machine 
 between them, blocks of adds alone (no sample). Every block starts with ``--warmup`` untimed steps:
 CPython 3.11 specialises the bytecode of ``ReplayBuffer.add`` for the type it last ran on, so a buffer timed
 right after one of another type pays for re-specialising, which a training process, holding one buffer,
-never does (without the warm-up the twin read 1.04x in adds alone). Next to the stock buffer run:
+never does (before the warm-up, in a fixed rotation where the twin always ran right after the ranked buffer,
+the twin read 1.03-1.06x in adds alone: commit 3b7dc82's results). Next to the stock buffer run:
 
 - the ranked buffer;
 - *twin*: a second stock buffer; its ratio to the first is what the measurement reads for identical code;
@@ -138,7 +139,7 @@ def measure(size: int, n_envs: int, steps: int, block_steps: int, warmup: int) -
             run_block(buffers[name], warmup, step0, rng, sample=False)
             adds_alone[name].append(run_block(buffers[name], block_steps // 4, step0, rng, sample=False)[0])
         # Staleness peaks just before a re-ranking: probe at a step count that is not a multiple of it.
-        run_block(ranked, 137, block * block_steps, rng)
+        run_block(ranked, 137, step0, rng)
         misplaced.append(misplaced_share(ranked))
     row = {
         "size": size,

@@ -56,7 +56,8 @@ def test_shapes_dtypes_and_pairing(n_envs, n_adds, optimize_memory_usage):
 def test_batches_do_not_share_memory_with_the_buffer(optimize_memory_usage):
     buffer = make(100, 2, optimize_memory_usage=optimize_memory_usage, handle_timeout_termination=False)
     fill(buffer, 150)
-    stored = {name: getattr(buffer, name).copy() for name in ("observations", "actions", "rewards", "dones")}
+    names = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")  # SB3's storage
+    stored = {name: getattr(buffer, name).copy() for name in names if hasattr(buffer, name)}
     batch = buffer.sample(64)  # handed to torch without a second copy: they must be fresh arrays
     for tensor in (batch.observations, batch.actions, batch.next_observations, batch.dones, batch.rewards):
         tensor.add_(1.0)
@@ -67,12 +68,16 @@ def test_batches_do_not_share_memory_with_the_buffer(optimize_memory_usage):
     for i in range(60):
         obs = {"a": np.full((1, 20), i, np.float32), "b": np.zeros((1, 3), np.float32)}
         dict_buffer.add(obs, obs, np.zeros((1, 7)), np.array([float(i)]), np.zeros(1), [{}])
-    before = {k: v.copy() for k, v in dict_buffer.observations.items()}
+    stored = {"rewards": dict_buffer.rewards.copy(), "actions": dict_buffer.actions.copy()}
+    for part in ("observations", "next_observations"):
+        stored.update({f"{part}.{k}": v.copy() for k, v in getattr(dict_buffer, part).items()})
     batch = dict_buffer.sample(16)
-    for tensor in [*batch.observations.values(), *batch.next_observations.values(), batch.rewards]:
+    for tensor in [*batch.observations.values(), *batch.next_observations.values(), batch.actions, batch.rewards]:
         tensor.add_(1.0)
-    for k, v in before.items():
-        np.testing.assert_array_equal(dict_buffer.observations[k], v)
+    for name, before in stored.items():
+        part, _, key = name.partition(".")
+        now = getattr(dict_buffer, part)[key] if key else getattr(dict_buffer, part)
+        np.testing.assert_array_equal(now, before)
 
 
 def _tier_of(buffer, obs):

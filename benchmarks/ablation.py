@@ -25,6 +25,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import yaml
 from common import RESULTS, run_metadata
 
 #: method -> (algo, variant, env id): the 2 x 2 ablation, the hover-trap-free reward, the peers a
@@ -76,13 +77,16 @@ CONFIGS: dict[str, dict[str, Any]] = {
 }
 
 
-def parse_method(method: str) -> tuple[str, str, str, dict[str, float]]:
-    """``<method>`` or ``<method>:<key>=<value>,...``: buffer kwargs or hyperparameters (``ranked:priority_weight=0.25``,
-    ``original:learning_rate=0.0003``)."""
+def parse_method(method: str) -> tuple[str, str, str, dict[str, Any]]:
+    """``<method>`` or ``<method>:<key>=<value>,...``: buffer kwargs or hyperparameters, values read as YAML
+    (``ranked:priority_weight=0.25``, ``original:learning_rate=0.0003,batch_size=64``); ``net_arch=64x64`` sets
+    the policy's hidden layers."""
     name, _, overrides = method.partition(":")
     if name not in METHODS:
         raise ValueError(f"method must be one of {sorted(METHODS)}, optionally with :key=value,...; got {method!r}")
-    kwargs = {k: float(v) for k, v in (item.split("=") for item in overrides.split(","))} if overrides else {}
+    kwargs = {k: yaml.safe_load(v) for k, v in (item.split("=") for item in overrides.split(","))} if overrides else {}
+    if "net_arch" in kwargs:
+        kwargs["policy_kwargs"] = {"net_arch": [int(width) for width in str(kwargs.pop("net_arch")).split("x")]}
     return (*METHODS[name], kwargs)
 
 
@@ -159,6 +163,8 @@ def main() -> None:
     parser.add_argument("--methods", nargs="+", default=ABLATION + PEERS + EXTENSIONS, help="default: all")
     parser.add_argument("--seeds", nargs="+", type=int)
     parser.add_argument("--timesteps", type=int)
+    parser.add_argument("--eval-every", type=int, help="env steps between test evaluations")
+    parser.add_argument("--eval-episodes", type=int, help="test episodes per evaluation between checkpoints")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--name", default="ablation", help="results folder under benchmarks/results/")
     args = parser.parse_args()
@@ -168,6 +174,9 @@ def main() -> None:
     if args.timesteps:
         # Three checkpoints: a quarter, half and all of the budget.
         config.update(timesteps=args.timesteps, checkpoints=[args.timesteps // 4, args.timesteps // 2, args.timesteps])
+    for key in ("eval_every", "eval_episodes"):
+        if getattr(args, key):
+            config[key] = getattr(args, key)
     for method in args.methods:
         parse_method(method)
     folder = RESULTS / args.name

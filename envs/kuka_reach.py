@@ -7,9 +7,13 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import pybullet
 from gymnasium import spaces
-from pybullet_utils.bullet_client import BulletClient
+
+from .quiet import quiet_output
+
+with quiet_output():
+    import pybullet
+    from pybullet_utils.bullet_client import BulletClient
 
 from .robot import HOME_POSITION, N_JOINTS, KukaIiwa
 
@@ -94,11 +98,15 @@ class KukaReachEnv(gym.Env):
         if render_mode == "human" and not os.environ.get("DISPLAY"):
             raise RuntimeError('render_mode="human" opens the PyBullet GUI and needs a display; use "rgb_array"')
         mode = pybullet.GUI if render_mode == "human" else pybullet.DIRECT
-        self._client: BulletClient | None = BulletClient(connection_mode=mode)
+        with quiet_output():
+            self._client: BulletClient | None = BulletClient(connection_mode=mode)
         self._client.setTimeStep(PHYSICS_TIMESTEP)
         self._client.setGravity(0, 0, -9.81)
         self.robot = KukaIiwa(self._client)
-        marker = self._client.createVisualShape(pybullet.GEOM_SPHERE, radius=0.02, rgbaColor=(0.1, 0.8, 0.1, 0.8))
+        # The marker is the success region itself: a sphere of radius distance_threshold around the target.
+        marker = self._client.createVisualShape(
+            pybullet.GEOM_SPHERE, radius=distance_threshold, rgbaColor=(0.9, 0.15, 0.1, 0.55)
+        )
         self._marker = self._client.createMultiBody(0, baseVisualShapeIndex=marker)
 
         n_actions = N_JOINTS if control_mode == "joints" else 3
@@ -136,6 +144,7 @@ class KukaReachEnv(gym.Env):
 
         ``options={"target_position": xyz}`` fixes the target instead of drawing it.
         """
+        client = self._require_client()
         super().reset(seed=seed)
         options = options or {}
         noise = self.np_random.uniform(-self.home_noise, self.home_noise, size=N_JOINTS)
@@ -144,10 +153,11 @@ class KukaReachEnv(gym.Env):
             self.target = np.asarray(options["target_position"], dtype=np.float64).reshape(3)
         else:
             self.target = self.np_random.uniform(WORKSPACE_LOW, WORKSPACE_HIGH)
-        self._require_client().resetBasePositionAndOrientation(self._marker, self.target.tolist(), (0, 0, 0, 1))
+        client.resetBasePositionAndOrientation(self._marker, self.target.tolist(), (0, 0, 0, 1))
         return self._observe()
 
     def step(self, action: np.ndarray) -> tuple[Any, float, bool, bool, dict]:
+        client = self._require_client()
         action = np.asarray(action, dtype=np.float64)
         if action.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {action.shape}")
@@ -164,7 +174,6 @@ class KukaReachEnv(gym.Env):
                 WORKSPACE_HIGH + EE_MARGIN,
             )
             self.robot.command(self.robot.inverse_kinematics(ee_target))
-        client = self._require_client()
         for _ in range(self.n_substeps):
             client.stepSimulation()
         obs, info = self._observe()
@@ -181,7 +190,7 @@ class KukaReachEnv(gym.Env):
             return None
         client = self._require_client()
         view = client.computeViewMatrixFromYawPitchRoll(
-            cameraTargetPosition=(0.45, 0.0, 0.25), distance=1.6, yaw=50, pitch=-30, roll=0, upAxisIndex=2
+            cameraTargetPosition=(0.4, 0.0, 0.3), distance=1.3, yaw=55, pitch=-25, roll=0, upAxisIndex=2
         )
         projection = client.computeProjectionMatrixFOV(
             fov=60, aspect=self.render_width / self.render_height, nearVal=0.05, farVal=5.0
@@ -202,7 +211,7 @@ class KukaReachEnv(gym.Env):
 
     def _require_client(self) -> BulletClient:
         if self._client is None:
-            raise RuntimeError("the environment is closed")
+            raise RuntimeError(f"{type(self).__name__} is closed: make a new env to step or reset it")
         return self._client
 
 

@@ -1,168 +1,155 @@
-"""``python -m sb3_hybrid_ddpg train | evaluate``: the project's main job."""
+"""``python -m sb3_hybrid_ddpg train | evaluate | tune``: a thin shell over :mod:`sb3_hybrid_ddpg.runs`."""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import signal
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
-import numpy as np
-import torch
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+import gymnasium as gym
 
-from .training import (
-    ALGOS,
-    VARIANTS,
-    build_model,
-    default_callbacks,
-    evaluate,
-    load_hyperparams,
-    make_env,
-    reward_kwargs_of,
-    save_json,
-)
+from . import __version__
+from .runs import DEFAULT_CHECKPOINT_EVERY, RunError, RunExistsError, train_run
+from .training import ALGOS, VARIANTS, evaluate, make_env, record_gif
 
-ENV_ID = "KukaReach-v0"
+DEFAULT_ENV = "KukaReach-v0"
 #: The variant the measurements support as default (docs/benchmarks.md): the ranked buffer on the native reward.
 DEFAULT_VARIANT = "ranked"
+DESCRIPTION = (
+    "The improved DDPG of Dong et al. (2023) for Stable-Baselines3. 'train' trains DDPG (or TD3, SAC) with the "
+    "paper's parts and evaluates it, 'evaluate' runs test episodes of a saved model, 'tune' runs an Optuna study "
+    "of the reward and buffer constants. Run 'COMMAND --help' for each command's options."
+)
 
 
-class EpisodeLog(BaseCallback):
-    """Keep (timesteps, success, return) of every finished training episode, for the learning curve."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.episodes: list[tuple[int, float, float]] = []
-
-    def _on_step(self) -> bool:
-        for info in self.locals["infos"]:
-            if "episode" in info:
-                self.episodes.append((self.num_timesteps, float(info.get("is_success", 0.0)), info["episode"]["r"]))
-        return True
+class UsageError(ValueError):
+    """A bad argument: one line on stderr and exit status 2."""
 
 
-def plot_learning_curve(episodes: list[tuple[int, float, float]], path: Path, title: str) -> None:
-    import matplotlib.pyplot as plt
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, with a bad argument reported in one line (the usage block stays behind ``--help``)."""
 
-    steps = np.array([e[0] for e in episodes])
-    success = np.array([e[1] for e in episodes])
-    window = max(1, min(20, len(success)))
-    figure, axis = plt.subplots(figsize=(6, 3.5))
-    if len(success):
-        axis.plot(steps[window - 1 :], np.convolve(success, np.ones(window) / window, mode="valid"))
-    axis.set_xlabel("env steps")
-    axis.set_ylabel(f"training success rate ({window}-episode mean)")
-    axis.set_ylim(-0.02, 1.02)
-    axis.set_title(title)
-    figure.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(figure)
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
+
+
+def default_output_dir(algo: str, env_id: str, variant: str, seed: int) -> Path:
+    """rl-zoo3's layout (``<folder>/<algo>/<env id>_...``), so its plot scripts find the run: ``-f runs``."""
+    return Path("runs") / algo / f"{env_id}_{variant}_seed{seed}"
+
+
+def import_packages(names: list[str]) -> None:
+    """``--gym-packages``: import the modules that register the env ids (rl-zoo3's option of the same name)."""
+    for name in names:
+        try:
+            importlib.import_module(name)
+        except ImportError as error:
+            raise UsageError(f"--gym-packages: cannot import {name!r} ({error})") from error
 
 
 def train(args: argparse.Namespace) -> dict[str, Any]:
+    import torch
+
     torch.set_num_threads(args.threads)
-    out = Path(args.output_dir or f"runs/{args.algo}_{args.variant}_seed{args.seed}")
-    out.mkdir(parents=True, exist_ok=True)
-    hp = load_hyperparams(args.algo, ENV_ID)
-    timesteps = args.timesteps if args.timesteps is not None else int(hp["n_timesteps"])
-    env_kwargs = dict(hp.get("env_kwargs") or {})
-    env = make_env(ENV_ID, args.variant, args.n_envs, args.seed, env_kwargs, reward_kwargs_of(hp))
-    checkpoint, checkpoint_buffer = out / "checkpoint.zip", out / "checkpoint_replay_buffer.pkl"
-    if args.resume:
-        if not checkpoint.exists():
-            raise SystemExit(f"--resume: no checkpoint at {checkpoint}")
-        model = ALGOS[args.algo].load(checkpoint, env=env, tensorboard_log=str(out / "tb"))
-        model.load_replay_buffer(checkpoint_buffer)
-        remaining = max(0, timesteps - model.num_timesteps)
-        print(f"resuming from {checkpoint} at {model.num_timesteps} steps, {remaining} to go")
-    else:
-        model = build_model(args.algo, env, args.variant, hp, seed=args.seed, tensorboard_log=str(out / "tb"))
-        remaining = timesteps
-    save_json(
-        out / "run.json",
-        {
-            "algo": args.algo,
-            "variant": args.variant,
-            "seed": args.seed,
-            "env_id": ENV_ID,
-            "timesteps": timesteps,
-            "n_envs": args.n_envs,
-            "hyperparams": hp,
-        },
-    )
-    episodes = EpisodeLog()
-    episodes_file = out / "episodes.json"
-    if args.resume and episodes_file.exists():
-        episodes.episodes = [tuple(e) for e in json.loads(episodes_file.read_text())]
+    import_packages(args.gym_packages)
+    out = Path(args.output_dir or default_output_dir(args.algo, args.env, args.variant, args.seed))
+    hyperparams = _json_argument("--hyperparams", args.hyperparams)
     try:
-        model.learn(
-            remaining,
-            callback=CallbackList([*default_callbacks(), episodes]),
+        result = train_run(
+            out,
+            algo=args.algo,
+            env_id=args.env,
+            variant=args.variant,
+            timesteps=args.timesteps,
+            seed=args.seed,
+            n_envs=args.n_envs,
+            her=args.her,
+            hyperparams=hyperparams,
+            checkpoint_every=args.checkpoint_every,
+            resume=args.resume,
+            overwrite=args.overwrite,
+            eval_episodes=args.eval_episodes,
+            save_replay_buffer=args.save_replay_buffer,
             progress_bar=args.progress_bar,
-            reset_num_timesteps=not args.resume,
-            tb_log_name="run",
         )
+    except RunExistsError as error:
+        raise UsageError(
+            f"{error.path} is not empty: pass --resume to continue its run, --overwrite to replace it, "
+            "or another --output-dir"
+        ) from None
     except KeyboardInterrupt:
-        model.save(checkpoint)
-        model.save_replay_buffer(checkpoint_buffer)
-        episodes_file.write_text(json.dumps(episodes.episodes))
-        print(
-            f"\ninterrupted at {model.num_timesteps} steps: checkpoint saved, continue with --resume "
-            f"--output-dir {out}",
-            file=sys.stderr,
-        )
+        print(f"\ninterrupted: checkpoint saved; continue with --resume --output-dir {out}", file=sys.stderr)
         raise SystemExit(130) from None
-    finally:
-        env.close()
-    model.save(out / "model.zip")
-    episodes_file.write_text(json.dumps(episodes.episodes))
-    if args.save_replay_buffer:
-        model.save_replay_buffer(out / "replay_buffer.pkl")
-    plot_learning_curve(episodes.episodes, out / "learning_curve.png", f"{args.algo} {args.variant} seed {args.seed}")
-    result = evaluate(model, ENV_ID, n_episodes=args.eval_episodes)
-    save_json(out / "eval.json", result)
     print_result(result, out / "model.zip")
     return result
 
 
 def print_result(result: dict[str, Any], model_path: Path) -> None:
-    print(
-        f"{model_path}: success rate {result['success_rate']:.1%} "
-        f"(95% CI {result['success_ci_low']:.1%}-{result['success_ci_high']:.1%}) over {result['episodes']} test "
-        f"episodes, mean episode length {result['mean_episode_length']:.1f} steps, "
-        f"mean final distance {result['mean_final_distance'] * 100:.1f} cm"
-    )
+    parts = [f"{model_path}:"]
+    if "success_rate" in result:
+        parts.append(
+            f"success rate {result['success_rate']:.1%} "
+            f"(95% CI {result['success_ci_low']:.1%}-{result['success_ci_high']:.1%}),"
+        )
+    parts.append(f"mean return {result['mean_return']:.2f} over {result['episodes']} test episodes,")
+    parts.append(f"mean episode length {result['mean_episode_length']:.1f} steps")
+    if "mean_final_distance" in result:
+        parts.append(f", mean final distance {result['mean_final_distance'] * 100:.1f} cm")
+    print(" ".join(parts).replace(" ,", ","))
 
 
 def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
+    import_packages(args.gym_packages)
     model_path = Path(args.model)
+    if not model_path.is_file() and model_path.suffix != ".zip" and model_path.with_suffix(".zip").is_file():
+        model_path = model_path.with_suffix(".zip")
+    if not model_path.is_file():
+        raise UsageError(f"model: no such file: {args.model}")
+    gif = Path(args.gif) if args.gif else None
+    if gif is not None and not gif.parent.is_dir():
+        raise UsageError(f"--gif: folder {gif.parent} does not exist")
     run_file = model_path.parent / "run.json"
-    algo = args.algo or (json.loads(run_file.read_text())["algo"] if run_file.exists() else "ddpg")
-    model = ALGOS[algo].load(model_path)
-    frames: list[np.ndarray] = []
-    result = evaluate(
-        model, ENV_ID, n_episodes=args.episodes, frames=frames, n_recorded=args.record_episodes if args.gif else 0
-    )
+    run = json.loads(run_file.read_text()) if run_file.is_file() else {}
+    algo = args.algo or run.get("algo", "ddpg")
+    env_id = args.env or run.get("env_id", DEFAULT_ENV)
+    try:
+        # With an env: SB3 checks its spaces against the model's, and a HER model needs one to load.
+        model = ALGOS[algo].load(model_path, env=make_env(env_id, "original"), device="cpu")
+    except Exception as error:
+        raise RunError(f"cannot load {model_path} as an SB3 {algo.upper()} model: {error}") from error
+    result = evaluate(model, env_id, n_episodes=args.episodes)
     print_result(result, model_path)
-    if args.gif:
-        from PIL import Image
-
-        images = [Image.fromarray(frame) for frame in frames[::2]]
-        images[0].save(args.gif, save_all=True, append_images=images[1:], duration=66, loop=0)
-        print(f"wrote {args.gif} ({len(images)} frames)")
+    if gif is not None:
+        size = {"render_width": 480, "render_height": 360} if env_id.startswith("KukaReach") else {}
+        frames = record_gif(model, env_id, gif, args.record_episodes, args.gif_max_steps, env_kwargs=size)
+        print(f"wrote {gif}: {args.record_episodes} test episodes, {frames} frames")
     return result
 
 
 def tune_command(args: argparse.Namespace) -> None:
-    from .tuning import TuneConfig, plot_sweep, run_study, write_best
+    import torch
+
+    from .tuning import TuneConfig, make_storage, plot_sweep, run_study, write_best
 
     torch.set_num_threads(args.threads)
+    import_packages(args.gym_packages)
+    hyperparams = _json_argument("--hyperparams", args.hyperparams)
+    storage = make_storage(args.storage, args.heartbeat_interval, args.grace_period)
     out = Path(args.output_dir)
-    out.mkdir(parents=True, exist_ok=True)
     config = TuneConfig(
         algo=args.algo,
+        env_id=args.env,
         variant=args.variant,
         timesteps=args.timesteps,
         eval_every=args.eval_every,
@@ -170,22 +157,14 @@ def tune_command(args: argparse.Namespace) -> None:
         eval_max_episode_steps=args.eval_max_episode_steps,
         tune_learning_rates=args.tune_learning_rates,
         seed=args.seed,
-        hyperparams=json.loads(args.hyperparams) if args.hyperparams else {},
+        hyperparams=hyperparams or {},
     )
     try:
-        study = run_study(
-            config,
-            args.n_trials,
-            args.storage,
-            args.study_name,
-            args.sweep,
-            args.sampler_seed,
-            args.heartbeat_interval,
-            args.grace_period,
-        )
+        study = run_study(config, args.n_trials, storage, args.study_name, args.sweep, args.sampler_seed)
     except KeyboardInterrupt:
         print(f"\ninterrupted: run the same command to resume study {args.study_name!r}", file=sys.stderr)
         raise SystemExit(130) from None
+    out.mkdir(parents=True, exist_ok=True)
     if args.sweep:
         plot_sweep(study, out / "sweep.png")
         print(f"wrote {out / 'sweep.png'}")
@@ -194,11 +173,34 @@ def tune_command(args: argparse.Namespace) -> None:
         print(f"best trial {study.best_trial.number}: score {study.best_value:.4f}; wrote {json_path} and {yaml_path}")
 
 
+def _json_argument(name: str, text: str | None) -> dict[str, Any] | None:
+    if text is None:
+        return None
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise UsageError(f"{name}: not valid JSON ({error})") from None
+    if not isinstance(value, dict):
+        raise UsageError(f"{name}: expected a JSON object such as '{{\"batch_size\": 64}}', got {text}")
+    return value
+
+
 def parser() -> argparse.ArgumentParser:
-    main = argparse.ArgumentParser(prog="sb3-hybrid-ddpg", description=__doc__)
-    commands = main.add_subparsers(dest="command", required=True)
-    train_p = commands.add_parser("train", help=f"train on {ENV_ID} and evaluate")
-    train_p.add_argument("--algo", choices=sorted(ALGOS), default="ddpg")
+    formatter = argparse.ArgumentDefaultsHelpFormatter
+    main = OneLineParser(prog="sb3-hybrid-ddpg", description=DESCRIPTION, formatter_class=formatter)
+    main.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    commands = main.add_subparsers(
+        dest="command", required=True, metavar="{train,evaluate,tune}", parser_class=OneLineParser
+    )
+    train_p = commands.add_parser(
+        "train",
+        help="train and evaluate",
+        description="Train a stock SB3 algorithm with the paper's parts, checkpointing as it goes, then evaluate it.",
+        formatter_class=formatter,
+    )
+    train_p.add_argument("--algo", choices=sorted(ALGOS), default="ddpg", help="stock SB3 algorithm")
+    train_p.add_argument("--env", default=DEFAULT_ENV, help="registered Gymnasium id")
+    train_p.add_argument("--gym-packages", nargs="+", default=[], help="modules to import that register --env")
     train_p.add_argument(
         "--variant",
         choices=sorted(VARIANTS),
@@ -206,56 +208,87 @@ def parser() -> argparse.ArgumentParser:
         help="original: native reward, stock buffer; hybrid: paper reward; ranked: ranked buffer; "
         "paper: both; potential: hover-trap-free reward + ranked buffer",
     )
-    train_p.add_argument("--timesteps", type=int, help="default: n_timesteps of hyperparams/<algo>.yml")
-    train_p.add_argument("--seed", type=int, default=0)
-    train_p.add_argument("--n-envs", type=int, default=1)
-    train_p.add_argument("--output-dir", help="default: runs/<algo>_<variant>_seed<seed>")
-    train_p.add_argument("--resume", action="store_true", help="continue from the Ctrl-C checkpoint in --output-dir")
-    train_p.add_argument("--save-replay-buffer", action="store_true")
-    train_p.add_argument("--eval-episodes", type=int, default=100)
-    train_p.add_argument("--threads", type=int, default=1, help="torch threads")
-    train_p.add_argument("--no-progress-bar", dest="progress_bar", action="store_false")
-    eval_p = commands.add_parser("evaluate", help="deterministic test episodes of a saved model")
-    eval_p.add_argument("model")
-    eval_p.add_argument("--episodes", type=int, default=100)
-    eval_p.add_argument("--algo", choices=sorted(ALGOS), help="default: from run.json beside the model")
-    eval_p.add_argument("--gif", help="write a GIF of the first --record-episodes episodes")
-    eval_p.add_argument("--record-episodes", type=int, default=3)
-    tune_p = commands.add_parser("tune", help="Optuna study of the reward and buffer constants (paper 4.1)")
-    tune_p.add_argument("--n-trials", type=int, default=20, help="finished trials the study should hold")
+    train_p.add_argument("--her", action="store_true", help="SB3's HerReplayBuffer (goal-conditioned envs)")
+    train_p.add_argument("--timesteps", type=positive_int, help="env steps (default: n_timesteps of the YAML entry)")
+    train_p.add_argument("--seed", type=int, default=0, help="seed of the algorithm and the training envs")
+    train_p.add_argument("--n-envs", type=positive_int, default=1, help="training envs side by side")
+    train_p.add_argument("--hyperparams", help="JSON overrides of the YAML entry, e.g. '{\"batch_size\": 64}'")
+    train_p.add_argument("--output-dir", help="run folder (default: runs/<algo>/<env>_<variant>_seed<seed>)")
+    train_p.add_argument("--resume", action="store_true", help="continue the run in --output-dir from its checkpoint")
+    train_p.add_argument("--overwrite", action="store_true", help="delete what --output-dir holds and start anew")
+    train_p.add_argument(
+        "--checkpoint-every", type=positive_int, default=DEFAULT_CHECKPOINT_EVERY, help="env steps between checkpoints"
+    )
+    train_p.add_argument("--save-replay-buffer", action="store_true", help="keep replay_buffer.pkl beside model.zip")
+    train_p.add_argument("--eval-episodes", type=positive_int, default=100, help="test episodes after training")
+    train_p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
+    train_p.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="no progress bar")
+    eval_p = commands.add_parser(
+        "evaluate", help="test episodes of a saved model", description="Deterministic test episodes of a saved model.",
+        formatter_class=formatter,
+    )  # fmt: skip
+    eval_p.add_argument("model", help="model.zip of a run")
+    eval_p.add_argument("--episodes", type=positive_int, default=100, help="deterministic test episodes")
+    eval_p.add_argument("--env", help="registered Gymnasium id (default: run.json's env beside the model)")
+    eval_p.add_argument("--gym-packages", nargs="+", default=[], help="modules to import that register --env")
+    eval_p.add_argument("--algo", choices=sorted(ALGOS), help="default: run.json's algo beside the model")
+    eval_p.add_argument("--gif", help="write a GIF of the first --record-episodes episodes here")
+    eval_p.add_argument("--record-episodes", type=positive_int, default=4, help="whole episodes in the GIF")
+    eval_p.add_argument("--gif-max-steps", type=positive_int, default=200, help="step limit of a GIF episode")
+    tune_p = commands.add_parser(
+        "tune", help="Optuna study of the reward and buffer constants (paper 4.1)", formatter_class=formatter,
+        description="An Optuna study of the reward and buffer constants; run the same command on more machines "
+        "with one shared --storage to run it in parallel.",
+    )  # fmt: skip
+    tune_p.add_argument("--n-trials", type=positive_int, default=20, help="finished trials the study should hold")
     tune_p.add_argument(
         "--storage",
         default="sqlite:///runs/tune.db",
-        help="RDB URL (sqlite:///file.db, postgresql://...) or journal:<file>",
+        help="RDB URL (sqlite:///file.db, postgresql://user:password@host/db) or journal:<file>",
     )
-    tune_p.add_argument("--study-name", default="kuka-reach")
+    tune_p.add_argument("--study-name", default="kuka-reach", help="Optuna study name in --storage")
     tune_p.add_argument("--sweep", action="store_true", help="the paper's one-at-a-time sweeps (GridSampler)")
-    tune_p.add_argument("--algo", choices=sorted(ALGOS), default="ddpg")
-    tune_p.add_argument("--variant", choices=["hybrid", "paper", "potential"], default="paper")
-    tune_p.add_argument("--timesteps", type=int, default=10_000, help="env steps per trial")
-    tune_p.add_argument("--eval-every", type=int, default=2_500)
-    tune_p.add_argument("--eval-episodes", type=int, default=20)
-    tune_p.add_argument("--eval-max-episode-steps", type=int, default=1000)
-    tune_p.add_argument("--tune-learning-rates", action="store_true")
-    tune_p.add_argument("--hyperparams", help="JSON overrides of the rl-zoo3 entry, e.g. '{\"batch_size\": 64}'")
+    tune_p.add_argument("--algo", choices=sorted(ALGOS), default="ddpg", help="stock SB3 algorithm")
+    tune_p.add_argument("--env", default=DEFAULT_ENV, help="registered Gymnasium id")
+    tune_p.add_argument("--gym-packages", nargs="+", default=[], help="modules to import that register --env")
+    tune_p.add_argument(
+        "--variant", choices=["hybrid", "paper", "potential"], default="paper", help="the reward and buffer tuned"
+    )
+    tune_p.add_argument("--timesteps", type=positive_int, default=10_000, help="env steps per trial")
+    tune_p.add_argument("--eval-every", type=positive_int, default=2_500, help="env steps between evaluations")
+    tune_p.add_argument("--eval-episodes", type=positive_int, default=20, help="test episodes per evaluation")
+    tune_p.add_argument("--eval-max-episode-steps", type=positive_int, default=1000, help="test episode step limit")
+    tune_p.add_argument("--tune-learning-rates", action="store_true", help="also sample the learning rate")
+    tune_p.add_argument("--hyperparams", help="JSON overrides of the YAML entry, e.g. '{\"batch_size\": 64}'")
     tune_p.add_argument("--seed", type=int, default=0, help="trial n trains with seed + n")
-    tune_p.add_argument("--sampler-seed", type=int)
-    tune_p.add_argument("--output-dir", default="runs/tune")
-    tune_p.add_argument("--heartbeat-interval", type=int, default=30, help="seconds (RDB storages)")
+    tune_p.add_argument("--sampler-seed", type=int, help="seed of the Optuna sampler")
+    tune_p.add_argument("--output-dir", default="runs/tune", help="where the best trial and plots go")
+    tune_p.add_argument("--heartbeat-interval", type=positive_int, default=30, help="seconds (RDB storages)")
     tune_p.add_argument(
         "--grace-period",
-        type=int,
+        type=positive_int,
         default=120,
         help="seconds without heartbeat after which a worker's trial is failed and retried",
     )
-    tune_p.add_argument("--threads", type=int, default=1)
+    tune_p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     return main
 
 
 def main(argv: list[str] | None = None) -> None:
-    args = parser().parse_args(argv)
+    command_line = parser()
+    args = command_line.parse_args(argv)
     # A process started in the background of a non-interactive shell inherits SIGINT ignored;
     # Ctrl-C (and `kill -INT`) must still save the checkpoint or stop the study cleanly.
     signal.signal(signal.SIGINT, signal.default_int_handler)
     commands = {"train": train, "evaluate": evaluate_command, "tune": tune_command}
-    commands[args.command](args)
+    try:
+        commands[args.command](args)
+    except (UsageError, ValueError, TypeError, LookupError, gym.error.Error) as error:
+        # Bad arguments, combinations the library refuses, unknown env ids (gymnasium's errors): exit status 2.
+        command_line.exit(2, f"{command_line.prog} {args.command}: error: {_one_line(error)}\n")
+    except (RunError, OSError) as error:
+        command_line.exit(1, f"{command_line.prog} {args.command}: error: {_one_line(error)}\n")
+
+
+def _one_line(error: BaseException) -> str:
+    return " ".join(str(error).split())

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import copy
+import functools
+import itertools
 import json
 import math
+import os
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -13,15 +17,14 @@ import numpy as np
 import yaml
 from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from .buffers import RewardRankedDictReplayBuffer, RewardRankedReplayBuffer
 from .callbacks import RewardTermsCallback
-from .wrappers import HybridRewardWrapper
+from .wrappers import HybridRewardWrapper, goal_distance
 
 ALGOS: dict[str, type[OffPolicyAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
 #: The ablation variants: which reward (None = the env's native dense -d) and whether the buffer is ranked.
@@ -32,6 +35,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "paper": {"zone_shaping": "paper", "ranked_buffer": True},
     "potential": {"zone_shaping": "potential", "ranked_buffer": True},
 }
+#: HER's settings where the rl-zoo3 entry has none (rl-zoo3's own for the goal-conditioned reach tasks).
+DEFAULT_HER_KWARGS: dict[str, Any] = {"goal_selection_strategy": "future", "n_sampled_goal": 4}
 # Keys of the rl-zoo3 entries that this module translates itself instead of passing to the algorithm.
 _ZOO_ONLY_KEYS = {
     "n_timesteps",
@@ -50,14 +55,18 @@ _ZOO_ONLY_KEYS = {
 
 
 def load_hyperparams(algo: str, env_id: str = "KukaReach-v0") -> dict[str, Any]:
-    """The shipped rl-zoo3 entry ``hyperparams/<algo>.yml`` for ``env_id``."""
+    """The shipped rl-zoo3 entry ``hyperparams/<algo>.yml`` for ``env_id``.
+
+    An env id the file does not name gets its ``default`` entry without the Kuka-specific ``env_kwargs``
+    (its episode limit), so the env's own registration decides.
+    """
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {sorted(ALGOS)}, got {algo!r}")
     # The top-level hyperparams/ folder, installed as the data package sb3_hybrid_ddpg.hyperparams.
     entries = yaml.safe_load((resources.files("sb3_hybrid_ddpg.hyperparams") / f"{algo}.yml").read_text())
-    if env_id not in entries:
-        raise ValueError(f"hyperparams/{algo}.yml has no entry for {env_id!r}; it has {sorted(entries)}")
-    return dict(entries[env_id])
+    if env_id in entries:
+        return dict(entries[env_id])
+    return {k: v for k, v in entries["default"].items() if k != "env_kwargs"}
 
 
 def reward_kwargs_of(hyperparams: dict[str, Any]) -> dict[str, Any]:
@@ -75,18 +84,40 @@ def make_env(
     seed: int | None = None,
     env_kwargs: dict[str, Any] | None = None,
     reward_kwargs: dict[str, Any] | None = None,
+    monitor_dir: str | Path | None = None,
+    append_monitor: bool = False,
 ) -> VecEnv:
-    """A vectorised env for ``variant``: Monitor outside the reward wrapper, so it reports the trained return."""
+    """A vectorised env for ``variant``: Monitor outside the reward wrapper, so it reports the trained return.
+
+    :param monitor_dir: write ``<rank>.monitor.csv`` files there (what SB3's ``results_plotter`` and
+        rl-zoo3's plot scripts read)
+    :param append_monitor: append to existing monitor files (a resumed run) instead of starting them anew
+    """
     shaping = _variant(variant)["zone_shaping"]
+    if not (isinstance(n_envs, int) and n_envs >= 1):
+        raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
     env_kwargs = dict(env_kwargs or {})
 
-    def make() -> gym.Env:
+    def make(rank: int) -> gym.Env:
         env = gym.make(env_id, **env_kwargs)
         if shaping is not None:
             env = HybridRewardWrapper(env, **{**(reward_kwargs or {}), "zone_shaping": shaping})
-        return Monitor(env, info_keywords=("is_success",))
+        if seed is not None:
+            env.action_space.seed(seed + rank)  # as SB3's make_vec_env does; the env is seeded at its first reset
+        filename = None if monitor_dir is None else str(Path(monitor_dir) / f"{rank}.monitor.csv")
+        info_keywords = ("is_success",) if "is_success" in _info_keys(env) else ()
+        return Monitor(env, filename, info_keywords=info_keywords, override_existing=not append_monitor)
 
-    return make_vec_env(make, n_envs=n_envs, seed=seed)
+    vec_env = DummyVecEnv([functools.partial(make, rank) for rank in range(n_envs)])
+    vec_env.seed(seed)
+    return vec_env
+
+
+def _info_keys(env: gym.Env) -> tuple[str, ...]:
+    """The info keys an env reports: declared in ``metadata["info_keys"]``, or ``is_success`` for goal envs."""
+    declared = tuple(env.metadata.get("info_keys", ()))
+    goal = isinstance(env.observation_space, gym.spaces.Dict) and "desired_goal" in env.observation_space.spaces
+    return (*declared, "is_success") if goal else declared
 
 
 def build_model(
@@ -97,22 +128,40 @@ def build_model(
     seed: int | None = None,
     tensorboard_log: str | None = None,
     verbose: int = 0,
+    her: bool = False,
 ) -> OffPolicyAlgorithm:
-    """Stock SB3 ``algo`` configured from an rl-zoo3 entry, with the variant's buffer."""
-    kwargs = {k: v for k, v in hyperparams.items() if k not in _ZOO_ONLY_KEYS}
+    """Stock SB3 ``algo`` configured from an rl-zoo3 entry, with the variant's buffer.
+
+    :param her: SB3's ``HerReplayBuffer`` (goal-conditioned envs, variants with the stock buffer); an entry whose
+        ``replay_buffer_class`` is ``HerReplayBuffer`` uses it too
+    """
+    # A deep copy: SB3 writes into policy_kwargs (DDPG sets n_critics), which must not reach the caller's entry.
+    kwargs = copy.deepcopy({k: v for k, v in hyperparams.items() if k not in _ZOO_ONLY_KEYS})
+    dict_obs = isinstance(env.observation_space, gym.spaces.Dict)
+    policy = hyperparams.get("policy", "MlpPolicy")
+    if dict_obs and policy == "MlpPolicy":
+        policy = "MultiInputPolicy"
     if hyperparams.get("noise_type") == "normal":
         n_actions = env.action_space.shape[-1]  # type: ignore[index]
         std = float(hyperparams.get("noise_std", 0.1))
         kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), std * np.ones(n_actions))
+    entry_her = hyperparams.get("replay_buffer_class") == "HerReplayBuffer"
+    if her and _variant(variant)["ranked_buffer"]:
+        raise ValueError(f"her replaces the replay buffer: use a variant with the stock buffer, not {variant!r}")
+    if her and not (dict_obs and "desired_goal" in env.observation_space.spaces):  # type: ignore[attr-defined]
+        raise ValueError("her needs a goal-conditioned env (a Dict observation with 'desired_goal')")
     if _variant(variant)["ranked_buffer"]:
-        dict_obs = isinstance(env.observation_space, gym.spaces.Dict)
         kwargs["replay_buffer_class"] = RewardRankedDictReplayBuffer if dict_obs else RewardRankedReplayBuffer
-        kwargs["replay_buffer_kwargs"] = _zoo_dict(hyperparams.get("replay_buffer_kwargs"))
-    elif hyperparams.get("replay_buffer_class") == "HerReplayBuffer":  # the goal-conditioned entries
+        # An entry written for HER holds HER's kwargs: the ranked buffer then takes its own defaults.
+        kwargs["replay_buffer_kwargs"] = {} if entry_her else _zoo_dict(hyperparams.get("replay_buffer_kwargs"))
+    elif her or entry_her:
+        her_kwargs = _zoo_dict(hyperparams.get("replay_buffer_kwargs")) if entry_her else dict(DEFAULT_HER_KWARGS)
+        if _variant(variant)["zone_shaping"] is not None:
+            her_kwargs["copy_info_dict"] = True  # the hybrid reward's compute_reward needs the step infos
         kwargs["replay_buffer_class"] = HerReplayBuffer
-        kwargs["replay_buffer_kwargs"] = _zoo_dict(hyperparams.get("replay_buffer_kwargs"))
+        kwargs["replay_buffer_kwargs"] = her_kwargs
     return ALGOS[algo](
-        hyperparams.get("policy", "MlpPolicy"),
+        policy,
         env,
         seed=seed,
         tensorboard_log=tensorboard_log,
@@ -126,61 +175,110 @@ def default_callbacks() -> list[BaseCallback]:
 
 
 def evaluate(
-    model: OffPolicyAlgorithm,
+    model: Any,
     env_id: str = "KukaReach-v0",
     n_episodes: int = 100,
     seed: int = 10_000,
     env_kwargs: dict[str, Any] | None = None,
-    frames: list[np.ndarray] | None = None,
-    n_recorded: int = 0,
     batch: int = 32,
-) -> dict[str, float]:
+) -> dict[str, Any]:
     """Deterministic test episodes (the paper's "test rounds") on the native env.
 
     Episode ``i`` starts from ``reset(seed=seed + i)``; up to ``batch`` episodes run side by side so that
-    the policy is queried once per step for all of them (1 when frames are recorded).
+    the policy is queried once per step for all of them.
 
-    :return: success rate with a Wilson 95 % interval, mean episode length and mean final distance
+    :param model: anything with SB3's ``predict(observation, deterministic=True)``
+    :return: mean and std of the native return and the mean episode length; where the env reports them, the
+        success rate with a Wilson 95 % interval (``info["is_success"]``) and the mean final distance
+        (``info["distance"]`` or the goals of a ``Dict`` observation)
     """
-    render = frames is not None and n_recorded > 0
-    envs = [
-        gym.make(env_id, render_mode="rgb_array" if render else None, **(env_kwargs or {}))
-        for _ in range(1 if render else max(1, min(batch, n_episodes)))
-    ]
-    successes, lengths, distances = [], [], []
-    # slot -> (episode index, observation, length so far); episodes are dealt to slots as they free up.
-    slots: dict[int, tuple[int, Any, int]] = {}
+    if not (isinstance(n_episodes, int) and n_episodes >= 1):
+        raise ValueError(f"n_episodes must be an integer >= 1, got {n_episodes!r}")
+    envs = [gym.make(env_id, **(env_kwargs or {})) for _ in range(max(1, min(batch, n_episodes)))]
+    successes: list[bool] = []
+    returns, lengths, distances = [], [], []
+    # slot -> (episode index, observation, length so far, return so far); episodes go to slots as they free up.
+    slots: dict[int, tuple[int, Any, int, float]] = {}
     next_episode = 0
     while slots or next_episode < n_episodes:
         for slot, env in enumerate(envs):
             if slot not in slots and next_episode < n_episodes:
-                slots[slot] = (next_episode, env.reset(seed=seed + next_episode)[0], 0)
+                slots[slot] = (next_episode, env.reset(seed=seed + next_episode)[0], 0, 0.0)
                 next_episode += 1
         order = sorted(slots)
         actions, _ = model.predict(_stack([slots[slot][1] for slot in order]), deterministic=True)
         for slot, action in zip(order, actions, strict=True):
-            episode, _, length = slots[slot]
-            obs, _, terminated, truncated, info = envs[slot].step(action)
-            if render and episode < n_recorded and frames is not None:
-                frames.append(envs[slot].render())  # type: ignore[arg-type]
-            slots[slot] = (episode, obs, length + 1)
+            episode, _, length, total = slots[slot]
+            obs, reward, terminated, truncated, info = envs[slot].step(action)
+            slots[slot] = (episode, obs, length + 1, total + float(reward))
             if terminated or truncated:
                 del slots[slot]
-                successes.append(bool(info["is_success"]))
+                returns.append(total + float(reward))
                 lengths.append(length + 1)
-                distances.append(float(info["distance"]))
+                if "is_success" in info:
+                    successes.append(bool(info["is_success"]))
+                distance = _final_distance(obs, info)
+                if distance is not None:
+                    distances.append(distance)
     for env in envs:
         env.close()
-    rate = float(np.mean(successes))
-    low, high = wilson_interval(int(np.sum(successes)), n_episodes)
-    return {
+    result: dict[str, Any] = {
         "episodes": n_episodes,
-        "success_rate": rate,
-        "success_ci_low": low,
-        "success_ci_high": high,
+        "mean_return": float(np.mean(returns)),
+        "std_return": float(np.std(returns)),
         "mean_episode_length": float(np.mean(lengths)),
-        "mean_final_distance": float(np.mean(distances)),
     }
+    if len(successes) == n_episodes:
+        low, high = wilson_interval(int(np.sum(successes)), n_episodes)
+        result.update(success_rate=float(np.mean(successes)), success_ci_low=low, success_ci_high=high)
+    if len(distances) == n_episodes:
+        result["mean_final_distance"] = float(np.mean(distances))
+    return result
+
+
+def record_gif(
+    model: Any,
+    env_id: str,
+    path: str | Path,
+    n_episodes: int = 4,
+    max_episode_steps: int = 200,
+    frame_every: int = 2,
+    seed: int = 10_000,
+    env_kwargs: dict[str, Any] | None = None,
+) -> int:
+    """Write a GIF of ``n_episodes`` whole deterministic test episodes (seeds ``seed + i``, as :func:`evaluate`).
+
+    Every ``frame_every``-th step is a frame, played at the env's ``render_fps / frame_every``: real time.
+
+    :return: the number of frames
+    """
+    from PIL import Image
+
+    env = gym.make(env_id, render_mode="rgb_array", max_episode_steps=max_episode_steps, **(env_kwargs or {}))
+    frames = []
+    for episode in range(n_episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        frames.append(env.render())
+        for step in itertools.count(1):
+            obs, _, terminated, truncated, _ = env.step(model.predict(obs, deterministic=True)[0])
+            if terminated or truncated or step % frame_every == 0:
+                frames.append(env.render())
+            if terminated or truncated:
+                frames.extend([frames[-1]] * 8)  # a short pause between episodes
+                break
+    fps = env.metadata.get("render_fps", 30) / frame_every
+    env.close()
+    images = [Image.fromarray(frame) for frame in frames]  # type: ignore[arg-type]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
+    return len(images)
+
+
+def _final_distance(obs: Any, info: dict[str, Any]) -> float | None:
+    if "distance" in info:
+        return float(info["distance"])
+    if isinstance(obs, dict) and "achieved_goal" in obs and "desired_goal" in obs:
+        return float(goal_distance(obs["achieved_goal"], obs["desired_goal"]))
+    return None
 
 
 def _stack(observations: list[Any]) -> Any:
@@ -200,9 +298,12 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
-def save_json(path: Path, data: dict[str, Any]) -> None:
+def save_json(path: Path, data: Any) -> None:
+    """Write strict JSON (no NaN or infinity) atomically: a reader never sees half a file."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=2) + "\n")
+    partial = path.with_name(f".{path.name}.partial")
+    partial.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
+    os.replace(partial, path)
 
 
 def _zoo_dict(value: dict[str, Any] | str | None) -> dict[str, Any]:

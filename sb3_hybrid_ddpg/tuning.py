@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 import random
@@ -21,9 +22,9 @@ from optuna.storages.journal import JournalFileBackend
 from optuna.trial import TrialState
 from stable_baselines3.common.callbacks import BaseCallback
 
+from .runs import RunError
 from .training import VARIANTS, build_model, evaluate, load_hyperparams, make_env, reward_kwargs_of, save_json
 
-ENV_ID = "KukaReach-v0"
 #: The paper's one-at-a-time sweeps (Figs. 7-10): values around its choice (the middle one).
 SWEEP_VALUES: dict[str, list[float]] = {
     "sparse_reward": [10.0, 20.0, 30.0, 40.0, 50.0],
@@ -38,6 +39,7 @@ class TuneConfig:
     """What one study trains and how it scores a trial.
 
     :param algo: ``ddpg``, ``td3`` or ``sac``
+    :param env_id: the registered Gymnasium id trained and evaluated
     :param variant: the training variant whose reward and buffer constants are tuned
     :param timesteps: env steps per trial
     :param eval_every: env steps between two intermediate evaluations (reported to the pruner)
@@ -49,6 +51,7 @@ class TuneConfig:
     """
 
     algo: str = "ddpg"
+    env_id: str = "KukaReach-v0"
     variant: str = "paper"
     timesteps: int = 10_000
     eval_every: int = 2_500
@@ -119,8 +122,8 @@ class _ReportEvaluations(BaseCallback):
         if self.num_timesteps % self.config.eval_every:
             return True
         self.last = evaluate(
-            self.model,  # type: ignore[arg-type]
-            ENV_ID,
+            self.model,
+            self.config.env_id,
             n_episodes=self.config.eval_episodes,
             env_kwargs={"max_episode_steps": self.config.eval_max_episode_steps},
         )
@@ -147,8 +150,8 @@ def objective(trial: optuna.Trial, config: TuneConfig, sweep: bool = False) -> f
     seed = config.seed + trial.number
     trial.set_user_attr("seed", seed)
     trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")  # who ran it, in multi-machine studies
-    hp, reward = apply_params({**load_hyperparams(config.algo, ENV_ID), **config.hyperparams}, params)
-    env = make_env(ENV_ID, config.variant, seed=seed, env_kwargs=hp.get("env_kwargs"), reward_kwargs=reward)
+    hp, reward = apply_params({**load_hyperparams(config.algo, config.env_id), **config.hyperparams}, params)
+    env = make_env(config.env_id, config.variant, seed=seed, env_kwargs=hp.get("env_kwargs"), reward_kwargs=reward)
     model = build_model(config.algo, env, config.variant, hp, seed=seed)
     callback = _ReportEvaluations(trial, config)
     episodes: list[tuple[float, float]] = []
@@ -165,7 +168,10 @@ def objective(trial: optuna.Trial, config: TuneConfig, sweep: bool = False) -> f
     finally:
         env.close()
     result = callback.last or evaluate(
-        model, ENV_ID, n_episodes=config.eval_episodes, env_kwargs={"max_episode_steps": config.eval_max_episode_steps}
+        model,
+        config.env_id,
+        n_episodes=config.eval_episodes,
+        env_kwargs={"max_episode_steps": config.eval_max_episode_steps},
     )
     if not all(math.isfinite(float(p.detach().sum())) for p in model.policy.parameters()):
         raise FloatingPointError("the policy's parameters are not finite (diverged training)")
@@ -188,9 +194,32 @@ def convergence_episode(lengths: list[float], window: int = 100, tolerance: floa
 
 def make_storage(url: str, heartbeat_interval: int = 30, grace_period: int = 120) -> optuna.storages.BaseStorage:
     """Any Optuna storage: an RDB URL (``sqlite:///``, ``postgresql://``) with heartbeats and retries of
-    the trials of killed workers, or ``journal:<path>`` for Optuna's journal file storage."""
+    the trials of killed workers, or ``journal:<path>`` for Optuna's journal file storage.
+
+    ``postgresql://`` goes to whichever PostgreSQL driver is installed (SQLAlchemy 2.1 maps it to psycopg 3 only).
+
+    :raises ValueError: a URL that names no storage, or a file in a folder that does not exist
+    """
     if url.startswith("journal:"):
-        return JournalStorage(JournalFileBackend(url[len("journal:") :]))
+        path = Path(url[len("journal:") :])
+        if not path.name:
+            raise ValueError("storage journal: needs a file, e.g. journal:runs/tune.log")
+        if not path.parent.is_dir():
+            raise ValueError(f"storage {url}: folder {path.parent} does not exist")
+        return JournalStorage(JournalFileBackend(str(path)))
+    try:
+        parsed = sqlalchemy.engine.make_url(url)
+    except sqlalchemy.exc.ArgumentError:
+        raise ValueError(
+            f"storage {url!r} is not a database URL (sqlite:///file.db, postgresql://user:password@host/db) "
+            "nor journal:<file>"
+        ) from None
+    if parsed.drivername == "sqlite" and parsed.database not in (None, "", ":memory:"):
+        folder = Path(parsed.database).parent
+        if not folder.is_dir():
+            raise ValueError(f"storage {url}: folder {folder} does not exist")
+    if parsed.drivername == "postgresql" and importlib.util.find_spec("psycopg") is None:
+        url = parsed.set(drivername="postgresql+psycopg2").render_as_string(hide_password=False)
     for attempt in range(5):
         try:
             with warnings.catch_warnings():
@@ -202,10 +231,12 @@ def make_storage(url: str, heartbeat_interval: int = 30, grace_period: int = 120
                     grace_period=grace_period,
                     heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=2),
                 )
-        except sqlalchemy.exc.SQLAlchemyError:
+        except ImportError as error:  # no driver for the URL's database
+            raise RunError(f"storage {parsed.render_as_string()}: {error}") from None
+        except sqlalchemy.exc.SQLAlchemyError as error:
             # Workers started together on a new database race to create its schema: the loser retries.
             if attempt == 4:
-                raise
+                raise RunError(f"storage {parsed.render_as_string()}: {getattr(error, 'orig', error)}") from None
             time.sleep(0.5 + random.random())
     raise AssertionError("unreachable")
 
@@ -213,7 +244,7 @@ def make_storage(url: str, heartbeat_interval: int = 30, grace_period: int = 120
 def run_study(
     config: TuneConfig,
     n_trials: int,
-    storage: str,
+    storage: str | optuna.storages.BaseStorage,
     study_name: str,
     sweep: bool = False,
     sampler_seed: int | None = None,
@@ -234,7 +265,7 @@ def run_study(
         sampler = optuna.samplers.TPESampler(seed=sampler_seed, n_startup_trials=5)
     study = optuna.create_study(
         study_name=study_name,
-        storage=make_storage(storage, heartbeat_interval, grace_period),
+        storage=make_storage(storage, heartbeat_interval, grace_period) if isinstance(storage, str) else storage,
         load_if_exists=True,
         direction="maximize",
         sampler=sampler,
@@ -267,7 +298,7 @@ def write_best(study: optuna.Study, config: TuneConfig, out: Path) -> tuple[Path
     """The best trial as JSON and as a ready-to-use rl-zoo3 hyperparameters file."""
     best = study.best_trial
     params = sample_params(optuna.trial.FixedTrial(best.params), config.tune_learning_rates)
-    hp, reward = apply_params(load_hyperparams(config.algo, ENV_ID), params)
+    hp, reward = apply_params(load_hyperparams(config.algo, config.env_id), params)
     entry = {k: v for k, v in hp.items() if k not in ("env_wrapper", "replay_buffer_class")}
     reward["zone_shaping"] = VARIANTS[config.variant]["zone_shaping"]
     entry["env_wrapper"] = [{"sb3_hybrid_ddpg.wrappers.HybridRewardWrapper": reward}]
@@ -286,7 +317,7 @@ def write_best(study: optuna.Study, config: TuneConfig, out: Path) -> tuple[Path
     )
     yaml_path.write_text(
         f"# Best trial {best.number} of study {study.study_name!r} (score {best.value:.4f}).\n"
-        + yaml.safe_dump({ENV_ID: entry}, sort_keys=False)
+        + yaml.safe_dump({config.env_id: entry}, sort_keys=False)
     )
     return json_path, yaml_path
 

@@ -132,6 +132,16 @@ class HybridRewardWrapper(gym.Wrapper):
         self._previous_distance = 0.0
         self._previous_achieved_goal: np.ndarray | None = None
 
+    def constants(self) -> dict[str, Any]:
+        """The keyword arguments that rebuild this reward: ``HybridRewardWrapper(env, **wrapper.constants())``."""
+        names = ["sparse_reward", "direction_reward", "zone1_reward", "zone2_reward", "zone1_radius", "zone2_radius"]
+        names += ["distance_scale", "distance_decay", "direction_tolerance", "zone_shaping", "gamma"]
+        names += ["success_threshold"]
+        return {
+            **{name: getattr(self, name) for name in names},
+            **{f"use_{term}": enabled for term, enabled in self.enabled.items()},
+        }
+
     def reward_terms(
         self,
         distance: np.ndarray,

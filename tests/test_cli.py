@@ -4,29 +4,254 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from stable_baselines3 import DDPG
+from stable_baselines3.common.monitor import load_results
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_hybrid_ddpg.cli import main
 from sb3_hybrid_ddpg.training import VARIANTS, build_model, evaluate, load_hyperparams, make_env, wilson_interval
 
-FAST = ["--timesteps", "300", "--eval-episodes", "2", "--no-progress-bar"]
+# Tiny networks and short episodes: the command line and the run folder are under test, not learning.
+TINY = {"policy_kwargs": {"net_arch": [16]}, "learning_starts": 50, "batch_size": 16, "env_kwargs": {"max_episode_steps": 50}}
+FAST = ["--timesteps", "300", "--eval-episodes", "2", "--no-progress-bar", "--hyperparams", json.dumps(TINY)]
 
 
-def test_train_writes_everything_and_evaluate_reads_it(tmp_path, capsys):
+def strict_json(path):
+    def refuse(constant):
+        raise ValueError(f"{path} holds {constant}")
+
+    return json.loads(Path(path).read_text(), parse_constant=refuse)
+
+
+def cli(*args, cwd=None):
+    """The installed command in a subprocess: exit status, stdout, stderr."""
+    done = subprocess.run(
+        [sys.executable, "-m", "sb3_hybrid_ddpg", *args], capture_output=True, text=True, cwd=cwd, check=False
+    )
+    return done.returncode, done.stdout, done.stderr
+
+
+def test_train_writes_what_the_docs_list_and_evaluate_reads_it(tmp_path, capsys):
     out = tmp_path / "run"
     main(["train", "--output-dir", str(out), "--save-replay-buffer", *FAST])
-    for name in ("model.zip", "replay_buffer.pkl", "learning_curve.png", "eval.json", "run.json"):
+    for name in ("model.zip", "replay_buffer.pkl", "learning_curve.png", "eval.json", "run.json", "episodes.json"):
         assert (out / name).is_file(), name
-    assert any((out / "tb").rglob("events.out.tfevents.*"))
-    result = json.loads((out / "eval.json").read_text())
+    assert not (out / "checkpoints").exists()
+    result = strict_json(out / "eval.json")
     assert result["episodes"] == 2 and 0 <= result["success_rate"] <= 1
     assert "success rate" in capsys.readouterr().out
+    # SB3's and rl-zoo3's readers: monitor files and progress.csv; one monitor row per logged episode.
+    monitor = load_results(str(out))
+    episodes = strict_json(out / "episodes.json")
+    assert len(monitor) == len(episodes) == 300 // 50
+    assert list(monitor["l"]) == [e["length"] for e in episodes]
+    assert "time/total_timesteps" in (out / "progress.csv").read_text().splitlines()[0]
+    tags = EventAccumulator(str(out / "tb")).Reload().Tags()["scalars"]
+    assert "rollout/success_rate" in tags
+    assert not any(t.startswith("reward_terms/") for t in tags)  # a native-reward run: no hybrid terms
+    run = strict_json(out / "run.json")
+    assert run["status"] == "finished" and run["reward"] == "native" and "env_wrapper" not in run["hyperparams"]
+    assert run["buffer"]["class"] == "sb3_hybrid_ddpg.buffers.RewardRankedReplayBuffer"
+    assert run["buffer"]["kwargs"]["priority_weight"] == 0.5
+    assert run["versions"]["stable-baselines3"] and run["env_id"] == "KukaReach-v0"
     gif = tmp_path / "episodes.gif"
-    main(["evaluate", str(out / "model.zip"), "--episodes", "1", "--gif", str(gif), "--record-episodes", "1"])
+    main(["evaluate", str(out / "model.zip"), "--episodes", "1", "--gif", str(gif), "--record-episodes", "1",
+          "--gif-max-steps", "10"])  # fmt: skip
     assert gif.stat().st_size > 1000
     assert "mean final distance" in capsys.readouterr().out
+
+
+def test_a_hybrid_run_records_its_reward_and_logs_its_terms(tmp_path):
+    out = tmp_path / "run"
+    main(["train", "--variant", "potential", "--output-dir", str(out), *FAST])
+    run = strict_json(out / "run.json")
+    assert run["reward"]["wrapper"] == "HybridRewardWrapper" and run["reward"]["zone_shaping"] == "potential"
+    assert run["reward"]["sparse_reward"] == 30.0
+    tags = EventAccumulator(str(out / "tb")).Reload().Tags()["scalars"]
+    assert {"reward_terms/distance", "reward_terms/sparse", "reward_terms/zone"} <= set(tags)
+
+
+def test_a_finished_run_is_never_overwritten(tmp_path):
+    out = tmp_path / "run"
+    main(["train", "--output-dir", str(out), *FAST])
+    model = (out / "model.zip").read_bytes()
+    code, _, err = cli("train", "--output-dir", str(out), *FAST)
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "--resume" in err and "--overwrite" in err and "--output-dir" in err
+    assert (out / "model.zip").read_bytes() == model
+    code, _, err = cli("train", "--output-dir", str(out), "--resume", *FAST)
+    assert code == 1 and "finished run" in err and (out / "model.zip").read_bytes() == model
+    main(["train", "--output-dir", str(out), "--overwrite", *FAST, "--seed", "3"])
+    assert strict_json(out / "run.json")["seed"] == 3
+
+
+@pytest.mark.parametrize(
+    ("args", "status", "names"),
+    [
+        (["train", "--timesteps", "0"], 2, "--timesteps"),
+        (["train", "--timesteps", "-5"], 2, "--timesteps"),
+        (["train", "--n-envs", "0"], 2, "--n-envs"),
+        (["train", "--threads", "0"], 2, "--threads"),
+        (["train", "--eval-episodes", "0"], 2, "--eval-episodes"),
+        (["train", "--env", "NoSuchEnv-v0"], 2, "NoSuchEnv"),
+        (["train", "--gym-packages", "no_such_module"], 2, "no_such_module"),
+        (["train", "--hyperparams", "{bad"], 2, "--hyperparams"),
+        (["train", "--her"], 2, "replay buffer"),
+        (["train", "--her", "--variant", "original"], 2, "goal-conditioned"),
+        (["train", "--resume"], 1, "no checkpoint"),
+        (["evaluate", "missing/model.zip"], 2, "missing/model.zip"),
+        (["evaluate", "broken.zip"], 1, "broken.zip"),
+        (["evaluate", "run/model.zip", "--episodes", "-3"], 2, "--episodes"),
+        (["evaluate", "run/model.zip", "--episodes", "0"], 2, "--episodes"),
+        (["evaluate", "run/model.zip", "--gif", "missing/x.gif"], 2, "missing"),
+        (["evaluate", "run/model.zip", "--gif", "x.gif", "--record-episodes", "0"], 2, "--record-episodes"),
+        (["tune", "--storage", "not-a-url"], 2, "not-a-url"),
+        (["tune", "--storage", "journal:"], 2, "journal:"),
+        (["tune", "--storage", "sqlite:///missing_dir/x.db"], 2, "missing_dir"),
+        (["tune", "--n-trials", "0"], 2, "--n-trials"),
+    ],
+)
+def test_bad_arguments_end_in_one_line_and_leave_nothing_behind(tmp_path, args, status, names):
+    (tmp_path / "broken.zip").write_bytes(b"PK\x03\x04 not a model")
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "model.zip").write_bytes((tmp_path / "broken.zip").read_bytes())
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    code, _, err = cli(*args, cwd=tmp_path)
+    assert code == status, err
+    assert len(err.strip().splitlines()) == 1 and names in err, err
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+
+
+def test_output_dir_that_is_a_file_is_refused(tmp_path):
+    (tmp_path / "taken").write_text("")
+    code, _, err = cli("train", "--output-dir", str(tmp_path / "taken"), *FAST)
+    assert code == 2 and "is a file" in err and len(err.strip().splitlines()) == 1
+
+
+def test_training_prints_no_pybullet_banner(tmp_path):
+    code, out, err = cli("train", "--output-dir", str(tmp_path / "run"), *FAST)
+    assert code == 0, err
+    assert "argv[0]" not in out + err and "pybullet build time" not in out + err
+
+
+def test_help_shows_defaults_and_every_command(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = capsys.readouterr().out
+    assert all(command in text for command in ("train", "evaluate", "tune")) and "``" not in text
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = capsys.readouterr().out
+    assert "(default: 5000)" in text and "(default: KukaReach-v0)" in text
+    code, out, _ = cli("--version")
+    assert code == 0 and out.startswith("sb3-hybrid-ddpg ")
+
+
+@pytest.mark.parametrize(
+    ("env_id", "extra"),
+    [
+        ("KukaReachGoal-v0", ["--variant", "ranked"]),
+        ("KukaReachGoal-v0", ["--variant", "hybrid", "--her"]),
+        ("PandaReach-v3", ["--variant", "original", "--her", "--gym-packages", "panda_gym"]),
+        ("PandaReach-v3", ["--variant", "potential", "--gym-packages", "panda_gym"]),
+    ],
+)
+def test_train_and_evaluate_any_registered_env(tmp_path, env_id, extra):
+    if "panda_gym" in extra:
+        pytest.importorskip("panda_gym")
+    out = tmp_path / "run"
+    hyperparams = {**TINY, "env_kwargs": {}} if env_id.startswith("Panda") else TINY
+    code, stdout, err = cli("train", "--env", env_id, "--output-dir", str(out), *FAST[:-1], json.dumps(hyperparams),
+                            *extra)  # fmt: skip
+    assert code == 0, err
+    run = strict_json(out / "run.json")
+    assert run["env_id"] == env_id and run["hyperparams"]["policy"] in ("MlpPolicy", "MultiInputPolicy")
+    expected = "HerReplayBuffer" if "--her" in extra else "RewardRanked" if "ranked" in extra else "ReplayBuffer"
+    assert expected in run["buffer"]["class"] or expected in run["buffer"]["class"].split(".")[-1]
+    assert "success rate" in stdout
+    packages = extra[extra.index("--gym-packages") :] if "--gym-packages" in extra else []
+    code, stdout, err = cli("evaluate", str(out / "model.zip"), "--episodes", "2", *packages)
+    assert code == 0 and "success rate" in stdout, err
+
+
+def test_evaluate_reports_returns_on_an_env_without_success(tmp_path):
+    model = DDPG("MlpPolicy", "Pendulum-v1", seed=0)
+    result = evaluate(model, "Pendulum-v1", n_episodes=2, env_kwargs={"max_episode_steps": 10})
+    assert set(result) == {"episodes", "mean_return", "std_return", "mean_episode_length"}
+    with pytest.raises(ValueError, match="n_episodes"):
+        evaluate(model, "Pendulum-v1", n_episodes=0)
+
+
+def _wait_for(predicate, process, timeout=120.0, poll=0.02):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if predicate():
+            return
+        assert process.poll() is None, process.stderr.read() if process.stderr else ""
+        time.sleep(poll)
+    raise AssertionError("timed out")
+
+
+def _checkpoints(out):
+    return sorted(int(p.name.removeprefix("step_")) for p in (out / "checkpoints").glob("step_*"))
+
+
+@pytest.mark.parametrize("moment", ["between", "while_writing"])
+def test_sigkill_at_any_moment_then_resume_reaches_the_same_total(tmp_path, moment):
+    """kill -9 mid-run (or mid-checkpoint-write), resume: the step count, episode log and buffer come back whole."""
+    out = tmp_path / "run"
+    # A large buffer makes each checkpoint write long enough to be caught half-written.
+    hyperparams = {**TINY, "buffer_size": 300_000}
+    command = [sys.executable, "-m", "sb3_hybrid_ddpg", "train", "--output-dir", str(out), "--no-progress-bar",
+               "--eval-episodes", "1", "--checkpoint-every", "200", "--hyperparams", json.dumps(hyperparams)]  # fmt: skip
+    process = subprocess.Popen([*command, "--timesteps", "100000"], stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for(lambda: len(_checkpoints(out)) >= 1 and _checkpoints(out)[0] >= 400, process)
+        if moment == "while_writing":
+            _wait_for(lambda: any((out / "checkpoints").glob(".step_*.partial")), process, poll=0.001)
+        process.send_signal(signal.SIGKILL)
+        process.wait(timeout=30)
+    finally:
+        process.kill()
+    last = _checkpoints(out)[-1]
+    total = last + 300
+    done = subprocess.run([*command, "--timesteps", str(total), "--resume", "--save-replay-buffer"],
+                          capture_output=True, text=True, check=False)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert f"at {last} steps, 300 to go" in done.stdout
+    model = DDPG.load(out / "model.zip")
+    assert model.num_timesteps == total
+    model.load_replay_buffer(out / "replay_buffer.pkl")
+    assert model.replay_buffer.size() == total  # every transition once: none lost, none doubled
+    episodes = strict_json(out / "episodes.json")
+    steps = [e["timesteps"] for e in episodes]
+    assert steps == sorted(steps) and steps[-1] <= total and len(episodes) == len(load_results(str(out)))
+    assert not (out / "checkpoints").exists()
+
+
+def test_ctrl_c_saves_a_checkpoint_that_resume_continues(tmp_path):
+    out = tmp_path / "run"
+    command = [sys.executable, "-m", "sb3_hybrid_ddpg", "train", "--output-dir", str(out), "--no-progress-bar",
+               "--eval-episodes", "1", "--hyperparams", json.dumps(TINY)]  # fmt: skip
+    process = subprocess.Popen(
+        [*command, "--timesteps", "100000"], stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"}
+    )
+    _wait_for(lambda: (out / "progress.csv").is_file() and (out / "progress.csv").stat().st_size > 0, process)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130, err
+    assert "--resume" in err
+    interrupted_at = _checkpoints(out)[-1]
+    assert interrupted_at > 0
+    done = subprocess.run(
+        [*command, "--timesteps", str(interrupted_at + 150), "--resume"], capture_output=True, text=True, check=False
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert f"at {interrupted_at} steps, 150 to go" in done.stdout
+    assert DDPG.load(out / "model.zip").num_timesteps == interrupted_at + 150
 
 
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
@@ -41,6 +266,7 @@ def test_every_variant_and_algo_builds_and_learns(variant, algo):
     model.learn(40)
     ranked = type(model.replay_buffer).__name__ == "RewardRankedReplayBuffer"
     assert ranked == VARIANTS[variant]["ranked_buffer"]
+    assert hp["policy_kwargs"] == {"net_arch": [16]}  # SB3 writes into policy_kwargs: the entry stays as given
     env.close()
 
 
@@ -66,46 +292,3 @@ def test_wilson_interval():
     low, high = wilson_interval(50, 100)
     assert low == pytest.approx(0.404, abs=1e-3) and high == pytest.approx(0.596, abs=1e-3)
     assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
-
-
-def test_ctrl_c_saves_a_checkpoint_that_resume_continues(tmp_path):
-    out = tmp_path / "run"
-    command = [
-        sys.executable,
-        "-m",
-        "sb3_hybrid_ddpg",
-        "train",
-        "--output-dir",
-        str(out),
-        "--no-progress-bar",
-        "--eval-episodes",
-        "1",
-    ]
-    process = subprocess.Popen(
-        [*command, "--timesteps", "100000"],
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-    deadline = time.time() + 120
-    while not (out / "run.json").exists() and time.time() < deadline:
-        time.sleep(0.5)
-    time.sleep(3)
-    process.send_signal(signal.SIGINT)
-    _, err = process.communicate(timeout=120)
-    assert process.returncode == 130, err
-    assert "--resume" in err
-    assert (out / "checkpoint.zip").is_file() and (out / "checkpoint_replay_buffer.pkl").is_file()
-    interrupted_at = DDPG.load(out / "checkpoint.zip").num_timesteps
-    assert interrupted_at > 0
-    done = subprocess.run(
-        [*command, "--timesteps", str(interrupted_at + 150), "--resume"], capture_output=True, text=True, check=False
-    )
-    assert done.returncode == 0, done.stderr[-3000:]
-    assert f"resuming from {out / 'checkpoint.zip'} at {interrupted_at} steps, 150 to go" in done.stdout
-    assert DDPG.load(out / "model.zip").num_timesteps == interrupted_at + 150
-
-
-def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
-    with pytest.raises(SystemExit, match="no checkpoint"):
-        main(["train", "--output-dir", str(tmp_path), "--resume", *FAST])

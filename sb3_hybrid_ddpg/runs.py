@@ -1,0 +1,439 @@
+"""Crash-safe training runs: one call trains, checkpoints, logs and evaluates into a run folder.
+
+A run folder holds ``run.json`` (what is trained), SB3's ``<rank>.monitor.csv`` and ``progress.csv`` (read by
+``results_plotter`` and rl-zoo3's plot scripts), TensorBoard logs in ``tb/``, the episode log ``episodes.json``,
+and, once finished, ``model.zip``, ``learning_curve.png`` and ``eval.json``. While it trains, ``checkpoints/step_<n>/``
+holds the newest checkpoint (model, replay buffer, episode log), written atomically every ``checkpoint_every``
+steps, so that :func:`train_run` with ``resume=True`` continues after a crash (``kill -9``, OOM, a lost machine)
+at any moment, to the same total, losing at most one checkpoint interval.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import time
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import CSVOutputFormat, Logger, TensorBoardOutputFormat
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.vec_env import VecEnv
+
+from .callbacks import RewardTermsCallback
+from .training import ALGOS, VARIANTS, build_model, evaluate, load_hyperparams, make_env, reward_kwargs_of, save_json
+from .wrappers import HybridRewardWrapper
+
+#: Env steps between two checkpoints: about a minute of DDPG training on one core here, and a few seconds to write.
+DEFAULT_CHECKPOINT_EVERY = 5_000
+_PACKAGES = ("sb3-hybrid-ddpg", "stable-baselines3", "gymnasium", "torch", "numpy", "pybullet", "optuna")
+
+
+class RunExistsError(FileExistsError):
+    """The output folder already holds files: a run is never overwritten without being asked."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(f"{path} is not empty: resume its run, overwrite it, or choose another output folder")
+        self.path = path
+
+
+class RunError(RuntimeError):
+    """A run that cannot start or go on (nothing to resume, a finished run, a damaged checkpoint)."""
+
+
+def train_run(
+    output_dir: str | Path,
+    algo: str = "ddpg",
+    env_id: str = "KukaReach-v0",
+    variant: str = "ranked",
+    timesteps: int | None = None,
+    seed: int = 0,
+    n_envs: int = 1,
+    her: bool = False,
+    hyperparams: dict[str, Any] | None = None,
+    checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY,
+    resume: bool = False,
+    overwrite: bool = False,
+    eval_episodes: int = 100,
+    save_replay_buffer: bool = False,
+    progress_bar: bool = False,
+    verbose: int = 1,
+) -> dict[str, Any]:
+    """Train stock SB3 ``algo`` with the variant's parts, checkpointing as it goes, then evaluate it.
+
+    :param output_dir: the run folder; refused if it holds files, unless ``resume`` or ``overwrite``
+    :param algo: ``ddpg``, ``td3`` or ``sac``
+    :param env_id: any registered Gymnasium id (import the package that registers it first)
+    :param variant: reward and buffer, one of :data:`~sb3_hybrid_ddpg.training.VARIANTS`
+    :param timesteps: env steps in all; default: the rl-zoo3 entry's ``n_timesteps``
+    :param seed: seed of the algorithm and of the training envs
+    :param n_envs: training envs side by side
+    :param her: SB3's ``HerReplayBuffer`` (goal-conditioned envs)
+    :param hyperparams: overrides of the rl-zoo3 entry ``hyperparams/<algo>.yml`` for ``env_id``
+    :param checkpoint_every: env steps between two checkpoints
+    :param resume: continue the run in ``output_dir`` from its newest checkpoint, with the settings of its
+        ``run.json`` (only ``timesteps`` may be raised)
+    :param overwrite: delete what ``output_dir`` holds and start anew
+    :param eval_episodes: deterministic test episodes after training
+    :param save_replay_buffer: also keep ``replay_buffer.pkl``
+    :param progress_bar: SB3's progress bar
+    :param verbose: 1: say where a resumed run continues from; 0: nothing
+    :return: the evaluation, as written to ``eval.json``
+    """
+    out = Path(output_dir)
+    for name, value, minimum in [
+        ("timesteps", timesteps, 1),
+        ("n_envs", n_envs, 1),
+        ("checkpoint_every", checkpoint_every, 1),
+        ("eval_episodes", eval_episodes, 1),
+    ]:
+        if value is not None and not (isinstance(value, int) and value >= minimum):
+            raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"output_dir {out} is a file, not a run folder")
+    if resume:
+        run = _resumable_run(out)
+        algo, env_id, variant, seed, n_envs, her = (
+            run[k] for k in ("algo", "env_id", "variant", "seed", "n_envs", "her")
+        )
+        hyperparams, timesteps = run["hyperparams"], timesteps or run["timesteps"]
+    else:
+        if out.exists() and any(out.iterdir()):
+            if not overwrite:
+                raise RunExistsError(out)
+            shutil.rmtree(out)
+        if algo not in ALGOS:
+            raise ValueError(f"algo must be one of {sorted(ALGOS)}, got {algo!r}")
+        hyperparams = {**load_hyperparams(algo, env_id), **(hyperparams or {})}
+        timesteps = timesteps or int(hyperparams["n_timesteps"])
+    if variant not in VARIANTS:
+        raise ValueError(f"variant must be one of {sorted(VARIANTS)}, got {variant!r}")
+    # The outermost folder this call creates: removed again if the run cannot start.
+    created = None if out.exists() else next(p for p in [*reversed(out.parents), out] if not p.exists())
+    out.mkdir(parents=True, exist_ok=True)
+    checkpoint = _latest_checkpoint(out) if resume else None
+    env = None
+    try:
+        if checkpoint is not None:
+            episodes = json.loads((checkpoint / "episodes.json").read_text())
+            _restore_logs(out, episodes, _steps_of(checkpoint), n_envs)
+        env = make_env(
+            env_id,
+            variant,
+            n_envs,
+            seed,
+            hyperparams.get("env_kwargs"),
+            reward_kwargs_of(hyperparams),
+            monitor_dir=out,
+            append_monitor=checkpoint is not None,
+        )
+        if checkpoint is not None:
+            model = _load_checkpoint(algo, checkpoint, env)
+            if verbose:
+                remaining = max(0, timesteps - model.num_timesteps)
+                print(f"resuming from {checkpoint} at {model.num_timesteps} steps, {remaining} to go")
+        else:
+            episodes = []
+            model = build_model(algo, env, variant, hyperparams, seed=seed, her=her)
+            save_json(
+                out / "run.json",
+                _describe(algo, env_id, variant, seed, n_envs, her, timesteps, hyperparams, model, env),
+            )
+    except BaseException:
+        if env is not None:
+            env.close()
+        if checkpoint is None:  # a run that never started leaves nothing behind
+            for path in [created] if created else list(out.iterdir()):
+                _remove(path)
+        raise
+    try:
+        model.set_logger(_logger(out, resumed=checkpoint is not None))
+        callbacks: list[BaseCallback] = [_EpisodeLog(episodes), _Checkpoints(out, checkpoint_every, episodes)]
+        if VARIANTS[variant]["zone_shaping"] is not None:
+            callbacks.append(RewardTermsCallback())
+        try:
+            model.learn(
+                max(0, timesteps - model.num_timesteps),
+                callback=CallbackList(callbacks),
+                progress_bar=progress_bar,
+                reset_num_timesteps=checkpoint is None,
+            )
+        except KeyboardInterrupt:
+            write_checkpoint(out, model, episodes)
+            raise
+    finally:
+        env.close()
+    return _finish(out, model, env_id, hyperparams, episodes, eval_episodes, save_replay_buffer)
+
+
+def _finish(
+    out: Path,
+    model: OffPolicyAlgorithm,
+    env_id: str,
+    hyperparams: dict[str, Any],
+    episodes: list[dict[str, Any]],
+    eval_episodes: int,
+    save_replay_buffer: bool,
+) -> dict[str, Any]:
+    """The final files, each written whole; the checkpoints go last, so a crash in here can still be resumed."""
+    _save_model(model, out / "model.zip")
+    save_json(out / "episodes.json", episodes)
+    if save_replay_buffer:
+        model.save_replay_buffer(out / "replay_buffer.pkl")
+    run = json.loads((out / "run.json").read_text())
+    plot_learning_curve(episodes, out / "learning_curve.png", f"{run['algo']} {run['variant']} on {env_id}")
+    eval_kwargs = {k: v for k, v in (hyperparams.get("env_kwargs") or {}).items() if k != "max_episode_steps"}
+    result = evaluate(model, env_id, n_episodes=eval_episodes, env_kwargs=eval_kwargs)
+    save_json(out / "eval.json", result)
+    save_json(out / "run.json", {**run, "status": "finished", "trained_timesteps": model.num_timesteps})
+    shutil.rmtree(out / "checkpoints", ignore_errors=True)
+    return result
+
+
+def is_finished(out: str | Path) -> bool:
+    """Whether ``out`` holds a finished run."""
+    run_file = Path(out) / "run.json"
+    return run_file.is_file() and json.loads(run_file.read_text()).get("status") == "finished"
+
+
+def _resumable_run(out: Path) -> dict[str, Any]:
+    if is_finished(out):
+        raise RunError(f"{out} holds a finished run: nothing to resume (train into another folder to train again)")
+    if not (out / "run.json").is_file() or _latest_checkpoint(out) is None:
+        raise RunError(f"no checkpoint to resume from in {out}")
+    return json.loads((out / "run.json").read_text())
+
+
+# --- checkpoints ---------------------------------------------------------------------------------------------
+
+
+def write_checkpoint(out: Path, model: OffPolicyAlgorithm, episodes: list[dict[str, Any]]) -> Path:
+    """Write ``checkpoints/step_<n>/`` atomically (a hidden folder, synced, then renamed) and drop older ones."""
+    folder = out / "checkpoints"
+    final = folder / f"step_{model.num_timesteps}"
+    partial = folder / f".step_{model.num_timesteps}.partial"
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    model.save(partial / "model.zip")
+    model.save_replay_buffer(partial / "replay_buffer.pkl")
+    save_json(partial / "episodes.json", episodes)
+    for path in partial.iterdir():  # survive a lost machine, not only a killed process
+        with open(path, "rb") as file:
+            os.fsync(file.fileno())
+    shutil.rmtree(final, ignore_errors=True)
+    os.replace(partial, final)
+    for old in folder.iterdir():
+        if old != final:
+            shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def _latest_checkpoint(out: Path) -> Path | None:
+    """The newest whole checkpoint: a folder named ``step_<n>`` (half-written ones are still hidden)."""
+    complete = [p for p in (out / "checkpoints").glob("step_*") if (p / "replay_buffer.pkl").is_file()]
+    return max(complete, key=_steps_of, default=None)
+
+
+def _steps_of(checkpoint: Path) -> int:
+    return int(checkpoint.name.removeprefix("step_"))
+
+
+def _load_checkpoint(algo: str, checkpoint: Path, env: VecEnv) -> OffPolicyAlgorithm:
+    try:
+        model = ALGOS[algo].load(checkpoint / "model.zip", env=env)
+        model.load_replay_buffer(checkpoint / "replay_buffer.pkl")
+    except Exception as error:
+        raise RunError(f"damaged checkpoint {checkpoint}: {error}") from error
+    model._last_obs = None  # start a fresh episode: the envs are new
+    return model
+
+
+def _restore_logs(out: Path, episodes: list[dict[str, Any]], steps: int, n_envs: int) -> None:
+    """Cut ``monitor.csv`` and ``progress.csv`` back to the checkpoint, so no row is counted twice after a resume."""
+    for rank in range(n_envs):
+        path = out / f"{rank}.monitor.csv"
+        if path.is_file():
+            lines = path.read_text().splitlines(keepends=True)
+            kept = 2 + sum(1 for e in episodes if e["env"] == rank)  # the JSON header and the column names first
+            path.write_text("".join(lines[:kept]))
+    progress = out / "progress.csv"
+    if progress.is_file():
+        with open(progress, newline="") as file:
+            rows = list(csv.reader(file))
+        if rows:
+            column = rows[0].index("time/total_timesteps") if "time/total_timesteps" in rows[0] else None
+            kept_rows = [r for r in rows[1:] if column is None or (r[column] and float(r[column]) <= steps)]
+            with open(progress, "w", newline="") as file:
+                csv.writer(file).writerows([rows[0], *kept_rows])
+
+
+class _ContinuedCSV(CSVOutputFormat):
+    """SB3's ``progress.csv`` writer, continuing the rows of an earlier part of the run instead of starting anew."""
+
+    def __init__(self, filename: str) -> None:
+        with open(filename, newline="") as file:
+            rows = list(csv.reader(file))
+        super().__init__(filename)  # truncates
+        if rows:
+            self.keys = list(rows[0])
+            csv.writer(self.file, lineterminator="\n").writerows(rows)
+            self.file.flush()
+
+
+def _logger(out: Path, resumed: bool) -> Logger:
+    progress = str(out / "progress.csv")
+    table = _ContinuedCSV(progress) if resumed and os.path.isfile(progress) else CSVOutputFormat(progress)
+    return Logger(str(out), [table, TensorBoardOutputFormat(str(out / "tb"))])
+
+
+class _EpisodeLog(BaseCallback):
+    """Append one dict per finished training episode: env steps so far, env index, length, return, success."""
+
+    def __init__(self, episodes: list[dict[str, Any]]) -> None:
+        super().__init__()
+        self.episodes = episodes
+
+    def _on_step(self) -> bool:
+        for rank, info in enumerate(self.locals["infos"]):
+            if "episode" in info:
+                episode = {
+                    "timesteps": self.num_timesteps,
+                    "env": rank,
+                    "length": int(info["episode"]["l"]),
+                    "return": float(info["episode"]["r"]),
+                }
+                if "is_success" in info:
+                    episode["is_success"] = float(info["is_success"])
+                self.episodes.append(episode)
+        return True
+
+
+class _Checkpoints(BaseCallback):
+    def __init__(self, out: Path, every: int, episodes: list[dict[str, Any]]) -> None:
+        super().__init__()
+        self.out, self.every, self.episodes = out, every, episodes
+        self.last = 0
+
+    def _on_training_start(self) -> None:
+        self.last = self.num_timesteps
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        # Here, not in _on_step: SB3 stores a step's transition after the step's callbacks, before the rollout ends.
+        if self.num_timesteps - self.last >= self.every:
+            write_checkpoint(self.out, self.model, self.episodes)  # type: ignore[arg-type]
+            self.last = self.num_timesteps
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir():
+        shutil.rmtree(path)
+    else:
+        path.unlink()
+
+
+def _save_model(model: OffPolicyAlgorithm, path: Path) -> None:
+    partial = path.with_name(f".{path.stem}.partial.zip")
+    model.save(partial)
+    os.replace(partial, path)
+
+
+# --- what the run records --------------------------------------------------------------------------------------
+
+
+def _describe(
+    algo: str,
+    env_id: str,
+    variant: str,
+    seed: int,
+    n_envs: int,
+    her: bool,
+    timesteps: int,
+    hyperparams: dict[str, Any],
+    model: OffPolicyAlgorithm,
+    env: VecEnv,
+) -> dict[str, Any]:
+    """``run.json``: what is actually trained, with the reward's and the buffer's constants as built."""
+    wrapper = _hybrid_wrapper(env)
+    buffer = model.replay_buffer
+    buffer_kwargs = dict(model.replay_buffer_kwargs or {})
+    for name in ("priority_weight", "priority_fraction", "drop_fraction", "rerank_fraction"):
+        if hasattr(buffer, name):
+            buffer_kwargs[name] = getattr(buffer, name)
+    # What was trained: a native-reward run does not list the entry's HybridRewardWrapper.
+    recorded = {k: v for k, v in hyperparams.items() if k != "env_wrapper" or wrapper is not None}
+    return {
+        "status": "running",
+        "algo": algo,
+        "env_id": env_id,
+        "variant": variant,
+        "seed": seed,
+        "n_envs": n_envs,
+        "her": her,
+        "timesteps": timesteps,
+        "reward": {"wrapper": "HybridRewardWrapper", **wrapper.constants()} if wrapper else "native",
+        "buffer": {"class": f"{type(buffer).__module__}.{type(buffer).__qualname__}", "kwargs": buffer_kwargs},
+        "hyperparams": json.loads(json.dumps(recorded, default=str)),
+        "versions": {name: _version(name) for name in _PACKAGES},
+        "commit": _commit(),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+
+
+def _hybrid_wrapper(env: VecEnv) -> HybridRewardWrapper | None:
+    layer = env.envs[0]  # type: ignore[attr-defined]
+    while hasattr(layer, "env"):
+        if isinstance(layer, HybridRewardWrapper):
+            return layer
+        layer = layer.env
+    return None
+
+
+def _version(name: str) -> str | None:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _commit() -> str | None:
+    """The project's git commit when it runs from a checkout (an editable install), else None."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        found = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--show-toplevel", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.split()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return found[1] if Path(found[0]).resolve() == root else None
+
+
+def plot_learning_curve(episodes: list[dict[str, Any]], path: Path, title: str) -> None:
+    """Training success rate (or return, for an env without ``is_success``), 20-episode mean, against env steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    key = "is_success" if episodes and all("is_success" in e for e in episodes) else "return"
+    steps = np.array([e["timesteps"] for e in episodes])
+    values = np.array([e[key] for e in episodes])
+    window = max(1, min(20, len(values)))
+    figure, axis = plt.subplots(figsize=(6, 3.5))
+    if len(values):
+        axis.plot(steps[window - 1 :], np.convolve(values, np.ones(window) / window, mode="valid"))
+    axis.set_xlabel("env steps")
+    axis.set_ylabel(f"training {'success rate' if key == 'is_success' else 'return'} ({window}-episode mean)")
+    if key == "is_success":
+        axis.set_ylim(-0.02, 1.02)
+    axis.set_title(title)
+    figure.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(figure)

@@ -1,4 +1,5 @@
 # One-command set-up and jobs. `make train` and `make test` create .venv themselves.
+# `make train ARGS="--resume"` passes options to the command (python -m sb3_hybrid_ddpg train --help).
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -17,7 +18,7 @@ $(VENV)/.installed: pyproject.toml
 install: $(VENV)/.installed
 
 train: install
-	$(PY) -m sb3_hybrid_ddpg train
+	$(PY) -m sb3_hybrid_ddpg train $(ARGS)
 
 test: install lint docs
 	$(PY) -m pytest -q

@@ -13,4 +13,5 @@ for _ in $(seq 30); do pg_isready -q -h 127.0.0.1 && break; sleep 1; done
 psql_su() { su postgres -c "psql -q -v ON_ERROR_STOP=1 -tAc \"$1\""; }
 [ "$(psql_su "SELECT 1 FROM pg_roles WHERE rolname='sb3'")" = 1 ] || psql_su "CREATE ROLE sb3 LOGIN PASSWORD 'sb3'"
 [ "$(psql_su "SELECT 1 FROM pg_database WHERE datname='sb3_optuna'")" = 1 ] || psql_su "CREATE DATABASE sb3_optuna OWNER sb3"
-echo "postgresql+psycopg2://sb3:sb3@127.0.0.1:5432/sb3_optuna"
+# The form a user types: make_storage picks the installed driver (SQLAlchemy 2.1 maps it to psycopg 3 alone).
+echo "postgresql://sb3:sb3@127.0.0.1:5432/sb3_optuna"

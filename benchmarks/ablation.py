@@ -18,6 +18,7 @@ the machine's load alike. ``benchmarks/report.py`` turns the results into docs/b
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import os
 import time
@@ -26,6 +27,9 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+
+from sb3_hybrid_ddpg.wrappers import HybridRewardWrapper
+
 from common import RESULTS, run_metadata
 
 #: method -> (algo, variant, env id): the 2 x 2 ablation, the hover-trap-free reward, the peers a
@@ -37,6 +41,7 @@ METHODS: dict[str, tuple[str, str, str]] = {
     "ranked": ("ddpg", "ranked", "KukaReach-v0"),
     "paper": ("ddpg", "paper", "KukaReach-v0"),
     "potential": ("ddpg", "potential", "KukaReach-v0"),
+    "hybrid_potential": ("ddpg", "hybrid_potential", "KukaReach-v0"),
     "her": ("ddpg", "original", "KukaReachGoal-v0"),
     "td3": ("td3", "original", "KukaReach-v0"),
     "sac": ("sac", "original", "KukaReach-v0"),
@@ -46,6 +51,10 @@ ABLATION = ["original", "hybrid", "ranked", "paper", "potential"]
 PEERS = ["her", "td3", "sac"]
 EXTENSIONS = ["td3_ranked"]
 BUFFER_KEYS = {"priority_weight", "priority_fraction", "drop_fraction", "rerank_fraction"}
+#: Overrides that go to the env (``original:reward_type=sparse``: the sparse baseline) and to the hybrid reward
+#: (``hybrid:use_sparse=false``: the term-by-term study).
+ENV_KEYS = {"reward_type"}
+REWARD_KEYS = set(inspect.signature(HybridRewardWrapper).parameters) - {"env", "zone_shaping"}
 _TEST = {"test_max_steps": 200, "checkpoint_episodes": 1000}
 CONFIGS: dict[str, dict[str, Any]] = {
     "quick": {
@@ -105,8 +114,11 @@ def run(method: str, seed: int, config: dict[str, Any], folder: Path) -> Path:
     buffer_kwargs = {k: v for k, v in overrides.items() if k in BUFFER_KEYS}
     if buffer_kwargs:
         hp["replay_buffer_kwargs"] = {**(hp.get("replay_buffer_kwargs") or {}), **buffer_kwargs}
-    hp.update({k: v for k, v in overrides.items() if k not in BUFFER_KEYS})
-    env = make_env(env_id, variant, seed=seed, env_kwargs=hp.get("env_kwargs"), reward_kwargs=reward_kwargs_of(hp))
+    # gamma is the algorithm's and the potential shaping's; the env's keys go to gym.make, the reward's to the wrapper.
+    reward_kwargs = {**reward_kwargs_of(hp), **{k: v for k, v in overrides.items() if k in REWARD_KEYS}}
+    env_kwargs = {**(hp.get("env_kwargs") or {}), **{k: v for k, v in overrides.items() if k in ENV_KEYS}}
+    hp.update({k: v for k, v in overrides.items() if k not in BUFFER_KEYS | ENV_KEYS | (REWARD_KEYS - {"gamma"})})
+    env = make_env(env_id, variant, seed=seed, env_kwargs=env_kwargs, reward_kwargs=reward_kwargs)
     model = build_model(algo, env, variant, hp, seed=seed)
     record: dict[str, Any] = {
         "method": method,

@@ -206,7 +206,7 @@ def parser() -> argparse.ArgumentParser:
         choices=sorted(VARIANTS),
         default=DEFAULT_VARIANT,
         help="original: native reward, stock buffer; hybrid: paper reward; ranked: ranked buffer; "
-        "paper: both; potential: hover-trap-free reward + ranked buffer",
+        "paper: both; potential: hover-trap-free reward + ranked buffer; hybrid_potential: hover-trap-free reward",
     )
     train_p.add_argument("--her", action="store_true", help="SB3's HerReplayBuffer (goal-conditioned envs)")
     train_p.add_argument("--timesteps", type=positive_int, help="env steps (default: n_timesteps of the YAML entry)")
@@ -224,9 +224,11 @@ def parser() -> argparse.ArgumentParser:
     train_p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     train_p.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="no progress bar")
     eval_p = commands.add_parser(
-        "evaluate", help="test episodes of a saved model", description="Deterministic test episodes of a saved model.",
+        "evaluate",
+        help="test episodes of a saved model",
+        description="Deterministic test episodes of a saved model.",
         formatter_class=formatter,
-    )  # fmt: skip
+    )
     eval_p.add_argument("model", help="model.zip of a run")
     eval_p.add_argument("--episodes", type=positive_int, default=100, help="deterministic test episodes")
     eval_p.add_argument("--env", help="registered Gymnasium id (default: run.json's env beside the model)")
@@ -236,10 +238,12 @@ def parser() -> argparse.ArgumentParser:
     eval_p.add_argument("--record-episodes", type=positive_int, default=4, help="whole episodes in the GIF")
     eval_p.add_argument("--gif-max-steps", type=positive_int, default=200, help="step limit of a GIF episode")
     tune_p = commands.add_parser(
-        "tune", help="Optuna study of the reward and buffer constants (paper 4.1)", formatter_class=formatter,
+        "tune",
+        help="Optuna study of the reward and buffer constants (paper 4.1)",
+        formatter_class=formatter,
         description="An Optuna study of the reward and buffer constants; run the same command on more machines "
         "with one shared --storage to run it in parallel.",
-    )  # fmt: skip
+    )
     tune_p.add_argument("--n-trials", type=positive_int, default=20, help="finished trials the study should hold")
     tune_p.add_argument(
         "--storage",
@@ -252,7 +256,10 @@ def parser() -> argparse.ArgumentParser:
     tune_p.add_argument("--env", default=DEFAULT_ENV, help="registered Gymnasium id")
     tune_p.add_argument("--gym-packages", nargs="+", default=[], help="modules to import that register --env")
     tune_p.add_argument(
-        "--variant", choices=["hybrid", "paper", "potential"], default="paper", help="the reward and buffer tuned"
+        "--variant",
+        choices=[v for v, spec in VARIANTS.items() if spec["zone_shaping"]],
+        default="paper",
+        help="the reward and buffer tuned",
     )
     tune_p.add_argument("--timesteps", type=positive_int, default=10_000, help="env steps per trial")
     tune_p.add_argument("--eval-every", type=positive_int, default=2_500, help="env steps between evaluations")

@@ -34,6 +34,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "ranked": {"zone_shaping": None, "ranked_buffer": True},
     "paper": {"zone_shaping": "paper", "ranked_buffer": True},
     "potential": {"zone_shaping": "potential", "ranked_buffer": True},
+    "hybrid_potential": {"zone_shaping": "potential", "ranked_buffer": False},
 }
 #: HER's settings where the rl-zoo3 entry has none (rl-zoo3's own for the goal-conditioned reach tasks).
 DEFAULT_HER_KWARGS: dict[str, Any] = {"goal_selection_strategy": "future", "n_sampled_goal": 4}

@@ -15,7 +15,12 @@ from sb3_hybrid_ddpg.cli import main
 from sb3_hybrid_ddpg.training import VARIANTS, build_model, evaluate, load_hyperparams, make_env, wilson_interval
 
 # Tiny networks and short episodes: the command line and the run folder are under test, not learning.
-TINY = {"policy_kwargs": {"net_arch": [16]}, "learning_starts": 50, "batch_size": 16, "env_kwargs": {"max_episode_steps": 50}}
+TINY = {
+    "policy_kwargs": {"net_arch": [16]},
+    "learning_starts": 50,
+    "batch_size": 16,
+    "env_kwargs": {"max_episode_steps": 50},
+}
 FAST = ["--timesteps", "300", "--eval-episodes", "2", "--no-progress-bar", "--hyperparams", json.dumps(TINY)]
 
 
@@ -58,8 +63,20 @@ def test_train_writes_what_the_docs_list_and_evaluate_reads_it(tmp_path, capsys)
     assert run["buffer"]["kwargs"]["priority_weight"] == 0.5
     assert run["versions"]["stable-baselines3"] and run["env_id"] == "KukaReach-v0"
     gif = tmp_path / "episodes.gif"
-    main(["evaluate", str(out / "model.zip"), "--episodes", "1", "--gif", str(gif), "--record-episodes", "1",
-          "--gif-max-steps", "10"])  # fmt: skip
+    main(
+        [
+            "evaluate",
+            str(out / "model.zip"),
+            "--episodes",
+            "1",
+            "--gif",
+            str(gif),
+            "--record-episodes",
+            "1",
+            "--gif-max-steps",
+            "10",
+        ]
+    )
     assert gif.stat().st_size > 1000
     assert "mean final distance" in capsys.readouterr().out
 
@@ -164,8 +181,9 @@ def test_train_and_evaluate_any_registered_env(tmp_path, env_id, extra):
         pytest.importorskip("panda_gym")
     out = tmp_path / "run"
     hyperparams = {**TINY, "env_kwargs": {}} if env_id.startswith("Panda") else TINY
-    code, stdout, err = cli("train", "--env", env_id, "--output-dir", str(out), *FAST[:-1], json.dumps(hyperparams),
-                            *extra)  # fmt: skip
+    code, stdout, err = cli(
+        "train", "--env", env_id, "--output-dir", str(out), *FAST[:-1], json.dumps(hyperparams), *extra
+    )
     assert code == 0, err
     run = strict_json(out / "run.json")
     assert run["env_id"] == env_id and run["hyperparams"]["policy"] in ("MlpPolicy", "MultiInputPolicy")
@@ -205,8 +223,21 @@ def test_sigkill_at_any_moment_then_resume_reaches_the_same_total(tmp_path, mome
     out = tmp_path / "run"
     # A large buffer makes each checkpoint write long enough to be caught half-written.
     hyperparams = {**TINY, "buffer_size": 300_000}
-    command = [sys.executable, "-m", "sb3_hybrid_ddpg", "train", "--output-dir", str(out), "--no-progress-bar",
-               "--eval-episodes", "1", "--checkpoint-every", "200", "--hyperparams", json.dumps(hyperparams)]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "sb3_hybrid_ddpg",
+        "train",
+        "--output-dir",
+        str(out),
+        "--no-progress-bar",
+        "--eval-episodes",
+        "1",
+        "--checkpoint-every",
+        "200",
+        "--hyperparams",
+        json.dumps(hyperparams),
+    ]
     process = subprocess.Popen([*command, "--timesteps", "100000"], stderr=subprocess.PIPE, text=True)
     try:
         _wait_for(lambda: len(_checkpoints(out)) >= 1 and _checkpoints(out)[0] >= 400, process)
@@ -218,8 +249,12 @@ def test_sigkill_at_any_moment_then_resume_reaches_the_same_total(tmp_path, mome
         process.kill()
     last = _checkpoints(out)[-1]
     total = last + 300
-    done = subprocess.run([*command, "--timesteps", str(total), "--resume", "--save-replay-buffer"],
-                          capture_output=True, text=True, check=False)  # fmt: skip
+    done = subprocess.run(
+        [*command, "--timesteps", str(total), "--resume", "--save-replay-buffer"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     assert f"at {last} steps, 300 to go" in done.stdout
     model = DDPG.load(out / "model.zip")
@@ -234,10 +269,24 @@ def test_sigkill_at_any_moment_then_resume_reaches_the_same_total(tmp_path, mome
 
 def test_ctrl_c_saves_a_checkpoint_that_resume_continues(tmp_path):
     out = tmp_path / "run"
-    command = [sys.executable, "-m", "sb3_hybrid_ddpg", "train", "--output-dir", str(out), "--no-progress-bar",
-               "--eval-episodes", "1", "--hyperparams", json.dumps(TINY)]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "sb3_hybrid_ddpg",
+        "train",
+        "--output-dir",
+        str(out),
+        "--no-progress-bar",
+        "--eval-episodes",
+        "1",
+        "--hyperparams",
+        json.dumps(TINY),
+    ]
     process = subprocess.Popen(
-        [*command, "--timesteps", "100000"], stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"}
+        [*command, "--timesteps", "100000"],
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
     _wait_for(lambda: (out / "progress.csv").is_file() and (out / "progress.csv").stat().st_size > 0, process)
     process.send_signal(signal.SIGINT)
@@ -292,3 +341,21 @@ def test_wilson_interval():
     low, high = wilson_interval(50, 100)
     assert low == pytest.approx(0.404, abs=1e-3) and high == pytest.approx(0.596, abs=1e-3)
     assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
+
+
+def test_rl_zoo3_plot_scripts_read_a_run_in_the_default_folder(tmp_path):
+    pytest.importorskip("seaborn")
+    code, _, err = cli("train", *FAST, cwd=tmp_path)
+    assert code == 0, err
+    assert (tmp_path / "runs" / "ddpg" / "KukaReach-v0_ranked_seed0" / "model.zip").is_file()
+    # rl-zoo3's script as its users run it, with plt.show() replaced by a print of the plotted curves.
+    script = (
+        "import runpy, sys, matplotlib; matplotlib.use('Agg'); import matplotlib.pyplot as plt;"
+        "plt.show = lambda: None;"
+        "sys.argv = ['plot_train', '-a', 'ddpg', '-e', 'KukaReach-v0', '-f', 'runs', '-w', '2'];"
+        "runpy.run_module('rl_zoo3.plots.plot_train', run_name='__main__');"
+        "print([line.get_label() for line in plt.gca().get_lines()])"
+    )
+    plot = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, check=False)
+    assert plot.returncode == 0, plot.stderr[-2000:]
+    assert "KukaReach-v0_ranked_seed0" in plot.stdout

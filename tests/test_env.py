@@ -11,7 +11,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import sb3_hybrid_ddpg
-from sb3_hybrid_ddpg.envs import WORKSPACE_HIGH, WORKSPACE_LOW
+from sb3_hybrid_ddpg.envs import WORKSPACE_HIGH, WORKSPACE_LOW, KukaReachEnv
 from sb3_hybrid_ddpg.envs.robot import HOME_POSITION
 
 ENV_IDS = list(sb3_hybrid_ddpg.ENV_IDS)
@@ -242,7 +242,7 @@ def test_make_close_cycles_leak_nothing():
 def test_bad_constructor_arguments(kwargs):
     name = next(iter(kwargs))
     with pytest.raises(ValueError, match=name):
-        gym.make("KukaReach-v0", **kwargs)
+        KukaReachEnv(**kwargs)  # the class itself: gym.make would warn first about an unknown render_mode
 
 
 def test_bad_actions():
@@ -258,3 +258,14 @@ def test_bad_actions():
     step = env.unwrapped.robot.joint_state()[0] - q0
     env.close()
     assert np.abs(step).max() < 1.2 * env.unwrapped.max_joint_step
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_a_closed_env_says_so(env_id):
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    env.close()
+    env.close()  # closing twice is fine
+    for call in (lambda: env.step(env.action_space.sample()), lambda: env.reset(seed=0)):
+        with pytest.raises(RuntimeError, match="is closed"):
+            call()

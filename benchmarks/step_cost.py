@@ -1,0 +1,107 @@
+"""Where a DDPG training step's time goes, per network size: python benchmarks/step_cost.py
+
+For each configuration (``WIDTHxWIDTH/batch``) it times, per env step of ``model.learn`` after ``learning_starts``:
+the whole step, and apart from it the action choice + env step (``predict`` and ``VecEnv.step``), the buffer
+(``add`` + ``sample(batch)``) and the gradient step (``model.train(1)``, less its sample). "Other" is the whole
+minus these: SB3's bookkeeping and callbacks. The *floor* is the step with free networks: env + buffer + other.
+Configurations run in blocks in a random order per repeat, one torch thread, and the medians over ``--repeats``
+are reported (the machine is noisy). Results: ``results/step_cost.json`` and ``.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import time
+from typing import Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+
+from sb3_hybrid_ddpg.training import build_model, load_hyperparams, make_env
+
+from common import save
+
+CONFIGS = ["256x256/256", "128x128/256", "64x64/256", "64x64/128", "64x64/64"]
+
+
+def build(config: str, warm_steps: int) -> tuple[Any, Any]:
+    arch, batch = config.split("/")
+    hp = {**load_hyperparams("ddpg"), "batch_size": int(batch), "learning_starts": warm_steps}
+    hp["policy_kwargs"] = {"net_arch": [int(w) for w in arch.split("x")]}
+    env = make_env("KukaReach-v0", "ranked", seed=0, env_kwargs=hp["env_kwargs"])
+    model = build_model("ddpg", env, "ranked", hp, seed=0)
+    model.learn(warm_steps + 50)  # fill past learning_starts, compile the code paths
+    return model, env
+
+
+def per_step(function: Any, n: int) -> float:
+    start = time.perf_counter()
+    for _ in range(n):
+        function()
+    return (time.perf_counter() - start) / n
+
+
+def measure(model: Any, env: Any, steps: int) -> dict[str, float]:
+    buffer, batch = model.replay_buffer, model.batch_size
+    obs = env.reset()
+
+    def act() -> None:
+        nonlocal obs
+        action, _ = model.predict(obs, deterministic=False)
+        obs, *_ = env.step(action)
+
+    sample_s = per_step(lambda: buffer.sample(batch, env=model._vec_normalize_env), steps)
+    row = np.zeros((1, *buffer.obs_shape), dtype=np.float32)
+    action = np.zeros((1, buffer.action_dim), dtype=np.float32)
+    add_s = per_step(lambda: buffer.add(row, row, action, np.zeros(1), np.zeros(1), [{}]), steps)
+    train_s = per_step(lambda: model.train(gradient_steps=1, batch_size=batch), steps)
+    start = time.perf_counter()
+    model.learn(steps, reset_num_timesteps=False)  # one call: learn()'s own set-up is not a step's cost
+    whole_s = (time.perf_counter() - start) / steps
+    env_s = per_step(act, steps)
+    gradient_s = train_s - sample_s
+    return {
+        "whole_ms": 1e3 * whole_s,
+        "env_ms": 1e3 * env_s,
+        "buffer_ms": 1e3 * (add_s + sample_s),
+        "gradient_ms": 1e3 * gradient_s,
+        "other_ms": 1e3 * (whole_s - env_s - add_s - sample_s - gradient_s),
+        "floor_ms": 1e3 * (whole_s - gradient_s),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--configs", nargs="+", default=CONFIGS, help="WIDTHxWIDTH/batch")
+    parser.add_argument("--steps", type=int, default=300, help="timed steps per part and block")
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    built = {config: build(config, 1000) for config in args.configs}
+    rows: dict[str, list[dict[str, float]]] = {config: [] for config in args.configs}
+    rng = random.Random(0)
+    for repeat in range(args.repeats):
+        for config in rng.sample(args.configs, len(args.configs)):
+            rows[config].append(measure(*built[config], args.steps))
+            print(f"repeat {repeat} {config}: " + ", ".join(f"{k} {v:.2f}" for k, v in rows[config][-1].items()))
+    keys = list(next(iter(rows.values()))[0])
+    medians = {c: {k: float(np.median([r[k] for r in rs])) for k in keys} for c, rs in rows.items()}
+    figure, axis = plt.subplots(figsize=(7, 3.5))
+    bottom = np.zeros(len(medians))
+    for key, colour in zip(["env_ms", "buffer_ms", "gradient_ms", "other_ms"], ["C0", "C1", "C3", "C7"], strict=True):
+        values = np.array([medians[c][key] for c in medians])
+        axis.bar(list(medians), values, bottom=bottom, label=key.removesuffix("_ms"), color=colour)
+        bottom += values
+    axis.set_ylabel("ms per env step (median)")
+    axis.set_xlabel("hidden layers / batch size")
+    axis.legend()
+    path = save("step_cost", {"steps": args.steps, "repeats": args.repeats, "runs": rows, "medians": medians}, figure)
+    for config, median in medians.items():
+        print(f"{config}: " + ", ".join(f"{k} {v:.2f}" for k, v in median.items()))
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -12,7 +12,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q $(TORCH)
-	$(PY) -m pip install -q -e ".[zoo,bench,dev]"
+	$(PY) -m pip install -q -e ".[zoo,bench,postgres,dev]"
 	touch $@
 
 install: $(VENV)/.installed

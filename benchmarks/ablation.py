@@ -99,16 +99,10 @@ def parse_method(method: str) -> tuple[str, str, str, dict[str, Any]]:
     return (*METHODS[name], kwargs)
 
 
-def run(method: str, seed: int, config: dict[str, Any], folder: Path) -> Path:
-    import torch
-    from stable_baselines3.common.callbacks import BaseCallback
+def configure(method: str) -> tuple[str, str, str, dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """A method's algo, variant, env id, hyperparameters, env kwargs and reward kwargs, overrides applied."""
+    from sb3_hybrid_ddpg.training import load_hyperparams, reward_kwargs_of
 
-    from sb3_hybrid_ddpg.training import build_model, evaluate, load_hyperparams, make_env, reward_kwargs_of
-
-    torch.set_num_threads(1)  # two threads per process collapse as soon as anything else runs
-    path = folder / f"{method.replace(':', '_').replace(',', '_').replace('=', '')}_seed{seed}.json"
-    if path.exists() and json.loads(path.read_text()).get("finished"):
-        return path
     algo, variant, env_id, overrides = parse_method(method)
     hp = load_hyperparams(algo, env_id)
     buffer_kwargs = {k: v for k, v in overrides.items() if k in BUFFER_KEYS}
@@ -118,6 +112,20 @@ def run(method: str, seed: int, config: dict[str, Any], folder: Path) -> Path:
     reward_kwargs = {**reward_kwargs_of(hp), **{k: v for k, v in overrides.items() if k in REWARD_KEYS}}
     env_kwargs = {**(hp.get("env_kwargs") or {}), **{k: v for k, v in overrides.items() if k in ENV_KEYS}}
     hp.update({k: v for k, v in overrides.items() if k not in BUFFER_KEYS | ENV_KEYS | (REWARD_KEYS - {"gamma"})})
+    return algo, variant, env_id, hp, env_kwargs, reward_kwargs
+
+
+def run(method: str, seed: int, config: dict[str, Any], folder: Path) -> Path:
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from sb3_hybrid_ddpg.training import build_model, evaluate, make_env
+
+    torch.set_num_threads(1)  # two threads per process collapse as soon as anything else runs
+    path = folder / f"{method.replace(':', '_').replace(',', '_').replace('=', '')}_seed{seed}.json"
+    if path.exists() and json.loads(path.read_text()).get("finished"):
+        return path
+    algo, variant, env_id, hp, env_kwargs, reward_kwargs = configure(method)
     env = make_env(env_id, variant, seed=seed, env_kwargs=env_kwargs, reward_kwargs=reward_kwargs)
     model = build_model(algo, env, variant, hp, seed=seed)
     record: dict[str, Any] = {
@@ -177,6 +185,7 @@ def main() -> None:
     parser.add_argument("--timesteps", type=int)
     parser.add_argument("--eval-every", type=int, help="env steps between test evaluations")
     parser.add_argument("--eval-episodes", type=int, help="test episodes per evaluation between checkpoints")
+    parser.add_argument("--checkpoint-episodes", type=int, help="test episodes at each of the three checkpoints")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--name", default="ablation", help="results folder under benchmarks/results/")
     args = parser.parse_args()
@@ -186,7 +195,7 @@ def main() -> None:
     if args.timesteps:
         # Three checkpoints: a quarter, half and all of the budget.
         config.update(timesteps=args.timesteps, checkpoints=[args.timesteps // 4, args.timesteps // 2, args.timesteps])
-    for key in ("eval_every", "eval_episodes"):
+    for key in ("eval_every", "eval_episodes", "checkpoint_episodes"):
         if getattr(args, key):
             config[key] = getattr(args, key)
     for method in args.methods:

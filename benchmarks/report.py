@@ -248,6 +248,88 @@ def per_episode(records: list[dict[str, Any]], column: int, window: int = WINDOW
     return np.mean([x[:shortest] for x in series], axis=0)
 
 
+#: The speed study (issue 15): screens of network size, batch and learning rate, then the finalist against HER.
+SPEED_RUNS = ["speed_screen", "speed_screen2", "speed_final"]
+
+
+def step_cost_section() -> list[str]:
+    path = RESULTS / "step_cost.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    shutil.copy(RESULTS / "step_cost.png", IMG / "step_cost.png")
+    rows = [
+        f"| {config} | {m['whole_ms']:.2f} | {m['env_ms']:.2f} | {m['buffer_ms']:.2f} | {m['gradient_ms']:.2f} | "
+        f"{m['other_ms']:.2f} | {m['floor_ms']:.2f} |"
+        for config, m in data["medians"].items()
+    ]
+    return [
+        "## Where a training step's time goes",
+        "",
+        f"`python benchmarks/step_cost.py --steps {data['steps']} --repeats {data['repeats']}` (commit `{data['commit']}`, "
+        f"{data['machine']['cpus']} CPUs, torch {data['versions']['torch']}, one torch thread): DDPG with the ranked "
+        "buffer on `KukaReach-v0`, ms per env step, medians over the repeats; configurations interleaved in a random "
+        "order per repeat. *Floor*: the step with free networks (everything but the gradient step).",
+        "",
+        "| hidden layers / batch | whole step | predict + env step | buffer add + sample | gradient step | other | floor |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+        *rows,
+        "",
+        "![step cost](img/step_cost.png)",
+        "",
+    ]
+
+
+def speed_section() -> list[str]:
+    """Every speed-study configuration: env steps and training wall-clock to 95 % test success, final success."""
+    rows, points = [], []
+    for name in SPEED_RUNS:
+        for method, records in load_runs(name).items():
+            reached = [first_reaching(r) for r in records]
+            steps95 = [c["timesteps"] for c in reached if c is not None]
+            to95 = [c["train_s"] for c in reached if c is not None]
+            final = [r["curve"][-1]["success_rate"] for r in records]
+            ms = [1e3 * r["curve"][-1]["train_s"] / r["curve"][-1]["timesteps"] for r in records]
+            seeds = sorted(r["seed"] for r in records)
+            steps = records[0]["curve"][-1]["timesteps"]
+            rows.append(
+                f"| {name} | `{method}` | {seeds} | {np.median(ms):.1f} | {len(to95)}/{len(records)} | "
+                f"{_median_or_dash(steps95)} | {_median_or_dash(to95, '{:.0f} s')} | "
+                f"{np.mean(final):.1%} ± {np.std(final):.1%} @ {steps} |"
+            )
+            points.append((method, name, np.median(to95) if len(to95) == len(records) else np.nan, np.mean(final)))
+    if not rows:
+        return []
+    figure, axis = plt.subplots(figsize=(8, 4.5))
+    for index, (method, name, seconds, final) in enumerate(points):
+        if np.isfinite(seconds):
+            axis.scatter(seconds, final, color=f"C{index % 10}", label=f"{name}: {method}")
+    axis.set_xlabel("training wall-clock to 95 % test success, s (median; only where every seed got there)")
+    axis.set_ylabel("final test success (mean over seeds)")
+    axis.legend(fontsize=6, loc="lower right")
+    figure.tight_layout()
+    figure.savefig(IMG / "speed.png", dpi=110)
+    plt.close(figure)
+    return [
+        "## Training speed (issue 15)",
+        "",
+        "`python benchmarks/ablation.py --name <study> --eval-every 1000 --eval-episodes 50 --methods ...` with the "
+        "methods and seeds below (method syntax: `ranked:net_arch=64x64,learning_rate=0.001` overrides the YAML "
+        "entry), then `python benchmarks/report.py`. Training wall-clock excludes the test episodes; it was measured "
+        "with two runs side by side on the 2-core machine (other work ran beside some of the screens, so compare "
+        "wall-clock within one study; `speed_final` ran alone). Steps and wall-clock to 95 %: the first evaluation "
+        "(every 1,000 steps, 50 test episodes; 1,000 at the three checkpoints) at ≥ 95 %, medians over the runs "
+        "that got there.",
+        "",
+        "| study | method | seeds | ms per env step | runs reaching 95 % | env steps to 95 % | wall-clock to 95 % | final test success |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        *rows,
+        "",
+        "![speed](img/speed.png)",
+        "",
+    ]
+
+
 def ablation_section(name: str = "ablation") -> list[str]:
     runs = load_runs(name)
     if not runs:
@@ -436,6 +518,9 @@ def main() -> None:
         *ablation_section("buffer_sweep"),
         *ablation_section("buffer_fractions"),
         *ablation_section("lr_sweep"),
+        *step_cost_section(),
+        *speed_section(),
+        *ablation_section("speed_final"),
     ]
     (DOCS / "benchmarks.md").write_text("\n".join(lines).rstrip() + "\n")
     print(f"wrote {DOCS / 'benchmarks.md'}")

@@ -2,7 +2,7 @@
 #   python -m rl_zoo3.train --algo ddpg --env KukaReach-v0 --gym-packages sb3_hybrid_ddpg \
 #     --conf-file hyperparams/ddpg.yml
 # rl-zoo3 eval()s replay_buffer_class strings in its own module, which imports importlib but not
-# this package: importlib.import_module(...) is the form that resolves there (docs/rl-zoo3.md).
+# this package: importlib.import_module(...) is the form that resolves there (docs/training.md).
 default: &default
   # 15k steps and learning rate 3e-4: measured in docs/benchmarks.md (lr_sweep): with the ranked buffer,
   # 94 % +- 8 % test success at 15k steps over 3 seeds, no collapse; 1e-3 collapsed in 1 of 3 seeds.
@@ -26,19 +26,21 @@ default: &default
 
 KukaReach-v0:
   <<: *default
-  # Both parts of the paper. Measured (docs/benchmarks.md): the hybrid reward (paper or potential shaping)
-  # learns slower than the native -d at 15k steps; delete env_wrapper for the best measured configuration
-  # (what `python -m sb3_hybrid_ddpg train` runs by default: --variant ranked).
-  env_wrapper:
-    - sb3_hybrid_ddpg.wrappers.HybridRewardWrapper: {zone_shaping: potential, gamma: 0.98}
+  # [64, 64] at learning rate 1e-3: a gradient step costs about half of [256, 256]'s and learns at least as fast per
+  # env step (docs/benchmarks.md, "Training speed": speed_screen, speed_screen2, 3 seeds each; speed_final, 5 seeds
+  # against DDPG + HER side by side). Learning rate 2e-3 was faster on one seed and collapsed on another.
+  policy_kwargs: {net_arch: [64, 64]}
+  learning_rate: 0.001
+  # The native -d reward: the paper's hybrid reward learned slower in every measurement (docs/reward.md). To train
+  # on it, add (the hover-trap-free shaping; zone_shaping: paper is eq. 10 as printed):
+  #   env_wrapper: [{sb3_hybrid_ddpg.wrappers.HybridRewardWrapper: {zone_shaping: potential, gamma: 0.98}}]
   replay_buffer_class: importlib.import_module('sb3_hybrid_ddpg.buffers').RewardRankedReplayBuffer
   replay_buffer_kwargs: {priority_weight: 0.5, priority_fraction: 0.2, drop_fraction: 0.1}
 
 KukaReachGoal-v0:
   <<: *default
   policy: MultiInputPolicy
-  env_wrapper:
-    - sb3_hybrid_ddpg.wrappers.HybridRewardWrapper: {zone_shaping: potential, gamma: 0.98}
-  # HER relabels with the wrapper's compute_reward, which needs the step infos.
+  # DDPG + HER on the native -d reward, the peer measured in docs/benchmarks.md. With the hybrid reward
+  # (env_wrapper as above), HER relabels with the wrapper's compute_reward: add copy_info_dict=True.
   replay_buffer_class: HerReplayBuffer
-  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4, copy_info_dict=True)"
+  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4)"

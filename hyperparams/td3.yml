@@ -2,7 +2,7 @@
 #   python -m rl_zoo3.train --algo td3 --env KukaReach-v0 --gym-packages sb3_hybrid_ddpg \
 #     --conf-file hyperparams/td3.yml
 # rl-zoo3 eval()s replay_buffer_class strings in its own module, which imports importlib but not
-# this package: importlib.import_module(...) is the form that resolves there (docs/rl-zoo3.md).
+# this package: importlib.import_module(...) is the form that resolves there (docs/training.md).
 default: &default
   n_timesteps: 30000
   policy: MlpPolicy
@@ -25,16 +25,16 @@ default: &default
 
 KukaReach-v0:
   <<: *default
-  env_wrapper:
-    - sb3_hybrid_ddpg.wrappers.HybridRewardWrapper: {zone_shaping: potential, gamma: 0.98}
+  # The native -d reward: the paper's hybrid reward learned slower in every measurement (docs/reward.md). To train
+  # on it, add (the hover-trap-free shaping; zone_shaping: paper is eq. 10 as printed):
+  #   env_wrapper: [{sb3_hybrid_ddpg.wrappers.HybridRewardWrapper: {zone_shaping: potential, gamma: 0.98}}]
   replay_buffer_class: importlib.import_module('sb3_hybrid_ddpg.buffers').RewardRankedReplayBuffer
   replay_buffer_kwargs: {priority_weight: 0.5, priority_fraction: 0.2, drop_fraction: 0.1}
 
 KukaReachGoal-v0:
   <<: *default
   policy: MultiInputPolicy
-  env_wrapper:
-    - sb3_hybrid_ddpg.wrappers.HybridRewardWrapper: {zone_shaping: potential, gamma: 0.98}
-  # HER relabels with the wrapper's compute_reward, which needs the step infos.
+  # DDPG + HER on the native -d reward, the peer measured in docs/benchmarks.md. With the hybrid reward
+  # (env_wrapper as above), HER relabels with the wrapper's compute_reward: add copy_info_dict=True.
   replay_buffer_class: HerReplayBuffer
-  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4, copy_info_dict=True)"
+  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4)"

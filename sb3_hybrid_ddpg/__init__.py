@@ -29,6 +29,7 @@ _LAZY = {
     "RewardTermsCallback": "sb3_hybrid_ddpg.callbacks",
     "RewardRankedReplayBuffer": "sb3_hybrid_ddpg.buffers",
     "RewardRankedDictReplayBuffer": "sb3_hybrid_ddpg.buffers",
+    "train_run": "sb3_hybrid_ddpg.runs",
 }
 
 __all__ = ["ENV_IDS", "__version__", *_LAZY]

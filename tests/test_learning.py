@@ -27,4 +27,5 @@ def test_default_configuration_learns_to_reach(seed):
     env.close()
     trained = evaluate(model, n_episodes=20)["success_rate"]
     random = evaluate(RandomPolicy(seed), n_episodes=20)["success_rate"]
-    assert trained >= 0.6 and trained > random + 0.4, (trained, random)
+    # The default ended at 99-100 % on 3 seeds at 15k steps (speed_screen2, docs/benchmarks.md).
+    assert trained >= 0.8 and trained > random + 0.4, (trained, random)

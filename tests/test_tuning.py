@@ -224,3 +224,25 @@ def test_postgresql_storage():
     assert len(finished(study)) == 2
     assert optuna.load_study(study_name=name, storage=url).best_trial.number in (0, 1)
     optuna.delete_study(study_name=name, storage=url)
+
+
+def test_postgresql_url_goes_to_the_installed_driver(monkeypatch):
+    """postgresql:// works with psycopg 3 (SQLAlchemy's choice) and, where only psycopg2 is installed, with it."""
+    urls = []
+    monkeypatch.setattr(tuning, "RDBStorage", lambda url, **kwargs: urls.append(url))
+    tuning.make_storage("postgresql://u:p@127.0.0.1/db")
+    monkeypatch.setattr(tuning.importlib.util, "find_spec", lambda name: None)
+    tuning.make_storage("postgresql://u:p@127.0.0.1/db")
+    assert urls == ["postgresql://u:p@127.0.0.1/db", "postgresql+psycopg2://u:p@127.0.0.1/db"]
+
+
+def test_tune_on_another_env_from_the_command_line(tmp_path):
+    storage = f"sqlite:///{tmp_path / 'goal.db'}"
+    command = tune_command(
+        storage, 1, "--env", "KukaReachGoal-v0", "--variant", "potential", "--output-dir", str(tmp_path)
+    )
+    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr[-3000:]
+    best = json.loads((tmp_path / "best_trial.json").read_text())
+    assert "KukaReachGoal-v0" in (tmp_path / "best_ddpg.yml").read_text()
+    assert 0 <= best["user_attrs"]["success_rate"] <= 1

@@ -23,7 +23,7 @@ def zoo(*args, cwd):
     return subprocess.run([sys.executable, "-m", *args], cwd=cwd, capture_output=True, text=True, check=False)
 
 
-def train(algo, env_id, folder, n=100):
+def train(algo, env_id, folder, n=100, conf_file=None):
     return zoo(
         "rl_zoo3.train",
         "--algo",
@@ -33,7 +33,7 @@ def train(algo, env_id, folder, n=100):
         "--gym-packages",
         "sb3_hybrid_ddpg",
         "--conf-file",
-        str(ROOT / "hyperparams" / f"{algo}.yml"),
+        str(conf_file or ROOT / "hyperparams" / f"{algo}.yml"),
         "-n",
         str(n),
         "--log-folder",
@@ -55,6 +55,21 @@ def test_every_shipped_entry_trains(algo, env_id, tmp_path):
     assert result.returncode == 0, result.stderr[-3000:]
     assert (tmp_path / "logs" / algo / f"{env_id}_1" / f"{env_id}.zip").is_file()
     config = (tmp_path / "logs" / algo / f"{env_id}_1" / env_id / "config.yml").read_text()
+    assert ("RewardRankedReplayBuffer" in config) == (env_id == "KukaReach-v0")
+
+
+def test_the_hybrid_reward_as_the_yaml_comments_add_it(tmp_path):
+    """The entries train on the native reward (the measured best); the form the YAML's comment gives adds the reward."""
+    entries = yaml.safe_load((ROOT / "hyperparams" / "ddpg.yml").read_text())
+    assert "env_wrapper" not in entries["KukaReach-v0"]
+    lines = (ROOT / "hyperparams" / "ddpg.yml").read_text().splitlines()
+    comment = next(line for line in lines if "#   env_wrapper" in line)
+    wrapper = yaml.safe_load(comment.split("env_wrapper:", 1)[1])
+    conf = tmp_path / "hybrid.yml"
+    conf.write_text(yaml.safe_dump({"KukaReach-v0": {**entries["KukaReach-v0"], "env_wrapper": wrapper}}))
+    result = train("ddpg", "KukaReach-v0", tmp_path, conf_file=conf)
+    assert result.returncode == 0, result.stderr[-3000:]
+    config = (tmp_path / "logs" / "ddpg" / "KukaReach-v0_1" / "KukaReach-v0" / "config.yml").read_text()
     assert "HybridRewardWrapper" in config
 
 

@@ -1,0 +1,131 @@
+"""What the critic learns under each reward: Q against Monte-Carlo returns, and the action signal in Q.
+
+    python benchmarks/critic_probe.py                      # default rewards, seeds 0-2, 15k steps
+    python benchmarks/critic_probe.py --methods original hybrid:use_direction=false,use_zone=false --seeds 0 1 2
+
+Each run trains DDPG (the shipped KukaReach-v0 entry, the method's reward and buffer as in ``ablation.py``), then
+runs ``--episodes`` deterministic test episodes on the *training* reward (up to 1,000 steps) and, at every step t
+that is at least ``1 / (1 - gamma)`` x 5 steps before a truncation (or in an episode that terminated):
+
+- ``q``: the critic's Q(s_t, pi(s_t)); ``mc``: the discounted return of the rest of the episode;
+- ``q_error`` = q - mc (bias) and the Pearson correlation of q and mc over all such steps;
+- ``action_gap``: Q(s, pi(s)) - Q(s, pi(s) + noise), noise ~ N(0, noise_std) as in training, averaged over
+  ``--perturbations`` draws: how much better the greedy action looks than the explored ones;
+- ``q_spread``: the std of Q(s, pi(s)) over the steps, the scale that gap must stand out from.
+
+Results: ``results/critic_probe.json`` and ``.png`` (one point per run: action gap / Q spread against test success).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+from ablation import configure
+
+from common import RESULTS, save
+
+
+def probe(method: str, seed: int, timesteps: int, episodes: int, perturbations: int) -> dict[str, Any]:
+    from sb3_hybrid_ddpg.training import build_model, make_env
+
+    algo, variant, env_id, hp, env_kwargs, reward_kwargs = configure(method)  # as ablation.py trains it
+    env = make_env(env_id, variant, seed=seed, env_kwargs=env_kwargs, reward_kwargs=reward_kwargs)
+    model = build_model(algo, env, variant, hp, seed=seed)
+    model.learn(timesteps)
+    env.close()
+    gamma, noise_std = float(hp["gamma"]), float(hp.get("noise_std", 0.1))
+    test_kwargs = {k: v for k, v in env_kwargs.items() if k != "max_episode_steps"}  # the registered 1,000 steps
+    test = make_env(env_id, variant, seed=10_000 + seed, env_kwargs=test_kwargs, reward_kwargs=reward_kwargs)
+    horizon = int(5 / (1 - gamma))
+    q_all, mc_all, gaps, successes = [], [], [], []
+    rng = np.random.default_rng(seed)
+    for _ in range(episodes):
+        obs, rewards, qs, done, info = test.reset(), [], [], False, {}
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            with torch.no_grad():
+                obs_t, _ = model.policy.obs_to_tensor(obs)
+                act_t = torch.as_tensor(model.policy.scale_action(action), dtype=torch.float32)
+                q = model.critic(obs_t, act_t)[0].item()
+                noisy = np.clip(model.policy.scale_action(action) + rng.normal(0, noise_std, (perturbations, 7)), -1, 1)
+                q_noisy = model.critic(obs_t.repeat(perturbations, 1), torch.as_tensor(noisy, dtype=torch.float32))[0]
+            gaps.append(q - q_noisy.mean().item())
+            qs.append(q)
+            obs, reward, dones, infos = test.step(action)
+            rewards.append(float(reward[0]))
+            done, info = bool(dones[0]), infos[0]
+        terminated = not info.get("TimeLimit.truncated", False)
+        successes.append(float(info.get("is_success", 0.0)))
+        returns = np.zeros(len(rewards))
+        running = 0.0
+        for t in reversed(range(len(rewards))):
+            running = rewards[t] + gamma * running
+            returns[t] = running
+        usable = len(rewards) if terminated else max(0, len(rewards) - horizon)
+        q_all += qs[:usable]
+        mc_all += list(returns[:usable])
+    test.close()
+    q_arr, mc_arr = np.array(q_all), np.array(mc_all)
+    return {
+        "method": method,
+        "seed": seed,
+        "timesteps": timesteps,
+        "success_rate": float(np.mean(successes)),
+        "steps_compared": len(q_arr),
+        "q_mean": float(q_arr.mean()),
+        "mc_mean": float(mc_arr.mean()),
+        "q_error_mean": float((q_arr - mc_arr).mean()),
+        "q_error_abs": float(np.abs(q_arr - mc_arr).mean()),
+        "q_mc_correlation": float(np.corrcoef(q_arr, mc_arr)[0, 1]) if len(q_arr) > 2 else float("nan"),
+        "action_gap": float(np.mean(gaps)),
+        "q_spread": float(q_arr.std()),
+        "gap_over_spread": float(np.mean(gaps) / q_arr.std()),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument(
+        "--methods",
+        nargs="+",
+        default=[
+            "original",
+            "hybrid:use_sparse=false,use_direction=false,use_zone=false",
+            "hybrid:use_direction=false,use_zone=false",
+            "hybrid_potential",
+        ],
+    )
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--timesteps", type=int, default=15000)
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--perturbations", type=int, default=16)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    path = RESULTS / "critic_probe.json"
+    done = json.loads(path.read_text())["runs"] if path.exists() else []
+    runs = [r for r in done if r["method"] in args.methods and r["seed"] in args.seeds]
+    figure, axis = plt.subplots(figsize=(6, 4))
+    for seed in args.seeds:
+        for method in args.methods:
+            if any(r["method"] == method and r["seed"] == seed for r in runs):
+                continue  # resumable: a finished run is kept
+            runs.append(probe(method, seed, args.timesteps, args.episodes, args.perturbations))
+            print(json.dumps(runs[-1]), flush=True)
+            save("critic_probe", {"runs": runs, "args": vars(args)}, figure)
+    for index, method in enumerate(args.methods):
+        mine = [r for r in runs if r["method"] == method]
+        axis.scatter([r["gap_over_spread"] for r in mine], [r["success_rate"] for r in mine], color=f"C{index}",
+                     label=method[:60])  # fmt: skip
+    axis.set_xlabel("action gap / Q spread")
+    axis.set_ylabel("test success")
+    axis.legend(fontsize=6)
+    print(f"wrote {save('critic_probe', {'runs': runs, 'args': vars(args)}, figure)}")
+
+
+if __name__ == "__main__":
+    main()

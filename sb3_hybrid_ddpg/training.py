@@ -20,6 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from .buffers import RewardRankedDictReplayBuffer, RewardRankedReplayBuffer
@@ -36,6 +37,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "potential": {"zone_shaping": "potential", "ranked_buffer": True},
     "hybrid_potential": {"zone_shaping": "potential", "ranked_buffer": False},
 }
+#: The ranked buffer's own keyword arguments (the rest of an entry's replay_buffer_kwargs belongs to HER).
+RANKED_BUFFER_KEYS = frozenset({"priority_weight", "priority_fraction", "drop_fraction", "rerank_fraction"})
 #: HER's settings where the rl-zoo3 entry has none (rl-zoo3's own for the goal-conditioned reach tasks).
 DEFAULT_HER_KWARGS: dict[str, Any] = {"goal_selection_strategy": "future", "n_sampled_goal": 4}
 # Keys of the rl-zoo3 entries that this module translates itself instead of passing to the algorithm.
@@ -142,21 +145,25 @@ def build_model(
     policy = hyperparams.get("policy", "MlpPolicy")
     if dict_obs and policy == "MlpPolicy":
         policy = "MultiInputPolicy"
+    if isinstance(kwargs.get("learning_rate"), str):
+        kwargs["learning_rate"] = _schedule("learning_rate", kwargs["learning_rate"])
     if hyperparams.get("noise_type") == "normal":
         n_actions = env.action_space.shape[-1]  # type: ignore[index]
         std = float(hyperparams.get("noise_std", 0.1))
         kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), std * np.ones(n_actions))
     entry_her = hyperparams.get("replay_buffer_class") == "HerReplayBuffer"
+    entry_buffer_kwargs = zoo_dict(hyperparams.get("replay_buffer_kwargs"))
     if her and _variant(variant)["ranked_buffer"]:
         raise ValueError(f"her replaces the replay buffer: use a variant with the stock buffer, not {variant!r}")
     if her and not (dict_obs and "desired_goal" in env.observation_space.spaces):  # type: ignore[attr-defined]
         raise ValueError("her needs a goal-conditioned env (a Dict observation with 'desired_goal')")
     if _variant(variant)["ranked_buffer"]:
         kwargs["replay_buffer_class"] = RewardRankedDictReplayBuffer if dict_obs else RewardRankedReplayBuffer
-        # An entry written for HER holds HER's kwargs: the ranked buffer then takes its own defaults.
-        kwargs["replay_buffer_kwargs"] = {} if entry_her else _zoo_dict(hyperparams.get("replay_buffer_kwargs"))
+        # An entry written for HER holds HER's kwargs: the ranked buffer takes only its own.
+        kwargs["replay_buffer_kwargs"] = {k: v for k, v in entry_buffer_kwargs.items() if k in RANKED_BUFFER_KEYS}
     elif her or entry_her:
-        her_kwargs = _zoo_dict(hyperparams.get("replay_buffer_kwargs")) if entry_her else dict(DEFAULT_HER_KWARGS)
+        her_kwargs = entry_buffer_kwargs if entry_her else dict(DEFAULT_HER_KWARGS)
+        her_kwargs = {k: v for k, v in her_kwargs.items() if k not in RANKED_BUFFER_KEYS}
         if _variant(variant)["zone_shaping"] is not None:
             her_kwargs["copy_info_dict"] = True  # the hybrid reward's compute_reward needs the step infos
         kwargs["replay_buffer_class"] = HerReplayBuffer
@@ -307,7 +314,18 @@ def save_json(path: Path, data: Any) -> None:
     os.replace(partial, path)
 
 
-def _zoo_dict(value: dict[str, Any] | str | None) -> dict[str, Any]:
+def _schedule(name: str, value: str) -> LinearSchedule:
+    """rl-zoo3's schedule strings: ``lin_<x>`` decays linearly from x to 0 over the call to ``learn``."""
+    kind, _, start = value.partition("_")
+    try:
+        if kind != "lin":
+            raise ValueError(kind)
+        return LinearSchedule(float(start), 0.0, 1.0)
+    except ValueError:
+        raise ValueError(f"{name} must be a number or rl-zoo3's 'lin_<initial value>', got {value!r}") from None
+
+
+def zoo_dict(value: dict[str, Any] | str | None) -> dict[str, Any]:
     """An rl-zoo3 kwargs entry: a dict, or a string such as "dict(n_sampled_goal=4)"."""
     if isinstance(value, str):
         return dict(eval(value, {"__builtins__": {}, "dict": dict}))

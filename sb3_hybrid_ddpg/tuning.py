@@ -23,8 +23,10 @@ from optuna.trial import TrialState
 from stable_baselines3.common.callbacks import BaseCallback
 
 from .runs import RunError
-from .training import VARIANTS, build_model, evaluate, load_hyperparams, make_env, reward_kwargs_of, save_json
+from .training import VARIANTS, build_model, evaluate, load_hyperparams, make_env, reward_kwargs_of, save_json, zoo_dict
 
+#: Failed trials in a row after which a study stops: the same error each time is a set-up error, not bad luck.
+MAX_FAILURES_IN_A_ROW = 3
 #: The paper's one-at-a-time sweeps (Figs. 7-10): values around its choice (the middle one).
 SWEEP_VALUES: dict[str, list[float]] = {
     "sparse_reward": [10.0, 20.0, 30.0, 40.0, 50.0],
@@ -101,7 +103,7 @@ def apply_params(hyperparams: dict[str, Any], params: dict[str, Any]) -> tuple[d
     hp = dict(hyperparams)
     buffer_keys = {"priority_weight", "priority_fraction", "drop_fraction"}
     hp["replay_buffer_kwargs"] = {
-        **(hp.get("replay_buffer_kwargs") or {}),
+        **zoo_dict(hp.get("replay_buffer_kwargs")),
         **{k: v for k, v in params.items() if k in buffer_keys},
     }
     if "learning_rate" in params:
@@ -277,12 +279,26 @@ def run_study(
 
     def run_trial(trial: optuna.Trial) -> float:
         running[:] = [trial]
-        return objective(trial, config, sweep)
+        try:
+            return objective(trial, config, sweep)
+        except optuna.TrialPruned:
+            raise
+        except Exception as error:
+            trial.set_user_attr("fail_reason", f"{type(error).__name__}: {error}")
+            raise
+
+    failures: list[optuna.trial.FrozenTrial] = []
+
+    def stop_after_repeated_failures(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+        # A trial that fails is retried by the next one; the same failure three times in a row is a set-up error.
+        failures[:] = [*failures, trial] if trial.state == TrialState.FAIL else []
+        if len(failures) >= MAX_FAILURES_IN_A_ROW:
+            study.stop()
 
     try:
         study.optimize(
             run_trial,
-            callbacks=[optuna.study.MaxTrialsCallback(n_trials, states=finished)],
+            callbacks=[optuna.study.MaxTrialsCallback(n_trials, states=finished), stop_after_repeated_failures],
             catch=(Exception,),
             gc_after_trial=True,
         )
@@ -291,6 +307,9 @@ def run_study(
         if running and running[0].params:
             study.enqueue_trial(running[0].params, user_attrs={"retry_of": running[0].number})
         raise
+    if len(failures) >= MAX_FAILURES_IN_A_ROW:
+        reason = failures[-1].user_attrs.get("fail_reason", "see the log above")
+        raise RunError(f"{MAX_FAILURES_IN_A_ROW} trials in a row failed, the last with: {reason}")
     return study
 
 

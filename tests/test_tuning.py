@@ -246,3 +246,9 @@ def test_tune_on_another_env_from_the_command_line(tmp_path):
     best = json.loads((tmp_path / "best_trial.json").read_text())
     assert "KukaReachGoal-v0" in (tmp_path / "best_ddpg.yml").read_text()
     assert 0 <= best["user_attrs"]["success_rate"] <= 1
+
+
+def test_a_study_whose_trials_keep_failing_stops_with_the_reason(tmp_path):
+    broken = TuneConfig(**{**vars(CONFIG), "hyperparams": {**TINY, "batch_size": "sixteen"}})
+    with pytest.raises(tuning.RunError, match="3 trials in a row failed"):
+        run_study(broken, 5, f"sqlite:///{tmp_path / 'broken.db'}", "broken")

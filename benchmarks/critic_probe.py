@@ -13,7 +13,7 @@ that is at least ``1 / (1 - gamma)`` x 5 steps before a truncation (or in an epi
   ``--perturbations`` draws: how much better the greedy action looks than the explored ones;
 - ``q_spread``: the std of Q(s, pi(s)) over the steps, the scale that gap must stand out from.
 
-Results: ``results/critic_probe.json`` and ``.png`` (one point per run: action gap / Q spread against test success).
+Results: ``results/<name>.json`` and ``.png`` (one point per run: action gap / Q spread against test success).
 """
 
 from __future__ import annotations
@@ -104,9 +104,10 @@ def main() -> None:
     parser.add_argument("--timesteps", type=int, default=15000)
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--perturbations", type=int, default=16)
+    parser.add_argument("--name", default="critic_probe", help="results/<name>.json and .png")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    path = RESULTS / "critic_probe.json"
+    path = RESULTS / f"{args.name}.json"
     done = json.loads(path.read_text())["runs"] if path.exists() else []
     runs = [r for r in done if r["method"] in args.methods and r["seed"] in args.seeds]
     figure, axis = plt.subplots(figsize=(6, 4))
@@ -116,7 +117,7 @@ def main() -> None:
                 continue  # resumable: a finished run is kept
             runs.append(probe(method, seed, args.timesteps, args.episodes, args.perturbations))
             print(json.dumps(runs[-1]), flush=True)
-            save("critic_probe", {"runs": runs, "args": vars(args)}, figure)
+            save(args.name, {"runs": runs, "args": vars(args)}, figure)
     for index, method in enumerate(args.methods):
         mine = [r for r in runs if r["method"] == method]
         axis.scatter([r["gap_over_spread"] for r in mine], [r["success_rate"] for r in mine], color=f"C{index}",
@@ -124,7 +125,7 @@ def main() -> None:
     axis.set_xlabel("action gap / Q spread")
     axis.set_ylabel("test success")
     axis.legend(fontsize=6)
-    print(f"wrote {save('critic_probe', {'runs': runs, 'args': vars(args)}, figure)}")
+    print(f"wrote {save(args.name, {'runs': runs, 'args': vars(args)}, figure)}")
 
 
 if __name__ == "__main__":

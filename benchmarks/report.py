@@ -249,7 +249,39 @@ def per_episode(records: list[dict[str, Any]], column: int, window: int = WINDOW
 
 
 #: The speed study (issue 15): screens of network size, batch and learning rate, then the finalist against HER.
-SPEED_RUNS = ["speed_screen", "speed_screen2", "speed_final"]
+SPEED_RUNS = ["speed_screen", "speed_screen2", "speed_final", "speed_final2"]
+
+
+def speed_goal_lines(name: str) -> list[str]:
+    """Issue 15's goal, per DDPG configuration of a side-by-side study against DDPG + HER, as measured."""
+    runs = load_runs(name)
+    if "her" not in runs:
+        return []
+    her = [first_reaching(r) for r in runs["her"]]
+    her_s = np.median([c["train_s"] for c in her if c]) if all(her) else None
+    lines = [
+        f"Goal check ({name}; ≤ 0.5× DDPG + HER's training wall-clock to 95 %, medians over seeds; ≥ 98 % final test "
+        "success; no collapse — reached 95 % and later below 80 %):",
+        "",
+    ]
+    for method, records in runs.items():
+        if method == "her":
+            continue
+        reached = [first_reaching(r) for r in records]
+        final = [r["curve"][-1]["success_rate"] for r in records]
+        collapses = sum(collapsed(r) for r in records)
+        if all(reached) and her_s:
+            seconds = float(np.median([c["train_s"] for c in reached]))
+            steps = float(np.median([c["timesteps"] for c in reached]))
+            speed = f"{seconds:.0f} s against {her_s:.0f} s = {seconds / her_s:.2f}× ({steps:.0f} env steps)"
+        else:
+            speed = f"{sum(map(bool, reached))} of {len(records)} runs reached 95 %"
+        verdict = all(reached) and her_s and seconds / her_s <= 0.5 and min(final) >= 0.98 and not collapses
+        lines.append(
+            f"- `{method}`: {speed}; final test success {np.mean(final):.1%} (min {min(final):.1%}) over "
+            f"{len(records)} seeds; {collapses} collapse(s) — goal {'met' if verdict else 'not met'}."
+        )
+    return [*lines, ""]
 
 
 def step_cost_section() -> list[str]:
@@ -276,6 +308,43 @@ def step_cost_section() -> list[str]:
         *rows,
         "",
         "![step cost](img/step_cost.png)",
+        "",
+    ]
+
+
+def critic_probe_section(name: str = "critic_probe") -> list[str]:
+    """Issue 13's mechanism: the critic's Q against Monte-Carlo returns, and the greedy action's margin in Q."""
+    path = RESULTS / f"{name}.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    shutil.copy(RESULTS / f"{name}.png", IMG / f"{name}.png")
+    keys = ["success_rate", "q_mean", "mc_mean", "q_error_abs", "q_mc_correlation", "action_gap", "q_spread"]
+    rows = []
+    for method in dict.fromkeys(r["method"] for r in data["runs"]):
+        mine = [r for r in data["runs"] if r["method"] == method]
+        medians = [float(np.median([r[k] for r in mine])) for k in keys]
+        ratio = float(np.median([r["gap_over_spread"] for r in mine]))
+        rows.append(
+            f"| `{method}` | {sorted(r['seed'] for r in mine)} | {medians[0]:.0%} | {medians[1]:.2f} | {medians[2]:.2f} | "
+            f"{medians[3]:.2f} | {medians[4]:.2f} | {medians[5]:.4f} | {medians[6]:.3f} | {ratio:.3f} |"
+        )
+    args = data["args"]
+    return [
+        f"## What the critic learns under each reward ({name})",
+        "",
+        f"`python benchmarks/critic_probe.py --methods {' '.join(args['methods'])} --seeds {' '.join(map(str, args['seeds']))} "
+        f"--timesteps {args['timesteps']} --episodes {args['episodes']}` (commit `{data['commit']}`): DDPG with the "
+        "shipped `KukaReach-v0` entry and the method's reward, then deterministic test episodes on the training reward. "
+        "Q: the critic's Q(s, π(s)); MC: the discounted return actually collected from s (steps within 5/(1 − γ) of a "
+        "truncation left out); action gap: Q(s, π(s)) minus the mean Q of 16 exploration-noise perturbations of π(s); "
+        "Q spread: the std of Q over the visited states. Medians over seeds.",
+        "",
+        "| method | seeds | test success | Q mean | MC mean | mean abs(Q − MC) | corr(Q, MC) | action gap | Q spread | gap / spread |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        *rows,
+        "",
+        f"![critic probe](img/{name}.png)",
         "",
     ]
 
@@ -518,9 +587,13 @@ def main() -> None:
         *ablation_section("buffer_sweep"),
         *ablation_section("buffer_fractions"),
         *ablation_section("lr_sweep"),
+        *critic_probe_section(),
         *step_cost_section(),
         *speed_section(),
         *ablation_section("speed_final"),
+        *speed_goal_lines("speed_final"),
+        *ablation_section("speed_final2"),
+        *speed_goal_lines("speed_final2"),
     ]
     (DOCS / "benchmarks.md").write_text("\n".join(lines).rstrip() + "\n")
     print(f"wrote {DOCS / 'benchmarks.md'}")

@@ -54,6 +54,8 @@ BUFFER_KEYS = {"priority_weight", "priority_fraction", "drop_fraction", "rerank_
 #: Overrides that go to the env (``original:reward_type=sparse``: the sparse baseline) and to the hybrid reward
 #: (``hybrid:use_sparse=false``: the term-by-term study).
 ENV_KEYS = {"reward_type"}
+#: ``her:timesteps=15000``: this method's own budget (a wall-clock reference that need not run the whole study).
+RUN_KEYS = {"timesteps"}
 REWARD_KEYS = set(inspect.signature(HybridRewardWrapper).parameters) - {"env", "zone_shaping"}
 _TEST = {"test_max_steps": 200, "checkpoint_episodes": 1000}
 CONFIGS: dict[str, dict[str, Any]] = {
@@ -111,7 +113,9 @@ def configure(method: str) -> tuple[str, str, str, dict[str, Any], dict[str, Any
     # gamma is the algorithm's and the potential shaping's; the env's keys go to gym.make, the reward's to the wrapper.
     reward_kwargs = {**reward_kwargs_of(hp), **{k: v for k, v in overrides.items() if k in REWARD_KEYS}}
     env_kwargs = {**(hp.get("env_kwargs") or {}), **{k: v for k, v in overrides.items() if k in ENV_KEYS}}
-    hp.update({k: v for k, v in overrides.items() if k not in BUFFER_KEYS | ENV_KEYS | (REWARD_KEYS - {"gamma"})})
+    hp.update(
+        {k: v for k, v in overrides.items() if k not in BUFFER_KEYS | ENV_KEYS | RUN_KEYS | (REWARD_KEYS - {"gamma"})}
+    )
     return algo, variant, env_id, hp, env_kwargs, reward_kwargs
 
 
@@ -126,6 +130,7 @@ def run(method: str, seed: int, config: dict[str, Any], folder: Path) -> Path:
     if path.exists() and json.loads(path.read_text()).get("finished"):
         return path
     algo, variant, env_id, hp, env_kwargs, reward_kwargs = configure(method)
+    config = {**config, **{k: v for k, v in parse_method(method)[3].items() if k in RUN_KEYS}}
     env = make_env(env_id, variant, seed=seed, env_kwargs=env_kwargs, reward_kwargs=reward_kwargs)
     model = build_model(algo, env, variant, hp, seed=seed)
     record: dict[str, Any] = {

@@ -249,23 +249,24 @@ def per_episode(records: list[dict[str, Any]], column: int, window: int = WINDOW
 
 
 #: The speed study (issue 15): screens of network size, batch and learning rate, then the finalist against HER.
-SPEED_RUNS = ["speed_screen", "speed_screen2", "speed_final", "speed_final2"]
+SPEED_RUNS = ["speed_screen", "speed_screen2", "speed_final", "speed_final2", "speed_15k"]
 
 
 def speed_goal_lines(name: str) -> list[str]:
     """Issue 15's goal, per DDPG configuration of a side-by-side study against DDPG + HER, as measured."""
     runs = load_runs(name)
-    if "her" not in runs:
+    her_method = next((m for m in runs if m.split(":")[0] == "her"), None)
+    if her_method is None:
         return []
-    her = [first_reaching(r) for r in runs["her"]]
+    her = [first_reaching(r) for r in runs[her_method]]
     her_s = np.median([c["train_s"] for c in her if c]) if all(her) else None
     lines = [
-        f"Goal check ({name}; ≤ 0.5× DDPG + HER's training wall-clock to 95 %, medians over seeds; ≥ 98 % final test "
+        f"Goal check ({name}; ≤ 0.5× the training wall-clock to 95 % of `{her_method}` in the same run, medians over seeds; ≥ 98 % final test "
         "success; no collapse — reached 95 % and later below 80 %):",
         "",
     ]
     for method, records in runs.items():
-        if method == "her":
+        if method == her_method:
             continue
         reached = [first_reaching(r) for r in records]
         final = [r["curve"][-1]["success_rate"] for r in records]
@@ -276,12 +277,25 @@ def speed_goal_lines(name: str) -> list[str]:
             speed = f"{seconds:.0f} s against {her_s:.0f} s = {seconds / her_s:.2f}× ({steps:.0f} env steps)"
         else:
             speed = f"{sum(map(bool, reached))} of {len(records)} runs reached 95 %"
-        verdict = all(reached) and her_s and seconds / her_s <= 0.5 and min(final) >= 0.98 and not collapses
+        verdict = len(records) >= 5 and all(reached) and her_s and seconds / her_s <= 0.5 and min(final) >= 0.98
+        verdict = verdict and not collapses
         lines.append(
             f"- `{method}`: {speed}; final test success {np.mean(final):.1%} (min {min(final):.1%}) over "
             f"{len(records)} seeds; {collapses} collapse(s) — goal {'met' if verdict else 'not met'}."
         )
-    return [*lines, ""]
+    figure, axis = plt.subplots(figsize=(7, 3.5))
+    for index, (method, records) in enumerate(runs.items()):
+        for number, record in enumerate(records):
+            steps = [c["timesteps"] for c in record["curve"]]
+            label = method if number == 0 else None
+            axis.plot(steps, [c["success_rate"] for c in record["curve"]], color=f"C{index}", alpha=0.6, label=label)
+    axis.set_xlabel("env steps")
+    axis.set_ylabel("test success (each seed)")
+    axis.legend(fontsize=7)
+    figure.tight_layout()
+    figure.savefig(IMG / f"{name}_curves.png", dpi=100)
+    plt.close(figure)
+    return [*lines, "", f"![{name}](img/{name}_curves.png)", ""]
 
 
 def step_cost_section() -> list[str]:
@@ -384,9 +398,10 @@ def speed_section() -> list[str]:
         "",
         "`python benchmarks/ablation.py --name <study> --eval-every 1000 --eval-episodes 50 --methods ...` with the "
         "methods and seeds below (method syntax: `ranked:net_arch=64x64,learning_rate=0.001` overrides the YAML "
-        "entry), then `python benchmarks/report.py`. Training wall-clock excludes the test episodes; it was measured "
-        "with two runs side by side on the 2-core machine (other work ran beside some of the screens, so compare "
-        "wall-clock within one study; `speed_final` ran alone). Steps and wall-clock to 95 %: the first evaluation "
+        "entry), then `python benchmarks/report.py`. Training wall-clock excludes the test episodes. Each study ran its "
+        "methods two at a time, seed by seed, but other work shared the 2 cores with every study (at times five "
+        "training processes): compare wall-clock only between methods of one study, and see ms per step for the "
+        "load each saw. Steps and wall-clock to 95 %: the first evaluation "
         "(every 1,000 steps, 50 test episodes; 1,000 at the three checkpoints) at ≥ 95 %, medians over the runs "
         "that got there.",
         "",
@@ -592,7 +607,6 @@ def main() -> None:
         *speed_section(),
         *ablation_section("speed_final"),
         *speed_goal_lines("speed_final"),
-        *ablation_section("speed_final2"),
         *speed_goal_lines("speed_final2"),
     ]
     (DOCS / "benchmarks.md").write_text("\n".join(lines).rstrip() + "\n")

@@ -315,7 +315,9 @@ def step_cost_section() -> list[str]:
         f"`python benchmarks/step_cost.py --steps {data['steps']} --repeats {data['repeats']}` (commit `{data['commit']}`, "
         f"{data['machine']['cpus']} CPUs, torch {data['versions']['torch']}, one torch thread): DDPG with the ranked "
         "buffer on `KukaReach-v0`, ms per env step, medians over the repeats; configurations interleaved in a random "
-        "order per repeat. *Floor*: the step with free networks (everything but the gradient step).",
+        "order per repeat. *Floor*: the step with free networks (everything but the gradient step). "
+        f"1-minute load average at the end: {data.get('load_average', float('nan')):.1f} on 2 cores (other training "
+        "ran beside it: compare rows, not absolute milliseconds).",
         "",
         "| hidden layers / batch | whole step | predict + env step | buffer add + sample | gradient step | other | floor |",
         "| --- | --- | --- | --- | --- | --- | --- |",
@@ -381,6 +383,18 @@ def speed_section() -> list[str]:
                 f"{np.mean(final):.1%} ± {np.std(final):.1%} @ {steps} |"
             )
             points.append((method, name, np.median(to95) if len(to95) == len(records) else np.nan, np.mean(final)))
+        for path in sorted((RESULTS / name).glob("*_seed*.json")):
+            record = json.loads(path.read_text())
+            if not record.get("finished"):  # stopped to free the machine: shown, not averaged in
+                curve = record["curve"]
+                first = first_reaching(record)
+                seconds = f"{first['train_s']:.0f} s" if first else "—"
+                rows.append(
+                    f"| {name} | `{record['method']}` (stopped) | [{record['seed']}] | "
+                    f"{1e3 * curve[-1]['train_s'] / curve[-1]['timesteps']:.1f} | {int(first is not None)}/1 | "
+                    f"{first['timesteps'] if first else '—'} | {seconds} | "
+                    f"{curve[-1]['success_rate']:.1%} @ {curve[-1]['timesteps']} (stopped) |"
+                )
     if not rows:
         return []
     figure, axis = plt.subplots(figsize=(8, 4.5))

@@ -11,6 +11,7 @@ are reported (the machine is noisy). Results: ``results/step_cost.json`` and ``.
 from __future__ import annotations
 
 import argparse
+import os
 import random
 import time
 from typing import Any
@@ -97,7 +98,9 @@ def main() -> None:
     axis.set_ylabel("ms per env step (median)")
     axis.set_xlabel("hidden layers / batch size")
     axis.legend()
-    path = save("step_cost", {"steps": args.steps, "repeats": args.repeats, "runs": rows, "medians": medians}, figure)
+    data = {"steps": args.steps, "repeats": args.repeats, "runs": rows, "medians": medians}
+    # The machine is shared: the 1-minute load average at the end says how busy it was (2 = both cores taken).
+    path = save("step_cost", {**data, "load_average": os.getloadavg()[0]}, figure)
     for config, median in medians.items():
         print(f"{config}: " + ", ".join(f"{k} {v:.2f}" for k, v in median.items()))
     print(f"wrote {path}")

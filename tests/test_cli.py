@@ -359,3 +359,12 @@ def test_rl_zoo3_plot_scripts_read_a_run_in_the_default_folder(tmp_path):
     plot = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, check=False)
     assert plot.returncode == 0, plot.stderr[-2000:]
     assert "KukaReach-v0_ranked_seed0" in plot.stdout
+
+
+def test_rl_zoo3_linear_schedule_strings_set_the_learning_rate():
+    env = make_env("KukaReach-v0", "ranked", seed=0)
+    model = build_model("ddpg", env, "ranked", {**load_hyperparams("ddpg"), "learning_rate": "lin_0.001"}, seed=0)
+    assert model.lr_schedule(1.0) == pytest.approx(1e-3) and model.lr_schedule(0.5) == pytest.approx(5e-4)
+    with pytest.raises(ValueError, match="learning_rate"):
+        build_model("ddpg", env, "ranked", {**load_hyperparams("ddpg"), "learning_rate": "exp_0.001"}, seed=0)
+    env.close()

@@ -616,6 +616,7 @@ def main() -> None:
         *ablation_section("buffer_sweep"),
         *ablation_section("buffer_fractions"),
         *ablation_section("lr_sweep"),
+        *ablation_section("terms"),
         *critic_probe_section(),
         *step_cost_section(),
         *speed_section(),

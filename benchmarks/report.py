@@ -249,7 +249,7 @@ def per_episode(records: list[dict[str, Any]], column: int, window: int = WINDOW
 
 
 #: The speed study (issue 15): screens of network size, batch and learning rate, then the finalist against HER.
-SPEED_RUNS = ["speed_screen", "speed_screen2", "speed_final", "speed_final2", "speed_15k"]
+SPEED_RUNS = ["speed_screen", "speed_screen2", "speed_final", "speed_final2", "speed_15k", "speed_lr5e4"]
 
 
 def speed_goal_lines(name: str) -> list[str]:

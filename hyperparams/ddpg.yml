@@ -29,8 +29,10 @@ KukaReach-v0:
   # [64, 64] at learning rate 1e-3 (docs/benchmarks.md, "Training speed"): a step costs ~4 ms against ~10 ms for
   # [256, 256], and it learns at least as fast per step. speed_final, 5 seeds, side by side with DDPG + HER: 95 % test
   # success after a median 10,000 env steps and 52 s of training against HER's 99 s (0.52x), 100 % at 15k steps in 5 of
-  # 5 seeds; over 50k steps one seed of five collapsed after ~33k (19.6 % at 50k): for runs past ~25k steps lower the
-  # learning rate or use TD3. Learning rate 2e-3 collapsed on a seed within 15k; lin_0.001 left a seed unlearned.
+  # 5 seeds; over 50k steps one seed of five collapsed after ~33k (19.6 % at 50k). For runs past ~25k steps use
+  # learning_rate 0.0005 (speed_lr5e4: 99.3-100 % at 50k in 5 of 5 seeds, no collapse, 95 % after a median 12,500
+  # steps; only 86 % at 15k on one seed) or TD3. Learning rate 2e-3 collapsed on a seed within 15k; lin_0.001 left a
+  # seed unlearned.
   policy_kwargs: {net_arch: [64, 64]}
   learning_rate: 0.001
   # The native -d reward: the paper's hybrid reward learned slower in every measurement (docs/reward.md). To train

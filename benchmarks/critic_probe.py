@@ -52,7 +52,12 @@ def probe(method: str, seed: int, timesteps: int, episodes: int, perturbations: 
                 obs_t, _ = model.policy.obs_to_tensor(obs)
                 act_t = torch.as_tensor(model.policy.scale_action(action), dtype=torch.float32)
                 q = model.critic(obs_t, act_t)[0].item()
-                noisy = np.clip(model.policy.scale_action(action) + rng.normal(0, noise_std, (perturbations, 7)), -1, 1)
+                noisy = np.clip(
+                    model.policy.scale_action(action)
+                    + rng.normal(0, noise_std, (perturbations, *model.action_space.shape)),
+                    -1,
+                    1,
+                )
                 q_noisy = model.critic(obs_t.repeat(perturbations, 1), torch.as_tensor(noisy, dtype=torch.float32))[0]
             gaps.append(q - q_noisy.mean().item())
             qs.append(q)

@@ -96,17 +96,15 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def print_result(result: dict[str, Any], model_path: Path) -> None:
-    parts = [f"{model_path}:"]
+    parts = []
     if "success_rate" in result:
-        parts.append(
-            f"success rate {result['success_rate']:.1%} "
-            f"(95% CI {result['success_ci_low']:.1%}-{result['success_ci_high']:.1%}),"
-        )
-    parts.append(f"mean return {result['mean_return']:.2f} over {result['episodes']} test episodes,")
+        low, high = result["success_ci_low"], result["success_ci_high"]
+        parts.append(f"success rate {result['success_rate']:.1%} (95% CI {low:.1%}-{high:.1%})")
+    parts.append(f"mean return {result['mean_return']:.2f} over {result['episodes']} test episodes")
     parts.append(f"mean episode length {result['mean_episode_length']:.1f} steps")
     if "mean_final_distance" in result:
-        parts.append(f", mean final distance {result['mean_final_distance'] * 100:.1f} cm")
-    print(" ".join(parts).replace(" ,", ","))
+        parts.append(f"mean final distance {result['mean_final_distance'] * 100:.1f} cm")
+    print(f"{model_path}: {', '.join(parts)}")
 
 
 def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:

@@ -187,8 +187,9 @@ def test_train_and_evaluate_any_registered_env(tmp_path, env_id, extra):
     assert code == 0, err
     run = strict_json(out / "run.json")
     assert run["env_id"] == env_id and run["hyperparams"]["policy"] in ("MlpPolicy", "MultiInputPolicy")
-    expected = "HerReplayBuffer" if "--her" in extra else "RewardRanked" if "ranked" in extra else "ReplayBuffer"
-    assert expected in run["buffer"]["class"] or expected in run["buffer"]["class"].split(".")[-1]
+    # Every case here is HER or a ranked variant on a Dict observation (the ranked buffer's Dict twin).
+    expected = "HerReplayBuffer" if "--her" in extra else "RewardRankedDictReplayBuffer"
+    assert run["buffer"]["class"].split(".")[-1] == expected
     assert "success rate" in stdout
     packages = extra[extra.index("--gym-packages") :] if "--gym-packages" in extra else []
     code, stdout, err = cli("evaluate", str(out / "model.zip"), "--episodes", "2", *packages)
@@ -213,6 +214,11 @@ def _wait_for(predicate, process, timeout=120.0, poll=0.02):
     raise AssertionError("timed out")
 
 
+def _train_command(out, hyperparams, *extra):
+    return [sys.executable, "-m", "sb3_hybrid_ddpg", "train", "--output-dir", str(out), "--no-progress-bar",
+            "--eval-episodes", "1", "--hyperparams", json.dumps(hyperparams), *extra]  # fmt: skip
+
+
 def _checkpoints(out):
     return sorted(int(p.name.removeprefix("step_")) for p in (out / "checkpoints").glob("step_*"))
 
@@ -222,22 +228,7 @@ def test_sigkill_at_any_moment_then_resume_reaches_the_same_total(tmp_path, mome
     """kill -9 mid-run (or mid-checkpoint-write), resume: the step count, episode log and buffer come back whole."""
     out = tmp_path / "run"
     # A large buffer makes each checkpoint write long enough to be caught half-written.
-    hyperparams = {**TINY, "buffer_size": 300_000}
-    command = [
-        sys.executable,
-        "-m",
-        "sb3_hybrid_ddpg",
-        "train",
-        "--output-dir",
-        str(out),
-        "--no-progress-bar",
-        "--eval-episodes",
-        "1",
-        "--checkpoint-every",
-        "200",
-        "--hyperparams",
-        json.dumps(hyperparams),
-    ]
+    command = _train_command(out, {**TINY, "buffer_size": 300_000}, "--checkpoint-every", "200")
     process = subprocess.Popen([*command, "--timesteps", "100000"], stderr=subprocess.PIPE, text=True)
     try:
         _wait_for(lambda: len(_checkpoints(out)) >= 1 and _checkpoints(out)[0] >= 400, process)
@@ -269,19 +260,7 @@ def test_sigkill_at_any_moment_then_resume_reaches_the_same_total(tmp_path, mome
 
 def test_ctrl_c_saves_a_checkpoint_that_resume_continues(tmp_path):
     out = tmp_path / "run"
-    command = [
-        sys.executable,
-        "-m",
-        "sb3_hybrid_ddpg",
-        "train",
-        "--output-dir",
-        str(out),
-        "--no-progress-bar",
-        "--eval-episodes",
-        "1",
-        "--hyperparams",
-        json.dumps(TINY),
-    ]
+    command = _train_command(out, TINY)
     process = subprocess.Popen(
         [*command, "--timesteps", "100000"],
         stderr=subprocess.PIPE,

@@ -10,8 +10,9 @@ deterministic test episodes on the method's native env (test seeds 10,000 + i, a
 steps, the training episodes' limit); at the ``checkpoints`` (the Table 1 analogue) it runs
 ``checkpoint_episodes`` instead. Training stops at ``timesteps`` or after ``episodes`` training episodes.
 Its curve is written to ``results/<name>/<method>_seed<seed>.json`` after every evaluation; a finished
-run is skipped when the command is run again. Jobs are ordered seed by seed, so that all methods share
-the machine's load alike. ``benchmarks/report.py`` turns the results into docs/benchmarks.md.
+run is skipped when the command is run again. The runs go through Ray (``grid.py``: ``--workers`` at a time
+here, or ``--address`` of a cluster). Jobs are ordered seed by seed, so that all methods share the machine's
+load alike. ``benchmarks/report.py`` turns the results into docs/benchmarks.md.
 ``<method>:<key>=<value>,...`` runs a method with other buffer kwargs or hyperparameters (the sweeps).
 """
 
@@ -20,16 +21,13 @@ from __future__ import annotations
 import argparse
 import inspect
 import json
-import os
-import time
-from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 from typing import Any
 
 import yaml
 
 from sb3_hybrid_ddpg.wrappers import HybridRewardWrapper
 
+import grid
 from common import RESULTS, run_metadata
 
 #: method -> (algo, variant, env id): the 2 x 2 ablation, the hover-trap-free reward, the peers a
@@ -119,66 +117,21 @@ def configure(method: str) -> tuple[str, str, str, dict[str, Any], dict[str, Any
     return algo, variant, env_id, hp, env_kwargs, reward_kwargs
 
 
-def run(method: str, seed: int, config: dict[str, Any], folder: Path) -> Path:
-    import torch
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    from sb3_hybrid_ddpg.training import build_model, evaluate, make_env
-
-    torch.set_num_threads(1)  # two threads per process collapse as soon as anything else runs
-    path = folder / f"{method.replace(':', '_').replace(',', '_').replace('=', '')}_seed{seed}.json"
-    if path.exists() and json.loads(path.read_text()).get("finished"):
-        return path
+def job(method: str, seed: int, config: dict[str, Any]) -> dict[str, Any]:
+    """The grid job (``grid.train_curve``) of one method and seed."""
     algo, variant, env_id, hp, env_kwargs, reward_kwargs = configure(method)
-    config = {**config, **{k: v for k, v in parse_method(method)[3].items() if k in RUN_KEYS}}
-    env = make_env(env_id, variant, seed=seed, env_kwargs=env_kwargs, reward_kwargs=reward_kwargs)
-    model = build_model(algo, env, variant, hp, seed=seed)
-    record: dict[str, Any] = {
+    return {
+        "name": f"{method.replace(':', '_').replace(',', '_').replace('=', '')}_seed{seed}",
         "method": method,
         "algo": algo,
         "variant": variant,
+        "env_id": env_id,
         "seed": seed,
-        "config": config,
-        "buffer_kwargs": hp.get("replay_buffer_kwargs"),
-        "hyperparams": {k: v for k, v in hp.items() if isinstance(v, (int, float, str, list, dict))},
-        "curve": [],
-        "episodes": [],
+        "hyperparams": hp,
+        "env_kwargs": env_kwargs,
+        "reward_kwargs": reward_kwargs,
+        "config": {**config, **{k: v for k, v in parse_method(method)[3].items() if k in RUN_KEYS}},
     }
-    start = time.perf_counter()
-    evaluating = 0.0  # seconds spent in test episodes, left out of the training wall-clock
-
-    def test() -> None:
-        nonlocal evaluating
-        begin = time.perf_counter()
-        n = config["checkpoint_episodes"] if model.num_timesteps in config["checkpoints"] else config["eval_episodes"]
-        result = evaluate(model, env_id, n_episodes=n, env_kwargs={"max_episode_steps": config["test_max_steps"]})
-        evaluating += time.perf_counter() - begin
-        wall = time.perf_counter() - start
-        result.update(timesteps=model.num_timesteps, wall_s=wall, train_s=wall - evaluating)
-        record["curve"].append(result)
-        path.write_text(json.dumps(record))
-        print(f"{method} seed {seed}: {model.num_timesteps} steps, success {result['success_rate']:.2f}", flush=True)
-
-    class Curve(BaseCallback):
-        def _on_step(self) -> bool:
-            for info in self.locals["infos"]:
-                if "episode" in info:
-                    episode = info["episode"]
-                    record["episodes"].append(
-                        [self.num_timesteps, episode["l"], float(info["is_success"]), episode["r"]]
-                    )
-            if self.num_timesteps % config["eval_every"] == 0 or self.num_timesteps in config["checkpoints"]:
-                test()
-            return len(record["episodes"]) < config.get("episodes", float("inf"))
-
-    model.learn(config["timesteps"], callback=Curve())
-    env.close()
-    if record["curve"][-1]["timesteps"] != model.num_timesteps:  # stopped by the episode count
-        config = {**config, "checkpoints": [*config["checkpoints"], model.num_timesteps]}
-        test()
-    record.update(finished=True, wall_s=time.perf_counter() - start)
-    path.write_text(json.dumps(record))
-    return path
 
 
 def main() -> None:
@@ -191,8 +144,8 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, help="env steps between test evaluations")
     parser.add_argument("--eval-episodes", type=int, help="test episodes per evaluation between checkpoints")
     parser.add_argument("--checkpoint-episodes", type=int, help="test episodes at each of the three checkpoints")
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--name", default="ablation", help="results folder under benchmarks/results/")
+    grid.add_arguments(parser)
     args = parser.parse_args()
     config = dict(CONFIGS["quick" if args.quick else "full" if args.full else "default"])
     if args.seeds:
@@ -210,10 +163,9 @@ def main() -> None:
     (folder / "meta.json").write_text(
         json.dumps({**run_metadata(), "config": config, "methods": args.methods}, indent=2)
     )
-    jobs = [(m, s) for s in config["seeds"] for m in args.methods]
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        for path in pool.map(run, *zip(*jobs, strict=True), [config] * len(jobs), [folder] * len(jobs)):
-            print(f"done: {path.name}", flush=True)
+    jobs = [job(method, seed, config) for seed in config["seeds"] for method in args.methods]
+    if grid.run_grid(grid.train_curve, jobs, folder, address=args.address, workers=args.workers):
+        raise SystemExit(1)
 
 
 if __name__ == "__main__":

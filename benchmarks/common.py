@@ -10,6 +10,9 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from scipy import stats
+
 RESULTS = Path(__file__).resolve().parent / "results"
 PACKAGES = ("sb3-hybrid-ddpg", "stable-baselines3", "gymnasium", "pybullet", "torch", "numpy", "panda-gym")
 
@@ -42,3 +45,15 @@ def save(name: str, data: dict[str, Any], figure: Any) -> Path:
     path.write_text(json.dumps({**run_metadata(), **data}, indent=2) + "\n")
     figure.savefig(RESULTS / f"{name}.png", dpi=120, bbox_inches="tight")
     return path
+
+
+def iqm_ci(values: list[float]) -> tuple[float, float, float]:
+    """Interquartile mean over seeds (``scipy.stats.trim_mean(x, 0.25)``) with a percentile-bootstrap 95 % interval."""
+    data = np.asarray(values, dtype=float)
+    iqm = float(stats.trim_mean(data, 0.25))
+    if np.ptp(data) == 0:  # every seed alike: the bootstrap has nothing to resample
+        return iqm, iqm, iqm
+    interval = stats.bootstrap(
+        (data,), lambda x: stats.trim_mean(x, 0.25), confidence_level=0.95, method="percentile", random_state=0
+    ).confidence_interval
+    return iqm, float(interval.low), float(interval.high)

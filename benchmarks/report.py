@@ -15,7 +15,7 @@ import numpy as np
 
 from sb3_hybrid_ddpg.tuning import convergence_episode
 
-from common import RESULTS
+from common import RESULTS, iqm_ci
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 IMG = DOCS / "img"
@@ -36,20 +36,6 @@ LABELS = {
     "td3_ranked": "TD3, native −d, ranked buffer",
     "sac": "SAC, native −d, stock buffer",
 }
-
-
-def iqm_ci(values: list[float], n_boot: int = 2000, seed: int = 0) -> tuple[float, float, float]:
-    """Interquartile mean with a percentile-bootstrap 95 % interval over seeds."""
-
-    def iqm(x: np.ndarray) -> float:
-        x = np.sort(x)
-        cut = int(np.floor(0.25 * len(x)))
-        return float(np.mean(x[cut : len(x) - cut] if len(x) - 2 * cut > 0 else x))
-
-    data = np.asarray(values)
-    rng = np.random.default_rng(seed)
-    boots = [iqm(rng.choice(data, size=len(data))) for _ in range(n_boot)]
-    return iqm(data), float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))
 
 
 def env_section() -> list[str]:
@@ -249,7 +235,15 @@ def per_episode(records: list[dict[str, Any]], column: int, window: int = WINDOW
 
 
 #: The speed study (issue 15): screens of network size, batch and learning rate, then the finalist against HER.
-SPEED_RUNS = ["speed_screen", "speed_screen2", "speed_final", "speed_final2", "speed_15k", "speed_lr5e4"]
+SPEED_RUNS = [
+    "speed_screen",
+    "speed_screen2",
+    "speed_final",
+    "speed_final2",
+    "speed_15k",
+    "speed_lr5e4",
+    "speed_final3",
+]
 
 
 def speed_goal_lines(name: str) -> list[str]:
@@ -623,6 +617,7 @@ def main() -> None:
         *ablation_section("speed_final"),
         *speed_goal_lines("speed_final"),
         *speed_goal_lines("speed_final2"),
+        *speed_goal_lines("speed_final3"),
     ]
     (DOCS / "benchmarks.md").write_text("\n".join(lines).rstrip() + "\n")
     print(f"wrote {DOCS / 'benchmarks.md'}")

@@ -1,10 +1,12 @@
 """Where a DDPG training step's time goes, per network size: python benchmarks/step_cost.py
 
-For each configuration (``WIDTHxWIDTH/batch``) it times, per env step of ``model.learn`` after ``learning_starts``:
+For each configuration (``WIDTHxWIDTH/batch[/train_freq[/threads]]``: env steps per gradient step, default 1, and
+torch threads, default 1) it times, per env step of ``model.learn`` after ``learning_starts``:
 the whole step, and apart from it the action choice + env step (``predict`` and ``VecEnv.step``), the buffer
-(``add`` + ``sample(batch)``) and the gradient step (``model.train(1)``, less its sample). "Other" is the whole
+(``add`` + ``sample(batch)``, divided by ``train_freq``) and the gradient step (``model.train(1)``, less its sample,
+divided by ``train_freq``). "Other" is the whole
 minus these: SB3's bookkeeping and callbacks. The *floor* is the step with free networks: env + buffer + other.
-Configurations run in blocks in a random order per repeat, one torch thread, and the medians over ``--repeats``
+Configurations run in blocks in a random order per repeat and the medians over ``--repeats``
 are reported (the machine is noisy). Results: ``results/step_cost.json`` and ``.png``.
 """
 
@@ -24,13 +26,19 @@ from sb3_hybrid_ddpg.training import build_model, load_hyperparams, make_env
 
 from common import save
 
-CONFIGS = ["256x256/256", "128x128/256", "64x64/256", "64x64/128", "64x64/64"]
+CONFIGS = ["256x256/256", "128x128/256", "64x64/256", "64x64/128", "64x64/64", "64x64/256/2", "64x64/256/1/2"]
+
+
+def parse(config: str) -> tuple[list[int], int, int, int]:
+    """Hidden layers, batch size, train_freq and torch threads of ``WIDTHxWIDTH/batch[/train_freq[/threads]]``."""
+    arch, batch, train_freq, threads = [*config.split("/"), "1", "1"][:4]
+    return [int(w) for w in arch.split("x")], int(batch), int(train_freq), int(threads)
 
 
 def build(config: str, warm_steps: int) -> tuple[Any, Any]:
-    arch, batch = config.split("/")
-    hp = {**load_hyperparams("ddpg"), "batch_size": int(batch), "learning_starts": warm_steps}
-    hp["policy_kwargs"] = {"net_arch": [int(w) for w in arch.split("x")]}
+    arch, batch, train_freq, _ = parse(config)
+    hp = {**load_hyperparams("ddpg"), "batch_size": batch, "learning_starts": warm_steps, "train_freq": train_freq}
+    hp["policy_kwargs"] = {"net_arch": arch}
     env = make_env("KukaReach-v0", "ranked", seed=0, env_kwargs=hp["env_kwargs"])
     model = build_model("ddpg", env, "ranked", hp, seed=0)
     model.learn(warm_steps + 50)  # fill past learning_starts, compile the code paths
@@ -44,8 +52,9 @@ def per_step(function: Any, n: int) -> float:
     return (time.perf_counter() - start) / n
 
 
-def measure(model: Any, env: Any, steps: int) -> dict[str, float]:
-    buffer, batch = model.replay_buffer, model.batch_size
+def measure(model: Any, env: Any, steps: int, threads: int) -> dict[str, float]:
+    torch.set_num_threads(threads)
+    buffer, batch, every = model.replay_buffer, model.batch_size, model.train_freq.frequency
     obs = env.reset()
 
     def act() -> None:
@@ -62,7 +71,7 @@ def measure(model: Any, env: Any, steps: int) -> dict[str, float]:
     model.learn(steps, reset_num_timesteps=False)  # one call: learn()'s own set-up is not a step's cost
     whole_s = (time.perf_counter() - start) / steps
     env_s = per_step(act, steps)
-    gradient_s = train_s - sample_s
+    gradient_s, sample_s = (train_s - sample_s) / every, sample_s / every  # per env step
     return {
         "whole_ms": 1e3 * whole_s,
         "env_ms": 1e3 * env_s,
@@ -85,7 +94,7 @@ def main() -> None:
     rng = random.Random(0)
     for repeat in range(args.repeats):
         for config in rng.sample(args.configs, len(args.configs)):
-            rows[config].append(measure(*built[config], args.steps))
+            rows[config].append(measure(*built[config], args.steps, parse(config)[3]))
             print(f"repeat {repeat} {config}: " + ", ".join(f"{k} {v:.2f}" for k, v in rows[config][-1].items()))
     keys = list(next(iter(rows.values()))[0])
     medians = {c: {k: float(np.median([r[k] for r in rs])) for k in keys} for c, rs in rows.items()}
@@ -96,7 +105,7 @@ def main() -> None:
         axis.bar(list(medians), values, bottom=bottom, label=key.removesuffix("_ms"), color=colour)
         bottom += values
     axis.set_ylabel("ms per env step (median)")
-    axis.set_xlabel("hidden layers / batch size")
+    axis.set_xlabel("hidden layers / batch size [/ train_freq [/ torch threads]]")
     axis.legend()
     data = {"steps": args.steps, "repeats": args.repeats, "runs": rows, "medians": medians}
     # The machine is shared: the 1-minute load average at the end says how busy it was (2 = both cores taken).

@@ -155,10 +155,13 @@ def tune_command(args: argparse.Namespace) -> None:
         eval_max_episode_steps=args.eval_max_episode_steps,
         tune_learning_rates=args.tune_learning_rates,
         seed=args.seed,
+        seeds_per_trial=args.seeds_per_trial,
         hyperparams=hyperparams or {},
     )
     try:
-        study = run_study(config, args.n_trials, storage, args.study_name, args.sweep, args.sampler_seed)
+        study = run_study(
+            config, args.n_trials, storage, args.study_name, args.sweep, args.sampler_seed, sampler_name=args.sampler
+        )
     except KeyboardInterrupt:
         print(f"\ninterrupted: run the same command to resume study {args.study_name!r}", file=sys.stderr)
         raise SystemExit(130) from None
@@ -265,7 +268,11 @@ def parser() -> argparse.ArgumentParser:
     tune_p.add_argument("--eval-max-episode-steps", type=positive_int, default=1000, help="test episode step limit")
     tune_p.add_argument("--tune-learning-rates", action="store_true", help="also sample the learning rate")
     tune_p.add_argument("--hyperparams", help="JSON overrides of the YAML entry, e.g. '{\"batch_size\": 64}'")
-    tune_p.add_argument("--seed", type=int, default=0, help="trial n trains with seed + n")
+    tune_p.add_argument("--seed", type=int, default=0, help="trial n trains seeds from seed + n * --seeds-per-trial")
+    tune_p.add_argument(
+        "--seeds-per-trial", type=positive_int, default=1, help="seeds a trial trains; it scores their mean"
+    )
+    tune_p.add_argument("--sampler", choices=["tpe", "random"], default="tpe", help="Optuna sampler (not for --sweep)")
     tune_p.add_argument("--sampler-seed", type=int, help="seed of the Optuna sampler")
     tune_p.add_argument("--output-dir", default="runs/tune", help="where the best trial and plots go")
     tune_p.add_argument("--heartbeat-interval", type=positive_int, default=30, help="seconds (RDB storages)")

@@ -27,6 +27,7 @@ from .training import VARIANTS, build_model, evaluate, load_hyperparams, make_en
 
 #: Failed trials in a row after which a study stops: the same error each time is a set-up error, not bad luck.
 MAX_FAILURES_IN_A_ROW = 3
+SAMPLERS = ("tpe", "random")
 #: The paper's one-at-a-time sweeps (Figs. 7-10): values around its choice (the middle one).
 SWEEP_VALUES: dict[str, list[float]] = {
     "sparse_reward": [10.0, 20.0, 30.0, 40.0, 50.0],
@@ -48,7 +49,9 @@ class TuneConfig:
     :param eval_episodes: deterministic test episodes per evaluation
     :param eval_max_episode_steps: step limit of a test episode (the paper's 1,000 by default)
     :param tune_learning_rates: also sample the learning rate
-    :param seed: trial ``n`` trains with seed ``seed + n``
+    :param seed: trial ``n`` trains seeds ``seed + n * seeds_per_trial`` up to ``seed + (n + 1) * seeds_per_trial - 1``
+    :param seeds_per_trial: seeds a trial trains one after the other; its score is their mean (seeds of one
+        configuration spanned 5-54 % test success, docs/tuning.md: one seed's score is mostly noise)
     :param hyperparams: overrides of the rl-zoo3 entry (tests shrink the networks and buffers)
     """
 
@@ -61,6 +64,7 @@ class TuneConfig:
     eval_max_episode_steps: int = 1000
     tune_learning_rates: bool = False
     seed: int = 0
+    seeds_per_trial: int = 1
     hyperparams: dict[str, Any] = field(default_factory=dict)
 
 
@@ -78,9 +82,11 @@ def sample_reward_params(trial: optuna.trial.BaseTrial) -> dict[str, Any]:
 
 
 def sample_params(trial: optuna.trial.BaseTrial, tune_learning_rates: bool = False) -> dict[str, Any]:
-    """The search space: the four reward constants, the zone radii and the buffer's three constants."""
+    """The search space: the four reward constants, the zone radii, the discount (the algorithm's and the potential
+    shaping's: the paper shaping's hover trap depends on it) and the buffer's three constants."""
     params = {
         **sample_reward_params(trial),
+        "gamma": trial.suggest_float("gamma", 0.9, 0.99),
         "priority_weight": trial.suggest_float("priority_weight", 0.0, 1.0),
         "priority_fraction": trial.suggest_float("priority_fraction", 0.05, 0.5),
         "drop_fraction": trial.suggest_float("drop_fraction", 0.0, 0.5),
@@ -106,8 +112,10 @@ def apply_params(hyperparams: dict[str, Any], params: dict[str, Any]) -> tuple[d
         **zoo_dict(hp.get("replay_buffer_kwargs")),
         **{k: v for k, v in params.items() if k in buffer_keys},
     }
-    if "learning_rate" in params:
-        hp["learning_rate"] = params["learning_rate"]
+    for key in ("learning_rate", "gamma"):
+        if key in params:
+            hp[key] = params[key]
+    # gamma goes to both: the potential shaping must discount as the algorithm does.
     reward = {**reward_kwargs_of(hp), **{k: v for k, v in params.items() if k not in buffer_keys | {"learning_rate"}}}
     return hp, reward
 
@@ -115,9 +123,9 @@ def apply_params(hyperparams: dict[str, Any], params: dict[str, Any]) -> tuple[d
 class _ReportEvaluations(BaseCallback):
     """Evaluate every ``eval_every`` steps, report to the trial and stop it when the pruner says so."""
 
-    def __init__(self, trial: optuna.Trial, config: TuneConfig) -> None:
+    def __init__(self, trial: optuna.Trial, config: TuneConfig, offset: int = 0) -> None:
         super().__init__()
-        self.trial, self.config = trial, config
+        self.trial, self.config, self.offset = trial, config, offset
         self.last: dict[str, float] = {}
 
     def _on_step(self) -> bool:
@@ -129,7 +137,8 @@ class _ReportEvaluations(BaseCallback):
             n_episodes=self.config.eval_episodes,
             env_kwargs={"max_episode_steps": self.config.eval_max_episode_steps},
         )
-        self.trial.report(score(self.last, self.config), self.num_timesteps)
+        # The n-th seed of a trial reports at steps n * timesteps + t: the same seed index of every trial is compared.
+        self.trial.report(score(self.last, self.config), self.offset + self.num_timesteps)
         if self.trial.should_prune():
             raise optuna.TrialPruned()
         return True
@@ -144,18 +153,42 @@ def check_config(config: TuneConfig) -> None:
     if VARIANTS.get(config.variant, {}).get("zone_shaping") is None:
         tunable = sorted(v for v, spec in VARIANTS.items() if spec["zone_shaping"])
         raise ValueError(f"variant must use the hybrid reward to tune it, one of {tunable}; got {config.variant!r}")
+    if not (isinstance(config.seeds_per_trial, int) and config.seeds_per_trial >= 1):
+        raise ValueError(f"seeds_per_trial must be an integer >= 1, got {config.seeds_per_trial!r}")
 
 
 def objective(trial: optuna.Trial, config: TuneConfig, sweep: bool = False) -> float:
-    """Train one trial through the same code path as ``train`` and return its final score."""
+    """Train the trial's seeds through the same code path as ``train``; return the mean of their final scores."""
     params = sweep_params(trial) if sweep else sample_params(trial, config.tune_learning_rates)
-    seed = config.seed + trial.number
-    trial.set_user_attr("seed", seed)
+    seeds = [config.seed + trial.number * config.seeds_per_trial + i for i in range(config.seeds_per_trial)]
+    trial.set_user_attr("seed", seeds[0])
+    trial.set_user_attr("seeds", seeds)
     trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")  # who ran it, in multi-machine studies
     hp, reward = apply_params({**load_hyperparams(config.algo, config.env_id), **config.hyperparams}, params)
+    results, scores = [], []
+    successes, convergence = 0.0, []
+    for index, seed in enumerate(seeds):
+        result, episodes = _train_seed(trial, config, hp, reward, seed, index * config.timesteps)
+        results.append(result)
+        scores.append(score(result, config))
+        successes += sum(s for _, s in episodes)
+        convergence.append(convergence_episode([length for length, _ in episodes]))
+    for key in results[0]:  # the mean over seeds; per seed in seed_scores
+        trial.set_user_attr(key, float(np.mean([r[key] for r in results])))
+    trial.set_user_attr("seed_scores", scores)
+    trial.set_user_attr("training_successes", successes / len(seeds))
+    known = [c for c in convergence if c is not None]
+    trial.set_user_attr("convergence_episode", float(np.median(known)) if known else None)
+    return float(np.mean(scores))
+
+
+def _train_seed(
+    trial: optuna.Trial, config: TuneConfig, hp: dict[str, Any], reward: dict[str, Any], seed: int, offset: int
+) -> tuple[dict[str, float], list[tuple[float, float]]]:
+    """One seed of a trial: its final test result and its training episodes (length, success)."""
     env = make_env(config.env_id, config.variant, seed=seed, env_kwargs=hp.get("env_kwargs"), reward_kwargs=reward)
     model = build_model(config.algo, env, config.variant, hp, seed=seed)
-    callback = _ReportEvaluations(trial, config)
+    callback = _ReportEvaluations(trial, config, offset)
     episodes: list[tuple[float, float]] = []
 
     class Episodes(BaseCallback):
@@ -177,11 +210,7 @@ def objective(trial: optuna.Trial, config: TuneConfig, sweep: bool = False) -> f
     )
     if not all(math.isfinite(float(p.detach().sum())) for p in model.policy.parameters()):
         raise FloatingPointError("the policy's parameters are not finite (diverged training)")
-    for key, value in result.items():
-        trial.set_user_attr(key, value)
-    trial.set_user_attr("training_successes", sum(s for _, s in episodes))
-    trial.set_user_attr("convergence_episode", convergence_episode([length for length, _ in episodes]))
-    return score(result, config)
+    return result, episodes
 
 
 def convergence_episode(lengths: list[float], window: int = 100, tolerance: float = 0.1) -> int | None:
@@ -252,17 +281,24 @@ def run_study(
     sampler_seed: int | None = None,
     heartbeat_interval: int = 30,
     grace_period: int = 120,
+    sampler_name: str = "tpe",
 ) -> optuna.Study:
     """Join (or create) the study and run trials until it holds ``n_trials`` finished ones.
+
+    :param sampler_name: ``"tpe"`` (Optuna's TPE after 5 random trials) or ``"random"`` (the baseline TPE must beat)
 
     A failing trial is recorded as failed and the study goes on. ``Ctrl-C`` marks the running trial
     failed and queues its parameters again, so that running the same command resumes the study.
     """
     check_config(config)
+    if sampler_name not in SAMPLERS:
+        raise ValueError(f"sampler_name must be one of {sorted(SAMPLERS)}, got {sampler_name!r}")
     if sweep:
         space: dict[str, list[Any]] = {"constant": list(SWEEP_VALUES), "value_index": list(range(5))}
         sampler: optuna.samplers.BaseSampler = optuna.samplers.GridSampler(space, seed=sampler_seed)
         n_trials = min(n_trials, len(SWEEP_VALUES) * 5)
+    elif sampler_name == "random":
+        sampler = optuna.samplers.RandomSampler(seed=sampler_seed)
     else:
         sampler = optuna.samplers.TPESampler(seed=sampler_seed, n_startup_trials=5)
     study = optuna.create_study(
@@ -316,7 +352,10 @@ def run_study(
 def write_best(study: optuna.Study, config: TuneConfig, out: Path) -> tuple[Path, Path]:
     """The best trial as JSON and as a ready-to-use rl-zoo3 hyperparameters file."""
     best = study.best_trial
-    params = sample_params(optuna.trial.FixedTrial(best.params), config.tune_learning_rates)
+    if "constant" in best.params:  # a sweep: one constant away from the paper's value
+        params = {best.params["constant"]: best.user_attrs["value"]}
+    else:
+        params = sample_params(optuna.trial.FixedTrial(best.params), config.tune_learning_rates)
     hp, reward = apply_params(load_hyperparams(config.algo, config.env_id), params)
     entry = {k: v for k, v in hp.items() if k not in ("env_wrapper", "replay_buffer_class")}
     reward["zone_shaping"] = VARIANTS[config.variant]["zone_shaping"]

@@ -252,3 +252,27 @@ def test_a_study_whose_trials_keep_failing_stops_with_the_reason(tmp_path):
     broken = TuneConfig(**{**vars(CONFIG), "hyperparams": {**TINY, "batch_size": "sixteen"}})
     with pytest.raises(tuning.RunError, match="3 trials in a row failed"):
         run_study(broken, 5, f"sqlite:///{tmp_path / 'broken.db'}", "broken")
+
+
+def test_a_trial_scores_the_mean_over_its_seeds_and_the_random_sampler_runs(tmp_path):
+    config = TuneConfig(**{**vars(CONFIG), "seeds_per_trial": 2})
+    study = run_study(config, 2, f"sqlite:///{tmp_path / 'tune.db'}", "s", sampler_name="random", sampler_seed=0)
+    assert isinstance(study.sampler, optuna.samplers.RandomSampler)
+    assert [t.user_attrs["seeds"] for t in study.trials] == [[0, 1], [2, 3]]
+    for trial in study.trials:
+        assert len(trial.user_attrs["seed_scores"]) == 2
+        assert trial.value == pytest.approx(sum(trial.user_attrs["seed_scores"]) / 2)
+        # The second seed reports after the first one's steps: the pruner compares seed n with seed n.
+        assert max(trial.intermediate_values) > config.timesteps
+        assert 0.9 <= trial.params["gamma"] <= 0.99
+
+
+@pytest.mark.parametrize(
+    ("flag", "value"), [("--seeds-per-trial", "0"), ("--sampler", "grid")], ids=["seeds-per-trial", "sampler"]
+)
+def test_bad_tune_arguments_end_in_one_line(tmp_path, flag, value):
+    result = subprocess.run(
+        tune_command(f"sqlite:///{tmp_path / 'tune.db'}", 1, flag, value), capture_output=True, text=True, timeout=60
+    )
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and flag in result.stderr, result.stderr

@@ -1,0 +1,205 @@
+"""The paper's parts on public envs nobody here wrote, over seeds, through Ray (grid.py), resumable.
+
+    python benchmarks/cross_task.py                        # every task, method and seed below (~2.5 h on 2 cores)
+    python benchmarks/cross_task.py --tasks PandaReach-v3 --seeds 0 1 2
+    python benchmarks/cross_task.py --address auto         # the same grid over a running Ray cluster
+    python benchmarks/cross_task.py --report               # docs/generalization.md from the saved results
+
+Tasks: panda-gym's PandaReach-v3 (sparse, goal-conditioned) and PandaReachDense-v3, gymnasium-robotics'
+FetchReach-v4 (MuJoCo) and Gymnasium's Pendulum-v1. Methods: DDPG and TD3, each with SB3's buffer and with
+``RewardRankedReplayBuffer``; on the goal-conditioned tasks also HER, and the hybrid reward with the paper's and
+the potential shaping, with and without HER (DDPG only: the paper's algorithm). Each run is tested every
+``eval_every`` steps and, at the end, on ``final_episodes`` test episodes. Results land in
+``results/cross_task/<task>/<method>_seed<seed>.json``; the report computes IQM and bootstrap intervals.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import importlib
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sb3_hybrid_ddpg.training import save_json
+
+import grid
+from common import RESULTS, run_metadata
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+#: Hyperparameters for the goal-conditioned reach tasks. rl-zoo3 has none for DDPG or TD3 there; these are its
+#: TQC entries for PandaReach-v1 and FetchReach-v1 (gamma, learning rate, batch, learning_starts, [64, 64], HER's
+#: "future" with 4 goals) with our choices: Gaussian action noise 0.1 (rl-zoo3's DDPG/TD3 value for Pendulum-v1),
+#: a 100k buffer (rl-zoo3: 1M; either holds every transition of these budgets) and no observation normalisation
+#: (rl-zoo3 normalises for TQC; the parts under test do not depend on it).
+GOAL_HYPERPARAMS: dict[str, Any] = {
+    "policy": "MultiInputPolicy",
+    "gamma": 0.95,
+    "learning_rate": 0.001,
+    "batch_size": 256,
+    "buffer_size": 100_000,
+    "learning_starts": 1000,
+    "train_freq": 1,
+    "gradient_steps": 1,
+    "noise_type": "normal",
+    "noise_std": 0.1,
+    "policy_kwargs": {"net_arch": [64, 64]},
+    "replay_buffer_kwargs": {"goal_selection_strategy": "future", "n_sampled_goal": 4},
+}
+_GOAL = {"timesteps": 5000, "eval_every": 1000, "eval_episodes": 20, "final_episodes": 100, "metric": "success_rate"}
+#: task (its env id) -> packages that register it, its reward, whether it is goal-conditioned, whether the hybrid
+#: reward runs on it, budget and test schedule, the
+#: metric and the threshold that "env steps and wall-clock to" refer to.
+TASKS: dict[str, dict[str, Any]] = {
+    "PandaReach-v3": {
+        "packages": ["panda_gym"],
+        "reward": "sparse",
+        "goal": True,
+        "hybrid": True,
+        **_GOAL,
+        "threshold": 0.9,
+    },
+    "FetchReach-v4": {
+        "packages": ["gymnasium_robotics"],
+        "reward": "sparse",
+        "goal": True,
+        "hybrid": True,
+        **_GOAL,
+        "threshold": 0.9,
+    },
+    # The hybrid reward replaces the env's reward, so on the dense twin it would repeat PandaReach-v3's runs.
+    "PandaReachDense-v3": {
+        "packages": ["panda_gym"],
+        "reward": "dense",
+        "goal": True,
+        "hybrid": False,
+        **_GOAL,
+        "threshold": 0.9,
+    },
+    # rl-zoo3's own DDPG and TD3 entries (20k steps, 10k of them random); -200 is a common "solved" return.
+    "Pendulum-v1": {
+        "packages": [],
+        "reward": "dense",
+        "goal": False,
+        "hybrid": False,
+        "timesteps": 20000,
+        "eval_every": 2000,
+        "eval_episodes": 10,
+        "final_episodes": 50,
+        "metric": "mean_return",
+        "threshold": -200.0,
+    },
+}
+#: method -> (algo, variant, her)
+METHODS: dict[str, tuple[str, str, bool]] = {
+    "ddpg": ("ddpg", "original", False),
+    "ddpg_ranked": ("ddpg", "ranked", False),
+    "td3": ("td3", "original", False),
+    "td3_ranked": ("td3", "ranked", False),
+    "ddpg_her": ("ddpg", "original", True),
+    "td3_her": ("td3", "original", True),
+    "ddpg_hybrid": ("ddpg", "hybrid", False),
+    "ddpg_hybrid_potential": ("ddpg", "hybrid_potential", False),
+    "ddpg_her_hybrid": ("ddpg", "hybrid", True),
+    "ddpg_her_hybrid_potential": ("ddpg", "hybrid_potential", True),
+}
+#: method -> the method it changes one part of: what "helped" or "hurt" is measured against.
+BASELINES = {
+    "ddpg_ranked": "ddpg",
+    "td3_ranked": "td3",
+    "ddpg_her": "ddpg",
+    "td3_her": "td3",
+    "ddpg_hybrid": "ddpg",
+    "ddpg_hybrid_potential": "ddpg",
+    "ddpg_her_hybrid": "ddpg_her",
+    "ddpg_her_hybrid_potential": "ddpg_her",
+}
+SEEDS = [0, 1, 2, 3, 4]
+SMOKE = {"timesteps": 300, "eval_every": 100, "eval_episodes": 1, "final_episodes": 2, "learning_starts": 100}
+
+
+def methods_of(task: str) -> list[str]:
+    spec = TASKS[task]
+    names = ["ddpg", "ddpg_ranked", "td3", "td3_ranked"]
+    if spec["goal"]:
+        names += ["ddpg_her", "td3_her"]
+    if spec["hybrid"]:
+        names += ["ddpg_hybrid", "ddpg_hybrid_potential", "ddpg_her_hybrid", "ddpg_her_hybrid_potential"]
+    return names
+
+
+def hyperparams(task: str, algo: str) -> dict[str, Any]:
+    """rl-zoo3's entry for the task where it has one (its installed YAML, read as it ships), else ours."""
+    from sb3_hybrid_ddpg.training import zoo_dict
+
+    if TASKS[task]["goal"]:
+        return copy.deepcopy(GOAL_HYPERPARAMS)
+    zoo = Path(importlib.import_module("rl_zoo3").__file__).parent / "hyperparams" / f"{algo}.yml"  # type: ignore[arg-type]
+    entry = dict(yaml.safe_load(zoo.read_text())[task])
+    entry["policy_kwargs"] = zoo_dict(entry.get("policy_kwargs"))
+    return entry
+
+
+def job(task: str, method: str, seed: int, smoke: bool = False) -> dict[str, Any]:
+    algo, variant, her = METHODS[method]
+    spec = TASKS[task]
+    hp = hyperparams(task, algo)
+    config = {k: spec[k] for k in ("timesteps", "eval_every", "eval_episodes")}
+    config.update(checkpoint_episodes=spec["final_episodes"], test_max_steps=None)
+    if smoke:
+        hp["learning_starts"] = SMOKE["learning_starts"]
+        config.update({k: v for k, v in SMOKE.items() if k in config}, checkpoint_episodes=SMOKE["final_episodes"])
+    config["checkpoints"] = [config["timesteps"]]
+    return {
+        "name": f"{task}/{method}_seed{seed}",
+        "task": task,
+        "method": method,
+        "algo": algo,
+        "variant": variant,
+        "her": her,
+        "env_id": task,
+        "gym_packages": spec["packages"],
+        "seed": seed,
+        "hyperparams": hp,
+        "env_kwargs": {},
+        # The potential shaping's discount is the algorithm's.
+        "reward_kwargs": {"gamma": hp["gamma"]} if variant == "hybrid_potential" else {},
+        "config": config,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--tasks", nargs="+", choices=list(TASKS), default=list(TASKS))
+    parser.add_argument("--methods", nargs="+", choices=list(METHODS), help="default: every method of each task")
+    parser.add_argument("--seeds", nargs="+", type=int, default=SEEDS)
+    parser.add_argument("--name", default="cross_task", help="results folder under benchmarks/results/, or a path")
+    parser.add_argument("--smoke", action="store_true", help="a few hundred steps per run: checks the set-up")
+    parser.add_argument("--report", action="store_true", help="only write docs/generalization.md from the results")
+    grid.add_arguments(parser)
+    args = parser.parse_args()
+    folder = RESULTS / args.name
+    if not args.report:
+        jobs = [
+            job(task, method, seed, args.smoke)
+            for seed in args.seeds
+            for task in args.tasks
+            for method in methods_of(task)
+            if args.methods is None or method in args.methods
+        ]
+        for task in args.tasks:
+            (folder / task).mkdir(parents=True, exist_ok=True)
+        save_json(folder / "meta.json", {**run_metadata(), "tasks": {t: TASKS[t] for t in args.tasks}})
+        failed = grid.run_grid(grid.train_curve, jobs, folder, address=args.address, workers=args.workers)
+        if failed:
+            raise SystemExit(f"{failed} runs failed; run the command again to retry them")
+    if args.name == "cross_task":
+        import generalization
+
+        print(f"wrote {generalization.write(folder, DOCS / 'generalization.md')}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,210 @@
+"""docs/generalization.md from results/cross_task: python benchmarks/cross_task.py --report
+
+Nothing in the page is typed by hand: tables, verdicts and the summary come from the saved runs. Statistics
+(scipy): the interquartile mean over seeds (``trim_mean(x, 0.25)``) with a percentile-bootstrap 95 % interval,
+and against the method it changes one part of, the probability of improvement P(X > Y) + P(X = Y) / 2 from the
+Mann-Whitney U statistic with its two-sided p-value.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+from scipy import stats
+
+from common import iqm_ci
+from cross_task import BASELINES, TASKS, methods_of
+
+#: A part "helped" or "hurt" on a task when the Mann-Whitney test says so at this level, else "no clear difference".
+ALPHA = 0.05
+#: The part each comparison changes, as the summary names it.
+PARTS = {
+    "ddpg_ranked": "the ranked buffer (DDPG)",
+    "td3_ranked": "the ranked buffer (TD3)",
+    "ddpg_her": "HER (DDPG)",
+    "td3_her": "HER (TD3)",
+    "ddpg_hybrid": "the hybrid reward, paper shaping",
+    "ddpg_hybrid_potential": "the hybrid reward, potential shaping",
+    "ddpg_her_hybrid": "the hybrid reward, paper shaping, with HER",
+    "ddpg_her_hybrid_potential": "the hybrid reward, potential shaping, with HER",
+}
+
+
+ENGINE = [
+    "## Running the grid: one laptop or many machines",
+    "",
+    "`benchmarks/grid.py` runs every run as a Ray task. With no `--address` it starts Ray on this machine"
+    " (`--workers` runs at a time, default: one per core); nothing needs to be started first. The same command"
+    " fans out over a Ray cluster:",
+    "",
+    "```bash",
+    "# every machine: a checkout with `make install` (or pip install '.[bench]'), then",
+    "RAY_worker_niceness=0 ray start --head --port 6379          # on the head",
+    "RAY_worker_niceness=0 ray start --address <head-ip>:6379    # on each other machine",
+    "python benchmarks/cross_task.py --address auto               # on the head: the grid over all of them",
+    "```",
+    "",
+    "On Slurm, start the head and the workers inside one allocation (Ray's guide, *Deploying on Slurm*) and run the"
+    " same last line. `benchmarks/ablation.py` takes the same `--address` and `--workers`.",
+    "",
+    "- Results: the driver writes each run's record to `benchmarks/results/<name>/<task>/<method>_seed<seed>.json`"
+    " when the run ends (atomically), so they land in one folder however many machines ran them; a worker that"
+    " shares that folder also writes the record after every test (`finished: false`), to watch a long run.",
+    "- Resumable: finished records are skipped when the command runs again. A run whose worker dies (killed, out of"
+    " memory, machine lost) is re-run from its start by Ray, up to 3 times (`tests/test_grid.py` kills one mid-run"
+    " and checks that every record is there once); a run that raises is reported and the command exits non-zero.",
+    "- Progress: a line per finished run with runs done, running and waiting, and an ETA from the rate so far.",
+    "- Ray runs its workers at niceness 15, which starves them beside anything else on the machine; the local"
+    " cluster sets 0, and `RAY_worker_niceness=0` does it for a cluster's machines.",
+    "",
+]
+
+
+def load(folder: Path) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    """task -> method -> finished records, in seed order."""
+    runs: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for path in sorted(folder.glob("*/*.json")):
+        record = json.loads(path.read_text())
+        if record.get("finished"):
+            runs.setdefault(record["task"], {}).setdefault(record["method"], []).append(record)
+    for task, methods in runs.items():
+        for records in methods.values():
+            records.sort(key=lambda r: r["seed"])
+        runs[task] = {m: methods[m] for m in methods_of(task) if m in methods}
+    return runs
+
+
+def final(record: dict[str, Any]) -> float:
+    return float(record["curve"][-1][TASKS[record["task"]]["metric"]])
+
+
+def to_threshold(record: dict[str, Any]) -> dict[str, Any] | None:
+    """The first test at or above the task's threshold."""
+    spec = TASKS[record["task"]]
+    return next((p for p in record["curve"] if p[spec["metric"]] >= spec["threshold"]), None)
+
+
+def compare(values: list[float], baseline: list[float]) -> tuple[float, float]:
+    """Probability of improvement over ``baseline`` and the two-sided Mann-Whitney p-value."""
+    result = stats.mannwhitneyu(values, baseline, alternative="two-sided")
+    return float(result.statistic) / (len(values) * len(baseline)), float(result.pvalue)
+
+
+def verdict(probability: float, p_value: float) -> str:
+    if p_value < ALPHA:
+        return "helped" if probability > 0.5 else "hurt"
+    return "no clear difference"
+
+
+def _fmt(value: float, metric: str) -> str:
+    return f"{100 * value:.1f} %" if metric == "success_rate" else f"{value:.0f}"
+
+
+def plot_curves(task: str, methods: dict[str, list[dict[str, Any]]], path: Path) -> None:
+    metric = TASKS[task]["metric"]
+    figure, axis = plt.subplots(figsize=(7, 4))
+    for method, records in methods.items():
+        steps = [p["timesteps"] for p in records[0]["curve"]]
+        values = np.array([[p[metric] for p in r["curve"]] for r in records if len(r["curve"]) == len(steps)])
+        mean = values.mean(axis=0)
+        (line,) = axis.plot(steps, mean, label=f"{method} ({len(values)} seeds)")
+        axis.fill_between(steps, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.12)
+    axis.axhline(TASKS[task]["threshold"], color="grey", linestyle=":", linewidth=1)
+    axis.set(xlabel="env steps", ylabel=metric.replace("_", " "), title=f"{task}: mean over seeds, band = min-max")
+    axis.legend(fontsize=7, loc="lower right")
+    figure.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(figure)
+
+
+def task_section(task: str, methods: dict[str, list[dict[str, Any]]], image: Path) -> tuple[list[str], dict[str, str]]:
+    spec, metric = TASKS[task], TASKS[task]["metric"]
+    plot_curves(task, methods, image)
+    example = next(iter(methods.values()))[0]
+    lines = [
+        f"## {task}",
+        "",
+        f"{spec['timesteps']:,} env steps per run; tested every {spec['eval_every']:,} steps on {spec['eval_episodes']}"
+        f" deterministic episodes, at the end on {example['config']['checkpoint_episodes']}. Threshold: {metric} "
+        f"≥ {_fmt(spec['threshold'], metric)}. Hyperparameters: {json.dumps(example['hyperparams'])}"
+        " (per method: the algorithm, buffer, HER and reward named).",
+        "",
+        f"| method | seeds | final {metric} IQM [95 % CI] | per seed | reached threshold | env steps to it "
+        "(median) | training s to it (median) | against | P(improvement) | p | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    verdicts = {}
+    for method, records in methods.items():
+        values = [final(r) for r in records]
+        iqm, low, high = iqm_ci(values)
+        reached = [hit for hit in map(to_threshold, records) if hit is not None]
+        steps = f"{np.median([h['timesteps'] for h in reached]):,.0f}" if reached else "—"
+        seconds = f"{np.median([h['train_s'] for h in reached]):.0f}" if reached else "—"
+        against = probability = p_value = judged = "—"
+        baseline = BASELINES.get(method)
+        if baseline in methods:
+            pi, p = compare(values, [final(r) for r in methods[baseline]])
+            against, probability, p_value, judged = baseline, f"{pi:.2f}", f"{p:.3f}", verdict(pi, p)
+            verdicts[method] = judged
+        lines.append(
+            f"| {method} | {len(records)} | {_fmt(iqm, metric)} [{_fmt(low, metric)}, {_fmt(high, metric)}] | "
+            f"{' / '.join(_fmt(v, metric) for v in values)} | {len(reached)}/{len(records)} | {steps} | {seconds} | "
+            f"{against} | {probability} | {p_value} | {judged} |"
+        )
+    lines += ["", f"![{task} learning curves](img/{image.name})", ""]
+    return lines, verdicts
+
+
+def summary(verdicts: dict[str, dict[str, str]]) -> list[str]:
+    lines = ["## Summary for users", ""]
+    for method, part in PARTS.items():
+        by_verdict: dict[str, list[str]] = {}
+        for task, judged in verdicts.items():
+            if method in judged:
+                by_verdict.setdefault(judged[method], []).append(f"{task} ({TASKS[task]['reward']} reward)")
+        if by_verdict:
+            said = "; ".join(f"{v} on {', '.join(tasks)}" for v, tasks in sorted(by_verdict.items()))
+            lines.append(f"- **{part}** against the same method without it: {said}.")
+    return [*lines, ""]
+
+
+def write(folder: Path, page: Path) -> Path:
+    runs = load(folder)
+    meta = json.loads((folder / "meta.json").read_text()) if (folder / "meta.json").exists() else {}
+    image_dir = page.parent / "img"
+    image_dir.mkdir(parents=True, exist_ok=True)
+    sections, verdicts = [], {}
+    for task in TASKS:
+        if task in runs:
+            lines, verdicts[task] = task_section(task, runs[task], image_dir / f"generalization_{task}.png")
+            sections += lines
+    counts = {task: sum(len(r) for r in methods.values()) for task, methods in runs.items()}
+    text = [
+        "# Beyond the paper's task",
+        "",
+        "<!-- Generated by `python benchmarks/cross_task.py --report` from benchmarks/results/cross_task/: do not edit."
+        " -->",
+        "",
+        "The paper's parts on public envs that nobody in this project wrote, with the hyperparameters rl-zoo3 ships"
+        " where it has them (Pendulum-v1) and, where it has none for DDPG or TD3 (the reach tasks), its TQC entries"
+        " for them with the choices listed in `benchmarks/cross_task.py`. Every run: 1 torch thread, 2 runs at a"
+        " time on a 2-core machine, through Ray (`benchmarks/grid.py`).",
+        "",
+        "Reproduce: `python benchmarks/cross_task.py` (resumable; `--address auto` on a Ray cluster), then"
+        " `python benchmarks/cross_task.py --report`.",
+        f"Runs found: {json.dumps(counts)}. Commit {meta.get('commit', '?')}, versions {json.dumps(meta.get('versions'))}"
+        f", machine {json.dumps(meta.get('machine'))}.",
+        "",
+        f"Verdict: the Mann-Whitney test of the final metric over seeds against the method without the part, at p < "
+        f"{ALPHA}; with 5 seeds against 5 the smallest possible p is 0.008, so small effects read as no clear"
+        " difference.",
+        "",
+        *summary(verdicts),
+        *sections,
+        *ENGINE,
+    ]
+    page.write_text("\n".join(text))
+    return page

@@ -1,0 +1,186 @@
+"""Many training runs on Ray: this laptop with nothing to start, or a cluster with ``--address``.
+
+Why Ray: it is what RL practitioners already use for many seeds (RLlib, Ray Tune), ``ray.init()`` starts a
+local cluster on one machine with nothing to set up, the same code fans out over a cluster given its address
+(``ray start --head`` on one machine, ``ray start --address=<head>:6379`` on the others, or a Slurm allocation,
+docs/generalization.md), and it re-runs a task whose worker died (``max_retries``), which is what makes a killed
+run restart without a scheduler of our own. Slurm through submitit was the other candidate: it needs a Slurm
+cluster to fan out and resubmitting a killed job would be ours to write.
+
+Each job is one training run, a dict with a ``name``; its record is written to ``<folder>/<name>.json`` by this
+driver when the run finishes, atomically, so a finished run is never written twice and a run that was killed
+leaves no finished record. Finished records are skipped when the grid is run again. A worker on a machine that
+shares the folder also writes the record after every evaluation (``finished: false``) so long runs can be
+watched; workers elsewhere return theirs when done. ``sb3_hybrid_ddpg`` (and the envs' packages) must be
+installed on every machine; this folder travels to the workers as Ray's ``working_dir``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from sb3_hybrid_ddpg.training import save_json
+
+BENCHMARKS = Path(__file__).resolve().parent
+#: Retries of a run whose worker died (killed, out of memory, machine lost); an exception raised by the run
+#: itself is not retried: it would fail again.
+MAX_RETRIES = 3
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--address",
+        help="a running Ray cluster to fan out over ('auto' on one of its machines, or <head>:6379); "
+        "default: start one on this machine",
+    )
+    parser.add_argument(
+        "--workers", type=int, default=os.cpu_count() or 1, help="runs at a time on this machine (no --address)"
+    )
+
+
+def is_finished(path: Path) -> bool:
+    try:
+        return bool(json.loads(path.read_text()).get("finished"))
+    except (OSError, ValueError):
+        return False
+
+
+def run_grid(
+    run: Callable[[dict[str, Any]], dict[str, Any]],
+    jobs: list[dict[str, Any]],
+    folder: Path,
+    address: str | None = None,
+    workers: int | None = None,
+) -> int:
+    """Run every job whose record is not finished in ``folder``; return how many failed.
+
+    :param run: takes a job, returns its record (``finished`` is set here); importable by name from this folder
+    :param address: a Ray cluster's address; ``None`` starts a local one with ``workers`` CPUs
+    """
+    import ray
+
+    folder.mkdir(parents=True, exist_ok=True)
+    names = [job["name"] for job in jobs]
+    if len(set(names)) != len(names):
+        raise ValueError(f"job names must be unique, got {sorted(n for n in names if names.count(n) > 1)}")
+    todo = [job for job in jobs if not is_finished(folder / f"{job['name']}.json")]
+    print(f"{len(jobs) - len(todo)} of {len(jobs)} runs already done; results in {folder}", flush=True)
+    if not todo:
+        return 0
+    # Ray runs its workers at niceness 15: beside anything else on the machine (a test, another study) they starve
+    # (a 10 s run took 4 min here). A local cluster gets the niceness of the runs measured before it; a cluster's
+    # machines set it when started (RAY_worker_niceness=0 ray start ...).
+    local = {"num_cpus": workers, "_system_config": {"worker_niceness": 0}} if address is None else {}
+    ray.init(
+        address=address,
+        include_dashboard=False,
+        runtime_env={"working_dir": str(BENCHMARKS), "excludes": ["results/", "__pycache__/"]},
+        **local,
+    )
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(run)
+        pending = {remote.remote({**job, "folder": str(folder)}): job for job in todo}
+        slots = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        start, done, failed = time.monotonic(), 0, 0
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            job = pending.pop(ready[0])
+            try:
+                record = ray.get(ready[0])
+            except (ray.exceptions.RayTaskError, ray.exceptions.WorkerCrashedError) as error:
+                failed += 1
+                print(f"failed: {job['name']}: {str(error).strip().splitlines()[-1]}", flush=True)
+                continue
+            save_json(folder / f"{job['name']}.json", {**record, "finished": True})
+            done += 1
+            left = len(pending)
+            eta = (time.monotonic() - start) / done * left  # runs finish at the rate seen so far
+            print(
+                f"done: {job['name']} | {done + failed} of {len(todo)} ({failed} failed), "
+                f"{min(slots, left)} running, {max(0, left - slots)} waiting, ETA {eta / 60:.0f} min",
+                flush=True,
+            )
+        return failed
+    finally:
+        ray.shutdown()
+
+
+def train_curve(job: dict[str, Any]) -> dict[str, Any]:
+    """Train one run and test it every ``eval_every`` steps; return its record (the curve and the episodes).
+
+    A job holds ``name``, ``method``, ``algo``, ``variant``, ``env_id``, ``seed``, ``hyperparams``, ``env_kwargs``,
+    ``reward_kwargs``, ``her``, ``gym_packages`` and ``config``: ``timesteps``, ``eval_every``, ``eval_episodes``,
+    ``checkpoints`` (steps tested on ``checkpoint_episodes`` instead), ``test_max_steps`` (the test episodes' limit;
+    ``None``: the env's own) and optionally ``episodes`` (stop after that many training episodes). Test episodes
+    are deterministic, on the env's native reward, seeds 10,000 + i; their time is left out of ``train_s``.
+    """
+    import importlib
+
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from sb3_hybrid_ddpg.training import build_model, evaluate, make_env
+
+    torch.set_num_threads(1)  # two threads per process collapse as soon as anything else runs
+    for package in job.get("gym_packages", ()):
+        importlib.import_module(package)
+    config, env_id = job["config"], job["env_id"]
+    partial = Path(job["folder"]) / f"{job['name']}.json" if job.get("folder") else None
+    env = make_env(
+        env_id, job["variant"], seed=job["seed"], env_kwargs=job["env_kwargs"], reward_kwargs=job["reward_kwargs"]
+    )
+    model = build_model(
+        job["algo"], env, job["variant"], job["hyperparams"], seed=job["seed"], her=job.get("her", False)
+    )
+    hyperparams = job["hyperparams"]
+    record: dict[str, Any] = {
+        **{k: job[k] for k in ("method", "algo", "variant", "env_id", "seed", "config")},
+        "task": job.get("task"),
+        "her": job.get("her", False),
+        "buffer_kwargs": hyperparams.get("replay_buffer_kwargs"),
+        "hyperparams": {k: v for k, v in hyperparams.items() if isinstance(v, (int, float, str, list, dict))},
+        "curve": [],
+        "episodes": [],
+    }
+    test_env_kwargs = {"max_episode_steps": config["test_max_steps"]} if config.get("test_max_steps") else {}
+    start = time.perf_counter()
+    evaluating = 0.0
+
+    def test() -> None:
+        nonlocal evaluating
+        begin = time.perf_counter()
+        n = config["checkpoint_episodes"] if model.num_timesteps in config["checkpoints"] else config["eval_episodes"]
+        result = evaluate(model, env_id, n_episodes=n, env_kwargs=test_env_kwargs)
+        evaluating += time.perf_counter() - begin
+        wall = time.perf_counter() - start
+        record["curve"].append(
+            {**result, "timesteps": model.num_timesteps, "wall_s": wall, "train_s": wall - evaluating}
+        )
+        if partial is not None and partial.parent.is_dir():  # a worker that shares the folder: the run can be watched
+            save_json(partial, {**record, "finished": False})
+        score = result.get("success_rate", result["mean_return"])
+        print(f"{job['name']}: {model.num_timesteps} steps, {score:.2f}", flush=True)
+
+    class Curve(BaseCallback):
+        def _on_step(self) -> bool:
+            for info in self.locals["infos"]:
+                if "episode" in info:
+                    success = float(info["is_success"]) if "is_success" in info else None
+                    record["episodes"].append([self.num_timesteps, info["episode"]["l"], success, info["episode"]["r"]])
+            if self.num_timesteps % config["eval_every"] == 0 or self.num_timesteps in config["checkpoints"]:
+                test()
+            return len(record["episodes"]) < config.get("episodes", float("inf"))
+
+    model.learn(config["timesteps"], callback=Curve())
+    env.close()
+    if not record["curve"] or record["curve"][-1]["timesteps"] != model.num_timesteps:  # stopped by the episodes
+        config["checkpoints"] = [*config["checkpoints"], model.num_timesteps]
+        test()
+    record["wall_s"] = time.perf_counter() - start
+    return record

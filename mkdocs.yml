@@ -9,6 +9,7 @@ nav:
   - Training and rl-zoo3: training.md
   - Tuning with Optuna: tuning.md
   - Benchmarks: benchmarks.md
+  - Beyond the paper's task: generalization.md
   - Packaging: packaging.md
 validation:
   links:

@@ -25,8 +25,8 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
-from ablation import configure
 
+from ablation import configure
 from common import RESULTS, save
 
 

@@ -158,16 +158,31 @@ def task_section(task: str, methods: dict[str, list[dict[str, Any]]], image: Pat
     return lines, verdicts
 
 
+def advice(by_verdict: dict[str, list[str]]) -> str:
+    """A plain-language reading of one part's verdicts over the tasks."""
+    helped, hurt = by_verdict.get("helped", []), by_verdict.get("hurt", [])
+    kinds = {TASKS[task]["reward"] for task in helped}
+    if helped and not hurt:
+        where = f"{kinds.pop()}-reward tasks like these" if len(kinds) == 1 else "tasks like these"
+        return f"use it on {where}"
+    if hurt and not helped:
+        return "leave it out: it only hurt where it made a difference"
+    if helped and hurt:
+        return "it depends on the task: measure it on yours"
+    return "no task here gives a measured reason to add it"
+
+
 def summary(verdicts: dict[str, dict[str, str]]) -> list[str]:
     lines = ["## Summary for users", ""]
     for method, part in PARTS.items():
         by_verdict: dict[str, list[str]] = {}
         for task, judged in verdicts.items():
             if method in judged:
-                by_verdict.setdefault(judged[method], []).append(f"{task} ({TASKS[task]['reward']} reward)")
+                by_verdict.setdefault(judged[method], []).append(task)
         if by_verdict:
-            said = "; ".join(f"{v} on {', '.join(tasks)}" for v, tasks in sorted(by_verdict.items()))
-            lines.append(f"- **{part}** against the same method without it: {said}.")
+            named = {v: ", ".join(f"{t} ({TASKS[t]['reward']})" for t in tasks) for v, tasks in by_verdict.items()}
+            said = "; ".join(f"{v} on {tasks}" for v, tasks in sorted(named.items()))
+            lines.append(f"- **{part}** against the same method without it: {said} — {advice(by_verdict)}.")
     return [*lines, ""]
 
 

@@ -292,32 +292,35 @@ def speed_goal_lines(name: str) -> list[str]:
     return [*lines, "", f"![{name}](img/{name}_curves.png)", ""]
 
 
-def step_cost_section() -> list[str]:
-    path = RESULTS / "step_cost.json"
+def step_cost_section(name: str = "step_cost") -> list[str]:
+    path = RESULTS / f"{name}.json"
     if not path.exists():
         return []
     data = json.loads(path.read_text())
-    shutil.copy(RESULTS / "step_cost.png", IMG / "step_cost.png")
+    shutil.copy(RESULTS / f"{name}.png", IMG / f"{name}.png")
     rows = [
         f"| {config} | {m['whole_ms']:.2f} | {m['env_ms']:.2f} | {m['buffer_ms']:.2f} | {m['gradient_ms']:.2f} | "
         f"{m['other_ms']:.2f} | {m['floor_ms']:.2f} |"
         for config, m in data["medians"].items()
     ]
+    configs = " ".join(data["medians"])
     return [
-        "## Where a training step's time goes",
+        f"## Where a training step's time goes ({name})",
         "",
-        f"`python benchmarks/step_cost.py --steps {data['steps']} --repeats {data['repeats']}` (commit `{data['commit']}`, "
-        f"{data['machine']['cpus']} CPUs, torch {data['versions']['torch']}, one torch thread): DDPG with the ranked "
-        "buffer on `KukaReach-v0`, ms per env step, medians over the repeats; configurations interleaved in a random "
-        "order per repeat. *Floor*: the step with free networks (everything but the gradient step). "
+        f"`python benchmarks/step_cost.py --name {name} --configs {configs} --steps {data['steps']} --repeats "
+        f"{data['repeats']}` (commit `{data['commit']}`, {data['machine']['cpus']} CPUs, torch "
+        f"{data['versions']['torch']}): DDPG with the ranked buffer on `KukaReach-v0`, ms per env step, medians over "
+        "the repeats; configurations interleaved in a random order per repeat. Configuration: hidden layers / batch "
+        "[/ env steps per gradient step (`train_freq`) [/ torch threads]], 1 and 1 where not given. *Floor*: the step "
+        "with free networks (everything but the gradient step). "
         f"1-minute load average at the end: {data.get('load_average', float('nan')):.1f} on 2 cores (other training "
         "ran beside it: compare rows, not absolute milliseconds).",
         "",
-        "| hidden layers / batch | whole step | predict + env step | buffer add + sample | gradient step | other | floor |",
+        "| configuration | whole step | predict + env step | buffer add + sample | gradient step | other | floor |",
         "| --- | --- | --- | --- | --- | --- | --- |",
         *rows,
         "",
-        "![step cost](img/step_cost.png)",
+        f"![step cost](img/{name}.png)",
         "",
     ]
 
@@ -613,6 +616,7 @@ def main() -> None:
         *ablation_section("terms"),
         *critic_probe_section(),
         *step_cost_section(),
+        *step_cost_section("step_cost_levers"),
         *speed_section(),
         *ablation_section("speed_final"),
         *speed_goal_lines("speed_final"),

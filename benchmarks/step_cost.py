@@ -7,7 +7,7 @@ the whole step, and apart from it the action choice + env step (``predict`` and 
 divided by ``train_freq``). "Other" is the whole
 minus these: SB3's bookkeeping and callbacks. The *floor* is the step with free networks: env + buffer + other.
 Configurations run in blocks in a random order per repeat and the medians over ``--repeats``
-are reported (the machine is noisy). Results: ``results/step_cost.json`` and ``.png``.
+are reported (the machine is noisy). Results: ``results/<name>.json`` and ``.png`` (``--name``, default step_cost).
 """
 
 from __future__ import annotations
@@ -87,6 +87,7 @@ def main() -> None:
     parser.add_argument("--configs", nargs="+", default=CONFIGS, help="WIDTHxWIDTH/batch")
     parser.add_argument("--steps", type=int, default=300, help="timed steps per part and block")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--name", default="step_cost", help="results/<name>.json and .png")
     args = parser.parse_args()
     torch.set_num_threads(1)
     built = {config: build(config, 1000) for config in args.configs}
@@ -109,7 +110,7 @@ def main() -> None:
     axis.legend()
     data = {"steps": args.steps, "repeats": args.repeats, "runs": rows, "medians": medians}
     # The machine is shared: the 1-minute load average at the end says how busy it was (2 = both cores taken).
-    path = save("step_cost", {**data, "load_average": os.getloadavg()[0]}, figure)
+    path = save(args.name, {**data, "load_average": os.getloadavg()[0]}, figure)
     for config, median in medians.items():
         print(f"{config}: " + ", ".join(f"{k} {v:.2f}" for k, v in median.items()))
     print(f"wrote {path}")

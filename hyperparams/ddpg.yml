@@ -26,15 +26,16 @@ default: &default
 
 KukaReach-v0:
   <<: *default
-  # [64, 64] at learning rate 1e-3 (docs/benchmarks.md, "Training speed"): a step costs ~4 ms against ~10 ms for
-  # [256, 256], and it learns at least as fast per step. speed_final, 5 seeds, side by side with DDPG + HER: 95 % test
-  # success after a median 10,000 env steps and 52 s of training against HER's 99 s (0.52x), 100 % at 15k steps in 5 of
-  # 5 seeds; over 50k steps one seed of five collapsed after ~33k (19.6 % at 50k). For runs past ~25k steps use
-  # learning_rate 0.0005 (speed_lr5e4: 99.3-100 % at 50k in 5 of 5 seeds, no collapse, 95 % after a median 12,500
-  # steps; only 86 % at 15k on one seed) or TD3. Learning rate 2e-3 collapsed on a seed within 15k; lin_0.001 left a
-  # seed unlearned.
+  # [64, 64] at learning rate 1e-3 with a gradient step every 2nd env step (docs/benchmarks.md, "Training speed"):
+  # speed_final3, 5 seeds, side by side with DDPG + HER on KukaReachGoal-v0: 95 % test success after a median 10,000
+  # env steps and 32 s of training against HER's 131 s (0.25x); 99.9-100 % at 25k and 100 % at 50k in 5 of 5 seeds
+  # (1,000 test episodes), no collapse. A step costs ~2.9 ms against ~4-5 ms with a gradient step every env step and
+  # ~10-14 ms for [256, 256]. Every env step (train_freq 1) at 1e-3 collapsed on one seed of five after ~33k steps
+  # (speed_final); at 5e-4 it did not, but took 0.59x HER's time; 2e-3 collapsed within 15k.
+  n_timesteps: 25000
   policy_kwargs: {net_arch: [64, 64]}
   learning_rate: 0.001
+  train_freq: 2
   # The native -d reward: the paper's hybrid reward learned slower in every measurement (docs/reward.md). To train
   # on it, add (the hover-trap-free shaping; zone_shaping: paper is eq. 10 as printed):
   #   env_wrapper: [{sb3_hybrid_ddpg.wrappers.HybridRewardWrapper: {zone_shaping: potential, gamma: 0.98}}]

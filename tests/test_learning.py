@@ -27,5 +27,5 @@ def test_default_configuration_learns_to_reach(seed):
     env.close()
     trained = evaluate(model, n_episodes=20)["success_rate"]
     random = evaluate(RandomPolicy(seed), n_episodes=20)["success_rate"]
-    # The default ended at 99-100 % on 3 seeds at 15k steps (speed_screen2, docs/benchmarks.md).
+    # The default was at 99.9-100 % on 5 seeds at its 25k steps (speed_final3, docs/benchmarks.md).
     assert trained >= 0.8 and trained > random + 0.4, (trained, random)

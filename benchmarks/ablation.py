@@ -19,6 +19,7 @@ load alike. ``benchmarks/report.py`` turns the results into docs/benchmarks.md.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import inspect
 import json
 from typing import Any
@@ -120,8 +121,11 @@ def configure(method: str) -> tuple[str, str, str, dict[str, Any], dict[str, Any
 def job(method: str, seed: int, config: dict[str, Any]) -> dict[str, Any]:
     """The grid job (``grid.train_curve``) of one method and seed."""
     algo, variant, env_id, hp, env_kwargs, reward_kwargs = configure(method)
+    stem = method.replace(":", "_").replace(",", "_").replace("=", "")
+    if len(stem) > 100:  # a tuned trial's ten overrides: too long for a file name; the record keeps the method
+        stem = f"{method.partition(':')[0]}_{hashlib.sha1(method.encode()).hexdigest()[:10]}"
     return {
-        "name": f"{method.replace(':', '_').replace(',', '_').replace('=', '')}_seed{seed}",
+        "name": f"{stem}_seed{seed}",
         "method": method,
         "algo": algo,
         "variant": variant,

@@ -133,8 +133,8 @@ def task_section(task: str, methods: dict[str, list[dict[str, Any]]], image: Pat
         " (per method: the algorithm, buffer, HER and reward named).",
         "",
         f"| method | seeds | final {metric} IQM [95 % CI] | per seed | reached threshold | env steps to it "
-        "(median) | training s to it (median) | against | P(improvement) | p | verdict |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "(median) | training s to it (median) | against | IQM difference | P(improvement) | p | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     verdicts = {}
     for method, records in methods.items():
@@ -143,16 +143,19 @@ def task_section(task: str, methods: dict[str, list[dict[str, Any]]], image: Pat
         reached = [hit for hit in map(to_threshold, records) if hit is not None]
         steps = f"{np.median([h['timesteps'] for h in reached]):,.0f}" if reached else "—"
         seconds = f"{np.median([h['train_s'] for h in reached]):.0f}" if reached else "—"
-        against = probability = p_value = judged = "—"
+        against = difference = probability = p_value = judged = "—"
         baseline = BASELINES.get(method)
         if baseline in methods:
-            pi, p = compare(values, [final(r) for r in methods[baseline]])
+            base = [final(r) for r in methods[baseline]]
+            pi, p = compare(values, base)
             against, probability, p_value, judged = baseline, f"{pi:.2f}", f"{p:.3f}", verdict(pi, p)
+            change = iqm - iqm_ci(base)[0]
+            difference = f"{100 * change:+.1f} points" if metric == "success_rate" else f"{change:+.0f}"
             verdicts[method] = judged
         lines.append(
             f"| {method} | {len(records)} | {_fmt(iqm, metric)} [{_fmt(low, metric)}, {_fmt(high, metric)}] | "
             f"{' / '.join(_fmt(v, metric) for v in values)} | {len(reached)}/{len(records)} | {steps} | {seconds} | "
-            f"{against} | {probability} | {p_value} | {judged} |"
+            f"{against} | {difference} | {probability} | {p_value} | {judged} |"
         )
     lines += ["", f"![{task} learning curves](img/{image.name})", ""]
     return lines, verdicts

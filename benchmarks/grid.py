@@ -132,8 +132,14 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
         importlib.import_module(package)
     config, env_id = job["config"], job["env_id"]
     partial = Path(job["folder"]) / f"{job['name']}.json" if job.get("folder") else None
+    n_envs = int(job["hyperparams"].get("n_envs", 1))  # rl-zoo3's key: env steps side by side
     env = make_env(
-        env_id, job["variant"], seed=job["seed"], env_kwargs=job["env_kwargs"], reward_kwargs=job["reward_kwargs"]
+        env_id,
+        job["variant"],
+        n_envs=n_envs,
+        seed=job["seed"],
+        env_kwargs=job["env_kwargs"],
+        reward_kwargs=job["reward_kwargs"],
     )
     model = build_model(
         job["algo"], env, job["variant"], job["hyperparams"], seed=job["seed"], her=job.get("her", False)

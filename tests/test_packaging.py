@@ -40,3 +40,14 @@ def test_wheel_installs_into_a_fresh_venv_and_makes_the_env(tmp_path):
     file_line, shape_line = out.strip().splitlines()[-2:]
     assert file_line.startswith(str(site))
     assert shape_line == "(23,)"
+
+
+def test_the_engine_and_mujoco_come_only_with_an_extra():
+    from importlib import metadata
+
+    requirements = metadata.requires("sb3-hybrid-ddpg") or []
+    names = {r.split(";")[0].split("[")[0].split(">")[0].split("<")[0].split("=")[0].strip(): r for r in requirements}
+    optional = {"ray", "mujoco", "gymnasium-robotics", "panda-gym"}
+    assert optional <= set(names)
+    for name in optional:
+        assert 'extra == "bench"' in names[name], names[name]

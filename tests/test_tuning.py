@@ -173,6 +173,11 @@ def test_sweep_runs_the_grid_and_plots(tmp_path):
     )
     plot_sweep(study, tmp_path / "sweep.png")
     assert (tmp_path / "sweep.png").stat().st_size > 5000
+    # The best sweep point as an entry: its one constant moved, the others at the paper's values.
+    best = study.best_trial
+    entry = yaml.safe_load(write_best(study, CONFIG, tmp_path)[1].read_text())["KukaReach-v0"]
+    reward = entry["env_wrapper"][0]["sb3_hybrid_ddpg.wrappers.HybridRewardWrapper"]
+    assert reward[best.params["constant"]] == best.user_attrs["value"]
 
 
 def test_best_yaml_trains_in_rl_zoo3(tmp_path):

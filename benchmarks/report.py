@@ -243,6 +243,7 @@ SPEED_RUNS = [
     "speed_15k",
     "speed_lr5e4",
     "speed_final3",
+    "speed_levers",
 ]
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import copy
 import importlib
+import json
 from pathlib import Path
 from typing import Any
 
@@ -61,12 +62,16 @@ TASKS: dict[str, dict[str, Any]] = {
         **_GOAL,
         "threshold": 0.9,
     },
+    # rl-zoo3's 20k steps (its TQC entry): at 5k every method but one DDPG + HER seed stayed at 0 % (seeds 0-1,
+    # results/cross_task_fetch5k).
     "FetchReach-v4": {
         "packages": ["gymnasium_robotics"],
         "reward": "sparse",
         "goal": True,
         "hybrid": True,
         **_GOAL,
+        "timesteps": 20000,
+        "eval_every": 2000,
         "threshold": 0.9,
     },
     # The hybrid reward replaces the env's reward, so on the dense twin it would repeat PandaReach-v3's runs.
@@ -191,7 +196,11 @@ def main() -> None:
         ]
         for task in args.tasks:
             (folder / task).mkdir(parents=True, exist_ok=True)
-        save_json(folder / "meta.json", {**run_metadata(), "tasks": {t: TASKS[t] for t in args.tasks}})
+        # One folder, many invocations: the tasks' settings accumulate, the machine and versions are the latest.
+        known = (
+            json.loads((folder / "meta.json").read_text()).get("tasks", {}) if (folder / "meta.json").exists() else {}
+        )
+        save_json(folder / "meta.json", {**run_metadata(), "tasks": {**known, **{t: TASKS[t] for t in args.tasks}}})
         failed = grid.run_grid(grid.train_curve, jobs, folder, address=args.address, workers=args.workers)
         if failed:
             raise SystemExit(f"{failed} runs failed; run the command again to retry them")

@@ -17,7 +17,7 @@ import numpy as np
 from scipy import stats
 
 from common import iqm_ci
-from cross_task import BASELINES, TASKS, methods_of
+from cross_task import BASELINES, SEEDS, TASKS, methods_of
 
 #: A part "helped" or "hurt" on a task when the Mann-Whitney test says so at this level, else "no clear difference".
 ALPHA = 0.05
@@ -200,6 +200,8 @@ def write(folder: Path, page: Path) -> Path:
             lines, verdicts[task] = task_section(task, runs[task], image_dir / f"generalization_{task}.png")
             sections += lines
     counts = {task: sum(len(r) for r in methods.values()) for task, methods in runs.items()}
+    expected = {task: len(methods_of(task)) * len(SEEDS) for task in TASKS}
+    pending = [f"{task} ({counts.get(task, 0)} of {n} runs)" for task, n in expected.items() if counts.get(task, 0) < n]
     text = [
         "# Beyond the paper's task",
         "",
@@ -215,6 +217,10 @@ def write(folder: Path, page: Path) -> Path:
         " `python benchmarks/cross_task.py --report`.",
         f"Runs found: {json.dumps(counts)}. Commit {meta.get('commit', '?')}, versions {json.dumps(meta.get('versions'))}"
         f", machine {json.dumps(meta.get('machine'))}.",
+        "",
+        f"Not complete yet ({len(SEEDS)} seeds per method): {', '.join(pending)}."
+        if pending
+        else f"Every task has {len(SEEDS)} seeds per method.",
         "",
         f"Verdict: the Mann-Whitney test of the final metric over seeds against the method without the part, at p < "
         f"{ALPHA}; with 5 seeds against 5 the smallest possible p is 0.008, so small effects read as no clear"

@@ -130,9 +130,9 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
     torch.set_num_threads(1)  # two threads per process collapse as soon as anything else runs
     for package in job.get("gym_packages", ()):
         importlib.import_module(package)
-    config, env_id = job["config"], job["env_id"]
+    config, env_id, hyperparams = job["config"], job["env_id"], job["hyperparams"]
     partial = Path(job["folder"]) / f"{job['name']}.json" if job.get("folder") else None
-    n_envs = int(job["hyperparams"].get("n_envs", 1))  # rl-zoo3's key: env steps side by side
+    n_envs = int(hyperparams.get("n_envs", 1))  # rl-zoo3's key: env steps side by side
     env = make_env(
         env_id,
         job["variant"],
@@ -141,10 +141,7 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
         env_kwargs=job["env_kwargs"],
         reward_kwargs=job["reward_kwargs"],
     )
-    model = build_model(
-        job["algo"], env, job["variant"], job["hyperparams"], seed=job["seed"], her=job.get("her", False)
-    )
-    hyperparams = job["hyperparams"]
+    model = build_model(job["algo"], env, job["variant"], hyperparams, seed=job["seed"], her=job.get("her", False))
     record: dict[str, Any] = {
         **{k: job[k] for k in ("method", "algo", "variant", "env_id", "seed", "config")},
         "task": job.get("task"),

@@ -35,8 +35,6 @@ from common import RESULTS, iqm_ci, run_metadata
 FOLDER = RESULTS / "tune_study"
 SAMPLERS = ("tpe", "random")
 HELD_OUT_SEEDS = [1000, 1001, 1002, 1003, 1004]
-#: The wrapper keys a trial's params set (zone1_width becomes zone1_radius through sample_params).
-_REWARD = {"sparse_reward", "direction_reward", "zone1_reward", "zone2_reward", "zone1_radius", "zone2_radius", "gamma"}
 
 
 def tune_command(args: argparse.Namespace, sampler: str) -> list[str]:
@@ -84,8 +82,9 @@ def run(args: argparse.Namespace) -> None:
 
 def method_of(variant: str, params: dict[str, Any]) -> str:
     """An ablation method string that trains a trial's parameters (``potential:sparse_reward=12.5,...``)."""
+    # sample_params turns the trial's zone1_width into zone1_radius; apply_params splits reward and buffer kwargs.
     hp, reward = apply_params({}, sample_params(optuna.trial.FixedTrial(params)))
-    overrides = {**{k: v for k, v in reward.items() if k in _REWARD}, **hp["replay_buffer_kwargs"]}
+    overrides = {**reward, **hp["replay_buffer_kwargs"]}
     # Positional notation: the method parser reads values as YAML, which takes 1e-05 for a string.
     return f"{variant}:" + ",".join(
         f"{k}={np.format_float_positional(v, 8, trim='-')}" for k, v in sorted(overrides.items())
@@ -117,8 +116,9 @@ def report(args: argparse.Namespace) -> None:
         values = [t.value for t in study.trials if t.value is not None]
         axis.plot(np.maximum.accumulate(values), label=f"{sampler} ({len(values)} trials)")
         summary["studies"][sampler] = {"trials": len(values), "best": max(values), "best_params": study.best_params}
-        for name, plot in (("history", optuna.visualization.matplotlib.plot_optimization_history),):
-            plot(study).figure.savefig(folder / f"{sampler}_{name}.png", dpi=110, bbox_inches="tight")
+        optuna.visualization.matplotlib.plot_optimization_history(study).figure.savefig(
+            folder / f"{sampler}_history.png", dpi=110, bbox_inches="tight"
+        )
         if len(values) > 1:
             optuna.visualization.matplotlib.plot_param_importances(study).figure.savefig(
                 folder / f"{sampler}_importances.png", dpi=110, bbox_inches="tight"

@@ -8,6 +8,7 @@ nav:
   - Ranked replay buffer: buffer.md
   - Training and rl-zoo3: training.md
   - Tuning with Optuna: tuning.md
+  - The reward-constant study: tuning_study.md
   - Benchmarks: benchmarks.md
   - Beyond the paper's task: generalization.md
   - Packaging: packaging.md

@@ -14,7 +14,7 @@ import numpy as np
 from scipy import stats
 
 RESULTS = Path(__file__).resolve().parent / "results"
-PACKAGES = ("sb3-hybrid-ddpg", "stable-baselines3", "gymnasium", "pybullet", "torch", "numpy", "panda-gym")
+PACKAGES = ("sb3-hybrid-ddpg", "stable-baselines3", "gymnasium", "pybullet", "torch", "numpy", "panda-gym", "optuna")
 
 
 def run_metadata() -> dict[str, Any]:
@@ -57,3 +57,9 @@ def iqm_ci(values: list[float]) -> tuple[float, float, float]:
         (data,), lambda x: stats.trim_mean(x, 0.25), confidence_level=0.95, method="percentile", random_state=0
     ).confidence_interval
     return iqm, float(interval.low), float(interval.high)
+
+
+def compare(values: list[float], baseline: list[float]) -> tuple[float, float]:
+    """Probability of improvement over ``baseline`` and the two-sided Mann-Whitney p-value."""
+    result = stats.mannwhitneyu(values, baseline, alternative="two-sided")
+    return float(result.statistic) / (len(values) * len(baseline)), float(result.pvalue)

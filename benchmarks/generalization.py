@@ -14,9 +14,8 @@ from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
-from scipy import stats
 
-from common import iqm_ci
+from common import compare, iqm_ci
 from cross_task import BASELINES, SEEDS, TASKS, methods_of
 
 #: A part "helped" or "hurt" on a task when the Mann-Whitney test says so at this level, else "no clear difference".
@@ -86,12 +85,6 @@ def to_threshold(record: dict[str, Any]) -> dict[str, Any] | None:
     """The first test at or above the task's threshold."""
     spec = TASKS[record["task"]]
     return next((p for p in record["curve"] if p[spec["metric"]] >= spec["threshold"]), None)
-
-
-def compare(values: list[float], baseline: list[float]) -> tuple[float, float]:
-    """Probability of improvement over ``baseline`` and the two-sided Mann-Whitney p-value."""
-    result = stats.mannwhitneyu(values, baseline, alternative="two-sided")
-    return float(result.statistic) / (len(values) * len(baseline)), float(result.pvalue)
 
 
 def verdict(probability: float, p_value: float) -> str:

@@ -26,13 +26,14 @@ import numpy as np
 import optuna
 
 from sb3_hybrid_ddpg.training import save_json
-from sb3_hybrid_ddpg.tuning import apply_params, sample_params
+from sb3_hybrid_ddpg.tuning import TPE_STARTUP_TRIALS, apply_params, sample_params
 
 import ablation
 import grid
-from common import RESULTS, iqm_ci, run_metadata
+from common import RESULTS, compare, iqm_ci, run_metadata
 
 FOLDER = RESULTS / "tune_study"
+DOCS = Path(__file__).resolve().parents[1] / "docs"
 SAMPLERS = ("tpe", "random")
 HELD_OUT_SEEDS = [1000, 1001, 1002, 1003, 1004]
 
@@ -49,8 +50,9 @@ def tune_command(args: argparse.Namespace, sampler: str) -> list[str]:
         sampler,
         "--sampler",
         sampler,
+        # Different seeds: TPE's start-up trials are a RandomSampler of its seed, and the same seed would repeat them.
         "--sampler-seed",
-        "0",
+        str(SAMPLERS.index(sampler)),
         "--variant",
         args.variant,
         "--n-trials",
@@ -91,50 +93,226 @@ def method_of(variant: str, params: dict[str, Any]) -> str:
     )
 
 
+def best_trials(study: optuna.Study, n: int) -> list[optuna.trial.FrozenTrial]:
+    done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    return sorted(done, key=lambda t: t.value, reverse=True)[:n]
+
+
 def heldout(args: argparse.Namespace) -> None:
-    study = optuna.load_study(study_name="tpe", storage=args.storage)
-    done = [t for t in study.trials if t.value is not None and t.state == optuna.trial.TrialState.COMPLETE]
-    best = sorted(done, key=lambda t: t.value, reverse=True)[: args.top]
-    methods = [method_of(args.variant, t.params) for t in best] + [args.variant, "ranked"]
+    studies = {s: optuna.load_study(study_name=s, storage=args.storage) for s in SAMPLERS}
+    picks = [("tpe", t) for t in best_trials(studies["tpe"], args.top)] + [
+        ("random", t) for t in best_trials(studies["random"], 1)
+    ]
+    # method -> what it is: the best trials, the tuned variant with the wrapper's (the paper's) constants, the paper's
+    # full method as printed, and the shipped default (-d + ranked buffer).
+    methods = {method_of(args.variant, t.params): f"{sampler} trial {t.number}" for sampler, t in picks}
+    methods[args.variant] = f"{args.variant}, paper constants"
+    methods["paper"] = "paper (paper shaping + ranked), paper constants"
+    methods["ranked"] = "-d + ranked (shipped default)"
     config = dict(ablation.CONFIGS["default"])
     config.update(timesteps=args.timesteps, eval_every=args.timesteps // 5, eval_episodes=args.eval_episodes)
     config["checkpoint_episodes"] = args.heldout_episodes
     config["checkpoints"] = [args.timesteps // 4, args.timesteps // 2, args.timesteps]
     folder = Path(args.folder) / "heldout"
-    save_json(folder / "trials.json", {m: t.number for m, t in zip(methods, best, strict=False)})
+    folder.mkdir(parents=True, exist_ok=True)
+    save_json(folder / "methods.json", methods)
     jobs = [ablation.job(method, seed, config) for seed in HELD_OUT_SEEDS for method in methods]
     if grid.run_grid(grid.train_curve, jobs, folder, address=args.address, workers=args.workers):
         raise SystemExit(1)
 
 
+def _pct(value: float) -> str:
+    return f"{100 * value:.1f} %"
+
+
+def study_section(studies: dict[str, optuna.Study], folder: Path, images: Path) -> tuple[list[str], dict[str, Any]]:
+    """Both samplers' trials, their best so far, and TPE against random after TPE's start-up trials."""
+    figure, axis = plt.subplots(figsize=(6, 3.5))
+    summary: dict[str, Any] = {}
+    rows, after_startup = [], {}
+    for sampler, study in studies.items():
+        finished = [t for t in study.trials if t.state.is_finished()]
+        complete = [t for t in finished if t.state == optuna.trial.TrialState.COMPLETE]
+        pruned = sum(t.state == optuna.trial.TrialState.PRUNED for t in finished)
+        best_so_far = np.maximum.accumulate([t.value if t.value is not None else 0.0 for t in finished])
+        axis.plot(np.arange(1, len(finished) + 1), best_so_far, label=f"{sampler} ({len(finished)} trials)")
+        best = study.best_trial
+        after_startup[sampler] = [float(t.value) for t in complete if t.number >= TPE_STARTUP_TRIALS]
+        marks = [f"{best_so_far[n - 1]:.3f}" if len(best_so_far) >= n else "—" for n in (10, 20, 30)]
+        rows.append(
+            f"| {sampler} | {len(finished)} | {len(complete)} / {pruned} | {' / '.join(marks)} | {best.value:.3f} "
+            f"(trial {best.number}; seeds {_pcts(best.user_attrs.get('seed_scores', []))}) |"
+        )
+        summary[sampler] = {"trials": len(finished), "pruned": pruned, "best": best.value, "best_trial": best.number}
+        summary[sampler]["best_params"] = best.params
+        for name, plot in (("history", "plot_optimization_history"), ("importances", "plot_param_importances")):
+            if name == "importances" and len(complete) < 2:
+                continue
+            getattr(optuna.visualization.matplotlib, plot)(study).figure.savefig(
+                images / f"tuning_{sampler}_{name}.png", dpi=110, bbox_inches="tight"
+            )
+            plt.close("all")
+    axis.set(xlabel="finished trial", ylabel="best score so far (mean of 3 seeds)")
+    axis.legend()
+    figure.savefig(images / "tuning_tpe_vs_random.png", dpi=110, bbox_inches="tight")
+    plt.close(figure)
+    lines = [
+        "| sampler | finished trials | complete / pruned | best so far after 10 / 20 / 30 trials | best score |",
+        "|---|---|---|---|---|",
+        *rows,
+        "",
+    ]
+    if all(len(v) >= 2 for v in after_startup.values()):
+        probability, p_value = compare(after_startup["tpe"], after_startup["random"])
+        summary["tpe_vs_random"] = {"probability_of_improvement": probability, "p": p_value}
+        lines += [
+            f"Complete trials from trial {TPE_STARTUP_TRIALS} on (TPE's first {TPE_STARTUP_TRIALS} are random draws): TPE"
+            f" {len(after_startup['tpe'])}, median score {np.median(after_startup['tpe']):.3f}; random"
+            f" {len(after_startup['random'])}, median {np.median(after_startup['random']):.3f}. P(a TPE trial scores"
+            f" above a random one) = {probability:.2f}, Mann-Whitney p = {p_value:.3f}.",
+            "",
+        ]
+    return lines, summary
+
+
+def _pcts(values: list[float]) -> str:
+    return " / ".join(_pct(v) for v in values)
+
+
+#: The issue-13 goal: the hybrid reward + ranked buffer at this mean test success on the held-out seeds, and no worse
+#: than -d + ranked side by side (Mann-Whitney, two-sided, at ALPHA).
+GOAL, ALPHA = 0.98, 0.05
+
+
+def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, Any]]:
+    methods = json.loads((folder / "methods.json").read_text())
+    runs: dict[str, list[dict[str, Any]]] = {m: [] for m in methods}
+    for path in sorted(folder.glob("*_seed*.json")):
+        record = json.loads(path.read_text())
+        if record.get("finished") and record["method"] in runs:
+            runs[record["method"]].append(record)
+    reference = [r["curve"][-1]["success_rate"] for r in runs["ranked"]]
+    rows, goal_rows, summary = [], [], {}
+    figure, axis = plt.subplots(figsize=(7, 4))
+    for method, records in runs.items():
+        if not records:
+            continue
+        records.sort(key=lambda r: r["seed"])
+        values = [r["curve"][-1]["success_rate"] for r in records]
+        iqm, low, high = iqm_ci(values)
+        versus, probability, p_value = "—", 0.5, 1.0
+        if method != "ranked" and len(reference) >= 2 and len(values) >= 2:
+            probability, p_value = compare(values, reference)
+            versus = f"{probability:.2f}, {p_value:.3f}"
+        rows.append(
+            f"| {methods[method]} | {len(values)} | {_pcts(values)} | {_pct(iqm)} [{_pct(low)}, {_pct(high)}] | "
+            f"{_pct(np.mean(values))} ± {_pct(np.std(values))} | {versus} |"
+        )
+        worse = p_value < ALPHA and probability < 0.5
+        met = len(values) == len(HELD_OUT_SEEDS) and np.mean(values) >= GOAL and not worse
+        if method != "ranked":
+            goal_rows.append(
+                f"| {methods[method]} | {_pct(np.mean(values))} | {'yes' if np.mean(values) >= GOAL else 'no'} |"
+                f" {'yes' if worse else 'no'} | **{'met' if met else 'not met'}** |"
+            )
+        summary[method] = {"label": methods[method], "seeds": [r["seed"] for r in records], "success": values}
+        summary[method].update(iqm_ci=[iqm, low, high], mean=float(np.mean(values)), goal_met=bool(met))
+        steps = [p["timesteps"] for p in records[0]["curve"]]
+        curves = np.array([[p["success_rate"] for p in r["curve"]] for r in records if len(r["curve"]) == len(steps)])
+        axis.plot(steps, curves.mean(axis=0), marker=".", label=f"{methods[method]} ({len(curves)} seeds)")
+    timesteps = next(r for rs in runs.values() for r in rs)["curve"][-1]["timesteps"]
+    axis.set(xlabel="env steps", ylabel="test success (mean over seeds)", title="held-out seeds 1000-1004")
+    axis.legend(fontsize=7, loc="lower right")
+    figure.savefig(images / "tuning_heldout.png", dpi=110, bbox_inches="tight")
+    plt.close(figure)
+    tuned = [m for m in methods if ":" in m]
+    keys = sorted({k for m in tuned for k in ablation.parse_method(m)[3]})
+    lines = [
+        f"| method | seeds | test success at {timesteps:,} steps, per seed | IQM [95 % CI] | mean ± std | "
+        "vs -d + ranked: P(improvement), p |",
+        "|---|---|---|---|---|---|",
+        *rows,
+        "",
+        "![held-out learning curves](img/tuning_heldout.png)",
+        "",
+        "The tuned trials' constants (as trained: γ is DDPG's and the shaping's):",
+        "",
+        f"| trial | {' | '.join(keys)} |",
+        f"|---|{'---|' * len(keys)}",
+        *(f"| {methods[m]} | {' | '.join(f'{ablation.parse_method(m)[3][k]:.4g}' for k in keys)} |" for m in tuned),
+        "",
+        f"**Goal** (issue 13): the hybrid reward + ranked buffer at ≥ {_pct(GOAL)} mean test success on the"
+        f" {len(HELD_OUT_SEEDS)} held-out seeds and not worse than -d + ranked (Mann-Whitney p < {ALPHA}):",
+        "",
+        f"| method | mean | ≥ {_pct(GOAL)} | worse than -d + ranked | goal |",
+        "|---|---|---|---|---|",
+        *goal_rows,
+        "",
+    ]
+    return lines, summary
+
+
 def report(args: argparse.Namespace) -> None:
     folder = Path(args.folder)
+    images = Path(args.page).parent / "img"
+    images.mkdir(parents=True, exist_ok=True)
+    meta = json.loads((folder / "meta.json").read_text())
     studies = {s: optuna.load_study(study_name=s, storage=args.storage) for s in SAMPLERS}
-    summary: dict[str, Any] = {**run_metadata(), "studies": {}}
-    figure, axis = plt.subplots(figsize=(6, 3.5))
-    for sampler, study in studies.items():
-        values = [t.value for t in study.trials if t.value is not None]
-        axis.plot(np.maximum.accumulate(values), label=f"{sampler} ({len(values)} trials)")
-        summary["studies"][sampler] = {"trials": len(values), "best": max(values), "best_params": study.best_params}
-        optuna.visualization.matplotlib.plot_optimization_history(study).figure.savefig(
-            folder / f"{sampler}_history.png", dpi=110, bbox_inches="tight"
-        )
-        if len(values) > 1:
-            optuna.visualization.matplotlib.plot_param_importances(study).figure.savefig(
-                folder / f"{sampler}_importances.png", dpi=110, bbox_inches="tight"
-            )
-        plt.close("all")
-    axis.set(xlabel="finished trial", ylabel="best score so far (mean test success of 3 seeds)")
-    axis.legend()
-    figure.savefig(folder / "tpe_vs_random.png", dpi=110, bbox_inches="tight")
-    held = {}
-    for path in sorted((folder / "heldout").glob("*_seed*.json")):
-        record = json.loads(path.read_text())
-        if record.get("finished"):
-            held.setdefault(record["method"], []).append(record["curve"][-1]["success_rate"])
-    summary["heldout"] = {m: {"success": v, "iqm_ci": iqm_ci(v)} for m, v in held.items()}
+    study_lines, study_summary = study_section(studies, folder, images)
+    summary: dict[str, Any] = {**run_metadata(), "studies": study_summary}
+    held_lines: list[str] = ["Not run yet: `python benchmarks/tune_study.py heldout`.", ""]
+    if (folder / "heldout" / "methods.json").exists():
+        held_lines, summary["heldout"] = heldout_section(folder / "heldout", images)
     save_json(folder / "summary.json", summary)
-    print(json.dumps(summary["studies"], indent=2), json.dumps(summary["heldout"], indent=2), sep="\n")
+    run_args = meta["args"]
+    page = [
+        "# The reward-constant study",
+        "",
+        "<!-- Generated by `python benchmarks/tune_study.py report` from benchmarks/results/tune_study/: do not edit."
+        " -->",
+        "",
+        f"Two Optuna studies of the same size on one storage, run side by side with the shipped `tune` command: TPE"
+        f" and random search over `sample_params` (reward constants, zone radii, γ, the buffer's constants), variant"
+        f" `{run_args['variant']}` (hybrid reward + ranked buffer), the shipped `KukaReach-v0` DDPG entry,"
+        f" {run_args['timesteps']:,} env steps per seed, k = {run_args['seeds_per_trial']} seeds per trial (trial n:"
+        f" seeds kn to kn + k - 1, the same in both studies), score = mean test success over them ({run_args['eval_episodes']}"
+        f" deterministic episodes at the end, minus 0.001 x relative episode length), median pruner.",
+        "",
+        "```bash",
+        f"python benchmarks/tune_study.py run --n-trials {run_args['n_trials']}   # both studies, resumable",
+        "python benchmarks/tune_study.py heldout --top 3     # best trials + references on seeds 1000-1004",
+        "python benchmarks/tune_study.py report              # this page",
+        "```",
+        "",
+        f"Commit {meta['commit']}, versions {json.dumps(meta['versions'])}, machine {json.dumps(meta['machine'])};"
+        " 2 processes on 2 cores, one torch thread each.",
+        "",
+        "## TPE against random search",
+        "",
+        *study_lines,
+        "![best score so far](img/tuning_tpe_vs_random.png)",
+        "",
+        "Optuna's optimisation history and parameter importances (its default evaluator) of the TPE study:",
+        "",
+        "![TPE history](img/tuning_tpe_history.png)",
+        "![TPE importances](img/tuning_tpe_importances.png)",
+        "",
+        "Best parameters: "
+        + "; ".join(
+            f"{sampler}: {json.dumps({k: round(v, 4) for k, v in s['best_params'].items()})}"
+            for sampler, s in study_summary.items()
+        ),
+        "",
+        "## Held-out seeds",
+        "",
+        "The best TPE trials, the best random trial and three references retrained on seeds"
+        " 1000-1004, which no trial saw, side by side, through `benchmarks/grid.py`; 1,000 deterministic test"
+        " episodes at a quarter, half and all of the budget (200 steps at most each).",
+        "",
+        *held_lines,
+    ]
+    Path(args.page).write_text("\n".join(page))
+    print(json.dumps(summary, indent=2, default=str))
 
 
 def main() -> None:
@@ -149,6 +327,7 @@ def main() -> None:
     parser.add_argument("--heldout-episodes", type=int, default=1000, help="test episodes at the held-out checkpoints")
     parser.add_argument("--hyperparams", help="JSON overrides of the YAML entry (smoke runs)")
     parser.add_argument("--folder", default=str(FOLDER))
+    parser.add_argument("--page", default=str(DOCS / "tuning_study.md"), help="the page report writes")
     grid.add_arguments(parser)
     args = parser.parse_args()
     args.storage = f"sqlite:///{Path(args.folder).resolve() / 'tune.db'}"

@@ -28,6 +28,8 @@ from .training import VARIANTS, build_model, evaluate, load_hyperparams, make_en
 #: Failed trials in a row after which a study stops: the same error each time is a set-up error, not bad luck.
 MAX_FAILURES_IN_A_ROW = 3
 SAMPLERS = ("tpe", "random")
+#: TPE's first trials are random draws; the median pruner waits for 3 (its own start-up).
+TPE_STARTUP_TRIALS = 5
 #: The paper's one-at-a-time sweeps (Figs. 7-10): values around its choice (the middle one).
 SWEEP_VALUES: dict[str, list[float]] = {
     "sparse_reward": [10.0, 20.0, 30.0, 40.0, 50.0],
@@ -300,7 +302,7 @@ def run_study(
     elif sampler_name == "random":
         sampler = optuna.samplers.RandomSampler(seed=sampler_seed)
     else:
-        sampler = optuna.samplers.TPESampler(seed=sampler_seed, n_startup_trials=5)
+        sampler = optuna.samplers.TPESampler(seed=sampler_seed, n_startup_trials=TPE_STARTUP_TRIALS)
     study = optuna.create_study(
         study_name=study_name,
         storage=make_storage(storage, heartbeat_interval, grace_period) if isinstance(storage, str) else storage,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import inspect
 import math
 import os
 import random
@@ -309,7 +310,10 @@ def run_study(
         load_if_exists=True,
         direction="maximize",
         sampler=sampler,
-        pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=config.eval_every),
+        # A sweep measures every value it lists: nothing is pruned.
+        pruner=optuna.pruners.NopPruner()
+        if sweep
+        else optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=config.eval_every),
     )
     study.set_user_attr("config", vars(config))
     finished = (TrialState.COMPLETE, TrialState.PRUNED)
@@ -383,16 +387,21 @@ def write_best(study: optuna.Study, config: TuneConfig, out: Path) -> tuple[Path
 
 
 def plot_sweep(study: optuna.Study, path: Path) -> None:
-    """Figs. 7-10: convergence episode and number of training successes per value of each constant."""
+    """Figs. 7-10: convergence episode and number of training successes per value of each constant; the paper's
+    value (the wrapper's default) in orange."""
     import matplotlib.pyplot as plt
 
+    from .wrappers import HybridRewardWrapper
+
+    paper = {k: p.default for k, p in inspect.signature(HybridRewardWrapper).parameters.items()}
     trials = [t for t in study.trials if t.state == TrialState.COMPLETE and "constant" in t.params]
     figure, axes = plt.subplots(1, len(SWEEP_VALUES), figsize=(4 * len(SWEEP_VALUES), 3.2))
     for axis, name in zip(axes, SWEEP_VALUES, strict=True):
         rows = sorted((t.user_attrs["value"], t) for t in trials if t.params["constant"] == name)
         labels = [f"{v:g}" for v, _ in rows]
-        axis.bar(labels, [t.user_attrs.get("training_successes", 0) for _, t in rows], color="tab:blue")
-        axis.set_title(name)
+        colors = ["tab:orange" if v == paper[name] else "tab:blue" for v, _ in rows]
+        axis.bar(labels, [t.user_attrs.get("training_successes", 0) for _, t in rows], color=colors)
+        axis.set_title(f"{name} (paper: {paper[name]:g})")
         axis.set_ylabel("training successes")
         twin = axis.twinx()
         twin.plot(labels, [t.user_attrs.get("convergence_episode") or np.nan for _, t in rows], "o-", color="tab:red")

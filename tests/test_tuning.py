@@ -168,6 +168,7 @@ def test_sweep_runs_the_grid_and_plots(tmp_path):
     study = run_study(CONFIG, 3, f"sqlite:///{tmp_path / 'tune.db'}", "sweep", sweep=True, sampler_seed=0)
     points = {(t.params["constant"], t.params["value_index"]) for t in study.trials}
     assert len(points) == 3 and all(c in SWEEP_VALUES for c, _ in points)
+    assert isinstance(study.pruner, optuna.pruners.NopPruner)  # a sweep measures every value it lists
     assert all(
         t.user_attrs["value"] == SWEEP_VALUES[t.params["constant"]][t.params["value_index"]] for t in study.trials
     )

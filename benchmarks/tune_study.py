@@ -112,7 +112,7 @@ def heldout(args: argparse.Namespace) -> None:
     config = dict(ablation.CONFIGS["default"])
     config.update(timesteps=args.timesteps, eval_every=args.timesteps // 5, eval_episodes=args.eval_episodes)
     config["checkpoint_episodes"] = args.heldout_episodes
-    config["checkpoints"] = [args.timesteps // 4, args.timesteps // 2, args.timesteps]
+    config["checkpoints"] = [args.timesteps]  # 1,000 test episodes at the end, the curve's tests on eval_episodes
     folder = Path(args.folder) / "heldout"
     folder.mkdir(parents=True, exist_ok=True)
     save_json(folder / "methods.json", methods)
@@ -306,8 +306,8 @@ def report(args: argparse.Namespace) -> None:
         "## Held-out seeds",
         "",
         "The best TPE trials, the best random trial and three references retrained on seeds"
-        " 1000-1004, which no trial saw, side by side, through `benchmarks/grid.py`; 1,000 deterministic test"
-        " episodes at a quarter, half and all of the budget (200 steps at most each).",
+        " 1000-1004, which no trial saw, side by side, through `benchmarks/grid.py`: tested on the trials' 50"
+        " deterministic episodes every fifth of the budget and on 1,000 at the end (200 steps at most each).",
         "",
         *held_lines,
     ]

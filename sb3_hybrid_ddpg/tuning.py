@@ -275,6 +275,15 @@ def make_storage(url: str, heartbeat_interval: int = 30, grace_period: int = 120
     raise AssertionError("unreachable")
 
 
+def prune_after(config: TuneConfig) -> int:
+    """The step from which the median pruner may stop a trial: after its first seed's whole run, or half the budget
+    with one seed. Early tests score about 0 for every trial (50 episodes: 0-20 % at 3,000 steps), so pruning there
+    prunes on noise: with pruning from the first test, 18 of the first 27 finished trials of a 3-seed study were pruned,
+    12 of them at the first test (benchmarks/results/tune_study_pruned_early). A trial's best report so far counts,
+    so a trial whose first seed scored well is not stopped by the next seed's early tests."""
+    return config.timesteps if config.seeds_per_trial > 1 else config.timesteps // 2
+
+
 def run_study(
     config: TuneConfig,
     n_trials: int,
@@ -311,9 +320,7 @@ def run_study(
         direction="maximize",
         sampler=sampler,
         # A sweep measures every value it lists: nothing is pruned.
-        pruner=optuna.pruners.NopPruner()
-        if sweep
-        else optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=config.eval_every),
+        pruner=optuna.pruners.NopPruner() if sweep else optuna.pruners.MedianPruner(3, prune_after(config)),
     )
     study.set_user_attr("config", vars(config))
     finished = (TrialState.COMPLETE, TrialState.PRUNED)

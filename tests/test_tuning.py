@@ -11,7 +11,7 @@ import yaml
 from optuna.trial import TrialState
 
 from sb3_hybrid_ddpg import tuning
-from sb3_hybrid_ddpg.tuning import SWEEP_VALUES, TuneConfig, plot_sweep, run_study, write_best
+from sb3_hybrid_ddpg.tuning import SWEEP_VALUES, TuneConfig, plot_sweep, prune_after, run_study, write_best
 
 TINY = {
     "learning_starts": 30,
@@ -282,3 +282,11 @@ def test_bad_tune_arguments_end_in_one_line(tmp_path, flag, value):
     )
     assert result.returncode == 2
     assert len(result.stderr.strip().splitlines()) == 1 and flag in result.stderr, result.stderr
+
+
+def test_pruning_waits_for_the_first_seed():
+    # Early tests score ~0 for every trial: pruning there is pruning on noise.
+    assert prune_after(TuneConfig(timesteps=15000, seeds_per_trial=3)) == 15000
+    assert prune_after(TuneConfig(timesteps=15000)) == 7500
+    study = run_study(TuneConfig(timesteps=400, eval_every=200, eval_episodes=1), 0, "sqlite:///:memory:", "p")
+    assert study.pruner._n_warmup_steps == 200  # type: ignore[attr-defined]

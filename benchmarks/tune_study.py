@@ -1,20 +1,24 @@
-"""The reward-constant study (issue 13): TPE against random search, then the best trials on held-out seeds.
+"""The reward-constant study (issue 13): TPE against random search, the best trials on held-out seeds, the sweeps.
 
-    python benchmarks/tune_study.py run --n-trials 30       # both studies side by side, resumable (one SQLite file)
-    python benchmarks/tune_study.py heldout --top 3         # the best TPE trials + references on 5 unseen seeds
-    python benchmarks/tune_study.py report                  # figures and results/tune_study/summary.json
+    python benchmarks/tune_study.py run --n-trials 25       # both studies side by side, resumable (one SQLite file)
+    python benchmarks/tune_study.py heldout --top 3         # the best trials + references on 5 unseen seeds
+    python benchmarks/tune_study.py sweep                   # the paper's one-at-a-time sweeps (Figs. 7-10)
+    python benchmarks/tune_study.py report                  # docs/tuning_study.md and results/tune_study/summary.json
 
 ``run`` starts the shipped ``python -m sb3_hybrid_ddpg tune`` once per sampler, one process each, on one storage:
 each trial trains ``--seeds-per-trial`` seeds (trial n: seeds 3n, 3n + 1, 3n + 2) and scores their mean test
 success. Running it again continues both studies to ``--n-trials`` finished trials. ``heldout`` re-trains the best
-``--top`` trials of the TPE study, the reward's default constants and DDPG + -d + ranked (the shipped default), side
-by side on seeds 1000-1004, which no trial saw (grid.py, 1,000 test episodes at the end). ``report`` draws Optuna's
-optimisation history and parameter importances and the best score so far of both samplers.
+``--top`` trials of the TPE study, the best random one, the tuned variant with the paper's constants, the paper's
+method as printed and DDPG + -d + ranked (the shipped default), side by side on seeds 1000-1004, which no trial saw
+(grid.py, 1,000 test episodes at the end). ``sweep`` runs ``tune --sweep`` (two workers on one grid) on the paper's
+method. ``report`` writes the page with Optuna's optimisation history and parameter importances, the best score so
+far of both samplers, the held-out table with the goal check and the sweeps.
 """
 
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import subprocess
 import sys
@@ -26,7 +30,8 @@ import numpy as np
 import optuna
 
 from sb3_hybrid_ddpg.training import save_json
-from sb3_hybrid_ddpg.tuning import TPE_STARTUP_TRIALS, apply_params, sample_params
+from sb3_hybrid_ddpg.tuning import SWEEP_VALUES, TPE_STARTUP_TRIALS, apply_params, plot_sweep, sample_params
+from sb3_hybrid_ddpg.wrappers import HybridRewardWrapper
 
 import ablation
 import grid
@@ -38,7 +43,8 @@ SAMPLERS = ("tpe", "random")
 HELD_OUT_SEEDS = [1000, 1001, 1002, 1003, 1004]
 
 
-def tune_command(args: argparse.Namespace, sampler: str) -> list[str]:
+def tune_command(args: argparse.Namespace, study_name: str, *options: str) -> list[str]:
+    """The shipped ``tune`` command of one study on the shared storage, with the study's own ``options``."""
     return [
         sys.executable,
         "-m",
@@ -47,18 +53,7 @@ def tune_command(args: argparse.Namespace, sampler: str) -> list[str]:
         "--storage",
         args.storage,
         "--study-name",
-        sampler,
-        "--sampler",
-        sampler,
-        # Different seeds: TPE's start-up trials are a RandomSampler of its seed, and the same seed would repeat them.
-        "--sampler-seed",
-        str(SAMPLERS.index(sampler)),
-        "--variant",
-        args.variant,
-        "--n-trials",
-        str(args.n_trials),
-        "--seeds-per-trial",
-        str(args.seeds_per_trial),
+        study_name,
         "--timesteps",
         str(args.timesteps),
         "--eval-every",
@@ -68,18 +63,53 @@ def tune_command(args: argparse.Namespace, sampler: str) -> list[str]:
         "--eval-max-episode-steps",
         "200",
         "--output-dir",
-        str(Path(args.folder) / sampler),
+        str(Path(args.folder) / study_name),
+        *options,
         *(["--hyperparams", args.hyperparams] if args.hyperparams else []),
     ]
+
+
+def run_processes(commands: list[list[str]]) -> None:
+    processes = [subprocess.Popen(command) for command in commands]
+    codes = [process.wait() for process in processes]
+    if any(codes):
+        raise SystemExit(f"a study stopped with exit codes {codes}")
 
 
 def run(args: argparse.Namespace) -> None:
     Path(args.folder).mkdir(parents=True, exist_ok=True)
     save_json(Path(args.folder) / "meta.json", {**run_metadata(), "args": vars(args)})
-    processes = [subprocess.Popen(tune_command(args, sampler)) for sampler in SAMPLERS]
-    codes = [process.wait() for process in processes]
-    if any(codes):
-        raise SystemExit(f"a study stopped with exit codes {codes}")
+    # Different sampler seeds: TPE's start-up trials are a RandomSampler of its seed, the same seed would repeat them.
+    options = [
+        "--variant",
+        args.variant,
+        "--n-trials",
+        str(args.n_trials),
+        "--seeds-per-trial",
+        str(args.seeds_per_trial),
+    ]
+    run_processes(
+        [
+            tune_command(args, sampler, "--sampler", sampler, "--sampler-seed", str(index), *options)
+            for index, sampler in enumerate(SAMPLERS)
+        ]
+    )
+
+
+def sweep(args: argparse.Namespace) -> None:
+    """The paper's one-at-a-time sweeps of its own method (paper shaping + ranked): two workers on one grid."""
+    Path(args.folder).mkdir(parents=True, exist_ok=True)
+    save_json(Path(args.folder) / "meta_sweep.json", {**run_metadata(), "args": vars(args)})
+    options = [
+        "--variant",
+        "paper",
+        "--n-trials",
+        str(len(SWEEP_VALUES) * 5),
+        "--seeds-per-trial",
+        str(args.sweep_seeds),
+    ]
+    command = tune_command(args, "sweep", "--sweep", "--sampler-seed", "0", *options)
+    run_processes([command, command])
 
 
 def method_of(variant: str, params: dict[str, Any]) -> str:
@@ -252,6 +282,40 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
     return lines, summary
 
 
+def sweep_section(study: optuna.Study, images: Path) -> tuple[list[str], dict[str, Any]]:
+    """One constant at a time away from the paper's value, the others at it; the paper's value in bold."""
+    plot_sweep(study, images / "tuning_sweep.png")
+    paper = {k: p.default for k, p in inspect.signature(HybridRewardWrapper).parameters.items()}
+    done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    lines = [
+        f"`tune --sweep` on the paper's method (`--variant paper`: paper shaping + ranked buffer), "
+        f"{len(done[0].user_attrs['seeds']) if done else '?'} seeds per value, the study's budget and tests; the"
+        " paper's value in bold (orange in the plot). Test success is the mean over the seeds; training successes"
+        " and the convergence episode are the paper's own measures (Figs. 7-10).",
+        "",
+        "| constant | value | test success (mean); score per seed | training successes | convergence episode |",
+        "|---|---|---|---|---|",
+    ]
+    summary: dict[str, Any] = {}
+    for name in SWEEP_VALUES:
+        # Two workers on one grid can both take a point (Optuna's GridSampler): such repeats are averaged.
+        points: dict[float, list[optuna.trial.FrozenTrial]] = {}
+        for trial in (t for t in done if t.params["constant"] == name):
+            points.setdefault(trial.user_attrs["value"], []).append(trial)
+        for value, trials in sorted(points.items()):
+            success = float(np.mean([t.user_attrs["success_rate"] for t in trials]))
+            scores = [score for t in trials for score in t.user_attrs["seed_scores"]]
+            episodes = [t.user_attrs["convergence_episode"] for t in trials if t.user_attrs.get("convergence_episode")]
+            shown = f"**{value:g}**" if value == paper[name] else f"{value:g}"
+            lines.append(
+                f"| {name} | {shown} | {_pct(success)}; {' / '.join(f'{v:.3f}' for v in scores)} | "
+                f"{np.mean([t.user_attrs['training_successes'] for t in trials]):.0f} | "
+                f"{f'{np.mean(episodes):.0f}' if episodes else '—'} |"
+            )
+            summary.setdefault(name, {})[f"{value:g}"] = success
+    return [*lines, "", "![the sweeps](img/tuning_sweep.png)", ""], summary
+
+
 def report(args: argparse.Namespace) -> None:
     folder = Path(args.folder)
     images = Path(args.page).parent / "img"
@@ -263,6 +327,11 @@ def report(args: argparse.Namespace) -> None:
     held_lines: list[str] = ["Not run yet: `python benchmarks/tune_study.py heldout`.", ""]
     if (folder / "heldout" / "methods.json").exists():
         held_lines, summary["heldout"] = heldout_section(folder / "heldout", images)
+    sweep_lines = ["Not run yet: `python benchmarks/tune_study.py sweep`.", ""]
+    if "sweep" in optuna.get_all_study_names(args.storage):
+        sweep_lines, summary["sweep"] = sweep_section(
+            optuna.load_study(study_name="sweep", storage=args.storage), images
+        )
     save_json(folder / "summary.json", summary)
     run_args = meta["args"]
     page = [
@@ -310,6 +379,9 @@ def report(args: argparse.Namespace) -> None:
         " deterministic episodes every fifth of the budget and on 1,000 at the end (200 steps at most each).",
         "",
         *held_lines,
+        "## The paper's sweeps (Figs. 7-10)",
+        "",
+        *sweep_lines,
     ]
     Path(args.page).write_text("\n".join(page))
     print(json.dumps(summary, indent=2, default=str))
@@ -317,12 +389,13 @@ def report(args: argparse.Namespace) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("step", choices=["run", "heldout", "report"])
-    parser.add_argument("--n-trials", type=int, default=30, help="finished trials per study")
+    parser.add_argument("step", choices=["run", "heldout", "sweep", "report"])
+    parser.add_argument("--n-trials", type=int, default=25, help="finished trials per study")
     parser.add_argument("--seeds-per-trial", type=int, default=3)
     parser.add_argument("--timesteps", type=int, default=15000, help="env steps per seed")
     parser.add_argument("--eval-episodes", type=int, default=50, help="test episodes of a trial's evaluations")
     parser.add_argument("--variant", default="potential", help="the hybrid-reward variant tuned")
+    parser.add_argument("--sweep-seeds", type=int, default=2, help="seeds per value of the sweeps")
     parser.add_argument("--top", type=int, default=3, help="best TPE trials re-measured on held-out seeds")
     parser.add_argument("--heldout-episodes", type=int, default=1000, help="test episodes at the held-out checkpoints")
     parser.add_argument("--hyperparams", help="JSON overrides of the YAML entry (smoke runs)")
@@ -331,7 +404,7 @@ def main() -> None:
     grid.add_arguments(parser)
     args = parser.parse_args()
     args.storage = f"sqlite:///{Path(args.folder).resolve() / 'tune.db'}"
-    {"run": run, "heldout": heldout, "report": report}[args.step](args)
+    {"run": run, "heldout": heldout, "sweep": sweep, "report": report}[args.step](args)
 
 
 if __name__ == "__main__":

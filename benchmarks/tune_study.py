@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import inspect
+import itertools
 import json
 import subprocess
 import sys
@@ -29,7 +30,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import optuna
 
-from sb3_hybrid_ddpg.training import save_json
+from sb3_hybrid_ddpg.training import VARIANTS, save_json
 from sb3_hybrid_ddpg.tuning import SWEEP_VALUES, TPE_STARTUP_TRIALS, apply_params, plot_sweep, sample_params
 from sb3_hybrid_ddpg.wrappers import HybridRewardWrapper
 
@@ -137,8 +138,7 @@ def heldout(args: argparse.Namespace) -> None:
     # full method as printed, and the shipped default (-d + ranked buffer).
     methods = {method_of(args.variant, t.params): f"{sampler} trial {t.number}" for sampler, t in picks}
     methods[args.variant] = f"{args.variant}, paper constants"
-    methods["paper"] = "paper (paper shaping + ranked), paper constants"
-    methods["ranked"] = "-d + ranked (shipped default)"
+    methods.update(TABLE_1_METHODS)
     config = dict(ablation.CONFIGS["default"])
     config.update(timesteps=args.timesteps, eval_every=args.timesteps // 5, eval_episodes=args.eval_episodes)
     config["checkpoint_episodes"] = args.heldout_episodes
@@ -209,6 +209,22 @@ def _pcts(values: list[float]) -> str:
     return " / ".join(_pct(v) for v in values)
 
 
+#: The Table 1 analogue on the held-out seeds, with both readings of the paper's "original" reward: the paper's
+#: reward x buffer grid (Table 1: original 43.76 % < reward 61.34 % < buffer 70.96 % < both 91.27 %).
+TABLE_1_METHODS = {
+    "original": "-d, SB3 buffer",
+    "original:reward_type=sparse": "sparse -1 / 0, SB3 buffer",
+    "hybrid": "hybrid reward (paper shaping), SB3 buffer",
+    "ranked": "-d + ranked (shipped default)",
+    "ranked:reward_type=sparse": "sparse + ranked",
+    "paper": "the paper's method: hybrid (paper shaping) + ranked, paper constants",
+}
+#: (baseline reward, its ranked-buffer row): the paper's rows original, reward, buffer, both for each reading.
+TABLE_1_READINGS = {
+    "dense -d": ("original", "ranked"),
+    "sparse -1 / 0": ("original:reward_type=sparse", "ranked:reward_type=sparse"),
+}
+PAPER_TABLE_1 = (0.4376, 0.6134, 0.7096, 0.9127)
 #: The issue-13 goal: the hybrid reward + ranked buffer at this mean test success on the held-out seeds, and no worse
 #: than -d + ranked side by side (Mann-Whitney, two-sided, at ALPHA).
 GOAL, ALPHA = 0.98, 0.05
@@ -240,7 +256,8 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
         )
         worse = p_value < ALPHA and probability < 0.5
         met = len(values) == len(HELD_OUT_SEEDS) and np.mean(values) >= GOAL and not worse
-        if method != "ranked":
+        variant = VARIANTS[ablation.METHODS[method.partition(":")[0]][1]]
+        if variant["zone_shaping"] and variant["ranked_buffer"]:  # the goal is about hybrid reward + ranked buffer
             goal_rows.append(
                 f"| {methods[method]} | {_pct(np.mean(values))} | {'yes' if np.mean(values) >= GOAL else 'no'} |"
                 f" {'yes' if worse else 'no'} | **{'met' if met else 'not met'}** |"
@@ -255,7 +272,7 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
     axis.legend(fontsize=7, loc="lower right")
     figure.savefig(images / "tuning_heldout.png", dpi=110, bbox_inches="tight")
     plt.close(figure)
-    tuned = [m for m in methods if ":" in m]
+    tuned = [m for m in methods if ":" in m and m not in TABLE_1_METHODS]
     keys = sorted({k for m in tuned for k in ablation.parse_method(m)[3]})
     lines = [
         f"| method | seeds | test success at {timesteps:,} steps, per seed | IQM [95 % CI] | mean ± std | "
@@ -278,8 +295,34 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
         "|---|---|---|---|---|",
         *goal_rows,
         "",
+        *table_1(summary),
     ]
     return lines, summary
+
+
+def table_1(summary: dict[str, Any]) -> list[str]:
+    """Table 1's rows (original, reward, buffer, both) for each reading of "original", and whether its order holds."""
+    lines = [
+        "### Table 1 analogue",
+        "",
+        'The paper\'s grid of reward x buffer on the same held-out seeds, for each reading of its "original" reward'
+        f" (the paper: {' < '.join(_pct(v) for v in PAPER_TABLE_1)}, averaged over its three test sizes):",
+        "",
+        "| original reward | original | + hybrid reward | + ranked buffer | both (the paper's method) |"
+        " paper's order original < reward < buffer < both |",
+        "|---|---|---|---|---|---|",
+    ]
+    for reading, (baseline, ranked) in TABLE_1_READINGS.items():
+        cells = [baseline, "hybrid", ranked, "paper"]
+        if not all(c in summary for c in cells):
+            continue
+        means = [summary[c]["mean"] for c in cells]
+        holds = all(a < b for a, b in itertools.pairwise(means))
+        shown = " | ".join(
+            f"{_pct(m)} ± {_pct(float(np.std(summary[c]['success'])))}" for c, m in zip(cells, means, strict=True)
+        )
+        lines.append(f"| {reading} | {shown} | {'holds' if holds else 'does not hold'} |")
+    return [*lines, ""]
 
 
 def sweep_section(study: optuna.Study, images: Path) -> tuple[list[str], dict[str, Any]]:
@@ -374,7 +417,8 @@ def report(args: argparse.Namespace) -> None:
         "",
         "## Held-out seeds",
         "",
-        "The best TPE trials, the best random trial and three references retrained on seeds"
+        "The best TPE trials, the best random trial, the tuned variant with the paper's constants and Table 1's"
+        " reward x buffer grid (both readings of its original reward) retrained on seeds"
         " 1000-1004, which no trial saw, side by side, through `benchmarks/grid.py`: tested on the trials' 50"
         " deterministic episodes every fifth of the budget and on 1,000 at the end (200 steps at most each).",
         "",

@@ -18,7 +18,6 @@ far of both samplers, the held-out table with the goal check and the sweeps.
 from __future__ import annotations
 
 import argparse
-import inspect
 import itertools
 import json
 import subprocess
@@ -32,7 +31,7 @@ import optuna
 
 from sb3_hybrid_ddpg.training import VARIANTS, save_json
 from sb3_hybrid_ddpg.tuning import SWEEP_VALUES, TPE_STARTUP_TRIALS, apply_params, plot_sweep, sample_params
-from sb3_hybrid_ddpg.wrappers import HybridRewardWrapper
+from sb3_hybrid_ddpg.wrappers import PRESETS
 
 import ablation
 import grid
@@ -118,10 +117,12 @@ def method_of(variant: str, params: dict[str, Any]) -> str:
     # sample_params turns the trial's zone1_width into zone1_radius; apply_params splits reward and buffer kwargs.
     hp, reward = apply_params({}, sample_params(optuna.trial.FixedTrial(params)))
     overrides = {**reward, **hp["replay_buffer_kwargs"]}
+    return f"{variant}:{_overrides(overrides)}"
+
+
+def _overrides(overrides: dict[str, float]) -> str:
     # Positional notation: the method parser reads values as YAML, which takes 1e-05 for a string.
-    return f"{variant}:" + ",".join(
-        f"{k}={np.format_float_positional(v, 8, trim='-')}" for k, v in sorted(overrides.items())
-    )
+    return ",".join(f"{k}={np.format_float_positional(v, 8, trim='-')}" for k, v in sorted(overrides.items()))
 
 
 def best_trials(study: optuna.Study, n: int) -> list[optuna.trial.FrozenTrial]:
@@ -138,6 +139,12 @@ def heldout(args: argparse.Namespace) -> None:
     # full method as printed, and the shipped default (-d + ranked buffer).
     methods = {method_of(args.variant, t.params): f"{sampler} trial {t.number}" for sampler, t in picks}
     methods[args.variant] = f"{args.variant}, paper constants"
+    # The control: the best trial's discount and buffer constants on -d, so that only the reward differs.
+    best = picks[0][1].params
+    control = {k: best[k] for k in ("gamma", *ablation.BUFFER_KEYS) if k in best}
+    methods[f"ranked:{_overrides(control)}"] = (
+        f"-d + ranked with {picks[0][0]} trial {picks[0][1].number}'s γ and buffer"
+    )
     methods.update(TABLE_1_METHODS)
     config = dict(ablation.CONFIGS["default"])
     config.update(timesteps=args.timesteps, eval_every=args.timesteps // 5, eval_episodes=args.eval_episodes)
@@ -149,6 +156,10 @@ def heldout(args: argparse.Namespace) -> None:
     jobs = [ablation.job(method, seed, config) for seed in HELD_OUT_SEEDS for method in methods]
     if grid.run_grid(grid.train_curve, jobs, folder, address=args.address, workers=args.workers):
         raise SystemExit(1)
+
+
+def _value(value: float | None) -> str:
+    return "—" if value is None else f"{value:.4g}"
 
 
 def _pct(value: float) -> str:
@@ -286,7 +297,7 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
         "",
         f"| trial | {' | '.join(keys)} |",
         f"|---|{'---|' * len(keys)}",
-        *(f"| {methods[m]} | {' | '.join(f'{ablation.parse_method(m)[3][k]:.4g}' for k in keys)} |" for m in tuned),
+        *(f"| {methods[m]} | {' | '.join(_value(ablation.parse_method(m)[3].get(k)) for k in keys)} |" for m in tuned),
         "",
         f"**Goal** (issue 13): the hybrid reward + ranked buffer at ≥ {_pct(GOAL)} mean test success on the"
         f" {len(HELD_OUT_SEEDS)} held-out seeds and not worse than -d + ranked (Mann-Whitney p < {ALPHA}):",
@@ -309,8 +320,8 @@ def table_1(summary: dict[str, Any]) -> list[str]:
         f" (the paper: {' < '.join(_pct(v) for v in PAPER_TABLE_1)}, averaged over its three test sizes):",
         "",
         "| original reward | original | + hybrid reward | + ranked buffer | both (the paper's method) |"
-        " paper's order original < reward < buffer < both |",
-        "|---|---|---|---|---|---|",
+        " paper's order original < reward < buffer < both | reward vs original: P(impr.), p | both vs buffer |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for reading, (baseline, ranked) in TABLE_1_READINGS.items():
         cells = [baseline, "hybrid", ranked, "paper"]
@@ -321,14 +332,16 @@ def table_1(summary: dict[str, Any]) -> list[str]:
         shown = " | ".join(
             f"{_pct(m)} ± {_pct(float(np.std(summary[c]['success'])))}" for c, m in zip(cells, means, strict=True)
         )
-        lines.append(f"| {reading} | {shown} | {'holds' if holds else 'does not hold'} |")
+        pairs = [compare(summary[a]["success"], summary[b]["success"]) for a, b in ((cells[1], cells[0]), cells[:1:-1])]
+        tests = " | ".join(f"{probability:.2f}, {p_value:.3f}" for probability, p_value in pairs)
+        lines.append(f"| {reading} | {shown} | {'holds' if holds else 'does not hold'} | {tests} |")
     return [*lines, ""]
 
 
 def sweep_section(study: optuna.Study, images: Path) -> tuple[list[str], dict[str, Any]]:
     """One constant at a time away from the paper's value, the others at it; the paper's value in bold."""
     plot_sweep(study, images / "tuning_sweep.png")
-    paper = {k: p.default for k, p in inspect.signature(HybridRewardWrapper).parameters.items()}
+    paper = PRESETS["paper"]
     done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     lines = [
         f"`tune --sweep` on the paper's method (`--variant paper`: paper shaping + ranked buffer), "
@@ -412,7 +425,7 @@ def report(args: argparse.Namespace) -> None:
         "Best parameters: "
         + "; ".join(
             f"{sampler}: {json.dumps({k: round(v, 4) for k, v in s['best_params'].items()})}"
-            for sampler, s in study_summary.items()
+            for sampler, s in ((k, study_summary[k]) for k in SAMPLERS)
         ),
         "",
         "## Held-out seeds",

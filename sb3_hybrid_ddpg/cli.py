@@ -259,8 +259,9 @@ def parser() -> argparse.ArgumentParser:
     tune_p.add_argument(
         "--variant",
         choices=[v for v, spec in VARIANTS.items() if spec["zone_shaping"]],
-        default="paper",
-        help="the reward and buffer tuned",
+        # The study's variant: its best trials reached 96-99 % on held-out seeds (docs/tuning_study.md).
+        default="potential",
+        help="the reward and buffer tuned (default: potential, the reward-constant study's)",
     )
     tune_p.add_argument("--timesteps", type=positive_int, default=10_000, help="env steps per trial")
     tune_p.add_argument("--eval-every", type=positive_int, default=2_500, help="env steps between evaluations")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib.util
-import inspect
 import math
 import os
 import random
@@ -398,9 +397,9 @@ def plot_sweep(study: optuna.Study, path: Path) -> None:
     value (the wrapper's default) in orange."""
     import matplotlib.pyplot as plt
 
-    from .wrappers import HybridRewardWrapper
+    from .wrappers import PRESETS
 
-    paper = {k: p.default for k, p in inspect.signature(HybridRewardWrapper).parameters.items()}
+    paper = PRESETS["paper"]
     trials = [t for t in study.trials if t.state == TrialState.COMPLETE and "constant" in t.params]
     figure, axes = plt.subplots(1, len(SWEEP_VALUES), figsize=(4 * len(SWEEP_VALUES), 3.2))
     for axis, name in zip(axes, SWEEP_VALUES, strict=True):

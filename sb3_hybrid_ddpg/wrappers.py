@@ -12,6 +12,33 @@ from gymnasium import spaces
 ZONE_SHAPINGS = ("paper", "potential")
 TERM_NAMES = ("distance", "sparse", "direction", "zone")
 _GOAL_KEYS = ("achieved_goal", "desired_goal")
+#: Named sets of the reward's constants (``HybridRewardWrapper(env, preset=...)``); a keyword passed as well wins.
+#: ``"paper"``: §4.1's constants, the default. ``"kuka-tuned"``: the reward-constant study on ``KukaReach-v0``
+#: (``docs/tuning_study.md``: 25 TPE and 25 random-search trials of 3 seeds x 15k steps, DDPG, potential shaping,
+#: ranked buffer): random-search trial 14, the best of the four best trials retrained on 5 held-out seeds, 99.4 % +-
+#: 0.5 % test success at 15k steps against 97.0 % +- 3.2 % for -d + ranked and 40.4 % for the paper's constants.
+#: Use it with ``zone_shaping="potential"``, DDPG's ``gamma`` equal to the preset's and the trial's ranked-buffer
+#: constants, as the comment of ``hyperparams/ddpg.yml`` shows.
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {
+        "sparse_reward": 30.0,
+        "direction_reward": 0.003,
+        "zone1_reward": 1.0,
+        "zone2_reward": 5.0,
+        "zone1_radius": 0.1,
+        "zone2_radius": 0.05,
+        "gamma": 0.98,
+    },
+    "kuka-tuned": {
+        "sparse_reward": 1.87460794,
+        "direction_reward": 0.00015127,
+        "zone1_reward": 0.60671728,
+        "zone2_reward": 0.89103757,
+        "zone1_radius": 0.08286119,
+        "zone2_radius": 0.05781201,
+        "gamma": 0.92031384,
+    },
+}
 
 
 def goal_distance(achieved_goal: np.ndarray, desired_goal: np.ndarray) -> np.ndarray:
@@ -37,7 +64,9 @@ class HybridRewardWrapper(gym.Wrapper):
     finish (the hover trap, ``docs/reward.md``). ``zone_shaping="potential"`` pays instead
     F = gamma Phi(d') - Phi(d) with Phi = the zone bonus and Phi = 0 after termination
     (Ng, Harada & Russell 1999), which keeps the zones' pull but leaves the optimal policy unchanged;
-    it is the default, as it also learned faster in the benchmarks (``docs/benchmarks.md``).
+    it is the default: the tuned constants that reach 99 % (``preset="kuka-tuned"``) were tuned with it, and with the
+    paper's constants neither shaping learned well (held-out seeds: 21.3 % potential, 40.4 % paper, p = 0.31;
+    ``docs/tuning_study.md``).
 
     The distance comes from the wrapped env's ``info["distance"]`` when the env declares it in
     ``metadata["info_keys"]``, else from the ``achieved_goal`` / ``desired_goal`` entries of a ``Dict``
@@ -48,46 +77,63 @@ class HybridRewardWrapper(gym.Wrapper):
     :class:`~sb3_hybrid_ddpg.callbacks.RewardTermsCallback` logs their episode sums.
 
     :param env: the env to wrap
-    :param sparse_reward: R_sparse, paid on success
-    :param direction_reward: R_direction, the size of the direction term
-    :param zone1_reward: R_zone1, paid in the outer zone
-    :param zone2_reward: R_zone2, paid in the inner zone
+    :param sparse_reward: R_sparse, paid on success (paper: 30)
+    :param direction_reward: R_direction, the size of the direction term (paper: 0.003)
+    :param zone1_reward: R_zone1, paid in the outer zone (paper: 1)
+    :param zone2_reward: R_zone2, paid in the inner zone (paper: 5)
     :param zone1_radius: outer radius of zone 1 in metres (paper: 0.1)
     :param zone2_radius: outer radius of zone 2 in metres (paper: 0.05)
     :param distance_scale: the 2 of eq. 7
     :param distance_decay: the 0.99 of eq. 7, per metre
     :param direction_tolerance: a change of d smaller than this (metres) counts as unchanged
     :param zone_shaping: ``"potential"`` (hover-trap free, default) or ``"paper"`` (eq. 10 on every step)
-    :param gamma: discount of the potential-based shaping; use the algorithm's gamma
+    :param gamma: discount of the potential-based shaping (default 0.98); use the algorithm's gamma
     :param use_distance: include r1
     :param use_sparse: include r2
     :param use_direction: include r3
     :param use_zone: include r4
     :param success_threshold: success radius for :meth:`compute_reward`; by default the wrapped
         env's ``distance_threshold`` (``unwrapped`` or ``unwrapped.task``, as in panda-gym)
+    :param preset: the named constants (:data:`PRESETS`) that fill the keywords left at ``None``: ``"paper"``
+        (default) or ``"kuka-tuned"``
     """
 
     def __init__(
         self,
         env: gym.Env,
-        sparse_reward: float = 30.0,
-        direction_reward: float = 0.003,
-        zone1_reward: float = 1.0,
-        zone2_reward: float = 5.0,
-        zone1_radius: float = 0.1,
-        zone2_radius: float = 0.05,
+        sparse_reward: float | None = None,
+        direction_reward: float | None = None,
+        zone1_reward: float | None = None,
+        zone2_reward: float | None = None,
+        zone1_radius: float | None = None,
+        zone2_radius: float | None = None,
         distance_scale: float = 2.0,
         distance_decay: float = 0.99,
         direction_tolerance: float = 1e-6,
         zone_shaping: str = "potential",
-        gamma: float = 0.98,
+        gamma: float | None = None,
         use_distance: bool = True,
         use_sparse: bool = True,
         use_direction: bool = True,
         use_zone: bool = True,
         success_threshold: float | None = None,
+        preset: str = "paper",
     ) -> None:
         super().__init__(env)
+        if preset not in PRESETS:
+            raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {preset!r}")
+        given = {
+            "sparse_reward": sparse_reward,
+            "direction_reward": direction_reward,
+            "zone1_reward": zone1_reward,
+            "zone2_reward": zone2_reward,
+            "zone1_radius": zone1_radius,
+            "zone2_radius": zone2_radius,
+            "gamma": gamma,
+        }
+        constants = {**PRESETS[preset], **{k: v for k, v in given.items() if v is not None}}
+        gamma = constants["gamma"]
+        zone1_radius, zone2_radius = constants["zone1_radius"], constants["zone2_radius"]
         if zone_shaping not in ZONE_SHAPINGS:
             raise ValueError(f"zone_shaping must be one of {ZONE_SHAPINGS}, got {zone_shaping!r}")
         if not 0 < zone2_radius < zone1_radius:
@@ -116,17 +162,18 @@ class HybridRewardWrapper(gym.Wrapper):
             )
         if success_threshold is None and self._goal_conditioned:
             raise TypeError("success_threshold is needed: the wrapped env has no distance_threshold attribute")
-        self.sparse_reward = sparse_reward
-        self.direction_reward = direction_reward
-        self.zone1_reward = zone1_reward
-        self.zone2_reward = zone2_reward
-        self.zone1_radius = zone1_radius
-        self.zone2_radius = zone2_radius
+        self.sparse_reward = float(constants["sparse_reward"])
+        self.direction_reward = float(constants["direction_reward"])
+        self.zone1_reward = float(constants["zone1_reward"])
+        self.zone2_reward = float(constants["zone2_reward"])
+        self.zone1_radius = float(zone1_radius)
+        self.zone2_radius = float(zone2_radius)
+        self.preset = preset
         self.distance_scale = distance_scale
         self.distance_decay = distance_decay
         self.direction_tolerance = direction_tolerance
         self.zone_shaping = zone_shaping
-        self.gamma = gamma
+        self.gamma = float(gamma)
         self.enabled = {"distance": use_distance, "sparse": use_sparse, "direction": use_direction, "zone": use_zone}
         self.success_threshold = success_threshold
         self._previous_distance = 0.0

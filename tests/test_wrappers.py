@@ -13,7 +13,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import sb3_hybrid_ddpg  # noqa: F401  (registers the ids)
 from sb3_hybrid_ddpg import HybridRewardWrapper, RewardTermsCallback
-from sb3_hybrid_ddpg.wrappers import TERM_NAMES, goal_distance
+from sb3_hybrid_ddpg.wrappers import PRESETS, TERM_NAMES, goal_distance
 
 
 def r1(d):
@@ -72,6 +72,19 @@ def test_default_shaping_is_the_hover_trap_free_one():
     env = HybridRewardWrapper(gym.make("KukaReach-v0"))
     assert env.zone_shaping == "potential"
     env.close()
+
+
+def test_presets_fill_what_is_not_given():
+    tuned = HybridRewardWrapper(gym.make("KukaReach-v0"), preset="kuka-tuned")
+    assert tuned.constants() | PRESETS["kuka-tuned"] == tuned.constants()  # every preset value taken
+    assert tuned.sparse_reward != PRESETS["paper"]["sparse_reward"]
+    # A keyword passed as well wins over the preset; the rest stays the preset's.
+    mixed = HybridRewardWrapper(gym.make("KukaReach-v0"), preset="kuka-tuned", sparse_reward=30.0, gamma=0.98)
+    assert (mixed.sparse_reward, mixed.gamma, mixed.zone2_radius) == (30.0, 0.98, PRESETS["kuka-tuned"]["zone2_radius"])
+    with pytest.raises(ValueError, match="preset must be one of"):
+        HybridRewardWrapper(gym.make("KukaReach-v0"), preset="tuned")
+    tuned.close()
+    mixed.close()
 
 
 def test_paper_defaults(wrapper):

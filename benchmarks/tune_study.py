@@ -179,7 +179,7 @@ def study_section(studies: dict[str, optuna.Study], folder: Path, images: Path) 
         axis.plot(np.arange(1, len(finished) + 1), best_so_far, label=f"{sampler} ({len(finished)} trials)")
         best = study.best_trial
         after_startup[sampler] = [float(t.value) for t in complete if t.number >= TPE_STARTUP_TRIALS]
-        marks = [f"{best_so_far[n - 1]:.3f}" if len(best_so_far) >= n else "—" for n in (10, 20, 30)]
+        marks = [f"{best_so_far[n - 1]:.3f}" if len(best_so_far) >= n else "—" for n in (5, 10, 15, 20, 25)]
         rows.append(
             f"| {sampler} | {len(finished)} | {len(complete)} / {pruned} | {' / '.join(marks)} | {best.value:.3f} "
             f"(trial {best.number}; seeds {_pcts(best.user_attrs.get('seed_scores', []))}) |"
@@ -198,7 +198,7 @@ def study_section(studies: dict[str, optuna.Study], folder: Path, images: Path) 
     figure.savefig(images / "tuning_tpe_vs_random.png", dpi=110, bbox_inches="tight")
     plt.close(figure)
     lines = [
-        "| sampler | finished trials | complete / pruned | best so far after 10 / 20 / 30 trials | best score |",
+        "| sampler | finished trials | complete / pruned | best so far after 5 / 10 / 15 / 20 / 25 trials | best score |",
         "|---|---|---|---|---|",
         *rows,
         "",

@@ -166,7 +166,7 @@ def _pct(value: float) -> str:
     return f"{100 * value:.1f} %"
 
 
-def study_section(studies: dict[str, optuna.Study], folder: Path, images: Path) -> tuple[list[str], dict[str, Any]]:
+def study_section(studies: dict[str, optuna.Study], images: Path) -> tuple[list[str], dict[str, Any]]:
     """Both samplers' trials, their best so far, and TPE against random after TPE's start-up trials."""
     figure, axis = plt.subplots(figsize=(6, 3.5))
     summary: dict[str, Any] = {}
@@ -378,7 +378,7 @@ def report(args: argparse.Namespace) -> None:
     images.mkdir(parents=True, exist_ok=True)
     meta = json.loads((folder / "meta.json").read_text())
     studies = {s: optuna.load_study(study_name=s, storage=args.storage) for s in SAMPLERS}
-    study_lines, study_summary = study_section(studies, folder, images)
+    study_lines, study_summary = study_section(studies, images)
     summary: dict[str, Any] = {**run_metadata(), "studies": study_summary}
     held_lines: list[str] = ["Not run yet: `python benchmarks/tune_study.py heldout`.", ""]
     if (folder / "heldout" / "methods.json").exists():

@@ -13,7 +13,8 @@ ZONE_SHAPINGS = ("paper", "potential")
 TERM_NAMES = ("distance", "sparse", "direction", "zone")
 _GOAL_KEYS = ("achieved_goal", "desired_goal")
 #: Named sets of the reward's constants (``HybridRewardWrapper(env, preset=...)``); a keyword passed as well wins.
-#: ``"paper"``: §4.1's constants, the default. ``"kuka-tuned"``: the reward-constant study on ``KukaReach-v0``
+#: ``"paper"``: §4.1's constants (with gamma 0.98, the discount of the shipped entries), the default.
+#: ``"kuka-tuned"``: the reward-constant study on ``KukaReach-v0``
 #: (``docs/tuning_study.md``: 25 TPE and 25 random-search trials of 3 seeds x 15k steps, DDPG, potential shaping,
 #: ranked buffer): random-search trial 14, the best of the four best trials retrained on 5 held-out seeds, 99.4 % +-
 #: 0.5 % test success at 15k steps against 97.0 % +- 3.2 % for -d + ranked and 40.4 % for the paper's constants.

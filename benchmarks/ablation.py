@@ -33,7 +33,7 @@ from common import RESULTS, run_metadata
 
 #: method -> (algo, variant, env id): the 2 x 2 ablation, the hover-trap-free reward, the peers a
 #: practitioner would pick instead (DDPG + HER on the goal-conditioned id, TD3, SAC; native reward), and
-#: the ranked buffer on the strongest peer (TD3).
+#: the ranked buffer on the strongest peer (TD3), and TD3 with the hybrid reward (the term study's finalists).
 METHODS: dict[str, tuple[str, str, str]] = {
     "original": ("ddpg", "original", "KukaReach-v0"),
     "hybrid": ("ddpg", "hybrid", "KukaReach-v0"),
@@ -45,6 +45,10 @@ METHODS: dict[str, tuple[str, str, str]] = {
     "td3": ("td3", "original", "KukaReach-v0"),
     "sac": ("sac", "original", "KukaReach-v0"),
     "td3_ranked": ("td3", "ranked", "KukaReach-v0"),
+    "td3_hybrid": ("td3", "hybrid", "KukaReach-v0"),
+    "td3_hybrid_potential": ("td3", "hybrid_potential", "KukaReach-v0"),
+    "td3_paper": ("td3", "paper", "KukaReach-v0"),
+    "td3_potential": ("td3", "potential", "KukaReach-v0"),
 }
 ABLATION = ["original", "hybrid", "ranked", "paper", "potential"]
 PEERS = ["her", "td3", "sac"]

@@ -15,7 +15,7 @@ import numpy as np
 
 from sb3_hybrid_ddpg.tuning import convergence_episode
 
-from common import RESULTS, iqm_ci
+from common import RESULTS, compare, iqm_ci
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 IMG = DOCS / "img"
@@ -543,6 +543,127 @@ def ablation_section(name: str = "ablation") -> list[str]:
     ]
 
 
+#: The term-by-term study's rows: which of r2, r3, r4 are on (r1 always is), and whether the zone shaping matters.
+TERM_ROWS = [
+    ("r1 (distance) alone", (False, False, False), None),
+    ("r1 + r2 (success bonus)", (True, False, False), None),
+    ("r1 + r3 (direction)", (False, True, False), None),
+    ("r1 + r4 (zones), paper shaping", (False, False, True), "paper"),
+    ("r1 + r4 (zones), potential shaping", (False, False, True), "potential"),
+    ("all four, paper shaping", (True, True, True), "paper"),
+    ("all four, potential shaping", (True, True, True), "potential"),
+]
+
+
+def term_cell(method: str) -> tuple[str, float, bool]:
+    """A term-study method's row label, gamma and whether it uses the ranked buffer."""
+    variant, _, overrides = method.partition(":")
+    variant = variant.removeprefix("td3_")
+    kwargs = dict(item.split("=") for item in overrides.split(",")) if overrides else {}
+    on = tuple(kwargs.get(f"use_{term}", "true") != "false" for term in ("sparse", "direction", "zone"))
+    shaping = "paper" if variant in ("hybrid", "paper") else "potential"
+    label = next(row for row, terms, rule in TERM_ROWS if terms == on and rule in (None, shaping))
+    return label, float(kwargs["gamma"]), variant in ("paper", "potential")
+
+
+def terms_section(name: str = "terms5") -> list[str]:
+    """The term-by-term study: test success at the end per term set, gamma and buffer, each against r1 alone."""
+    runs = load_runs(name)
+    if not runs:
+        return []
+    meta = json.loads((RESULTS / name / "meta.json").read_text())
+    final = {term_cell(m): [r["curve"][-1]["success_rate"] for r in records] for m, records in runs.items()}
+    columns = sorted({(gamma, ranked) for _, gamma, ranked in final})
+    heads = [f"γ {gamma}, {'ranked' if ranked else 'SB3'} buffer" for gamma, ranked in columns]
+    cells, tests, factors = [], [], []
+    for label, _, _ in TERM_ROWS:
+        row, test = [], []
+        for gamma, ranked in columns:
+            values = final.get((label, gamma, ranked))
+            base = final.get((TERM_ROWS[0][0], gamma, ranked))
+            if not values:
+                row.append("—")
+                test.append("—")
+                continue
+            iqm, low, high = iqm_ci(values)
+            row.append(
+                f"{np.mean(values):.1%} ± {np.std(values):.1%} ({len(values)}); IQM {iqm:.1%} [{low:.1%}, {high:.1%}]"
+            )
+            test.append(
+                "—" if label == TERM_ROWS[0][0] or not base else "{:.2f}, {:.3f}".format(*compare(values, base))
+            )
+        cells.append(f"| {label} | " + " | ".join(row) + " |")
+        tests.append(f"| {label} | " + " | ".join(test) + " |")
+        pairs = [((g, ranked), (other, ranked)) for ranked in (False, True) for g, other in [(0.95, 0.98)]]
+        pairs += [((g, True), (g, False)) for g in (0.95, 0.98)]
+        found = [(final.get((label, *a)), final.get((label, *b))) for a, b in pairs]
+        factors.append(
+            f"| {label} | "
+            + " | ".join("{:.2f}, {:.3f}".format(*compare(a, b)) if a and b else "—" for a, b in found)
+            + " |"
+        )
+    figure, axis = plt.subplots(figsize=(12, 4.5))
+    width = 0.8 / len(columns)
+    for index, (gamma, ranked) in enumerate(columns):
+        for row, (label, _, _) in enumerate(TERM_ROWS):
+            values = final.get((label, gamma, ranked), [])
+            x = row + index * width
+            axis.bar(
+                x, np.mean(values) if values else 0, width, color=f"C{index}", label=heads[index] if row == 0 else None
+            )
+            axis.scatter([x] * len(values), values, s=8, color="k", zorder=3)
+    axis.set_xticks(np.arange(len(TERM_ROWS)) + 0.4 - width / 2, [r[0] for r in TERM_ROWS], rotation=15, fontsize=8)
+    axis.set_ylabel("test success at the end (dots: seeds)")
+    axis.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(IMG / f"{name}.png", dpi=100)
+    plt.close(figure)
+    config = meta["config"]
+    seeds = sorted({r["seed"] for records in runs.values() for r in records})
+    algo = next(iter(runs.values()))[0]["algo"]
+    factor_lines = [
+        "γ and buffer, per reward: probability of improvement and p of γ 0.95 against γ 0.98 (same buffer) and of the "
+        "ranked buffer against SB3's (same γ).",
+        "",
+        "| reward | γ 0.95 vs 0.98, SB3 buffer | γ 0.95 vs 0.98, ranked buffer | ranked vs SB3, γ 0.95 | ranked vs SB3, γ 0.98 |",
+        "| --- | --- | --- | --- | --- |",
+        *factors,
+        "",
+    ]
+    return [
+        f"## Term by term ({name})",
+        "",
+        f"`python benchmarks/ablation.py --name {name} --seeds {' '.join(map(str, seeds))} --timesteps "
+        f"{config['timesteps']} --eval-every {config['eval_every']} --eval-episodes {config['eval_episodes']} "
+        f"--checkpoint-episodes {config['checkpoint_episodes']} --methods"
+        + (
+            f" {' '.join(runs)}`"
+            if len(runs) <= 4
+            else f"` with the {len(runs)} methods `<variant>:use_sparse=false,...,gamma=<γ>`"
+        )
+        + " (variant `hybrid` / `hybrid_potential`: SB3's buffer, `paper` / `potential`: the ranked buffer; `td3_`: "
+        f"TD3), then `python benchmarks/report.py` (commit `{meta['commit']}`, {meta['machine']['cpus']} CPUs). "
+        f"{algo.upper()}, `hyperparams/{algo}.yml`'s KukaReach-v0 entry (overrides in the method), the paper's "
+        "constants, γ for the algorithm and the potential shaping alike; test success at "
+        f"{config['timesteps']} steps on {config['checkpoint_episodes']} deterministic test episodes per seed "
+        "(mean ± std over seeds (number of seeds); IQM with a percentile-bootstrap 95 % interval).",
+        "",
+        "| reward | " + " | ".join(heads) + " |",
+        "| --- |" + " --- |" * len(heads),
+        *cells,
+        "",
+        "Against r1 alone in the same column (same γ and buffer): probability of improvement, two-sided Mann-Whitney p.",
+        "",
+        "| reward | " + " | ".join(heads) + " |",
+        "| --- |" + " --- |" * len(heads),
+        *tests,
+        "",
+        *(factor_lines if len(columns) > 1 else []),
+        f"![term by term](img/{name}.png)",
+        "",
+    ]
+
+
 def goal_lines(summary: dict[str, dict[str, Any]], timesteps: int) -> list[str]:
     """The issue's goal, checked on the measured runs: best configuration by mean final success."""
     ours = {m: s for m, s in summary.items() if m.partition(":")[0] not in STOCK_PEERS}
@@ -615,6 +736,8 @@ def main() -> None:
         *ablation_section("buffer_fractions"),
         *ablation_section("lr_sweep"),
         *ablation_section("terms"),
+        *terms_section(),
+        *terms_section("terms5_td3"),
         *critic_probe_section(),
         *step_cost_section(),
         *step_cost_section("step_cost_levers"),

@@ -594,8 +594,8 @@ def terms_section(name: str = "terms5") -> list[str]:
             )
         cells.append(f"| {label} | " + " | ".join(row) + " |")
         tests.append(f"| {label} | " + " | ".join(test) + " |")
-        pairs = [((g, ranked), (other, ranked)) for ranked in (False, True) for g, other in [(0.95, 0.98)]]
-        pairs += [((g, True), (g, False)) for g in (0.95, 0.98)]
+        pairs = [((0.95, ranked), (0.98, ranked)) for ranked in (False, True)]
+        pairs += [((gamma, True), (gamma, False)) for gamma in (0.95, 0.98)]
         found = [(final.get((label, *a)), final.get((label, *b))) for a, b in pairs]
         factors.append(
             f"| {label} | "
@@ -639,7 +639,8 @@ def terms_section(name: str = "terms5") -> list[str]:
         + (
             f" {' '.join(runs)}`"
             if len(runs) <= 4
-            else f"` with the {len(runs)} methods `<variant>:use_sparse=false,...,gamma=<γ>`"
+            else f"` with the {len(runs)} methods `<variant>:use_sparse=false,...,gamma=<γ>` listed in "
+            f"`benchmarks/results/{name}/meta.json`"
         )
         + " (variant `hybrid` / `hybrid_potential`: SB3's buffer, `paper` / `potential`: the ranked buffer; `td3_`: "
         f"TD3), then `python benchmarks/report.py` (commit `{meta['commit']}`, {meta['machine']['cpus']} CPUs). "

@@ -15,6 +15,7 @@ import numpy as np
 
 from sb3_hybrid_ddpg.tuning import convergence_episode
 
+from ablation import parse_method
 from common import RESULTS, compare, iqm_ci
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -557,10 +558,8 @@ TERM_ROWS = [
 
 def term_cell(method: str) -> tuple[str, float, bool]:
     """A term-study method's row label, gamma and whether it uses the ranked buffer."""
-    variant, _, overrides = method.partition(":")
-    variant = variant.removeprefix("td3_")
-    kwargs = dict(item.split("=") for item in overrides.split(",")) if overrides else {}
-    on = tuple(kwargs.get(f"use_{term}", "true") != "false" for term in ("sparse", "direction", "zone"))
+    _, variant, _, kwargs = parse_method(method)
+    on = tuple(kwargs.get(f"use_{term}", True) for term in ("sparse", "direction", "zone"))
     shaping = "paper" if variant in ("hybrid", "paper") else "potential"
     label = next(row for row, terms, rule in TERM_ROWS if terms == on and rule in (None, shaping))
     return label, float(kwargs["gamma"]), variant in ("paper", "potential")

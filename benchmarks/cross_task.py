@@ -83,6 +83,21 @@ TASKS: dict[str, dict[str, Any]] = {
         **_GOAL,
         "threshold": 0.9,
     },
+    # The paper's future work, a harder arm task (issue #23): sparse pushing, learned with HER. [256, 256] as in the
+    # probe that filed the issue; the budget comes from the pilot (stock DDPG + HER's median between 10 and 70 %).
+    "PandaPush-v3": {
+        "packages": ["panda_gym"],
+        "reward": "sparse",
+        "goal": True,
+        "hybrid": True,
+        **_GOAL,
+        "timesteps": 200000,
+        "eval_every": 10000,
+        "eval_episodes": 50,
+        "threshold": 0.5,
+        "hyperparams": {"buffer_size": 1_000_000, "policy_kwargs": {"net_arch": [256, 256]}},
+        "methods": ["ddpg_her"],
+    },
     # rl-zoo3's own DDPG and TD3 entries (20k steps, 10k of them random); -200 is a common "solved" return.
     "Pendulum-v1": {
         "packages": [],
@@ -127,6 +142,8 @@ SMOKE = {"timesteps": 300, "eval_every": 100, "eval_episodes": 1, "final_episode
 
 def methods_of(task: str) -> list[str]:
     spec = TASKS[task]
+    if "methods" in spec:
+        return list(spec["methods"])
     names = ["ddpg", "ddpg_ranked", "td3", "td3_ranked"]
     if spec["goal"]:
         names += ["ddpg_her", "td3_her"]
@@ -140,7 +157,7 @@ def hyperparams(task: str, algo: str) -> dict[str, Any]:
     from sb3_hybrid_ddpg.training import zoo_dict
 
     if TASKS[task]["goal"]:
-        return copy.deepcopy(GOAL_HYPERPARAMS)
+        return copy.deepcopy({**GOAL_HYPERPARAMS, **TASKS[task].get("hyperparams", {})})
     zoo = Path(importlib.import_module("rl_zoo3").__file__).parent / "hyperparams" / f"{algo}.yml"  # type: ignore[arg-type]
     entry = dict(yaml.safe_load(zoo.read_text())[task])
     entry["policy_kwargs"] = zoo_dict(entry.get("policy_kwargs"))

@@ -13,7 +13,7 @@ from typing import Any, NoReturn
 import gymnasium as gym
 
 from . import __version__
-from .runs import DEFAULT_CHECKPOINT_EVERY, RunError, RunExistsError, train_run
+from .runs import DEFAULT_CHECKPOINT_EVERY, RunError, RunExistsError, has_checkpoint, train_run
 from .training import ALGOS, VARIANTS, evaluate, make_env, record_gif
 
 DEFAULT_ENV = "KukaReach-v0"
@@ -89,7 +89,10 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             "or another --output-dir"
         ) from None
     except KeyboardInterrupt:
-        print(f"\ninterrupted: checkpoint saved; continue with --resume --output-dir {out}", file=sys.stderr)
+        if has_checkpoint(out):
+            print(f"\ninterrupted: checkpoint saved; continue with --resume --output-dir {out}", file=sys.stderr)
+        else:
+            print("\ninterrupted before training started: nothing was saved", file=sys.stderr)
         raise SystemExit(130) from None
     print_result(result, out / "model.zip")
     return result

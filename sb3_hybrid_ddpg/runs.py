@@ -97,6 +97,8 @@ def train_run(
             raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
     if out.exists() and not out.is_dir():
         raise ValueError(f"output_dir {out} is a file, not a run folder")
+    if resume and overwrite:
+        raise ValueError("resume and overwrite exclude each other: resume continues the run, overwrite replaces it")
     if resume:
         run = _resumable_run(out)
         algo, env_id, variant, seed, n_envs, her = (
@@ -104,10 +106,10 @@ def train_run(
         )
         hyperparams, timesteps = run["hyperparams"], timesteps or run["timesteps"]
     else:
-        if out.exists() and any(out.iterdir()):
-            if not overwrite:
-                raise RunExistsError(out)
-            shutil.rmtree(out)
+        if overwrite and out.exists() and any(out.iterdir()):
+            _check_ours(out)  # before anything else: a folder that is not a run of ours is never touched
+        elif out.exists() and any(out.iterdir()):
+            raise RunExistsError(out)
         if algo not in ALGOS:
             raise ValueError(f"algo must be one of {sorted(ALGOS)}, got {algo!r}")
         hyperparams = {**load_hyperparams(algo, env_id), **(hyperparams or {})}
@@ -118,6 +120,8 @@ def train_run(
     created = None if out.exists() else next(p for p in [*reversed(out.parents), out] if not p.exists())
     out.mkdir(parents=True, exist_ok=True)
     checkpoint = _latest_checkpoint(out) if resume else None
+    # --overwrite: the old run is set aside, and deleted only once the new one is built; restored if it fails.
+    replaced = _set_aside(out) if not resume and any(out.iterdir()) else None
     env = None
     try:
         if checkpoint is not None:
@@ -148,10 +152,14 @@ def train_run(
     except BaseException:
         if env is not None:
             env.close()
-        if checkpoint is None:  # a run that never started leaves nothing behind
-            for path in [created] if created else list(out.iterdir()):
+        if checkpoint is None:  # a run that never started leaves nothing behind, and the replaced run comes back
+            for path in [created] if created else [p for p in out.iterdir() if p != replaced]:
                 _remove(path)
+            if replaced is not None:
+                _restore(replaced)
         raise
+    if replaced is not None:
+        shutil.rmtree(replaced)
     try:
         model.set_logger(_logger(out, resumed=checkpoint is not None))
         callbacks: list[BaseCallback] = [_EpisodeLog(episodes), _Checkpoints(out, checkpoint_every, episodes)]
@@ -167,6 +175,9 @@ def train_run(
         except KeyboardInterrupt:
             write_checkpoint(out, model, episodes)
             raise
+        # The trained model as a checkpoint too: an interrupt in the final evaluation or plot leaves a run that
+        # --resume finishes, whatever checkpoint_every was.
+        write_checkpoint(out, model, episodes)
     finally:
         env.close()
     return _finish(out, model, env_id, hyperparams, episodes, eval_episodes, save_replay_buffer)
@@ -232,6 +243,11 @@ def write_checkpoint(out: Path, model: OffPolicyAlgorithm, episodes: list[dict[s
         if old != final:
             shutil.rmtree(old, ignore_errors=True)
     return final
+
+
+def has_checkpoint(out: str | Path) -> bool:
+    """Whether ``out`` holds a checkpoint that :func:`train_run` with ``resume=True`` continues from."""
+    return _latest_checkpoint(Path(out)) is not None
 
 
 def _latest_checkpoint(out: Path) -> Path | None:
@@ -331,6 +347,58 @@ class _Checkpoints(BaseCallback):
         if self.num_timesteps - self.last >= self.every:
             write_checkpoint(self.out, self.model, self.episodes)  # type: ignore[arg-type]
             self.last = self.num_timesteps
+
+
+#: What a run of ours writes into its folder (hidden partial files and the set-aside folder start with a dot).
+RUN_FILES = (
+    "run.json",
+    "episodes.json",
+    "eval.json",
+    "model.zip",
+    "replay_buffer.pkl",
+    "learning_curve.png",
+    "progress.csv",
+    "tb",
+    "checkpoints",
+)
+_REPLACED = ".replaced"
+
+
+def _check_ours(out: Path) -> None:
+    """Refuse to overwrite ``out`` unless it holds a run of this package and nothing else."""
+    try:
+        run = json.loads((out / "run.json").read_text())
+        ours = isinstance(run, dict) and {"algo", "env_id", "status"} <= set(run)
+    except (OSError, ValueError):
+        ours = False
+    if not ours:
+        raise RunError(f"{out} holds no run of sb3-hybrid-ddpg (no run.json of ours): overwrite refused")
+    foreign = sorted(
+        p.name
+        for p in out.iterdir()
+        if p.name not in RUN_FILES
+        and not p.name.endswith((".monitor.csv", ".partial", ".partial.zip"))
+        and p.name != _REPLACED
+    )
+    if foreign:
+        raise RunError(f"{out} holds files that are not the run's ({', '.join(foreign)}): overwrite refused")
+
+
+def _set_aside(out: Path) -> Path:
+    aside = out / _REPLACED
+    if aside.exists():  # left by an overwrite that was killed before it could finish: that old run is gone anyway
+        shutil.rmtree(aside)
+    entries = list(out.iterdir())
+    aside.mkdir()
+    for path in entries:
+        os.replace(path, aside / path.name)
+    return aside
+
+
+def _restore(aside: Path) -> None:
+    for path in aside.iterdir():
+        os.replace(path, aside.parent / path.name)
+    aside.rmdir()
 
 
 def _remove(path: Path) -> None:

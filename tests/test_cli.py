@@ -347,3 +347,51 @@ def test_rl_zoo3_linear_schedule_strings_set_the_learning_rate():
     with pytest.raises(ValueError, match="learning_rate"):
         build_model("ddpg", env, "ranked", {**load_hyperparams("ddpg"), "learning_rate": "exp_0.001"}, seed=0)
     env.close()
+
+
+def test_overwrite_never_touches_a_folder_that_is_not_a_run_of_ours(tmp_path):
+    precious = tmp_path / "precious"
+    precious.mkdir()
+    (precious / "t.txt").write_text("x")
+    # The repro of issue #22: the env is checked after the folder was deleted.
+    code, _, err = cli("train", "--overwrite", "--output-dir", str(precious), "--env", "NoSuchEnv-v0", *FAST)
+    assert code == 1 and len(err.strip().splitlines()) == 1 and "overwrite refused" in err
+    assert (precious / "t.txt").read_text() == "x" and sorted(precious.iterdir()) == [precious / "t.txt"]
+    # A run folder with a file of the user's in it is refused too, and the file named.
+    run = tmp_path / "run"
+    main(["train", "--output-dir", str(run), *FAST])
+    (run / "notes.txt").write_text("mine")
+    before = sorted(p.relative_to(run) for p in run.rglob("*"))
+    code, _, err = cli("train", "--overwrite", "--output-dir", str(run), *FAST)
+    assert code == 1 and "notes.txt" in err
+    assert sorted(p.relative_to(run) for p in run.rglob("*")) == before
+
+
+def test_overwrite_restores_the_old_run_when_the_new_one_cannot_start(tmp_path):
+    run = tmp_path / "run"
+    main(["train", "--output-dir", str(run), *FAST])
+    files = {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    code, _, err = cli("train", "--overwrite", "--output-dir", str(run), "--env", "NoSuchEnv-v0", *FAST)
+    assert code == 2 and "NoSuchEnv" in err
+    assert {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()} == files
+    code, _, err = cli("train", "--overwrite", "--resume", "--output-dir", str(run), *FAST)
+    assert code == 2 and "exclude each other" in err
+
+
+def test_an_interrupt_in_the_final_evaluation_leaves_a_run_that_resume_finishes(tmp_path, monkeypatch, capsys):
+    from sb3_hybrid_ddpg import runs
+
+    run = tmp_path / "run"
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    # checkpoint_every above the run's length: before the fix no checkpoint existed to resume from.
+    monkeypatch.setattr(runs, "evaluate", interrupted)
+    with pytest.raises(SystemExit) as stopped:
+        main(["train", "--output-dir", str(run), "--checkpoint-every", "100000", *FAST])
+    assert stopped.value.code == 130 and "--resume" in capsys.readouterr().err
+    monkeypatch.undo()
+    main(["train", "--output-dir", str(run), "--resume", "--no-progress-bar"])
+    assert strict_json(run / "run.json")["status"] == "finished" and (run / "eval.json").is_file()
+    assert strict_json(run / "run.json")["trained_timesteps"] == 300

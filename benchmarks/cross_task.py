@@ -96,7 +96,7 @@ TASKS: dict[str, dict[str, Any]] = {
         "eval_episodes": 50,
         "threshold": 0.5,
         "hyperparams": {"buffer_size": 1_000_000, "policy_kwargs": {"net_arch": [256, 256]}},
-        "methods": ["ddpg_her"],
+        "methods": ["ddpg_her", "ddpg_her_ranked", "td3_her", "td3_her_ranked", "ddpg_her_hybrid_potential_safe"],
     },
     # rl-zoo3's own DDPG and TD3 entries (20k steps, 10k of them random); -200 is a common "solved" return.
     "Pendulum-v1": {
@@ -124,7 +124,15 @@ METHODS: dict[str, tuple[str, str, bool]] = {
     "ddpg_hybrid_potential": ("ddpg", "hybrid_potential", False),
     "ddpg_her_hybrid": ("ddpg", "hybrid", True),
     "ddpg_her_hybrid_potential": ("ddpg", "hybrid_potential", True),
+    # Issue #23: episode-ranked HER (EpisodeRankedHerReplayBuffer) and the HER-safe success (terminate_on_success).
+    "ddpg_her_ranked": ("ddpg", "ranked", True),
+    "td3_her_ranked": ("td3", "ranked", True),
+    "ddpg_her_safe": ("ddpg", "original", True),
+    "ddpg_her_hybrid_safe": ("ddpg", "hybrid", True),
+    "ddpg_her_hybrid_potential_safe": ("ddpg", "hybrid_potential", True),
 }
+#: The methods whose relabelled transitions that reach their goal are terminal.
+SAFE = {name for name in METHODS if name.endswith("_safe")}
 #: method -> the method it changes one part of: what "helped" or "hurt" is measured against.
 BASELINES = {
     "ddpg_ranked": "ddpg",
@@ -135,6 +143,11 @@ BASELINES = {
     "ddpg_hybrid_potential": "ddpg",
     "ddpg_her_hybrid": "ddpg_her",
     "ddpg_her_hybrid_potential": "ddpg_her",
+    "ddpg_her_ranked": "ddpg_her",
+    "td3_her_ranked": "td3_her",
+    "ddpg_her_safe": "ddpg_her",
+    "ddpg_her_hybrid_safe": "ddpg_her",
+    "ddpg_her_hybrid_potential_safe": "ddpg_her",
 }
 SEEDS = [0, 1, 2, 3, 4]
 SMOKE = {"timesteps": 300, "eval_every": 100, "eval_episodes": 1, "final_episodes": 2, "learning_starts": 100}
@@ -146,9 +159,10 @@ def methods_of(task: str) -> list[str]:
         return list(spec["methods"])
     names = ["ddpg", "ddpg_ranked", "td3", "td3_ranked"]
     if spec["goal"]:
-        names += ["ddpg_her", "td3_her"]
+        names += ["ddpg_her", "td3_her", "ddpg_her_ranked", "td3_her_ranked", "ddpg_her_safe"]
     if spec["hybrid"]:
         names += ["ddpg_hybrid", "ddpg_hybrid_potential", "ddpg_her_hybrid", "ddpg_her_hybrid_potential"]
+        names += ["ddpg_her_hybrid_safe", "ddpg_her_hybrid_potential_safe"]
     return names
 
 
@@ -168,6 +182,8 @@ def job(task: str, method: str, seed: int, smoke: bool = False) -> dict[str, Any
     algo, variant, her = METHODS[method]
     spec = TASKS[task]
     hp = hyperparams(task, algo)
+    if method in SAFE:
+        hp["replay_buffer_kwargs"] = {**hp["replay_buffer_kwargs"], "terminate_on_success": True}
     config = {k: spec[k] for k in ("timesteps", "eval_every", "eval_episodes")}
     config.update(checkpoint_episodes=spec["final_episodes"], test_max_steps=None)
     if smoke:

@@ -147,6 +147,7 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
         "task": job.get("task"),
         "her": job.get("her", False),
         "buffer_kwargs": hyperparams.get("replay_buffer_kwargs"),
+        "buffer_class": type(model.replay_buffer).__name__,  # read back from what was built
         "hyperparams": {k: v for k, v in hyperparams.items() if isinstance(v, (int, float, str, list, dict))},
         "curve": [],
         "episodes": [],

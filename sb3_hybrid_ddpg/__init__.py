@@ -29,6 +29,8 @@ _LAZY = {
     "RewardTermsCallback": "sb3_hybrid_ddpg.callbacks",
     "RewardRankedReplayBuffer": "sb3_hybrid_ddpg.buffers",
     "RewardRankedDictReplayBuffer": "sb3_hybrid_ddpg.buffers",
+    "EpisodeRankedHerReplayBuffer": "sb3_hybrid_ddpg.her",
+    "SuccessTerminalHerReplayBuffer": "sb3_hybrid_ddpg.her",
     "train_run": "sb3_hybrid_ddpg.runs",
 }
 

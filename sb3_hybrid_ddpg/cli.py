@@ -212,7 +212,11 @@ def parser() -> argparse.ArgumentParser:
         help="original: native reward, stock buffer; hybrid: paper reward; ranked: ranked buffer; "
         "paper: both; potential: hover-trap-free reward + ranked buffer; hybrid_potential: hover-trap-free reward",
     )
-    train_p.add_argument("--her", action="store_true", help="SB3's HerReplayBuffer (goal-conditioned envs)")
+    train_p.add_argument(
+        "--her",
+        action="store_true",
+        help="HER (goal-conditioned envs): SB3's HerReplayBuffer, or EpisodeRankedHerReplayBuffer for a ranked variant",
+    )
     train_p.add_argument("--timesteps", type=positive_int, help="env steps (default: n_timesteps of the YAML entry)")
     train_p.add_argument("--seed", type=int, default=0, help="seed of the algorithm and the training envs")
     train_p.add_argument("--n-envs", type=positive_int, default=1, help="training envs side by side")

@@ -25,6 +25,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from .buffers import RewardRankedDictReplayBuffer, RewardRankedReplayBuffer
 from .callbacks import RewardTermsCallback
+from .her import EpisodeRankedHerReplayBuffer, SuccessTerminalHerReplayBuffer
 from .wrappers import HybridRewardWrapper, goal_distance
 
 ALGOS: dict[str, type[OffPolicyAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
@@ -136,8 +137,10 @@ def build_model(
 ) -> OffPolicyAlgorithm:
     """Stock SB3 ``algo`` configured from an rl-zoo3 entry, with the variant's buffer.
 
-    :param her: SB3's ``HerReplayBuffer`` (goal-conditioned envs, variants with the stock buffer); an entry whose
-        ``replay_buffer_class`` is ``HerReplayBuffer`` uses it too
+    :param her: HER (goal-conditioned envs): SB3's ``HerReplayBuffer`` for the variants with the stock buffer
+        (:class:`~sb3_hybrid_ddpg.her.SuccessTerminalHerReplayBuffer` when the entry's ``replay_buffer_kwargs``
+        set ``terminate_on_success``), :class:`~sb3_hybrid_ddpg.her.EpisodeRankedHerReplayBuffer` for the ranked
+        ones; an entry whose ``replay_buffer_class`` is ``HerReplayBuffer`` uses HER too
     """
     # A deep copy: SB3 writes into policy_kwargs (DDPG sets n_critics), which must not reach the caller's entry.
     kwargs = copy.deepcopy({k: v for k, v in hyperparams.items() if k not in _ZOO_ONLY_KEYS})
@@ -153,21 +156,27 @@ def build_model(
         kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), std * np.ones(n_actions))
     entry_her = hyperparams.get("replay_buffer_class") == "HerReplayBuffer"
     entry_buffer_kwargs = zoo_dict(hyperparams.get("replay_buffer_kwargs"))
-    if her and _variant(variant)["ranked_buffer"]:
-        raise ValueError(f"her replaces the replay buffer: use a variant with the stock buffer, not {variant!r}")
+    ranked = _variant(variant)["ranked_buffer"]
     if her and not (dict_obs and "desired_goal" in env.observation_space.spaces):  # type: ignore[attr-defined]
         raise ValueError("her needs a goal-conditioned env (a Dict observation with 'desired_goal')")
-    if _variant(variant)["ranked_buffer"]:
+    if her or entry_her:
+        # HER's kwargs (the entry's, or rl-zoo3's defaults) with the ranked buffer's three constants where ranked.
+        her_kwargs = dict(entry_buffer_kwargs) if entry_her else {**DEFAULT_HER_KWARGS, **entry_buffer_kwargs}
+        own = RANKED_BUFFER_KEYS - {"rerank_fraction"} if ranked else set()
+        her_kwargs = {k: v for k, v in her_kwargs.items() if k not in RANKED_BUFFER_KEYS or k in own}
+        if _variant(variant)["zone_shaping"] is not None:
+            her_kwargs["copy_info_dict"] = True  # the hybrid reward's compute_reward needs the step infos
+        if ranked:
+            kwargs["replay_buffer_class"] = EpisodeRankedHerReplayBuffer
+        elif "terminate_on_success" in her_kwargs or "success_threshold" in her_kwargs:
+            kwargs["replay_buffer_class"] = SuccessTerminalHerReplayBuffer
+        else:
+            kwargs["replay_buffer_class"] = HerReplayBuffer
+        kwargs["replay_buffer_kwargs"] = her_kwargs
+    elif ranked:
         kwargs["replay_buffer_class"] = RewardRankedDictReplayBuffer if dict_obs else RewardRankedReplayBuffer
         # An entry written for HER holds HER's kwargs: the ranked buffer takes only its own.
         kwargs["replay_buffer_kwargs"] = {k: v for k, v in entry_buffer_kwargs.items() if k in RANKED_BUFFER_KEYS}
-    elif her or entry_her:
-        her_kwargs = entry_buffer_kwargs if entry_her else dict(DEFAULT_HER_KWARGS)
-        her_kwargs = {k: v for k, v in her_kwargs.items() if k not in RANKED_BUFFER_KEYS}
-        if _variant(variant)["zone_shaping"] is not None:
-            her_kwargs["copy_info_dict"] = True  # the hybrid reward's compute_reward needs the step infos
-        kwargs["replay_buffer_class"] = HerReplayBuffer
-        kwargs["replay_buffer_kwargs"] = her_kwargs
     return ALGOS[algo](
         policy,
         env,

@@ -116,7 +116,7 @@ def test_a_finished_run_is_never_overwritten(tmp_path):
         (["train", "--env", "NoSuchEnv-v0"], 2, "NoSuchEnv"),
         (["train", "--gym-packages", "no_such_module"], 2, "no_such_module"),
         (["train", "--hyperparams", "{bad"], 2, "--hyperparams"),
-        (["train", "--her"], 2, "replay buffer"),
+        (["train", "--her"], 2, "goal-conditioned"),
         (["train", "--her", "--variant", "original"], 2, "goal-conditioned"),
         (["train", "--resume"], 1, "no checkpoint"),
         (["evaluate", "missing/model.zip"], 2, "missing/model.zip"),
@@ -168,15 +168,21 @@ def test_help_shows_defaults_and_every_command(capsys):
 
 
 @pytest.mark.parametrize(
-    ("env_id", "extra"),
+    ("env_id", "extra", "expected"),
     [
-        ("KukaReachGoal-v0", ["--variant", "ranked"]),
-        ("KukaReachGoal-v0", ["--variant", "hybrid", "--her"]),
-        ("PandaReach-v3", ["--variant", "original", "--her", "--gym-packages", "panda_gym"]),
-        ("PandaReach-v3", ["--variant", "potential", "--gym-packages", "panda_gym"]),
+        # The entry of KukaReachGoal-v0 is HER's: a ranked variant ranks its episodes.
+        ("KukaReachGoal-v0", ["--variant", "ranked"], "EpisodeRankedHerReplayBuffer"),
+        ("KukaReachGoal-v0", ["--variant", "hybrid", "--her"], "HerReplayBuffer"),
+        ("PandaReach-v3", ["--variant", "original", "--her", "--gym-packages", "panda_gym"], "HerReplayBuffer"),
+        (
+            "PandaReach-v3",
+            ["--variant", "ranked", "--her", "--gym-packages", "panda_gym"],
+            "EpisodeRankedHerReplayBuffer",
+        ),
+        ("PandaReach-v3", ["--variant", "potential", "--gym-packages", "panda_gym"], "RewardRankedDictReplayBuffer"),
     ],
 )
-def test_train_and_evaluate_any_registered_env(tmp_path, env_id, extra):
+def test_train_and_evaluate_any_registered_env(tmp_path, env_id, extra, expected):
     if "panda_gym" in extra:
         pytest.importorskip("panda_gym")
     out = tmp_path / "run"
@@ -187,8 +193,6 @@ def test_train_and_evaluate_any_registered_env(tmp_path, env_id, extra):
     assert code == 0, err
     run = strict_json(out / "run.json")
     assert run["env_id"] == env_id and run["hyperparams"]["policy"] in ("MlpPolicy", "MultiInputPolicy")
-    # Every case here is HER or a ranked variant on a Dict observation (the ranked buffer's Dict twin).
-    expected = "HerReplayBuffer" if "--her" in extra else "RewardRankedDictReplayBuffer"
     assert run["buffer"]["class"].split(".")[-1] == expected
     assert "success rate" in stdout
     packages = extra[extra.index("--gym-packages") :] if "--gym-packages" in extra else []

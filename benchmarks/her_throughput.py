@@ -1,0 +1,121 @@
+"""EpisodeRankedHerReplayBuffer vs SB3's HerReplayBuffer: the cost of one add + one sample(256), interleaved.
+
+    python benchmarks/her_throughput.py [--size 1000000] [--blocks 20] [--block 500] [--repeats 3]
+
+Both buffers start full (and wrapped) with ``--size`` transitions of 50-step episodes of a pushing-sized goal
+env (observation 18, goals 3, action 4, panda-gym's PandaPush-v3), with random episode scores, then run the
+training schedule: one ``add`` and one ``sample(256)`` per env step (HER's ``future`` strategy, 4 goals, the
+reward recomputed by the env for the relabelled 80 %), an episode ending every 50 steps, so the ranked buffer
+re-ranks every 50 steps as in training. Blocks of ``--block`` steps run the buffers in a random order per
+block, so machine noise hits both alike; the cost per step is the median over blocks, the ratio the median over
+repeats (with their range).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import gymnasium as gym
+import matplotlib.pyplot as plt
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3 import HerReplayBuffer
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_hybrid_ddpg import EpisodeRankedHerReplayBuffer
+
+from common import save
+
+EPISODE = 50
+
+
+class PushSized(gym.Env):
+    """Only the spaces and a vectorised sparse ``compute_reward``: what a buffer touches."""
+
+    def __init__(self) -> None:
+        goal = spaces.Box(-10, 10, (3,), np.float32)
+        observation = spaces.Box(-10, 10, (18,), np.float32)
+        self.observation_space = spaces.Dict({"observation": observation, "achieved_goal": goal, "desired_goal": goal})
+        self.action_space = spaces.Box(-1, 1, (4,), np.float32)
+
+    def compute_reward(self, achieved: np.ndarray, desired: np.ndarray, info: object) -> np.ndarray:
+        return -(np.linalg.norm(achieved - desired, axis=-1) > 0.05).astype(np.float32)
+
+
+def filled(cls: type[HerReplayBuffer], size: int, env: DummyVecEnv) -> HerReplayBuffer:
+    buffer = cls(size, env.observation_space, env.action_space, env, device="cpu")  # type: ignore[arg-type]
+    rng = np.random.default_rng(0)
+    for store in (buffer.observations, buffer.next_observations):
+        for array in store.values():
+            array[:] = rng.standard_normal(array.shape, dtype=np.float32)
+    buffer.rewards[:] = -(rng.random(buffer.rewards.shape) < 0.9).astype(np.float32)
+    rows = np.arange(size)
+    buffer.ep_start[:, 0] = rows - rows % EPISODE
+    buffer.ep_length[:, 0] = EPISODE
+    if isinstance(buffer, EpisodeRankedHerReplayBuffer):
+        buffer.episode_scores[:, 0] = buffer.rewards[:, 0].reshape(-1, EPISODE).sum(1).repeat(EPISODE)
+    buffer.full, buffer.pos = True, 0
+    return buffer
+
+
+def run_block(buffer: HerReplayBuffer, steps: int, step0: int) -> float:
+    obs = {k: np.zeros((1, *v.shape[2:]), np.float32) for k, v in buffer.observations.items()}
+    start = time.perf_counter()
+    for step in range(step0, step0 + steps):
+        done = np.array([(step + 1) % EPISODE == 0])
+        buffer.add(obs, obs, np.zeros((1, 4)), np.array([-1.0]), done, [{"is_success": False}])
+        buffer.sample(256)
+    return (time.perf_counter() - start) / steps
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--size", type=int, default=1_000_000)
+    parser.add_argument("--blocks", type=int, default=20)
+    parser.add_argument("--block", type=int, default=500)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    env = DummyVecEnv([PushSized])
+    rng = np.random.default_rng(0)
+    ratios, per_step = [], {"stock": [], "ranked": []}
+    for _ in range(args.repeats):
+        buffers = {
+            "stock": filled(HerReplayBuffer, args.size, env),
+            "ranked": filled(EpisodeRankedHerReplayBuffer, args.size, env),
+        }
+        times: dict[str, list[float]] = {name: [] for name in buffers}
+        for block in range(args.blocks):
+            for name in rng.permutation(list(buffers)):
+                times[name].append(run_block(buffers[name], args.block, block * args.block))
+        medians = {name: float(np.median(t)) for name, t in times.items()}
+        for name, value in medians.items():
+            per_step[name].append(value)
+        ratios.append(medians["ranked"] / medians["stock"])
+        print(
+            f"stock {medians['stock'] * 1e3:.3f} ms, ranked {medians['ranked'] * 1e3:.3f} ms per add + sample(256): {ratios[-1]:.2f}x",
+            flush=True,
+        )
+    result = {
+        "size": args.size,
+        "blocks": args.blocks,
+        "block": args.block,
+        "repeats": args.repeats,
+        "ms_per_step": {name: [v * 1e3 for v in values] for name, values in per_step.items()},
+        "ratio_median": float(np.median(ratios)),
+        "ratio_range": [float(min(ratios)), float(max(ratios))],
+    }
+    figure, axis = plt.subplots(figsize=(5, 3))
+    axis.boxplot(
+        [result["ms_per_step"]["stock"], result["ms_per_step"]["ranked"]],
+        tick_labels=["HerReplayBuffer", "EpisodeRanked"],
+    )
+    axis.set_ylabel("ms per add + sample(256)")
+    axis.set_title(f"{args.size:,} stored: ranked / stock = {result['ratio_median']:.2f}x")
+    print(
+        f"ranked / stock: median {result['ratio_median']:.2f}x over {args.repeats} repeats; wrote {save('her_throughput', result, figure)}"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,280 @@
+"""The paper's ranked replay in the form goal-conditioned arm tasks are learned with: HER, ranking whole episodes.
+
+The paper (§3.2) ranks single transitions by their stored reward. HER relabels a transition's goal, and so its
+reward, after it was stored, so that ranking cannot be combined with HER as it stands. Ranking whole episodes by a
+score fixed when they are stored can: the score is the episode's own, HER relabels the sampled transitions exactly
+as SB3 does. This is the form of the closest prior art, Energy-Based Prioritization (Zhao & Tresp, CoRL 2018:
+episodes ranked by trajectory energy) and HiER (arXiv 2312.09394: a store of whole episodes above a return
+threshold, mixed into each batch at a fixed ratio).
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3 import HerReplayBuffer
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
+from stable_baselines3.common.vec_env import VecNormalize
+
+from .wrappers import goal_distance
+
+SCORES = ("return", "success", "final_distance")
+
+
+class Tier(enum.IntEnum):
+    """Where a stored transition is sampled from: the tiers of its episode."""
+
+    DROPPED = 0
+    UNIFORM = 1
+    PRIORITY = 2
+
+
+class SuccessTerminalHerReplayBuffer(HerReplayBuffer):
+    """SB3's ``HerReplayBuffer`` where a relabelled transition that reaches its new goal is terminal.
+
+    SB3 recomputes the reward of a relabelled transition but keeps its stored ``done``: on a step that reaches the
+    relabelled goal a success bonus is then paid again and again without the episode ending, and the critic's
+    estimate grows towards bonus / (1 - gamma) (the collapse of the hybrid reward with HER, docs/generalization.md).
+    With ``terminate_on_success`` such a transition ends its (relabelled) episode, as success ends an episode in
+    ``KukaReach-v0`` and in the paper's env.
+
+    Success is d(next achieved goal, relabelled goal) < ``success_threshold``, the rule of panda-gym and
+    gymnasium-robotics.
+
+    :param buffer_size: see SB3's ``HerReplayBuffer`` (likewise the other positional and HER's keyword arguments)
+    :param terminate_on_success: make a relabelled transition that reaches its goal terminal
+    :param success_threshold: the success radius; default: the env's (``success_threshold`` of a
+        :class:`~sb3_hybrid_ddpg.wrappers.HybridRewardWrapper`, else ``distance_threshold`` of the unwrapped env or
+        of its ``task``, as in panda-gym)
+    """
+
+    def __init__(
+        self,
+        *args: Any,
+        terminate_on_success: bool = True,
+        success_threshold: float | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if success_threshold is not None and not success_threshold > 0:
+            raise ValueError(f"success_threshold must be > 0, got {success_threshold!r}")
+        super().__init__(*args, **kwargs)
+        self.terminate_on_success = bool(terminate_on_success)
+        self.success_threshold = success_threshold
+        self._relabelled_goals: np.ndarray | None = None
+
+    def _threshold(self) -> float:
+        if self.success_threshold is None:
+            assert self.env is not None, "call set_env() after loading the buffer"
+            self.success_threshold = success_threshold_of(self.env.get_attr("unwrapped", [0])[0], self.env)
+        return self.success_threshold
+
+    def _sample_goals(self, batch_indices: np.ndarray, env_indices: np.ndarray) -> np.ndarray:
+        self._relabelled_goals = super()._sample_goals(batch_indices, env_indices)
+        return self._relabelled_goals
+
+    def _get_virtual_samples(
+        self, batch_indices: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None = None
+    ) -> DictReplayBufferSamples:
+        data = super()._get_virtual_samples(batch_indices, env_indices, env)
+        if not self.terminate_on_success or not len(batch_indices):
+            return data
+        achieved = self.next_observations["achieved_goal"][batch_indices, env_indices]
+        reached = goal_distance(achieved, self._relabelled_goals) < self._threshold()  # type: ignore[arg-type]
+        dones = th.maximum(data.dones, self.to_torch(reached.astype(np.float32)).reshape(-1, 1))
+        return data._replace(dones=dones)
+
+
+def success_threshold_of(unwrapped: Any, vec_env: Any) -> float:
+    """The success radius of a goal env: a hybrid wrapper's, else the env's or its task's ``distance_threshold``."""
+    try:
+        wrapper_threshold = vec_env.get_attr("success_threshold", [0])[0]
+    except AttributeError:
+        wrapper_threshold = None
+    for value in (
+        wrapper_threshold,
+        getattr(unwrapped, "distance_threshold", None),
+        getattr(getattr(unwrapped, "task", None), "distance_threshold", None),
+    ):
+        if value is not None:
+            return float(value)
+    raise ValueError("success_threshold is needed: the env has no distance_threshold (pass success_threshold=...)")
+
+
+class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
+    """HER with the paper's two-pool replay (§3.2, Figs. 3-4) over whole episodes, ranked when they are stored.
+
+    Each finished episode gets a score when its last transition is stored: its ``return`` (the env's own reward,
+    as stored, not normalised), its ``success`` (``info["is_success"]`` of its last step) or minus its
+    ``final_distance`` (achieved to desired goal after its last step). Of the stored episodes, the lowest
+    ``drop_fraction`` is never sampled; of the rest, the top ``priority_fraction`` forms the priority set, the
+    remainder the uniform set; ties are broken at random. Each batch draws ``round(batch_size * priority_weight)``
+    transitions uniformly from the priority set's transitions and the rest uniformly from the uniform set's, then
+    HER relabels them with its own strategy exactly as SB3 does (``n_sampled_goal``, ``goal_selection_strategy``).
+
+    An episode that reports success within its first ``trivial_steps`` steps (a pushing task whose object starts
+    at the goal) is never in the priority set: it would fill it with transitions that teach nothing.
+
+    Use: ``DDPG("MultiInputPolicy", env, replay_buffer_class=EpisodeRankedHerReplayBuffer,
+    replay_buffer_kwargs=dict(priority_weight=0.5, n_sampled_goal=4))``; TD3 and SAC likewise.
+
+    :param buffer_size: see SB3's ``HerReplayBuffer`` (likewise the other positional and HER's keyword arguments)
+    :param priority_weight: the paper's w, share of each batch drawn from the priority set
+    :param priority_fraction: share of the kept episodes in the priority set
+    :param drop_fraction: share of the lowest-scoring episodes excluded from sampling
+    :param score: ``"return"``, ``"success"`` or ``"final_distance"``
+    :param trivial_steps: an episode successful within this many first steps stays out of the priority set
+    :param terminate_on_success: see :class:`SuccessTerminalHerReplayBuffer` (off by default here)
+    :param success_threshold: see :class:`SuccessTerminalHerReplayBuffer`
+    """
+
+    def __init__(
+        self,
+        *args: Any,
+        priority_weight: float = 0.5,
+        priority_fraction: float = 0.2,
+        drop_fraction: float = 0.1,
+        score: str = "return",
+        trivial_steps: int = 2,
+        terminate_on_success: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        for name, value, allowed, ok in [
+            ("priority_weight", priority_weight, "[0, 1]", 0 <= priority_weight <= 1),
+            ("priority_fraction", priority_fraction, "[0, 1)", 0 <= priority_fraction < 1),
+            ("drop_fraction", drop_fraction, "[0, 1)", 0 <= drop_fraction < 1),
+        ]:
+            if not ok:
+                raise ValueError(f"{name} must be in {allowed}, got {value!r}")
+        if score not in SCORES:
+            raise ValueError(f"score must be one of {SCORES}, got {score!r}")
+        if not (isinstance(trivial_steps, int) and trivial_steps >= 0):
+            raise ValueError(f"trivial_steps must be an integer >= 0, got {trivial_steps!r}")
+        super().__init__(*args, terminate_on_success=terminate_on_success, **kwargs)
+        self.priority_weight = float(priority_weight)
+        self.priority_fraction = float(priority_fraction)
+        self.drop_fraction = float(drop_fraction)
+        self.score = score
+        self.trivial_steps = trivial_steps
+        shape = (self.buffer_size, self.n_envs)
+        self.step_successes = np.zeros(shape, dtype=bool)  # info["is_success"] of each stored step
+        self.episode_scores = np.zeros(shape, dtype=np.float32)  # at an episode's first row: its score
+        self.episode_trivial = np.zeros(shape, dtype=bool)  # at an episode's first row: successful at once
+        self.trivial_episodes = 0  # finished episodes that were trivial, of
+        self.finished_episodes = 0
+        self._members: dict[Tier, np.ndarray] = {}  # flat indices (row * n_envs + env) of each sampled set
+        self._stale = True
+
+    def add(  # type: ignore[override]
+        self,
+        obs: dict[str, np.ndarray],
+        next_obs: dict[str, np.ndarray],
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        starts = self._current_ep_start.copy()
+        # SB3's add invalidates an old episode it starts to overwrite: the sets change.
+        self._stale |= bool(self.ep_length[self.pos].any())
+        self.step_successes[self.pos] = [bool(info.get("is_success", False)) for info in infos]
+        super().add(obs, next_obs, action, reward, done, infos)
+        for env_idx in np.flatnonzero(done):
+            self._score_episode(int(starts[env_idx]), int(env_idx))
+
+    def _score_episode(self, start: int, env_idx: int) -> None:
+        length = (self.pos - start) % self.buffer_size or self.buffer_size
+        rows = (start + np.arange(length)) % self.buffer_size
+        last = rows[-1]
+        if self.score == "return":
+            value = float(self.rewards[rows, env_idx].sum())
+        elif self.score == "success":
+            value = float(self.step_successes[last, env_idx])
+        else:
+            goals = self.next_observations
+            value = -float(goal_distance(goals["achieved_goal"][last, env_idx], goals["desired_goal"][last, env_idx]))
+        trivial = bool(self.step_successes[rows[: self.trivial_steps], env_idx].any())
+        self.episode_scores[start, env_idx] = value
+        self.episode_trivial[start, env_idx] = trivial
+        self.trivial_episodes += trivial
+        self.finished_episodes += 1
+        self._stale = True
+
+    def _rank(self) -> None:
+        """Split the stored episodes into the three tiers and list each sampled tier's transitions."""
+        valid = self.ep_length > 0
+        envs = np.arange(self.n_envs)
+        first = valid & (self.ep_start == np.arange(self.buffer_size)[:, None])
+        rows, cols = np.nonzero(first)
+        scores, trivial = self.episode_scores[rows, cols], self.episode_trivial[rows, cols]
+        n = len(rows)
+        order = np.lexsort((np.random.random(n), scores))  # ascending score, ties in random order
+        kept = order[int(self.drop_fraction * n) :]
+        candidates = kept[~trivial[kept]]
+        n_priority = min(round(self.priority_fraction * len(kept)), len(candidates))
+        tiers = np.full(n, Tier.DROPPED, dtype=np.int8)
+        tiers[kept] = Tier.UNIFORM
+        tiers[candidates[len(candidates) - n_priority :]] = Tier.PRIORITY
+        episode_tier = np.full((self.buffer_size, self.n_envs), Tier.DROPPED, dtype=np.int8)
+        episode_tier[rows, cols] = tiers
+        transition_tier = np.where(valid, episode_tier[self.ep_start, envs], Tier.DROPPED)
+        self._members = {tier: np.flatnonzero(transition_tier == tier) for tier in (Tier.UNIFORM, Tier.PRIORITY)}
+        self._stale = False
+
+    def _sample_flat(self, batch_size: int) -> np.ndarray:
+        """``round(batch_size * priority_weight)`` flat indices from the priority set, the rest uniform, shuffled.
+
+        If one set is empty the whole batch comes from the other; if both are (nothing stored is ranked yet), from
+        every valid transition, as SB3 samples.
+        """
+        if self._stale:
+            self._rank()
+        priority, uniform = self._members[Tier.PRIORITY], self._members[Tier.UNIFORM]
+        n_priority = round(batch_size * self.priority_weight) if len(uniform) else batch_size
+        if not len(priority):
+            n_priority = 0
+        pools = [(priority, n_priority), (uniform, batch_size - n_priority)]
+        if not len(priority) and not len(uniform):
+            valid = np.flatnonzero(self.ep_length > 0)
+            if not len(valid):
+                raise RuntimeError(
+                    "Unable to sample before the end of the first episode: choose a learning_starts greater than "
+                    "the maximum number of timesteps in an episode."
+                )
+            pools = [(valid, batch_size)]
+        flat = np.concatenate([pool[np.random.randint(0, len(pool), size)] for pool, size in pools if size])
+        # SB3 relabels the first her_ratio of a batch: both sets are spread over real and relabelled transitions.
+        return flat[np.random.permutation(batch_size)]
+
+    def sample(  # type: ignore[override]
+        self, batch_size: int, env: VecNormalize | None = None
+    ) -> DictReplayBufferSamples:
+        batch_indices, env_indices = np.unravel_index(self._sample_flat(batch_size), self.ep_length.shape)
+        # As in SB3's HerReplayBuffer.sample, from here on.
+        n_virtual = int(self.her_ratio * batch_size)
+        virtual_batch, real_batch = np.split(batch_indices, [n_virtual])
+        virtual_env, real_env = np.split(env_indices, [n_virtual])
+        real = self._get_real_samples(real_batch, real_env, env)
+        virtual = self._get_virtual_samples(virtual_batch, virtual_env, env)
+        return DictReplayBufferSamples(
+            observations={k: th.cat((real.observations[k], virtual.observations[k])) for k in virtual.observations},
+            actions=th.cat((real.actions, virtual.actions)),
+            next_observations={
+                k: th.cat((real.next_observations[k], virtual.next_observations[k])) for k in virtual.next_observations
+            },
+            dones=th.cat((real.dones, virtual.dones)),
+            rewards=th.cat((real.rewards, virtual.rewards)),
+        )
+
+    def tier_of(self, row: int, env_idx: int = 0) -> Tier:
+        """The tier of the stored transition at ``(row, env_idx)``, as the next batch samples it."""
+        if self._stale:
+            self._rank()
+        flat = row * self.n_envs + env_idx
+        for tier, members in self._members.items():
+            index = np.searchsorted(members, flat)
+            if index < len(members) and members[index] == flat:
+                return tier
+        return Tier.DROPPED

@@ -1,0 +1,248 @@
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
+from stable_baselines3.common.utils import set_random_seed
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+from sb3_hybrid_ddpg import EpisodeRankedHerReplayBuffer, HybridRewardWrapper, SuccessTerminalHerReplayBuffer
+from sb3_hybrid_ddpg.her import Tier
+
+LENGTH = 5  # steps per episode of PointGoal
+
+
+class PointGoal(gym.Env):
+    """A point moved by its action towards a goal; the observation's first entry carries an episode tag."""
+
+    metadata = {"render_modes": []}  # noqa: RUF012
+    distance_threshold = 0.05
+
+    def __init__(self):
+        box = spaces.Box(-10, 10, (2,), np.float32)
+        self.observation_space = spaces.Dict(
+            {"observation": spaces.Box(-1e6, 1e6, (2,), np.float32), "achieved_goal": box, "desired_goal": box}
+        )
+        self.action_space = spaces.Box(-1, 1, (2,), np.float32)
+        self.tag = 0.0
+
+    def _obs(self):
+        return {"observation": np.array([self.tag, self.t], np.float32), "achieved_goal": self.pos.copy(),
+                "desired_goal": self.goal.copy()}  # fmt: skip
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.pos, self.goal, self.t = np.zeros(2, np.float32), np.ones(2, np.float32), 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.pos = (self.pos + 0.1 * np.asarray(action, np.float32)).astype(np.float32)
+        self.t += 1
+        reward = float(self.compute_reward(self.pos, self.goal, {}))
+        success = bool(np.linalg.norm(self.pos - self.goal) < self.distance_threshold)
+        return self._obs(), reward, False, self.t >= LENGTH, {"is_success": success}
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        d = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
+        return -(d >= self.distance_threshold).astype(np.float32)
+
+
+def vec_env(n_envs=1):
+    return DummyVecEnv([PointGoal] * n_envs)
+
+
+def make(env, size=1000, cls=EpisodeRankedHerReplayBuffer, **kwargs):
+    return cls(size, env.observation_space, env.action_space, env, device="cpu", n_envs=env.num_envs, **kwargs)
+
+
+def add_episode(buffer, tag, rewards, successes=None, goal=1.0):
+    """One whole episode per env, its observations tagged ``tag`` (per env), its step rewards given."""
+    n_envs = buffer.n_envs
+    successes = successes if successes is not None else [False] * LENGTH
+    tags = np.broadcast_to(np.asarray(tag, np.float32), (n_envs,))
+    for t in range(LENGTH):
+        obs = {
+            "observation": np.stack([tags, np.full(n_envs, t, np.float32)], axis=1),
+            "achieved_goal": np.full((n_envs, 2), 0.1 * t, np.float32),
+            "desired_goal": np.full((n_envs, 2), goal, np.float32),
+        }
+        next_obs = {**obs, "achieved_goal": np.full((n_envs, 2), 0.1 * (t + 1), np.float32)}
+        done = np.full(n_envs, t == LENGTH - 1)
+        infos = [{"is_success": successes[t], "TimeLimit.truncated": t == LENGTH - 1}] * n_envs
+        buffer.add(obs, next_obs, np.zeros((n_envs, 2)), np.full(n_envs, rewards[t], np.float32), done, infos)
+
+
+def tags_of(batch):
+    return batch.observations["observation"][:, 0].numpy()
+
+
+@pytest.mark.parametrize("n_envs", [1, 2])
+@pytest.mark.parametrize("weight", [0.0, 0.5, 0.8])
+def test_batches_follow_the_mix_and_never_contain_dropped(n_envs, weight):
+    set_random_seed(0)
+    env = vec_env(n_envs)
+    buffer = make(env, priority_weight=weight, priority_fraction=0.2, drop_fraction=0.1)
+    for episode in range(100):  # episode e returns -e/10 per step: the higher the tag, the worse
+        add_episode(buffer, episode, [-episode / 10] * LENGTH)
+    n_episodes = 100 * n_envs
+    tags = np.concatenate([tags_of(buffer.sample(500)) for _ in range(10)])
+    # Dropped: the lowest 10 %; priority: the top 20 % of the kept 90 % (18 of every 100 episodes by tag).
+    assert tags.max() < 90 and not np.isin(tags, np.arange(90, 100)).any()
+    priority = np.count_nonzero(tags < 18 * n_episodes / 100 / n_envs)
+    assert priority == 10 * round(500 * weight)
+    # Every episode of a sampled set is drawn (weight 0: the priority set is never sampled).
+    assert set(np.unique(tags)) == set(range(18 if weight == 0 else 0, 90))
+
+
+def test_sets_are_shuffled_over_real_and_relabelled_transitions():
+    set_random_seed(1)
+    env = vec_env()
+    buffer = make(env, priority_weight=0.5, priority_fraction=0.5, drop_fraction=0.0, n_sampled_goal=4)
+    for episode in range(20):
+        add_episode(buffer, episode, [-float(episode)] * LENGTH)
+    tags = np.concatenate([tags_of(buffer.sample(400)) for _ in range(10)])
+    # SB3 returns the real transitions first, then the relabelled 80 %: both halves mix the two sets.
+    for part in (tags.reshape(10, 400)[:, :80], tags.reshape(10, 400)[:, 80:]):
+        assert 0.4 < np.mean(part < 10) < 0.6
+
+
+def test_trivial_episodes_never_fill_the_priority_set():
+    set_random_seed(0)
+    env = vec_env()
+    buffer = make(env, priority_weight=1.0, priority_fraction=0.5, drop_fraction=0.0, trivial_steps=2)
+    for episode in range(10):  # successful at their first step: the best returns, yet trivial
+        add_episode(buffer, 100 + episode, [0.0] * LENGTH, successes=[True] * LENGTH)
+    for episode in range(10):
+        add_episode(buffer, episode, [-1.0 - episode] * LENGTH)
+    assert buffer.trivial_episodes == 10 and buffer.finished_episodes == 20
+    tags = tags_of(buffer.sample(1000))
+    assert tags.max() < 10  # 10 of 20 kept episodes form the priority set: the best non-trivial ones
+    assert set(np.unique(tags)) == set(range(10))
+
+
+@pytest.mark.parametrize("score", ["success", "final_distance", "return"])
+def test_scores_rank_as_documented(score):
+    set_random_seed(0)
+    env = vec_env()
+    buffer = make(env, score=score, priority_weight=1.0, priority_fraction=0.1, drop_fraction=0.0, trivial_steps=0)
+    for episode in range(10):
+        best = episode == 7
+        # Episode 7 alone ends successful, nearest its goal, and with the highest return.
+        successes = [False] * (LENGTH - 1) + [best]
+        add_episode(buffer, episode, [0.0 if best else -1.0] * LENGTH, successes=successes, goal=0.5 if best else 2.0)
+    assert set(np.unique(tags_of(buffer.sample(200)))) == {7}
+
+
+def test_overwritten_episodes_leave_the_sets():
+    set_random_seed(0)
+    env = vec_env()
+    buffer = make(env, size=50, priority_weight=0.5, priority_fraction=0.2, drop_fraction=0.0)
+    for episode in range(30):  # 10 episodes fit; the best ones come first and get overwritten
+        add_episode(buffer, episode, [-float(episode)] * LENGTH)
+    tags = tags_of(buffer.sample(1000))
+    assert set(np.unique(tags)) == set(range(20, 30))
+    assert buffer.tier_of(buffer.pos) == Tier.PRIORITY  # the oldest stored episode, 20, is now the best
+    assert np.mean(tags < 22) == pytest.approx(0.5, abs=0.01)
+
+
+def test_falls_back_to_every_valid_transition_and_refuses_an_empty_buffer():
+    env = vec_env()
+    buffer = make(env, priority_weight=0.5, drop_fraction=0.0)
+    with pytest.raises(RuntimeError, match="learning_starts"):
+        buffer.sample(8)
+    add_episode(buffer, 0, [-1.0] * LENGTH)  # one episode: no priority set (0.2 of 1 rounds to 0)
+    assert set(np.unique(tags_of(buffer.sample(64)))) == {0}
+
+
+def test_pickle_round_trip_continues_sampling_identically(tmp_path):
+    set_random_seed(0)
+    env = vec_env(2)
+    buffer = make(env)
+    for episode in range(30):
+        add_episode(buffer, episode, list(np.random.randn(LENGTH)))
+    buffer.sample(32)
+    copy = pickle.loads(pickle.dumps(buffer))
+    copy.set_env(env)
+    add_episode(buffer, 99, [0.0] * LENGTH)
+    add_episode(copy, 99, [0.0] * LENGTH)
+    for seed in (7, 8):
+        set_random_seed(seed)
+        expected = buffer.sample(64)
+        set_random_seed(seed)
+        got = copy.sample(64)
+        for key in expected.observations:
+            np.testing.assert_array_equal(expected.observations[key].numpy(), got.observations[key].numpy())
+        np.testing.assert_array_equal(expected.rewards.numpy(), got.rewards.numpy())
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"priority_weight": 1.5}, "priority_weight"),
+        ({"priority_fraction": 1.0}, "priority_fraction"),
+        ({"drop_fraction": -0.1}, "drop_fraction"),
+        ({"score": "energy"}, "score"),
+        ({"trivial_steps": -1}, "trivial_steps"),
+        ({"success_threshold": 0.0}, "success_threshold"),
+    ],
+)
+def test_bad_arguments(kwargs, name):
+    with pytest.raises(ValueError, match=rf"{name} must be"):
+        make(vec_env(), **kwargs)
+
+
+@pytest.mark.parametrize("cls", [SuccessTerminalHerReplayBuffer, EpisodeRankedHerReplayBuffer])
+def test_a_relabelled_transition_that_reaches_its_goal_is_terminal(cls):
+    set_random_seed(0)
+    env = vec_env()
+    # "final": every relabelled goal is the episode's last achieved goal, reached by the last transition only.
+    buffer = make(env, cls=cls, goal_selection_strategy="final", n_sampled_goal=4, terminate_on_success=True)
+    stock = make(env, cls=HerReplayBuffer, goal_selection_strategy="final", n_sampled_goal=4)
+    for b in (buffer, stock):
+        for episode in range(20):
+            add_episode(b, episode, [-1.0] * LENGTH)
+    for b, terminal in ((buffer, True), (stock, False)):
+        batch = b.sample(400)
+        n_real = 400 - int(b.her_ratio * 400)  # SB3 returns the real transitions first
+        last = batch.observations["observation"][:, 1].numpy() == LENGTH - 1
+        dones = batch.dones.numpy()[:, 0]
+        assert not dones[:n_real].any()  # real transitions: the stored done, a timeout here
+        assert (dones[n_real:] == (last[n_real:] & terminal)).all()
+        assert last[n_real:].any() and (~last[n_real:]).any()
+
+
+def test_the_success_radius_comes_from_the_hybrid_wrapper_then_the_env():
+    env = DummyVecEnv([lambda: HybridRewardWrapper(PointGoal(), success_threshold=0.2)])
+    assert make(env, cls=SuccessTerminalHerReplayBuffer)._threshold() == 0.2
+    assert make(vec_env(), cls=SuccessTerminalHerReplayBuffer)._threshold() == PointGoal.distance_threshold
+
+
+@pytest.mark.parametrize("algo", [DDPG, TD3, SAC])
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_algorithms_learn_with_it_and_the_buffer_survives_save_load(algo, n_envs, tmp_path):
+    env = vec_env(n_envs)
+    if n_envs == 2:
+        env = VecNormalize(env, norm_reward=False)
+    model = algo(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=EpisodeRankedHerReplayBuffer,
+        replay_buffer_kwargs={"copy_info_dict": True, "terminate_on_success": True},
+        buffer_size=400,
+        learning_starts=20,
+        batch_size=32,
+        policy_kwargs={"net_arch": [16]},
+        seed=0,
+    )
+    model.learn(100)
+    buffer = model.replay_buffer
+    assert isinstance(buffer, EpisodeRankedHerReplayBuffer) and buffer.finished_episodes == 100 // LENGTH
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    model.load_replay_buffer(tmp_path / "buffer.pkl")
+    loaded = model.replay_buffer
+    assert loaded is not buffer and loaded.env is not None
+    np.testing.assert_array_equal(loaded.episode_scores, buffer.episode_scores)
+    model.learn(40, reset_num_timesteps=False)
+    assert loaded.finished_episodes == (140 // LENGTH)

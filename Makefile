@@ -6,13 +6,13 @@ PY := $(VENV)/bin/python
 # The CPU build of torch first: a plain "torch" requirement would pull a multi-GB CUDA build.
 TORCH ?= torch==2.13.0
 
-.PHONY: install train test test-slow lint docs bench clean
+.PHONY: install train test test-wheel test-slow lint docs bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q $(TORCH)
-	$(PY) -m pip install -q -e ".[zoo,bench,postgres,dev]"
+	$(PY) -m pip install -q -e ".[extra,tune,zoo,bench,postgres,dev]"
 	touch $@
 
 install: $(VENV)/.installed
@@ -22,6 +22,11 @@ train: install
 
 test: install lint docs
 	$(PY) -m pytest -q
+	$(MAKE) test-wheel
+
+# The wheel as users get it: built, installed into a fresh venv with the core alone, then the extras.
+test-wheel: install
+	$(PY) -m pytest -q -m wheel -s tests/test_wheel.py
 
 test-slow: install
 	$(PY) -m pytest -q -m slow

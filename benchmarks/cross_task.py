@@ -131,6 +131,15 @@ METHODS: dict[str, tuple[str, str, bool]] = {
     "ddpg_her_hybrid_safe": ("ddpg", "hybrid", True),
     "ddpg_her_hybrid_potential_safe": ("ddpg", "hybrid_potential", True),
 }
+#: The probe of why the hybrid reward fails with HER (issue #23): the potential shaping with HER-safe success,
+#: one term set or constant set each. method -> HybridRewardWrapper kwargs.
+REWARD_PROBES: dict[str, dict[str, Any]] = {
+    "ddpg_her_r1_safe": {"use_sparse": False, "use_direction": False, "use_zone": False},
+    "ddpg_her_r1_sparse_safe": {"use_direction": False, "use_zone": False},
+    "ddpg_her_r1_zone_safe": {"use_sparse": False, "use_direction": False},
+    "ddpg_her_hybrid_tuned_safe": {"preset": "kuka-tuned"},
+}
+METHODS.update({name: ("ddpg", "hybrid_potential", True) for name in REWARD_PROBES})
 #: The methods whose relabelled transitions that reach their goal are terminal.
 SAFE = {name for name in METHODS if name.endswith("_safe")}
 #: method -> the method it changes one part of: what "helped" or "hurt" is measured against.
@@ -148,6 +157,7 @@ BASELINES = {
     "ddpg_her_safe": "ddpg_her",
     "ddpg_her_hybrid_safe": "ddpg_her",
     "ddpg_her_hybrid_potential_safe": "ddpg_her",
+    **{name: "ddpg_her" for name in REWARD_PROBES},
 }
 SEEDS = [0, 1, 2, 3, 4]
 SMOKE = {"timesteps": 300, "eval_every": 100, "eval_episodes": 1, "final_episodes": 2, "learning_starts": 100}
@@ -203,7 +213,10 @@ def job(task: str, method: str, seed: int, smoke: bool = False) -> dict[str, Any
         "hyperparams": hp,
         "env_kwargs": {},
         # The potential shaping's discount is the algorithm's.
-        "reward_kwargs": {"gamma": hp["gamma"]} if variant == "hybrid_potential" else {},
+        "reward_kwargs": {
+            **REWARD_PROBES.get(method, {}),
+            **({"gamma": hp["gamma"]} if variant == "hybrid_potential" else {}),
+        },
         "config": config,
     }
 
@@ -224,8 +237,7 @@ def main() -> None:
             job(task, method, seed, args.smoke)
             for seed in args.seeds
             for task in args.tasks
-            for method in methods_of(task)
-            if args.methods is None or method in args.methods
+            for method in (args.methods or methods_of(task))
         ]
         for task in args.tasks:
             (folder / task).mkdir(parents=True, exist_ok=True)

@@ -11,7 +11,7 @@ from typing import Any
 
 from gymnasium.envs.registration import register, registry
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 #: Gymnasium ids registered by this package, with their entry points and default kwargs.
 ENV_IDS: dict[str, tuple[str, dict[str, Any]]] = {

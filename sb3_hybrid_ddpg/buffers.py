@@ -50,6 +50,10 @@ class _RewardRanking:
         rerank_fraction: float = 0.01,
         **kwargs: Any,
     ) -> None:
+        n_steps = kwargs.pop("n_steps", 1)
+        if n_steps != 1:
+            # SB3 >= 2.7's n-step returns: this ranking is of single transitions' rewards, not of n-step returns.
+            raise ValueError(f"n_steps must be 1 for the ranked buffers (they rank single rewards), got {n_steps!r}")
         for name, value, allowed, ok in [
             ("priority_weight", priority_weight, "[0, 1]", 0 <= priority_weight <= 1),
             ("priority_fraction", priority_fraction, "[0, 1)", 0 <= priority_fraction < 1),

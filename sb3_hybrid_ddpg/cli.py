@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import json
 import signal
 import sys
@@ -58,8 +59,21 @@ def import_packages(names: list[str]) -> None:
             raise UsageError(f"--gym-packages: cannot import {name!r} ({error})") from error
 
 
+#: The modules each extra brings (pyproject.toml), checked before a command that needs them starts.
+EXTRAS = {"extra": ("tensorboard", "matplotlib", "tqdm", "rich"), "tune": ("optuna", "matplotlib")}
+
+
+def require_extra(what: str, extra: str) -> None:
+    """One line naming the extra to install when a module of ``extra`` is missing (exit status 2)."""
+    missing = [name for name in EXTRAS[extra] if importlib.util.find_spec(name) is None]
+    if missing:
+        raise UsageError(f"{what} needs {', '.join(missing)}: pip install 'sb3-hybrid-ddpg[{extra}]'")
+
+
 def train(args: argparse.Namespace) -> dict[str, Any]:
     import torch
+
+    require_extra("train", "extra")  # TensorBoard logs, the learning-curve plot, the progress bar
 
     torch.set_num_threads(args.threads)
     import_packages(args.gym_packages)
@@ -113,11 +127,15 @@ def print_result(result: dict[str, Any], model_path: Path) -> None:
 def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
     import_packages(args.gym_packages)
     model_path = Path(args.model)
+    if model_path.is_dir():  # a run folder
+        model_path = model_path / "model.zip"
     if not model_path.is_file() and model_path.suffix != ".zip" and model_path.with_suffix(".zip").is_file():
         model_path = model_path.with_suffix(".zip")
     if not model_path.is_file():
         raise UsageError(f"model: no such file: {args.model}")
     gif = Path(args.gif) if args.gif else None
+    if gif is not None:
+        require_extra("evaluate --gif", "extra")
     if gif is not None and not gif.parent.is_dir():
         raise UsageError(f"--gif: folder {gif.parent} does not exist")
     run_file = model_path.parent / "run.json"
@@ -141,6 +159,7 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
 def tune_command(args: argparse.Namespace) -> None:
     import torch
 
+    require_extra("tune", "tune")
     from .tuning import TuneConfig, make_storage, plot_sweep, run_study, write_best
 
     torch.set_num_threads(args.threads)
@@ -177,6 +196,21 @@ def tune_command(args: argparse.Namespace) -> None:
         print(f"best trial {study.best_trial.number}: score {study.best_value:.4f}; wrote {json_path} and {yaml_path}")
 
 
+def hyperparams_command(args: argparse.Namespace) -> None:
+    """Print the folder of the installed rl-zoo3 YAML files (or one file's path), for ``--conf-file``."""
+    from importlib import resources
+
+    folder = Path(str(resources.files("sb3_hybrid_ddpg.hyperparams")))
+    if args.algo is None:
+        print(folder)
+        return
+    path = folder / f"{args.algo}.yml"
+    if not path.is_file():
+        known = sorted(p.stem for p in folder.glob("*.yml"))
+        raise UsageError(f"hyperparams: no entries for algo {args.algo!r}; shipped: {', '.join(known)}")
+    print(path)
+
+
 def _json_argument(name: str, text: str | None) -> dict[str, Any] | None:
     if text is None:
         return None
@@ -194,7 +228,7 @@ def parser() -> argparse.ArgumentParser:
     main = OneLineParser(prog="sb3-hybrid-ddpg", description=DESCRIPTION, formatter_class=formatter)
     main.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     commands = main.add_subparsers(
-        dest="command", required=True, metavar="{train,evaluate,tune}", parser_class=OneLineParser
+        dest="command", required=True, metavar="{train,evaluate,tune,hyperparams}", parser_class=OneLineParser
     )
     train_p = commands.add_parser(
         "train",
@@ -237,7 +271,7 @@ def parser() -> argparse.ArgumentParser:
         description="Deterministic test episodes of a saved model.",
         formatter_class=formatter,
     )
-    eval_p.add_argument("model", help="model.zip of a run")
+    eval_p.add_argument("model", help="model.zip of a run, or its run folder")
     eval_p.add_argument("--episodes", type=positive_int, default=100, help="deterministic test episodes")
     eval_p.add_argument("--env", help="registered Gymnasium id (default: run.json's env beside the model)")
     eval_p.add_argument("--gym-packages", nargs="+", default=[], help="modules to import that register --env")
@@ -291,6 +325,15 @@ def parser() -> argparse.ArgumentParser:
         help="seconds without heartbeat after which a worker's trial is failed and retried",
     )
     tune_p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
+    hyper_p = commands.add_parser(
+        "hyperparams",
+        help="print where the installed rl-zoo3 YAML files are (for rl_zoo3.train --conf-file)",
+        description="Print the folder of the shipped rl-zoo3 hyperparameter files, or with --algo the file's path: "
+        "python -m rl_zoo3.train --algo ddpg --env KukaReach-v0 --gym-packages sb3_hybrid_ddpg "
+        "--conf-file $(python -m sb3_hybrid_ddpg hyperparams --algo ddpg)",
+        formatter_class=formatter,
+    )
+    hyper_p.add_argument("--algo", help="the algorithm whose file to print (ddpg, td3, sac, tqc)")
     return main
 
 
@@ -300,7 +343,7 @@ def main(argv: list[str] | None = None) -> None:
     # A process started in the background of a non-interactive shell inherits SIGINT ignored;
     # Ctrl-C (and `kill -INT`) must still save the checkpoint or stop the study cleanly.
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    commands = {"train": train, "evaluate": evaluate_command, "tune": tune_command}
+    commands = {"train": train, "evaluate": evaluate_command, "tune": tune_command, "hyperparams": hyperparams_command}
     try:
         commands[args.command](args)
     except (UsageError, ValueError, TypeError, LookupError, gym.error.Error) as error:

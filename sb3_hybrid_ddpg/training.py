@@ -177,6 +177,10 @@ def build_model(
         kwargs["replay_buffer_class"] = RewardRankedDictReplayBuffer if dict_obs else RewardRankedReplayBuffer
         # An entry written for HER holds HER's kwargs: the ranked buffer takes only its own.
         kwargs["replay_buffer_kwargs"] = {k: v for k, v in entry_buffer_kwargs.items() if k in RANKED_BUFFER_KEYS}
+    n_steps = kwargs.get("n_steps", 1)
+    if n_steps != 1 and kwargs.get("replay_buffer_class") not in (None, HerReplayBuffer):
+        name = kwargs["replay_buffer_class"].__name__
+        raise ValueError(f"n_steps must be 1 with {name} (SB3 would ignore it), got {n_steps!r}")
     return ALGOS[algo](
         policy,
         env,

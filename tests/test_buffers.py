@@ -359,3 +359,44 @@ def test_priority_pool_lists_each_member_once_between_rerankings(n_envs):
         members = np.flatnonzero(buffer.tiers == PRIORITY)
         assert len(listed) == len(set(listed)) and set(listed) == set(members)
     assert buffer._pool_size > len(members)  # there were stale entries, and rows that joined in between
+
+
+def _contrib(name):
+    return getattr(pytest.importorskip("sb3_contrib"), name)
+
+
+@pytest.mark.parametrize(
+    ("algo", "env_id", "buffer_class"),
+    [
+        ("TQC", "KukaReach-v0", RewardRankedReplayBuffer),
+        ("TQC", "KukaReachGoal-v0", RewardRankedDictReplayBuffer),
+        ("CrossQ", "KukaReach-v0", RewardRankedReplayBuffer),  # CrossQ has no MultiInputPolicy
+    ],
+)
+def test_sb3_contrib_algorithms_train_and_save_load_with_it(algo, env_id, buffer_class, tmp_path):
+    env = make_vec_env(env_id, n_envs=2, seed=0, env_kwargs={"max_episode_steps": 50})
+    policy = "MultiInputPolicy" if env_id == "KukaReachGoal-v0" else "MlpPolicy"
+    model = _contrib(algo)(
+        policy,
+        env,
+        replay_buffer_class=buffer_class,
+        buffer_size=400,
+        learning_starts=40,
+        batch_size=32,
+        policy_kwargs={"net_arch": [32]},
+        seed=0,
+    )
+    model.learn(100)
+    buffer = model.replay_buffer
+    assert type(buffer) is buffer_class and np.count_nonzero(buffer.tiers != EMPTY) > 0
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    model.load_replay_buffer(tmp_path / "buffer.pkl")
+    np.testing.assert_array_equal(model.replay_buffer.tiers, buffer.tiers)
+    model.learn(40, reset_num_timesteps=False)
+    env.close()
+
+
+def test_n_step_returns_are_refused_in_one_line():
+    with pytest.raises(ValueError, match="n_steps must be 1"):
+        make(n_steps=3, gamma=0.99)
+    make(n_steps=1)  # the value SB3 would pass for single steps is accepted

@@ -129,6 +129,8 @@ def test_a_finished_run_is_never_overwritten(tmp_path):
         (["tune", "--storage", "journal:"], 2, "journal:"),
         (["tune", "--storage", "sqlite:///missing_dir/x.db"], 2, "missing_dir"),
         (["tune", "--n-trials", "0"], 2, "--n-trials"),
+        (["train", "--hyperparams", '{"n_steps": 3}'], 2, "n_steps"),
+        (["evaluate", "run"], 1, "run/model.zip"),
     ],
 )
 def test_bad_arguments_end_in_one_line_and_leave_nothing_behind(tmp_path, args, status, names):
@@ -399,3 +401,25 @@ def test_an_interrupt_in_the_final_evaluation_leaves_a_run_that_resume_finishes(
     main(["train", "--output-dir", str(run), "--resume", "--no-progress-bar"])
     assert strict_json(run / "run.json")["status"] == "finished" and (run / "eval.json").is_file()
     assert strict_json(run / "run.json")["trained_timesteps"] == 300
+
+
+def test_a_command_that_needs_an_extra_names_it(monkeypatch, capsys):
+    from sb3_hybrid_ddpg import cli as cli_module
+
+    real = cli_module.importlib.util.find_spec
+    monkeypatch.setattr(cli_module.importlib.util, "find_spec", lambda name: None if name == "optuna" else real(name))
+    with pytest.raises(SystemExit) as stopped:
+        main(["tune", "--n-trials", "1"])
+    err = capsys.readouterr().err
+    assert stopped.value.code == 2 and "pip install 'sb3-hybrid-ddpg[tune]'" in err and "optuna" in err
+
+
+def test_hyperparams_prints_the_installed_yaml(capsys):
+    main(["hyperparams"])
+    folder = Path(capsys.readouterr().out.strip())
+    assert {"ddpg.yml", "td3.yml", "sac.yml", "tqc.yml"} <= {p.name for p in folder.glob("*.yml")}
+    main(["hyperparams", "--algo", "tqc"])
+    assert Path(capsys.readouterr().out.strip()) == folder / "tqc.yml"
+    with pytest.raises(SystemExit) as stopped:
+        main(["hyperparams", "--algo", "ppo"])
+    assert stopped.value.code == 2 and "ppo" in capsys.readouterr().err

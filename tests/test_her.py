@@ -246,3 +246,19 @@ def test_algorithms_learn_with_it_and_the_buffer_survives_save_load(algo, n_envs
     np.testing.assert_array_equal(loaded.episode_scores, buffer.episode_scores)
     model.learn(40, reset_num_timesteps=False)
     assert loaded.finished_episodes == (140 // LENGTH)
+
+
+def test_tqc_learns_with_it():
+    TQC = pytest.importorskip("sb3_contrib").TQC
+    model = TQC(
+        "MultiInputPolicy",
+        vec_env(2),
+        replay_buffer_class=EpisodeRankedHerReplayBuffer,
+        buffer_size=400,
+        learning_starts=20,
+        batch_size=32,
+        policy_kwargs={"net_arch": [16]},
+        seed=0,
+    )
+    model.learn(60)
+    assert model.replay_buffer.finished_episodes == 60 // LENGTH

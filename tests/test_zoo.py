@@ -12,7 +12,7 @@ pytest.importorskip("rl_zoo3")
 ROOT = Path(__file__).resolve().parents[1]
 ENTRIES = [
     (algo, env_id)
-    for algo in ("ddpg", "td3", "sac")
+    for algo in ("ddpg", "td3", "sac", "tqc")
     for env_id in yaml.safe_load((ROOT / "hyperparams" / f"{algo}.yml").read_text())
     if env_id != "default"
 ]

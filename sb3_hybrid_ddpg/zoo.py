@@ -2,11 +2,13 @@
 
     python -m sb3_hybrid_ddpg.zoo record_video --algo ddpg --env KukaReach-v0 -f logs -n 300
     python -m sb3_hybrid_ddpg.zoo tune_reward --algo ddpg --env KukaReach-v0 -optimize --n-trials 50 ...
+    python -m sb3_hybrid_ddpg.zoo plot_train --output curve.png --algo ddpg --env KukaReach-v0 -f logs
 
 ``rl_zoo3.train`` and ``rl_zoo3.enjoy`` take ``--gym-packages sb3_hybrid_ddpg``, but ``rl_zoo3.record_video``
 and ``rl_zoo3.record_training`` have no such option and look the id up before importing anything of ours.
-``tune_reward`` is ``rl_zoo3.train`` whose ``-optimize`` also samples the reward constants (see
-:class:`RewardTuningExperimentManager`).
+``plot_train`` is ``rl_zoo3.plots.plot_train`` writing ``--output``: rl-zoo3's only calls ``plt.show()``, which
+on a headless machine shows nothing and exits 0. ``tune_reward`` is ``rl_zoo3.train`` whose ``-optimize`` also
+samples the reward constants (see :class:`RewardTuningExperimentManager`).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import sb3_hybrid_ddpg  # noqa: F401  (registers KukaReach-v0 and KukaReachGoal-
 from .tuning import sample_reward_params
 from .wrappers import HybridRewardWrapper
 
-SCRIPTS = ("train", "enjoy", "record_video", "record_training", "tune_reward")
+SCRIPTS = ("train", "enjoy", "record_video", "record_training", "tune_reward", "plot_train")
 
 
 class RewardTuningExperimentManager(ExperimentManager):
@@ -64,9 +66,30 @@ def main() -> None:
         rl_zoo3.train.ExperimentManager = RewardTuningExperimentManager  # type: ignore[misc]
         rl_zoo3.train.train()
         return
+    if script == "plot_train":
+        _plot_train()
+        return
     module = f"rl_zoo3.{script}"
     sys.argv[0] = module
     runpy.run_module(module, run_name="__main__", alter_sys=True)
+
+
+def _plot_train() -> None:
+    """rl-zoo3's ``plots.plot_train``, which only calls ``plt.show()``, writing ``--output`` instead (headless)."""
+    if "--output" not in sys.argv[:-1]:
+        raise SystemExit("usage: python -m sb3_hybrid_ddpg.zoo plot_train --output FILE.png [plot_train arguments]")
+    at = sys.argv.index("--output")
+    output = sys.argv[at + 1]
+    del sys.argv[at : at + 2]
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plt.show = lambda *args, **kwargs: plt.savefig(output, dpi=120, bbox_inches="tight")
+    sys.argv[0] = "rl_zoo3.plots.plot_train"
+    runpy.run_module("rl_zoo3.plots.plot_train", run_name="__main__", alter_sys=True)
+    print(f"wrote {output}")
 
 
 if __name__ == "__main__":

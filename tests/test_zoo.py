@@ -73,10 +73,14 @@ def test_the_hybrid_reward_as_the_yaml_comments_add_it(tmp_path):
     assert "HybridRewardWrapper" in config
 
 
-def test_train_enjoy_record_video(tmp_path):
+def test_train_enjoy_record_video_plot(tmp_path):
     assert train("ddpg", "KukaReach-v0", tmp_path, n=300).returncode == 0
     monitor = (tmp_path / "logs" / "ddpg" / "KukaReach-v0_1" / "0.monitor.csv").read_text()
     assert "is_success" in monitor.splitlines()[1]
+    args = ["--algo", "ddpg", "--env", "KukaReach-v0", "-f", "logs", "-y", "success", "-w", "2"]
+    plot = zoo("sb3_hybrid_ddpg.zoo", "plot_train", "--output", "curve.png", *args, cwd=tmp_path)
+    assert plot.returncode == 0, plot.stderr[-3000:]
+    assert (tmp_path / "curve.png").stat().st_size > 5000
     enjoy = zoo(
         "rl_zoo3.enjoy",
         "--algo",

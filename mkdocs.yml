@@ -1,8 +1,12 @@
 site_name: sb3-hybrid-ddpg
 docs_dir: docs
 strict: true
+# Fragments written by the benchmark scripts, included into the pages (pymdownx.snippets), not pages themselves.
+exclude_docs: |
+  generated/
 nav:
   - Home: index.md
+  - Install: install.md
   - KukaReach env: env.md
   - Hybrid reward: reward.md
   - Ranked replay buffer: buffer.md
@@ -12,6 +16,24 @@ nav:
   - Benchmarks: benchmarks.md
   - Beyond the paper's task: generalization.md
   - Packaging: packaging.md
+  - API reference: api.md
+markdown_extensions:
+  - pymdownx.snippets:
+      base_path: [docs]
+      check_paths: true
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: sphinx
+            show_source: false
+            show_root_heading: true
+            heading_level: 3
+            members_order: source
+            filters: ["!^_"]
 validation:
   links:
     absolute_links: ignore

@@ -1,6 +1,6 @@
 # rl-zoo3 hyperparameters for sb3-hybrid-ddpg, also read by `python -m sb3_hybrid_ddpg train --algo sac`.
 #   python -m rl_zoo3.train --algo sac --env KukaReach-v0 --gym-packages sb3_hybrid_ddpg \
-#     --conf-file hyperparams/sac.yml
+#     --conf-file "$(python -m sb3_hybrid_ddpg hyperparams --algo sac)"
 # rl-zoo3 eval()s replay_buffer_class strings in its own module, which imports importlib but not
 # this package: importlib.import_module(...) is the form that resolves there (docs/training.md).
 default: &default

@@ -267,9 +267,10 @@ def test_save_load_continuation_through_the_model(tmp_path):
     env.close()
 
 
-def test_dict_twin_with_multi_input_policy():
+@pytest.mark.parametrize("algo", [DDPG, TD3, SAC])
+def test_dict_twin_with_multi_input_policy(algo, tmp_path):
     env = make_vec_env("KukaReachGoal-v0", n_envs=2, seed=0, env_kwargs={"max_episode_steps": 50})
-    model = DDPG(
+    model = algo(
         "MultiInputPolicy",
         env,
         replay_buffer_class=RewardRankedDictReplayBuffer,
@@ -289,6 +290,10 @@ def test_dict_twin_with_multi_input_policy():
         batch.next_observations["achieved_goal"].numpy() - batch.next_observations["desired_goal"].numpy(), axis=1
     )
     np.testing.assert_allclose(batch.rewards.numpy()[:, 0], -d, atol=1e-5)
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    model.load_replay_buffer(tmp_path / "buffer.pkl")
+    np.testing.assert_array_equal(model.replay_buffer.tiers, buffer.tiers)
+    model.learn(40, reset_num_timesteps=False)
     env.close()
 
 

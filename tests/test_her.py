@@ -221,14 +221,15 @@ def test_the_success_radius_comes_from_the_hybrid_wrapper_then_the_env():
 
 @pytest.mark.parametrize("algo", [DDPG, TD3, SAC])
 @pytest.mark.parametrize("n_envs", [1, 2])
-def test_algorithms_learn_with_it_and_the_buffer_survives_save_load(algo, n_envs, tmp_path):
+@pytest.mark.parametrize("cls", [EpisodeRankedHerReplayBuffer, SuccessTerminalHerReplayBuffer])
+def test_algorithms_learn_with_it_and_the_buffer_survives_save_load(algo, n_envs, cls, tmp_path):
     env = vec_env(n_envs)
     if n_envs == 2:
         env = VecNormalize(env, norm_reward=False)
     model = algo(
         "MultiInputPolicy",
         env,
-        replay_buffer_class=EpisodeRankedHerReplayBuffer,
+        replay_buffer_class=cls,
         replay_buffer_kwargs={"copy_info_dict": True, "terminate_on_success": True},
         buffer_size=400,
         learning_starts=20,
@@ -238,14 +239,16 @@ def test_algorithms_learn_with_it_and_the_buffer_survives_save_load(algo, n_envs
     )
     model.learn(100)
     buffer = model.replay_buffer
-    assert isinstance(buffer, EpisodeRankedHerReplayBuffer) and buffer.finished_episodes == 100 // LENGTH
+    assert type(buffer) is cls and buffer.terminate_on_success
     model.save_replay_buffer(tmp_path / "buffer.pkl")
     model.load_replay_buffer(tmp_path / "buffer.pkl")
     loaded = model.replay_buffer
     assert loaded is not buffer and loaded.env is not None
-    np.testing.assert_array_equal(loaded.episode_scores, buffer.episode_scores)
+    np.testing.assert_array_equal(loaded.ep_length, buffer.ep_length)
     model.learn(40, reset_num_timesteps=False)
-    assert loaded.finished_episodes == (140 // LENGTH)
+    if cls is EpisodeRankedHerReplayBuffer:
+        assert buffer.finished_episodes == 100 // LENGTH and loaded.finished_episodes == 140 // LENGTH
+        assert loaded.success_threshold == PointGoal.distance_threshold  # found from the env, kept over save/load
 
 
 def test_tqc_learns_with_it():

@@ -61,6 +61,8 @@ TASKS: dict[str, dict[str, Any]] = {
         "hybrid": True,
         **_GOAL,
         "threshold": 0.9,
+        # Why the hybrid reward fails with HER: its terms one at a time (3 seeds), on this task only.
+        "probes": ["ddpg_her_r1_safe", "ddpg_her_r1_sparse_safe", "ddpg_her_r1_zone_safe"],
     },
     # rl-zoo3's 20k steps (its TQC entry): at 5k every method but one DDPG + HER seed stayed at 0 % (seeds 0-1,
     # results/cross_task_fetch5k).
@@ -172,8 +174,8 @@ def methods_of(task: str) -> list[str]:
         names += ["ddpg_her", "td3_her", "ddpg_her_ranked", "td3_her_ranked", "ddpg_her_safe"]
     if spec["hybrid"]:
         names += ["ddpg_hybrid", "ddpg_hybrid_potential", "ddpg_her_hybrid", "ddpg_her_hybrid_potential"]
-        names += ["ddpg_her_hybrid_safe", "ddpg_her_hybrid_potential_safe"]
-    return names
+        names += ["ddpg_her_hybrid_safe", "ddpg_her_hybrid_potential_safe", "ddpg_her_hybrid_tuned_safe"]
+    return names + [name for name in REWARD_PROBES if name in spec.get("probes", ())]
 
 
 def hyperparams(task: str, algo: str) -> dict[str, Any]:

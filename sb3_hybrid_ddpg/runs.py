@@ -11,6 +11,7 @@ at any moment, to the same total, losing at most one checkpoint interval.
 from __future__ import annotations
 
 import csv
+import inspect
 import json
 import os
 import shutil
@@ -99,6 +100,7 @@ def train_run(
         raise ValueError(f"output_dir {out} is a file, not a run folder")
     if resume and overwrite:
         raise ValueError("resume and overwrite exclude each other: resume continues the run, overwrite replaces it")
+    user_overrides: dict[str, Any] = {}
     if resume:
         run = _resumable_run(out)
         algo, env_id, variant, seed, n_envs, her = (
@@ -112,7 +114,8 @@ def train_run(
             raise RunExistsError(out)
         if algo not in ALGOS:
             raise ValueError(f"algo must be one of {sorted(ALGOS)}, got {algo!r}")
-        hyperparams = {**load_hyperparams(algo, env_id), **(hyperparams or {})}
+        user_overrides = dict(hyperparams or {})
+        hyperparams = {**load_hyperparams(algo, env_id), **user_overrides}
         timesteps = timesteps or int(hyperparams["n_timesteps"])
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {sorted(VARIANTS)}, got {variant!r}")
@@ -133,7 +136,8 @@ def train_run(
             n_envs,
             seed,
             hyperparams.get("env_kwargs"),
-            reward_kwargs_of(hyperparams),
+            # One discount: the potential shaping's is the algorithm's unless the entry's wrapper sets its own.
+            {"gamma": hyperparams.get("gamma", _default_gamma(algo)), **reward_kwargs_of(hyperparams)},
             monitor_dir=out,
             append_monitor=checkpoint is not None,
         )
@@ -145,6 +149,7 @@ def train_run(
         else:
             episodes = []
             model = build_model(algo, env, variant, hyperparams, seed=seed, her=her)
+            _check_buffer_overrides(user_overrides, model)
             save_json(
                 out / "run.json",
                 _describe(algo, env_id, variant, seed, n_envs, her, timesteps, hyperparams, model, env),
@@ -181,6 +186,21 @@ def train_run(
     finally:
         env.close()
     return _finish(out, model, env_id, hyperparams, episodes, eval_episodes, save_replay_buffer)
+
+
+def _default_gamma(algo: str) -> float:
+    return float(inspect.signature(ALGOS[algo].__init__).parameters["gamma"].default)
+
+
+def _check_buffer_overrides(overrides: dict[str, Any], model: OffPolicyAlgorithm) -> None:
+    """Refuse ``replay_buffer_kwargs`` a user passed that the buffer the run built does not take."""
+    from .training import zoo_dict
+
+    asked = zoo_dict(overrides.get("replay_buffer_kwargs"))
+    dropped = sorted(set(asked) - set(model.replay_buffer_kwargs or {}))
+    if dropped:
+        name = type(model.replay_buffer).__name__
+        raise ValueError(f"replay_buffer_kwargs: {', '.join(dropped)} not taken by {name}, the buffer of this variant")
 
 
 def _finish(

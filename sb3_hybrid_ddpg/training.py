@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import inspect
 import itertools
 import json
 import math
@@ -16,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 import yaml
 from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
@@ -38,8 +40,6 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "potential": {"zone_shaping": "potential", "ranked_buffer": True},
     "hybrid_potential": {"zone_shaping": "potential", "ranked_buffer": False},
 }
-#: The ranked buffer's own keyword arguments (the rest of an entry's replay_buffer_kwargs belongs to HER).
-RANKED_BUFFER_KEYS = frozenset({"priority_weight", "priority_fraction", "drop_fraction", "rerank_fraction"})
 #: HER's settings where the rl-zoo3 entry has none (rl-zoo3's own for the goal-conditioned reach tasks).
 DEFAULT_HER_KWARGS: dict[str, Any] = {"goal_selection_strategy": "future", "n_sampled_goal": 4}
 # Keys of the rl-zoo3 entries that this module translates itself instead of passing to the algorithm.
@@ -160,23 +160,33 @@ def build_model(
     if her and not (dict_obs and "desired_goal" in env.observation_space.spaces):  # type: ignore[attr-defined]
         raise ValueError("her needs a goal-conditioned env (a Dict observation with 'desired_goal')")
     if her or entry_her:
-        # HER's kwargs (the entry's, or rl-zoo3's defaults) with the ranked buffer's three constants where ranked.
-        her_kwargs = dict(entry_buffer_kwargs) if entry_her else {**DEFAULT_HER_KWARGS, **entry_buffer_kwargs}
-        own = RANKED_BUFFER_KEYS - {"rerank_fraction"} if ranked else set()
-        her_kwargs = {k: v for k, v in her_kwargs.items() if k not in RANKED_BUFFER_KEYS or k in own}
+        # HER's kwargs (the entry's, or rl-zoo3's defaults), with the ranked buffer's constants where ranked.
+        buffer_kwargs = dict(entry_buffer_kwargs) if entry_her else {**DEFAULT_HER_KWARGS, **entry_buffer_kwargs}
         if _variant(variant)["zone_shaping"] is not None:
-            her_kwargs["copy_info_dict"] = True  # the hybrid reward's compute_reward needs the step infos
+            buffer_kwargs["copy_info_dict"] = True  # the hybrid reward's compute_reward needs the step infos
         if ranked:
-            kwargs["replay_buffer_class"] = EpisodeRankedHerReplayBuffer
-        elif "terminate_on_success" in her_kwargs or "success_threshold" in her_kwargs:
-            kwargs["replay_buffer_class"] = SuccessTerminalHerReplayBuffer
+            buffer_class: type = EpisodeRankedHerReplayBuffer
+        elif "terminate_on_success" in buffer_kwargs or "success_threshold" in buffer_kwargs:
+            buffer_class = SuccessTerminalHerReplayBuffer
         else:
-            kwargs["replay_buffer_class"] = HerReplayBuffer
-        kwargs["replay_buffer_kwargs"] = her_kwargs
+            buffer_class = HerReplayBuffer
     elif ranked:
-        kwargs["replay_buffer_class"] = RewardRankedDictReplayBuffer if dict_obs else RewardRankedReplayBuffer
-        # An entry written for HER holds HER's kwargs: the ranked buffer takes only its own.
-        kwargs["replay_buffer_kwargs"] = {k: v for k, v in entry_buffer_kwargs.items() if k in RANKED_BUFFER_KEYS}
+        buffer_class, buffer_kwargs = (
+            (RewardRankedDictReplayBuffer if dict_obs else RewardRankedReplayBuffer),
+            entry_buffer_kwargs,
+        )
+    else:
+        buffer_class, buffer_kwargs = ReplayBuffer, entry_buffer_kwargs  # SB3 picks the Dict twin itself
+    # The variant's buffer takes its own keys; an entry's keys of another buffer (HER's, the ranked buffer's) stay out.
+    taken = {k: v for k, v in buffer_kwargs.items() if k in buffer_keywords(buffer_class)}
+    if buffer_class is not ReplayBuffer:
+        kwargs["replay_buffer_class"] = buffer_class
+    if taken or buffer_class is not ReplayBuffer:
+        kwargs["replay_buffer_kwargs"] = taken
+    # A key no buffer here takes is a typo, never dropped (the other buffers' keys belong to the entry's own buffer).
+    unknown = sorted(set(entry_buffer_kwargs) - set().union(*map(buffer_keywords, BUFFERS)))
+    if unknown:
+        raise ValueError(f"replay_buffer_kwargs: unknown key(s) {', '.join(unknown)}; the buffers take {_known_keys()}")
     n_steps = kwargs.get("n_steps", 1)
     if n_steps != 1 and kwargs.get("replay_buffer_class") not in (None, HerReplayBuffer):
         name = kwargs["replay_buffer_class"].__name__
@@ -189,6 +199,33 @@ def build_model(
         verbose=verbose,
         **kwargs,
     )
+
+
+#: The replay buffers build_model chooses from, whose keyword arguments it knows.
+BUFFERS = (
+    ReplayBuffer,
+    RewardRankedReplayBuffer,
+    RewardRankedDictReplayBuffer,
+    HerReplayBuffer,
+    SuccessTerminalHerReplayBuffer,
+    EpisodeRankedHerReplayBuffer,
+)
+#: Set by OffPolicyAlgorithm._setup_model itself (optimize_memory_usage from the algorithm's own argument).
+_SET_BY_SB3 = {"self", "args", "kwargs", "buffer_size", "observation_space", "action_space", "device", "n_envs", "env"}
+_SET_BY_SB3 |= {"optimize_memory_usage"}
+
+
+def buffer_keywords(cls: type) -> set[str]:
+    """The keyword arguments ``cls`` takes in ``replay_buffer_kwargs``: its own and its SB3 bases'."""
+    names: set[str] = set()
+    for klass in cls.__mro__:
+        if "__init__" in vars(klass) and klass is not object:
+            names |= set(inspect.signature(vars(klass)["__init__"]).parameters)
+    return names - _SET_BY_SB3
+
+
+def _known_keys() -> str:
+    return ", ".join(sorted(set().union(*map(buffer_keywords, BUFFERS))))
 
 
 def default_callbacks() -> list[BaseCallback]:

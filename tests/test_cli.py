@@ -130,6 +130,13 @@ def test_a_finished_run_is_never_overwritten(tmp_path):
         (["tune", "--storage", "sqlite:///missing_dir/x.db"], 2, "missing_dir"),
         (["tune", "--n-trials", "0"], 2, "--n-trials"),
         (["train", "--hyperparams", '{"n_steps": 3}'], 2, "n_steps"),
+        # Issue #22: a typo in a buffer key trained at the default without a word; a key of another buffer too.
+        (["train", "--hyperparams", '{"replay_buffer_kwargs": {"priority_wieght": 0.3}}'], 2, "priority_wieght"),
+        (
+            ["train", "--variant", "original", "--hyperparams", '{"replay_buffer_kwargs": {"priority_weight": 0.3}}'],
+            2,
+            "priority_weight not taken by ReplayBuffer",
+        ),
         (["evaluate", "run"], 1, "run/model.zip"),
     ],
 )
@@ -423,3 +430,20 @@ def test_hyperparams_prints_the_installed_yaml(capsys):
     with pytest.raises(SystemExit) as stopped:
         main(["hyperparams", "--algo", "ppo"])
     assert stopped.value.code == 2 and "ppo" in capsys.readouterr().err
+
+
+def test_the_potential_shaping_discounts_with_the_algorithms_gamma(tmp_path):
+    out = tmp_path / "run"
+    hyperparams = json.dumps({**TINY, "gamma": 0.9})
+    main(["train", "--variant", "potential", "--output-dir", str(out), *FAST[:-1], hyperparams])
+    run = strict_json(out / "run.json")
+    assert run["reward"]["gamma"] == 0.9 and run["hyperparams"]["gamma"] == 0.9
+
+
+def test_buffer_keys_a_user_passes_are_used(tmp_path):
+    out = tmp_path / "run"
+    hyperparams = json.dumps(
+        {**TINY, "replay_buffer_kwargs": {"priority_weight": 0.3, "handle_timeout_termination": False}}
+    )
+    main(["train", "--output-dir", str(out), *FAST[:-1], hyperparams])
+    assert strict_json(out / "run.json")["buffer"]["kwargs"]["priority_weight"] == 0.3

@@ -62,7 +62,7 @@ TASKS: dict[str, dict[str, Any]] = {
         **_GOAL,
         "threshold": 0.9,
         # Why the hybrid reward fails with HER: its terms one at a time (3 seeds), on this task only.
-        "probes": ["ddpg_her_r1_safe", "ddpg_her_r1_sparse_safe", "ddpg_her_r1_zone_safe"],
+        "probes": ["ddpg_her_r1_safe", "ddpg_her_r1_sparse_safe", "ddpg_her_r1_zone_safe", "ddpg_her_hybrid_tuned"],
     },
     # rl-zoo3's 20k steps (its TQC entry): at 5k every method but one DDPG + HER seed stayed at 0 % (seeds 0-1,
     # results/cross_task_fetch5k).
@@ -99,6 +99,22 @@ TASKS: dict[str, dict[str, Any]] = {
         "threshold": 0.5,
         "hyperparams": {"buffer_size": 1_000_000, "policy_kwargs": {"net_arch": [256, 256]}},
         "methods": ["ddpg_her", "ddpg_her_ranked", "td3_her", "td3_her_ranked", "ddpg_her_hybrid_potential_safe"],
+    },
+    # A precise reach (issue #23): KukaReachGoal-v0 with a 1.5 cm success radius (its default: 5 cm) and 200-step
+    # episodes; the native dense -d reward, success ends an episode. Budget: from the pilot, as for pushing.
+    "KukaReachPrecise": {
+        "env_id": "KukaReachGoal-v0",
+        "env_kwargs": {"distance_threshold": 0.015, "max_episode_steps": 200},
+        "packages": [],
+        "reward": "dense",
+        "goal": True,
+        "hybrid": False,
+        **_GOAL,
+        "timesteps": 50000,
+        "eval_every": 2500,
+        "eval_episodes": 50,
+        "threshold": 0.9,
+        "methods": ["ddpg_her", "ddpg_her_ranked", "td3_her", "td3_her_ranked", "ddpg_her_safe"],
     },
     # rl-zoo3's own DDPG and TD3 entries (20k steps, 10k of them random); -200 is a common "solved" return.
     "Pendulum-v1": {
@@ -140,6 +156,7 @@ REWARD_PROBES: dict[str, dict[str, Any]] = {
     "ddpg_her_r1_sparse_safe": {"use_direction": False, "use_zone": False},
     "ddpg_her_r1_zone_safe": {"use_sparse": False, "use_direction": False},
     "ddpg_her_hybrid_tuned_safe": {"preset": "kuka-tuned"},
+    "ddpg_her_hybrid_tuned": {"preset": "kuka-tuned"},  # the same without the HER-safe success
 }
 METHODS.update({name: ("ddpg", "hybrid_potential", True) for name in REWARD_PROBES})
 #: The methods whose relabelled transitions that reach their goal are terminal.
@@ -209,11 +226,12 @@ def job(task: str, method: str, seed: int, smoke: bool = False) -> dict[str, Any
         "algo": algo,
         "variant": variant,
         "her": her,
-        "env_id": task,
+        "env_id": spec.get("env_id", task),
         "gym_packages": spec["packages"],
         "seed": seed,
         "hyperparams": hp,
-        "env_kwargs": {},
+        "env_kwargs": dict(spec.get("env_kwargs", {})),
+        "test_env_kwargs": {k: v for k, v in spec.get("env_kwargs", {}).items() if k != "max_episode_steps"},
         # The potential shaping's discount is the algorithm's.
         "reward_kwargs": {
             **REWARD_PROBES.get(method, {}),

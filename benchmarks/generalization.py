@@ -35,6 +35,11 @@ PARTS = {
     "ddpg_her_safe": "the HER-safe success, native reward",
     "ddpg_her_hybrid_safe": "the hybrid reward, paper shaping, with HER-safe success",
     "ddpg_her_hybrid_potential_safe": "the hybrid reward, potential shaping, with HER-safe success",
+    "ddpg_her_hybrid_tuned_safe": "the hybrid reward, kuka-tuned constants, with HER-safe success",
+    "ddpg_her_hybrid_tuned": "the hybrid reward, kuka-tuned constants, with HER",
+    "ddpg_her_r1_safe": "probe: distance term r1 alone, HER-safe",
+    "ddpg_her_r1_sparse_safe": "probe: r1 + the success bonus (30), HER-safe",
+    "ddpg_her_r1_zone_safe": "probe: r1 + the zone bonuses (1, 5; potential shaping), HER-safe",
 }
 
 
@@ -118,7 +123,9 @@ def plot_curves(task: str, methods: dict[str, list[dict[str, Any]]], path: Path)
     plt.close(figure)
 
 
-def task_section(task: str, methods: dict[str, list[dict[str, Any]]], image: Path) -> tuple[list[str], dict[str, str]]:
+def task_section(
+    task: str, methods: dict[str, list[dict[str, Any]]], image: Path
+) -> tuple[list[str], dict[str, tuple[str, str]]]:
     spec, metric = TASKS[task], TASKS[task]["metric"]
     plot_curves(task, methods, image)
     example = next(iter(methods.values()))[0]
@@ -149,7 +156,7 @@ def task_section(task: str, methods: dict[str, list[dict[str, Any]]], image: Pat
             against, probability, p_value, judged = baseline, f"{pi:.2f}", f"{p:.3f}", verdict(pi, p)
             change = iqm - iqm_ci(base)[0]
             difference = f"{100 * change:+.1f} points" if metric == "success_rate" else f"{change:+.0f}"
-            verdicts[method] = judged
+            verdicts[method] = (judged, difference)
         lines.append(
             f"| {method} | {len(records)} | {_fmt(iqm, metric)} [{_fmt(low, metric)}, {_fmt(high, metric)}] | "
             f"{' / '.join(_fmt(v, metric) for v in values)} | {len(reached)}/{len(records)} | {steps} | {seconds} | "
@@ -173,18 +180,33 @@ def advice(by_verdict: dict[str, list[str]]) -> str:
     return "no task here gives a measured reason to add it"
 
 
-def summary(verdicts: dict[str, dict[str, str]]) -> list[str]:
+def summary(verdicts: dict[str, dict[str, tuple[str, str]]]) -> list[str]:
     lines = ["## Summary for users", ""]
     for method, part in PARTS.items():
         by_verdict: dict[str, list[str]] = {}
         for task, judged in verdicts.items():
             if method in judged:
-                by_verdict.setdefault(judged[method], []).append(task)
+                by_verdict.setdefault(judged[method][0], []).append(task)
         if by_verdict:
             named = {v: ", ".join(f"{t} ({TASKS[t]['reward']})" for t in tasks) for v, tasks in by_verdict.items()}
             said = "; ".join(f"{v} on {tasks}" for v, tasks in sorted(named.items()))
             lines.append(f"- **{part}** against the same method without it: {said} — {advice(by_verdict)}.")
-    return [*lines, ""]
+    tasks = list(verdicts)
+    table = [
+        "",
+        "### Which part, when",
+        "",
+        "Each cell: the verdict against the same method without the part, with the difference of the final IQM; empty"
+        " where the part was not run there.",
+        "",
+        "| part | " + " | ".join(f"{t} ({TASKS[t]['reward']})" for t in tasks) + " |",
+        f"|---|{'---|' * len(tasks)}",
+    ]
+    for method, part in PARTS.items():
+        cells = [f"{verdicts[t][method][0]} ({verdicts[t][method][1]})" if method in verdicts[t] else "" for t in tasks]
+        if any(cells):
+            table.append(f"| {part} | {' | '.join(cells)} |")
+    return [*lines, *table, ""]
 
 
 def write(folder: Path, page: Path) -> Path:

@@ -115,7 +115,7 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
     """Train one run and test it every ``eval_every`` steps; return its record (the curve and the episodes).
 
     A job holds ``name``, ``method``, ``algo``, ``variant``, ``env_id``, ``seed``, ``hyperparams``, ``env_kwargs``,
-    ``reward_kwargs``, ``her``, ``gym_packages`` and ``config``: ``timesteps``, ``eval_every``, ``eval_episodes``,
+    ``reward_kwargs``, ``her``, ``gym_packages``, optionally ``test_env_kwargs``, and ``config``: ``timesteps``, ``eval_every``, ``eval_episodes``,
     ``checkpoints`` (steps tested on ``checkpoint_episodes`` instead), ``test_max_steps`` (the test episodes' limit;
     ``None``: the env's own) and optionally ``episodes`` (stop after that many training episodes). Test episodes
     are deterministic, on the env's native reward, seeds 10,000 + i; their time is left out of ``train_s``.
@@ -152,7 +152,9 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
         "curve": [],
         "episodes": [],
     }
-    test_env_kwargs = {"max_episode_steps": config["test_max_steps"]} if config.get("test_max_steps") else {}
+    test_env_kwargs = dict(job.get("test_env_kwargs", {}))  # the task's own settings (a success radius, say)
+    if config.get("test_max_steps"):
+        test_env_kwargs["max_episode_steps"] = config["test_max_steps"]
     start = time.perf_counter()
     evaluating = 0.0
 

@@ -159,8 +159,9 @@ class _RewardRanking:
         """The k-th largest reward, searched first in the band of values around the last ranking's answer.
 
         Since the last ranking at most ``rerank_fraction`` of the transitions changed, so the answer's
-        rank moved by at most that much: partitioning the few values in the band is exact and about
-        ten times cheaper than partitioning all of them (benchmarks/buffer_throughput.py).
+        rank moved by at most that much: partitioning the few values in the band is exact and cheaper than
+        partitioning all of them (the speed-up is not measured on its own; benchmarks/buffer_throughput.py measures
+        the whole sample).
         """
         n = rewards.size
         margin = int(2 * self.rerank_fraction * n) + 16

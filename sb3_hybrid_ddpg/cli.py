@@ -300,7 +300,7 @@ def parser() -> argparse.ArgumentParser:
     tune_p.add_argument(
         "--variant",
         choices=[v for v, spec in VARIANTS.items() if spec["zone_shaping"]],
-        # The study's variant: its best trials reached 96-99 % on held-out seeds (docs/tuning_study.md).
+        # The study's variant (docs/tuning_study.md, held-out section).
         default="potential",
         help="the reward and buffer tuned (default: potential, the reward-constant study's)",
     )

@@ -18,6 +18,7 @@ from .runs import DEFAULT_CHECKPOINT_EVERY, RunError, RunExistsError, has_checkp
 from .training import ALGOS, VARIANTS, evaluate, make_env, record_gif
 
 DEFAULT_ENV = "KukaReach-v0"
+DEFAULT_STORAGE = "sqlite:///runs/tune.db"
 #: The variant the measurements support as default (docs/benchmarks.md): the ranked buffer on the native reward.
 DEFAULT_VARIANT = "ranked"
 DESCRIPTION = (
@@ -38,8 +39,23 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
+class DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """argparse's defaults in the help, except where there is none to show: None, an on/off flag, or a help text
+    that says its default itself."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        flag = isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction))
+        if action.default is None or flag or "default:" in text:
+            return text
+        return super()._get_help_string(action) or text
+
+
 def positive_int(text: str) -> int:
-    value = int(text)
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
     return value
@@ -142,6 +158,7 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
     run = json.loads(run_file.read_text()) if run_file.is_file() else {}
     algo = args.algo or run.get("algo", "ddpg")
     env_id = args.env or run.get("env_id", DEFAULT_ENV)
+    gym.spec(env_id)  # an unknown id is a bad argument (exit 2), as in train, not a model that cannot load
     try:
         # With an env: SB3 checks its spaces against the model's, and a HER model needs one to load.
         model = ALGOS[algo].load(model_path, env=make_env(env_id, "original"), device="cpu")
@@ -151,8 +168,9 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
     print_result(result, model_path)
     if gif is not None:
         size = {"render_width": 480, "render_height": 360} if env_id.startswith("KukaReach") else {}
-        frames = record_gif(model, env_id, gif, args.record_episodes, args.gif_max_steps, env_kwargs=size)
-        print(f"wrote {gif}: {args.record_episodes} test episodes, {frames} frames")
+        episodes = args.record_episodes or min(4, args.episodes)
+        frames = record_gif(model, env_id, gif, episodes, args.gif_max_steps, env_kwargs=size)
+        print(f"wrote {gif}: the first {episodes} test episodes, {frames} frames")
     return result
 
 
@@ -165,6 +183,8 @@ def tune_command(args: argparse.Namespace) -> None:
     torch.set_num_threads(args.threads)
     import_packages(args.gym_packages)
     hyperparams = _json_argument("--hyperparams", args.hyperparams)
+    if args.storage == DEFAULT_STORAGE:  # the default works from any folder: its runs/ is made here
+        Path("runs").mkdir(exist_ok=True)
     storage = make_storage(args.storage, args.heartbeat_interval, args.grace_period)
     out = Path(args.output_dir)
     config = TuneConfig(
@@ -224,7 +244,7 @@ def _json_argument(name: str, text: str | None) -> dict[str, Any] | None:
 
 
 def parser() -> argparse.ArgumentParser:
-    formatter = argparse.ArgumentDefaultsHelpFormatter
+    formatter = DefaultsFormatter
     main = OneLineParser(prog="sb3-hybrid-ddpg", description=DESCRIPTION, formatter_class=formatter)
     main.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     commands = main.add_subparsers(
@@ -257,7 +277,11 @@ def parser() -> argparse.ArgumentParser:
     train_p.add_argument("--hyperparams", help="JSON overrides of the YAML entry, e.g. '{\"batch_size\": 64}'")
     train_p.add_argument("--output-dir", help="run folder (default: runs/<algo>/<env>_<variant>_seed<seed>)")
     train_p.add_argument("--resume", action="store_true", help="continue the run in --output-dir from its checkpoint")
-    train_p.add_argument("--overwrite", action="store_true", help="delete what --output-dir holds and start anew")
+    train_p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the run in --output-dir (only a folder that holds a run of this package and nothing else)",
+    )
     train_p.add_argument(
         "--checkpoint-every", type=positive_int, default=DEFAULT_CHECKPOINT_EVERY, help="env steps between checkpoints"
     )
@@ -277,7 +301,9 @@ def parser() -> argparse.ArgumentParser:
     eval_p.add_argument("--gym-packages", nargs="+", default=[], help="modules to import that register --env")
     eval_p.add_argument("--algo", choices=sorted(ALGOS), help="default: run.json's algo beside the model")
     eval_p.add_argument("--gif", help="write a GIF of the first --record-episodes episodes here")
-    eval_p.add_argument("--record-episodes", type=positive_int, default=4, help="whole episodes in the GIF")
+    eval_p.add_argument(
+        "--record-episodes", type=positive_int, help="whole episodes in the GIF (default: 4, at most --episodes)"
+    )
     eval_p.add_argument("--gif-max-steps", type=positive_int, default=200, help="step limit of a GIF episode")
     tune_p = commands.add_parser(
         "tune",
@@ -289,7 +315,7 @@ def parser() -> argparse.ArgumentParser:
     tune_p.add_argument("--n-trials", type=positive_int, default=20, help="finished trials the study should hold")
     tune_p.add_argument(
         "--storage",
-        default="sqlite:///runs/tune.db",
+        default=DEFAULT_STORAGE,
         help="RDB URL (sqlite:///file.db, postgresql://user:password@host/db) or journal:<file>",
     )
     tune_p.add_argument("--study-name", default="kuka-reach", help="Optuna study name in --storage")

@@ -504,6 +504,14 @@ def _commit() -> str | None:
     return found[1] if Path(found[0]).resolve() == root else None
 
 
+def trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
+    """The mean of each value and the ``window - 1`` before it (fewer at the start): one point per value."""
+    total = np.cumsum(np.concatenate([[0.0], values]))
+    ends = np.arange(1, len(values) + 1)
+    starts = np.maximum(0, ends - window)
+    return (total[ends] - total[starts]) / (ends - starts)
+
+
 def plot_learning_curve(episodes: list[dict[str, Any]], path: Path, title: str) -> None:
     """Training success rate (or return, for an env without ``is_success``), 20-episode mean, against env steps."""
     import matplotlib
@@ -513,11 +521,12 @@ def plot_learning_curve(episodes: list[dict[str, Any]], path: Path, title: str) 
 
     key = "is_success" if episodes and all("is_success" in e for e in episodes) else "return"
     steps = np.array([e["timesteps"] for e in episodes])
-    values = np.array([e[key] for e in episodes])
+    values = np.array([e[key] for e in episodes], dtype=float)
     window = max(1, min(20, len(values)))
     figure, axis = plt.subplots(figsize=(6, 3.5))
     if len(values):
-        axis.plot(steps[window - 1 :], np.convolve(values, np.ones(window) / window, mode="valid"))
+        # A point per episode, so that a short run shows too (a plain 20-episode mean has none below 20 episodes).
+        axis.plot(steps, trailing_mean(values, window), marker="." if len(values) < 50 else None)
     axis.set_xlabel("env steps")
     axis.set_ylabel(f"training {'success rate' if key == 'is_success' else 'return'} ({window}-episode mean)")
     if key == "is_success":

@@ -238,7 +238,7 @@ def evaluate(
     n_episodes: int = 100,
     seed: int = 10_000,
     env_kwargs: dict[str, Any] | None = None,
-    batch: int = 32,
+    batch: int = 8,
 ) -> dict[str, Any]:
     """Deterministic test episodes (the paper's "test rounds") on the native env.
 
@@ -308,7 +308,7 @@ def record_gif(
 
     Every ``frame_every``-th step is a frame, played at the env's ``render_fps / frame_every``: real time.
 
-    :return: the number of frames
+    :return: the number of frames in the written GIF
     """
     from PIL import Image
 
@@ -328,7 +328,8 @@ def record_gif(
     env.close()
     images = [Image.fromarray(frame) for frame in frames]  # type: ignore[arg-type]
     images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
-    return len(images)
+    with Image.open(path) as written:  # read back: the GIF writer merges identical consecutive frames
+        return int(getattr(written, "n_frames", 1))
 
 
 def _final_distance(obs: Any, info: dict[str, Any]) -> float | None:

@@ -6,6 +6,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from stable_baselines3 import DDPG
 from stable_baselines3.common.monitor import load_results
@@ -71,14 +72,17 @@ def test_train_writes_what_the_docs_list_and_evaluate_reads_it(tmp_path, capsys)
             "1",
             "--gif",
             str(gif),
-            "--record-episodes",
-            "1",
             "--gif-max-steps",
             "10",
         ]
     )
-    assert gif.stat().st_size > 1000
-    assert "mean final distance" in capsys.readouterr().out
+    from PIL import Image
+
+    printed = capsys.readouterr().out
+    # --record-episodes defaults to at most --episodes, and the frame count is the written GIF's.
+    with Image.open(gif) as written:
+        assert f"the first 1 test episodes, {written.n_frames} frames" in printed
+    assert "mean final distance" in printed
 
 
 def test_a_hybrid_run_records_its_reward_and_logs_its_terms(tmp_path):
@@ -138,6 +142,7 @@ def test_a_finished_run_is_never_overwritten(tmp_path):
             "priority_weight not taken by ReplayBuffer",
         ),
         (["evaluate", "run"], 1, "run/model.zip"),
+        (["evaluate", "run", "--env", "NoSuchEnv-v0"], 2, "NoSuchEnv"),
     ],
 )
 def test_bad_arguments_end_in_one_line_and_leave_nothing_behind(tmp_path, args, status, names):
@@ -447,3 +452,10 @@ def test_buffer_keys_a_user_passes_are_used(tmp_path):
     )
     main(["train", "--output-dir", str(out), *FAST[:-1], hyperparams])
     assert strict_json(out / "run.json")["buffer"]["kwargs"]["priority_weight"] == 0.3
+
+
+def test_the_learning_curve_has_a_point_per_episode_for_short_runs():
+    from sb3_hybrid_ddpg.runs import trailing_mean
+
+    np.testing.assert_allclose(trailing_mean(np.array([1.0, 0.0, 1.0, 1.0]), 20), [1.0, 0.5, 2 / 3, 0.75])
+    np.testing.assert_allclose(trailing_mean(np.array([0.0, 1.0, 1.0]), 2), [0.0, 0.5, 1.0])

@@ -290,3 +290,14 @@ def test_pruning_waits_for_the_first_seed():
     assert prune_after(TuneConfig(timesteps=15000)) == 7500
     study = run_study(TuneConfig(timesteps=400, eval_every=200, eval_episodes=1), 0, "sqlite:///:memory:", "p")
     assert study.pruner._n_warmup_steps == 200  # type: ignore[attr-defined]
+
+
+def test_the_default_storage_works_from_a_fresh_folder(tmp_path, monkeypatch):
+    from sb3_hybrid_ddpg.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    # tune_command()'s arguments without --storage: the default sqlite:///runs/tune.db, whose runs/ did not exist.
+    args = tune_command("unused", 1)[3:]
+    del args[1:3]
+    main([*args, "--output-dir", str(tmp_path / "out")])
+    assert (tmp_path / "runs" / "tune.db").is_file() and (tmp_path / "out" / "best_trial.json").is_file()

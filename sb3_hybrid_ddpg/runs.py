@@ -16,6 +16,7 @@ import json
 import os
 import shutil
 import subprocess
+import sys
 import time
 from importlib import metadata
 from pathlib import Path
@@ -115,10 +116,14 @@ def train_run(
         if algo not in ALGOS:
             raise ValueError(f"algo must be one of {sorted(ALGOS)}, got {algo!r}")
         user_overrides = dict(hyperparams or {})
+        _check_overrides(user_overrides, variant, n_envs)
         hyperparams = {**load_hyperparams(algo, env_id), **user_overrides}
         timesteps = timesteps or int(hyperparams["n_timesteps"])
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {sorted(VARIANTS)}, got {variant!r}")
+    learning_starts = int(hyperparams.get("learning_starts", 100))
+    if verbose and timesteps <= learning_starts:
+        print(f"warning: timesteps {timesteps} <= learning_starts {learning_starts}: no gradient step", file=sys.stderr)
     # The outermost folder this call creates: removed again if the run cannot start.
     created = None if out.exists() else next(p for p in [*reversed(out.parents), out] if not p.exists())
     out.mkdir(parents=True, exist_ok=True)
@@ -186,6 +191,25 @@ def train_run(
     finally:
         env.close()
     return _finish(out, model, env_id, hyperparams, episodes, eval_episodes, save_replay_buffer)
+
+
+def _check_overrides(overrides: dict[str, Any], variant: str, n_envs: int) -> None:
+    """Refuse the rl-zoo3 keys a run would not honour, in one line naming them (never a silent drop)."""
+    refused = []
+    if overrides.get("n_envs", n_envs) != n_envs:
+        refused.append(f"n_envs={overrides['n_envs']!r} (pass n_envs, --n-envs on the command line)")
+    if overrides.get("normalize"):
+        refused.append("normalize (VecNormalize is not applied here: train with rl-zoo3's train.py for it)")
+    if overrides.get("callback"):
+        refused.append("callback (pass callbacks in Python, or train with rl-zoo3's train.py)")
+    wrappers = overrides.get("env_wrapper") or []
+    others = [w for w in wrappers if not (isinstance(w, dict) and "sb3_hybrid_ddpg.wrappers.HybridRewardWrapper" in w)]
+    if others:
+        refused.append(f"env_wrapper {others!r} (only sb3_hybrid_ddpg.wrappers.HybridRewardWrapper's kwargs are read)")
+    if len(wrappers) > len(others) and VARIANTS.get(variant, {}).get("zone_shaping") is None:
+        refused.append(f"env_wrapper HybridRewardWrapper with variant {variant!r}, which trains on the native reward")
+    if refused:
+        raise ValueError(f"hyperparams not taken by this run: {'; '.join(refused)}")
 
 
 def _default_gamma(algo: str) -> float:

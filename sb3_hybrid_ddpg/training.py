@@ -142,6 +142,7 @@ def build_model(
         set ``terminate_on_success``), :class:`~sb3_hybrid_ddpg.her.EpisodeRankedHerReplayBuffer` for the ranked
         ones; an entry whose ``replay_buffer_class`` is ``HerReplayBuffer`` uses HER too
     """
+    _check_values(hyperparams)
     # A deep copy: SB3 writes into policy_kwargs (DDPG sets n_critics), which must not reach the caller's entry.
     kwargs = copy.deepcopy({k: v for k, v in hyperparams.items() if k not in _ZOO_ONLY_KEYS})
     dict_obs = isinstance(env.observation_space, gym.spaces.Dict)
@@ -226,6 +227,22 @@ def buffer_keywords(cls: type) -> set[str]:
 
 def _known_keys() -> str:
     return ", ".join(sorted(set().union(*map(buffer_keywords, BUFFERS))))
+
+
+def _check_values(hyperparams: dict[str, Any]) -> None:
+    """The values SB3 would take without a word and then learn nothing from (or fail deep inside on)."""
+    gamma, batch = hyperparams.get("gamma", 0.99), hyperparams.get("batch_size", 256)
+    if not (isinstance(gamma, (int, float)) and 0 < gamma <= 1):
+        raise ValueError(f"gamma must be in (0, 1], got {gamma!r}")
+    if not (isinstance(batch, int) and batch >= 1):
+        raise ValueError(f"batch_size must be an integer >= 1, got {batch!r}")
+    net_arch = zoo_dict(hyperparams.get("policy_kwargs")).get("net_arch", [])
+    layers = list(net_arch.values()) if isinstance(net_arch, dict) else [net_arch]
+    for layer in layers:
+        if not (isinstance(layer, list) and all(isinstance(n, int) and n >= 1 for n in layer)):
+            raise ValueError(
+                f"policy_kwargs net_arch must be a list of layer sizes (or a dict of them), got {net_arch!r}"
+            )
 
 
 def default_callbacks() -> list[BaseCallback]:

@@ -143,6 +143,17 @@ def test_a_finished_run_is_never_overwritten(tmp_path):
         ),
         (["evaluate", "run"], 1, "run/model.zip"),
         (["evaluate", "run", "--env", "NoSuchEnv-v0"], 2, "NoSuchEnv"),
+        # Issue #22: values SB3 takes without a word, rl-zoo3 keys train would not honour.
+        (["train", "--hyperparams", '{"gamma": 5}'], 2, "gamma must be in (0, 1]"),
+        (["train", "--hyperparams", '{"batch_size": 0}'], 2, "batch_size"),
+        (["train", "--hyperparams", '{"policy_kwargs": {"net_arch": "x"}}'], 2, "net_arch"),
+        (["train", "--hyperparams", '{"n_envs": 4}'], 2, "--n-envs"),
+        (["train", "--hyperparams", '{"normalize": true}'], 2, "normalize"),
+        (
+            ["train", "--hyperparams", '{"env_wrapper": [{"sb3_hybrid_ddpg.wrappers.HybridRewardWrapper": {}}]}'],
+            2,
+            "native reward",
+        ),
     ],
 )
 def test_bad_arguments_end_in_one_line_and_leave_nothing_behind(tmp_path, args, status, names):
@@ -459,3 +470,8 @@ def test_the_learning_curve_has_a_point_per_episode_for_short_runs():
 
     np.testing.assert_allclose(trailing_mean(np.array([1.0, 0.0, 1.0, 1.0]), 20), [1.0, 0.5, 2 / 3, 0.75])
     np.testing.assert_allclose(trailing_mean(np.array([0.0, 1.0, 1.0]), 2), [0.0, 0.5, 1.0])
+
+
+def test_a_run_shorter_than_learning_starts_says_so(tmp_path, capsys):
+    main(["train", "--output-dir", str(tmp_path / "run"), "--timesteps", "40", *FAST[2:]])
+    assert "no gradient step" in capsys.readouterr().err

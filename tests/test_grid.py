@@ -17,12 +17,25 @@ pytest.importorskip("ray")
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
-def running_runs() -> list[int]:
-    """Ray workers executing a run: Ray titles a busy worker ``ray::<task function>``."""
+def descends_from(pid: int, ancestor: int) -> bool:
+    while pid > 1:
+        if pid == ancestor:
+            return True
+        try:
+            pid = int((Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            return False
+    return False
+
+
+def running_runs(grid_pid: int) -> list[int]:
+    """The grid's Ray workers executing a run (Ray titles a busy worker ``ray::<task function>``): only those
+    under this test's grid, never a study that runs beside the tests on the same machine."""
     pids = []
     for proc in Path("/proc").iterdir():
         try:
-            if proc.name.isdigit() and (proc / "cmdline").read_bytes().startswith(b"ray::train_curve"):
+            busy = proc.name.isdigit() and (proc / "cmdline").read_bytes().startswith(b"ray::train_curve")
+            if busy and descends_from(int(proc.name), grid_pid):
                 pids.append(int(proc.name))
         except OSError:
             continue
@@ -40,7 +53,7 @@ def test_grid_completes_every_run_once_after_a_worker_is_killed(tmp_path: Path) 
     # Mid-run: once a run has written its first test, kill a worker that is running one.
     while killed is None and grid.poll() is None and time.monotonic() < deadline:
         started = any(not json.loads(p.read_text()).get("finished") for p in folder.glob("*/*.json"))
-        workers = running_runs()
+        workers = running_runs(grid.pid)
         if started and workers:
             os.kill(workers[0], signal.SIGKILL)
             killed = workers[0]

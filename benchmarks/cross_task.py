@@ -86,14 +86,15 @@ TASKS: dict[str, dict[str, Any]] = {
         "threshold": 0.9,
     },
     # The paper's future work, a harder arm task (issue #23): sparse pushing, learned with HER. [256, 256] as in the
-    # probe that filed the issue; the budget comes from the pilot (stock DDPG + HER's median between 10 and 70 %).
+    # probe that filed the issue. The budget comes from the pilot (results/push_pilot: stock DDPG + HER, 200k steps,
+    # tested every 10k): 100k, where its median test success lies inside 10-70 % (docs/generalization.md).
     "PandaPush-v3": {
         "packages": ["panda_gym"],
         "reward": "sparse",
         "goal": True,
         "hybrid": True,
         **_GOAL,
-        "timesteps": 200000,
+        "timesteps": 100000,
         "eval_every": 10000,
         "eval_episodes": 50,
         "threshold": 0.5,

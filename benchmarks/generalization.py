@@ -248,7 +248,33 @@ def write(folder: Path, page: Path) -> Path:
         "",
         *summary(verdicts),
         *sections,
+        *pilot_section(folder.parent / "push_pilot"),
         *ENGINE,
     ]
     page.write_text("\n".join(text))
     return page
+
+
+def pilot_section(folder: Path) -> list[str]:
+    """The pushing pilot that chose PandaPush-v3's budget: stock DDPG + HER's test success per seed and step."""
+    records = [json.loads(p.read_text()) for p in sorted(folder.glob("*/*.json"))]
+    if not records:
+        return []
+    steps = sorted({c["timesteps"] for r in records for c in r["curve"]})
+    by_step = {r["seed"]: {c["timesteps"]: c["success_rate"] for c in r["curve"]} for r in records}
+    lines = [
+        "## The pushing pilot (PandaPush-v3's budget)",
+        "",
+        "`python benchmarks/cross_task.py --name push_pilot --tasks PandaPush-v3 --methods ddpg_her --seeds 0 1 2"
+        " --workers 1` (200k steps, stopped once it had chosen; runs cut short show their tests so far). The budget is"
+        " the step count at which stock DDPG + HER's median test success (50 episodes) lies inside 10-70 %.",
+        "",
+        f"| env steps | {' | '.join(f'seed {seed}' for seed in sorted(by_step))} | median |",
+        f"|---|{'---|' * len(by_step)}---|",
+    ]
+    for step in steps:
+        values = [by_step[seed].get(step) for seed in sorted(by_step)]
+        seen = [v for v in values if v is not None]
+        cells = " | ".join("—" if v is None else f"{100 * v:.0f} %" for v in values)
+        lines.append(f"| {step:,} | {cells} | {100 * float(np.median(seen)):.0f} % ({len(seen)} seeds) |")
+    return [*lines, ""]

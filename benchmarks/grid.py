@@ -189,4 +189,7 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
         config["checkpoints"] = [*config["checkpoints"], model.num_timesteps]
         test()
     record["wall_s"] = time.perf_counter() - start
+    buffer = model.replay_buffer
+    if hasattr(buffer, "trivial_episodes"):  # EpisodeRankedHerReplayBuffer: how often an episode succeeds at once
+        record["episodes_trivial"] = [buffer.trivial_episodes, buffer.finished_episodes]
     return record

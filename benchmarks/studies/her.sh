@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Issue #23, the paper's idea with HER: the exact commands behind docs/generalization.md's HER rows, in the order
+# they ran (2 cores, one run per core, each command resumable: finished runs are skipped). Run from the repo root.
+set -euo pipefail
+HER_METHODS="ddpg_her_hybrid_safe ddpg_her_hybrid_potential_safe ddpg_her_ranked ddpg_her_safe td3_her_ranked"
+PROBES="ddpg_her_r1_safe ddpg_her_r1_sparse_safe ddpg_her_r1_zone_safe ddpg_her_hybrid_tuned_safe"
+
+# The pushing pilot: stock DDPG + HER, [256, 256], 200k steps, tested every 10k on 50 episodes, 3 seeds. It picks the
+# pushing budget: the step count at which stock HER's median test success lies between 10 % and 70 %.
+python benchmarks/cross_task.py --name push_pilot --tasks PandaPush-v3 --methods ddpg_her --seeds 0 1 2 --workers 1
+
+# Standard reach (5 seeds; ddpg_her, td3_her and the hybrid rows without HER-safe ran in earlier sessions).
+python benchmarks/cross_task.py --tasks PandaReach-v3 --methods $HER_METHODS --workers 1
+# Why the hybrid reward fails with HER: its terms one at a time, and the kuka-tuned constants, with and without HER-safe.
+python benchmarks/cross_task.py --tasks PandaReach-v3 --methods $PROBES --seeds 0 1 2 --workers 1
+python benchmarks/cross_task.py --tasks PandaReach-v3 --methods $PROBES --seeds 3 4 --workers 1
+python benchmarks/cross_task.py --tasks PandaReach-v3 --methods ddpg_her_hybrid_tuned --workers 1
+python benchmarks/cross_task.py --tasks FetchReach-v4 --methods ddpg_her_hybrid_tuned_safe ddpg_her_safe ddpg_her_ranked --workers 1
+python benchmarks/cross_task.py --tasks FetchReach-v4 --methods td3_her_ranked ddpg_her_hybrid_potential_safe ddpg_her_hybrid_safe --workers 1
+
+# Next (not run yet): the pushing study at the pilot's budget, 10 seeds for the two DDPG arms, 5 for the rest, and the
+# precise reach (KukaReachPrecise: KukaReachGoal-v0 at 1.5 cm) pilot, then its study.
+# python benchmarks/cross_task.py --tasks PandaPush-v3 --methods ddpg_her ddpg_her_ranked --seeds 10 11 12 13 14 15 16 17 18 19 --workers 2
+# python benchmarks/cross_task.py --name precise_pilot --tasks KukaReachPrecise --methods ddpg_her --seeds 0 1 2 --workers 1
+
+# Costs: one add + sample(256) at 1e6 stored transitions against SB3's HerReplayBuffer, interleaved.
+python benchmarks/her_throughput.py
+python benchmarks/cross_task.py --report

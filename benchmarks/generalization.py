@@ -234,7 +234,8 @@ def write(folder: Path, page: Path) -> Path:
         " time on a 2-core machine, through Ray (`benchmarks/grid.py`).",
         "",
         "Reproduce: `python benchmarks/cross_task.py` (resumable; `--address auto` on a Ray cluster), then"
-        " `python benchmarks/cross_task.py --report`.",
+        " `python benchmarks/cross_task.py --report`; the HER rows and the pushing pilot (issue #23): the commands in"
+        " `benchmarks/studies/her.sh`, in the order they ran.",
         f"Runs found: {json.dumps(counts)}. Commit {meta.get('commit', '?')}, versions {json.dumps(meta.get('versions'))}"
         f", machine {json.dumps(meta.get('machine'))}.",
         "",

@@ -33,13 +33,15 @@ class Tier(enum.IntEnum):
 
 
 class SuccessTerminalHerReplayBuffer(HerReplayBuffer):
-    """SB3's ``HerReplayBuffer`` where a relabelled transition that reaches its new goal is terminal.
+    """SB3's ``HerReplayBuffer`` where a transition that reaches its goal, relabelled or not, is terminal.
 
     SB3 recomputes the reward of a relabelled transition but keeps its stored ``done``: on a step that reaches the
     relabelled goal a success bonus is then paid again and again without the episode ending, and the critic's
-    estimate grows towards bonus / (1 - gamma) (the collapse of the hybrid reward with HER, docs/generalization.md).
-    With ``terminate_on_success`` such a transition ends its (relabelled) episode, as success ends an episode in
-    ``KukaReach-v0`` and in the paper's env.
+    estimate grows towards bonus / (1 - gamma). With ``terminate_on_success`` a sampled transition whose next
+    achieved goal reaches its goal (the relabelled one, or the stored one for the real part of a batch) ends its
+    episode, as success ends an episode in ``KukaReach-v0``, in panda-gym and in the paper's env. Real transitions
+    count too: in an env that does not end at success (gymnasium-robotics' Fetch tasks), a real success that goes on
+    would otherwise teach the bonus / (1 - gamma) that the relabelled ones no longer do (docs/generalization.md).
 
     Success is d(next achieved goal, relabelled goal) < ``success_threshold``, the rule of panda-gym and
     gymnasium-robotics.
@@ -79,10 +81,22 @@ class SuccessTerminalHerReplayBuffer(HerReplayBuffer):
         self, batch_indices: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None = None
     ) -> DictReplayBufferSamples:
         data = super()._get_virtual_samples(batch_indices, env_indices, env)
+        return self._terminal_at_success(data, batch_indices, env_indices, self._relabelled_goals)
+
+    def _get_real_samples(
+        self, batch_indices: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None = None
+    ) -> DictReplayBufferSamples:
+        data = super()._get_real_samples(batch_indices, env_indices, env)
+        goals = self.observations["desired_goal"][batch_indices, env_indices]
+        return self._terminal_at_success(data, batch_indices, env_indices, goals)
+
+    def _terminal_at_success(
+        self, data: DictReplayBufferSamples, batch_indices: np.ndarray, env_indices: np.ndarray, goals: Any
+    ) -> DictReplayBufferSamples:
         if not self.terminate_on_success or not len(batch_indices):
             return data
         achieved = self.next_observations["achieved_goal"][batch_indices, env_indices]
-        reached = goal_distance(achieved, self._relabelled_goals) < self._threshold()  # type: ignore[arg-type]
+        reached = goal_distance(achieved, goals) < self._threshold()
         dones = th.maximum(data.dones, self.to_torch(reached.astype(np.float32)).reshape(-1, 1))
         return data._replace(dones=dones)
 

@@ -265,3 +265,18 @@ def test_tqc_learns_with_it():
     )
     model.learn(60)
     assert model.replay_buffer.finished_episodes == 60 // LENGTH
+
+
+def test_a_real_transition_that_reaches_its_goal_is_terminal_too():
+    set_random_seed(0)
+    env = vec_env()
+    buffer = make(env, cls=SuccessTerminalHerReplayBuffer, n_sampled_goal=1)
+    stock = make(env, cls=HerReplayBuffer, n_sampled_goal=1)
+    for b in (buffer, stock):
+        for episode in range(20):  # the last step reaches the stored goal; the env (like Fetch) does not end there
+            add_episode(b, episode, [-1.0] * LENGTH, goal=0.1 * LENGTH)
+    for b, terminal in ((buffer, True), (stock, False)):
+        batch = b.sample(400)
+        n_real = 400 - int(b.her_ratio * 400)
+        last = batch.observations["observation"][:n_real, 1].numpy() == LENGTH - 1
+        assert last.any() and (batch.dones.numpy()[:n_real, 0] == (last & terminal)).all()

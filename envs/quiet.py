@@ -11,13 +11,16 @@ from typing import TextIO
 
 
 @contextmanager
-def quiet_output() -> Iterator[None]:
+def quiet_output(stderr: bool = True) -> Iterator[None]:
     """Send file descriptors 1 and 2 to the null device for the block: PyBullet prints from C, past ``sys.stdout``.
 
     An exception raised in the block is printed after it, with both descriptors back.
+
+    :param stderr: silence descriptor 2 too (``False``: only stdout, where panda-gym's ``argv[...]`` lines go, so that
+        warnings and errors still show)
     """
     with ExitStack() as stack:
-        for stream in (sys.stdout, sys.stderr):
+        for stream in (sys.stdout, sys.stderr) if stderr else (sys.stdout,):
             stack.enter_context(_to_null(stream))
         yield
 

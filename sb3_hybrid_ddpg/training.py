@@ -27,6 +27,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from .buffers import RewardRankedDictReplayBuffer, RewardRankedReplayBuffer
 from .callbacks import RewardTermsCallback
+from .envs.quiet import quiet_output
 from .her import EpisodeRankedHerReplayBuffer, SuccessTerminalHerReplayBuffer
 from .wrappers import HybridRewardWrapper, goal_distance
 
@@ -104,7 +105,8 @@ def make_env(
     env_kwargs = dict(env_kwargs or {})
 
     def make(rank: int) -> gym.Env:
-        env = gym.make(env_id, **env_kwargs)
+        with quiet_output(stderr=False):  # PyBullet envs of other packages print their options once per env
+            env = gym.make(env_id, **env_kwargs)
         if shaping is not None:
             env = HybridRewardWrapper(env, **{**(reward_kwargs or {}), "zone_shaping": shaping})
         if seed is not None:
@@ -269,7 +271,8 @@ def evaluate(
     """
     if not (isinstance(n_episodes, int) and n_episodes >= 1):
         raise ValueError(f"n_episodes must be an integer >= 1, got {n_episodes!r}")
-    envs = [gym.make(env_id, **(env_kwargs or {})) for _ in range(max(1, min(batch, n_episodes)))]
+    with quiet_output(stderr=False):
+        envs = [gym.make(env_id, **(env_kwargs or {})) for _ in range(max(1, min(batch, n_episodes)))]
     successes: list[bool] = []
     returns, lengths, distances = [], [], []
     # slot -> (episode index, observation, length so far, return so far); episodes go to slots as they free up.

@@ -475,3 +475,19 @@ def test_the_learning_curve_has_a_point_per_episode_for_short_runs():
 def test_a_run_shorter_than_learning_starts_says_so(tmp_path, capsys):
     main(["train", "--output-dir", str(tmp_path / "run"), "--timesteps", "40", *FAST[2:]])
     assert "no gradient step" in capsys.readouterr().err
+
+
+def test_other_packages_pybullet_envs_print_nothing_per_env():
+    pytest.importorskip("panda_gym")
+    code = (
+        "import panda_gym\n"
+        "from stable_baselines3 import DDPG\n"
+        "from sb3_hybrid_ddpg.training import evaluate, make_env\n"
+        "make_env('PandaReach-v3', 'original', n_envs=2).close()\n"
+        "model = DDPG('MultiInputPolicy', make_env('PandaReach-v3', 'original'), seed=0)\n"
+        "evaluate(model, 'PandaReach-v3', n_episodes=2)\n"
+        "print('done')\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    # panda-gym connects PyBullet with options it prints from C, once per env: argv[0]=... (three lines each).
+    assert "argv[" not in done.stdout and done.stdout.strip().endswith("done")

@@ -15,12 +15,15 @@ python benchmarks/cross_task.py --tasks PandaReach-v3 --methods $HER_METHODS --w
 python benchmarks/cross_task.py --tasks PandaReach-v3 --methods $PROBES --seeds 0 1 2 --workers 1
 python benchmarks/cross_task.py --tasks PandaReach-v3 --methods $PROBES --seeds 3 4 --workers 1
 python benchmarks/cross_task.py --tasks PandaReach-v3 --methods ddpg_her_hybrid_tuned --workers 1
+# FetchReach-v4 (the HER-safe runs were made again after terminate_on_success came to cover real transitions:
+# results/archive/README.md).
 python benchmarks/cross_task.py --tasks FetchReach-v4 --methods ddpg_her_hybrid_tuned_safe ddpg_her_safe ddpg_her_ranked --workers 1
 python benchmarks/cross_task.py --tasks FetchReach-v4 --methods td3_her_ranked ddpg_her_hybrid_potential_safe ddpg_her_hybrid_safe --workers 1
 
-# Next (not run yet): the pushing study at the pilot's budget, 10 seeds for the two DDPG arms, 5 for the rest, and the
-# precise reach (KukaReachPrecise: KukaReachGoal-v0 at 1.5 cm) pilot, then its study.
-# python benchmarks/cross_task.py --tasks PandaPush-v3 --methods ddpg_her ddpg_her_ranked --seeds 10 11 12 13 14 15 16 17 18 19 --workers 2
+# Pushing at the pilot's budget (100k steps): 10 seeds for the two DDPG arms (started; resumable), then 5 for the rest.
+python benchmarks/cross_task.py --tasks PandaPush-v3 --methods ddpg_her ddpg_her_ranked --seeds 10 11 12 13 14 15 16 17 18 19 --workers 1
+# Next (not run yet): the other pushing arms and the precise reach (KukaReachPrecise: KukaReachGoal-v0 at 1.5 cm).
+# python benchmarks/cross_task.py --tasks PandaPush-v3 --methods td3_her td3_her_ranked ddpg_her_hybrid_potential_safe --seeds 10 11 12 13 14 --workers 2
 # python benchmarks/cross_task.py --name precise_pilot --tasks KukaReachPrecise --methods ddpg_her --seeds 0 1 2 --workers 1
 
 # Costs: one add + sample(256) at 1e6 stored transitions against SB3's HerReplayBuffer, interleaved.

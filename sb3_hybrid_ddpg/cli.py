@@ -112,6 +112,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             eval_episodes=args.eval_episodes,
             save_replay_buffer=args.save_replay_buffer,
             progress_bar=args.progress_bar,
+            gym_packages=args.gym_packages,
         )
     except RunExistsError as error:
         raise UsageError(
@@ -156,6 +157,8 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
         raise UsageError(f"--gif: folder {gif.parent} does not exist")
     run_file = model_path.parent / "run.json"
     run = json.loads(run_file.read_text()) if run_file.is_file() else {}
+    if not args.gym_packages:
+        import_packages(run.get("gym_packages", []))  # the modules that registered the run's env
     algo = args.algo or run.get("algo", "ddpg")
     env_id = args.env or run.get("env_id", DEFAULT_ENV)
     gym.spec(env_id)  # an unknown id is a bad argument (exit 2), as in train, not a model that cannot load

@@ -11,6 +11,7 @@ at any moment, to the same total, losing at most one checkpoint interval.
 from __future__ import annotations
 
 import csv
+import importlib
 import inspect
 import json
 import os
@@ -66,6 +67,7 @@ def train_run(
     save_replay_buffer: bool = False,
     progress_bar: bool = False,
     verbose: int = 1,
+    gym_packages: tuple[str, ...] | list[str] = (),
 ) -> dict[str, Any]:
     """Train stock SB3 ``algo`` with the variant's parts, checkpointing as it goes, then evaluate it.
 
@@ -86,6 +88,8 @@ def train_run(
     :param save_replay_buffer: also keep ``replay_buffer.pkl``
     :param progress_bar: SB3's progress bar
     :param verbose: 1: say where a resumed run continues from; 0: nothing
+    :param gym_packages: the modules the caller imported to register ``env_id``, recorded in ``run.json`` so that
+        ``evaluate`` and ``--resume`` import them again
     :return: the evaluation, as written to ``eval.json``
     """
     out = Path(output_dir)
@@ -104,9 +108,22 @@ def train_run(
     user_overrides: dict[str, Any] = {}
     if resume:
         run = _resumable_run(out)
+        given = {
+            "algo": algo, "env_id": env_id, "variant": variant, "seed": seed, "n_envs": n_envs, "her": her,
+            "checkpoint_every": checkpoint_every, "eval_episodes": eval_episodes,
+            "save_replay_buffer": save_replay_buffer, "gym_packages": list(gym_packages),
+        }  # fmt: skip
+        _check_resume(run, given, hyperparams)
         algo, env_id, variant, seed, n_envs, her = (
             run[k] for k in ("algo", "env_id", "variant", "seed", "n_envs", "her")
         )
+        # What the run was started with (runs of 0.1.0 did not record these: the arguments then).
+        checkpoint_every = run.get("checkpoint_every", checkpoint_every)
+        eval_episodes = run.get("eval_episodes", eval_episodes)
+        save_replay_buffer = run.get("save_replay_buffer", save_replay_buffer)
+        gym_packages = run.get("gym_packages", list(gym_packages))
+        for package in gym_packages:  # the modules that registered the run's env
+            importlib.import_module(package)
         hyperparams, timesteps = run["hyperparams"], timesteps or run["timesteps"]
     else:
         if overwrite and out.exists() and any(out.iterdir()):
@@ -157,7 +174,13 @@ def train_run(
             _check_buffer_overrides(user_overrides, model)
             save_json(
                 out / "run.json",
-                _describe(algo, env_id, variant, seed, n_envs, her, timesteps, hyperparams, model, env),
+                {
+                    **_describe(algo, env_id, variant, seed, n_envs, her, timesteps, hyperparams, model, env),
+                    "checkpoint_every": checkpoint_every,
+                    "eval_episodes": eval_episodes,
+                    "save_replay_buffer": save_replay_buffer,
+                    "gym_packages": list(gym_packages),
+                },
             )
     except BaseException:
         if env is not None:
@@ -191,6 +214,31 @@ def train_run(
     finally:
         env.close()
     return _finish(out, model, env_id, hyperparams, episodes, eval_episodes, save_replay_buffer)
+
+
+#: train_run's defaults: an argument left at its default with ``resume`` means "as the run was started".
+_DEFAULTS = {
+    name: parameter.default
+    for name, parameter in inspect.signature(train_run).parameters.items()
+    if parameter.default is not inspect.Parameter.empty
+}
+
+
+def _check_resume(run: dict[str, Any], given: dict[str, Any], hyperparams: dict[str, Any] | None) -> None:
+    """Refuse, naming them, the arguments given with ``resume`` that differ from the run's own."""
+
+    def same(a: Any, b: Any) -> bool:
+        return (tuple(a) == tuple(b)) if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)) else a == b
+
+    differ = [
+        f"{name}={value!r} (the run's: {run[name]!r})"
+        for name, value in given.items()
+        if name in run and not same(value, _DEFAULTS[name]) and not same(value, run[name])
+    ]
+    if hyperparams:
+        differ.append("hyperparams (the run keeps its own; start a new run to change them)")
+    if differ:
+        raise ValueError(f"resume continues the run as it was started; these differ: {'; '.join(differ)}")
 
 
 def _check_overrides(overrides: dict[str, Any], variant: str, n_envs: int) -> None:

@@ -220,8 +220,9 @@ def test_train_and_evaluate_any_registered_env(tmp_path, env_id, extra, expected
     assert run["env_id"] == env_id and run["hyperparams"]["policy"] in ("MlpPolicy", "MultiInputPolicy")
     assert run["buffer"]["class"].split(".")[-1] == expected
     assert "success rate" in stdout
-    packages = extra[extra.index("--gym-packages") :] if "--gym-packages" in extra else []
-    code, stdout, err = cli("evaluate", str(out / "model.zip"), "--episodes", "2", *packages)
+    assert run["gym_packages"] == (["panda_gym"] if "panda_gym" in extra else [])
+    # evaluate imports the recorded packages itself (it failed on a panda-gym model, blaming the model file).
+    code, stdout, err = cli("evaluate", str(out / "model.zip"), "--episodes", "2")
     assert code == 0 and "success rate" in stdout, err
 
 
@@ -421,9 +422,15 @@ def test_an_interrupt_in_the_final_evaluation_leaves_a_run_that_resume_finishes(
         main(["train", "--output-dir", str(run), "--checkpoint-every", "100000", *FAST])
     assert stopped.value.code == 130 and "--resume" in capsys.readouterr().err
     monkeypatch.undo()
+    # Options that differ from the run's are refused, naming them (they were ignored without a word).
+    for extra, name in ((["--seed", "5"], "seed=5"), (["--eval-episodes", "3"], "eval_episodes=3")):
+        with pytest.raises(SystemExit) as stopped:
+            main(["train", "--output-dir", str(run), "--resume", *extra])
+        assert stopped.value.code == 2 and name in capsys.readouterr().err
     main(["train", "--output-dir", str(run), "--resume", "--no-progress-bar"])
     assert strict_json(run / "run.json")["status"] == "finished" and (run / "eval.json").is_file()
     assert strict_json(run / "run.json")["trained_timesteps"] == 300
+    assert strict_json(run / "eval.json")["episodes"] == 2  # the run's own --eval-episodes, not the default
 
 
 def test_a_command_that_needs_an_extra_names_it(monkeypatch, capsys):

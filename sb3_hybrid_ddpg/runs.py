@@ -110,8 +110,7 @@ def train_run(
         run = _resumable_run(out)
         given = {
             "algo": algo, "env_id": env_id, "variant": variant, "seed": seed, "n_envs": n_envs, "her": her,
-            "checkpoint_every": checkpoint_every, "eval_episodes": eval_episodes,
-            "save_replay_buffer": save_replay_buffer, "gym_packages": list(gym_packages),
+            "checkpoint_every": checkpoint_every, "eval_episodes": eval_episodes, "gym_packages": list(gym_packages),
         }  # fmt: skip
         _check_resume(run, given, hyperparams)
         algo, env_id, variant, seed, n_envs, her = (
@@ -120,7 +119,7 @@ def train_run(
         # What the run was started with (runs of 0.1.0 did not record these: the arguments then).
         checkpoint_every = run.get("checkpoint_every", checkpoint_every)
         eval_episodes = run.get("eval_episodes", eval_episodes)
-        save_replay_buffer = run.get("save_replay_buffer", save_replay_buffer)
+        save_replay_buffer = save_replay_buffer or run.get("save_replay_buffer", False)  # what to keep: may be added
         gym_packages = run.get("gym_packages", list(gym_packages))
         for package in gym_packages:  # the modules that registered the run's env
             importlib.import_module(package)
@@ -196,6 +195,8 @@ def train_run(
     try:
         model.set_logger(_logger(out, resumed=checkpoint is not None))
         callbacks: list[BaseCallback] = [_EpisodeLog(episodes), _Checkpoints(out, checkpoint_every, episodes)]
+        if checkpoint is not None:
+            callbacks.append(_ContinuedClock(_elapsed_before(out)))
         if VARIANTS[variant]["zone_shaping"] is not None:
             callbacks.append(RewardTermsCallback())
         try:
@@ -235,8 +236,12 @@ def _check_resume(run: dict[str, Any], given: dict[str, Any], hyperparams: dict[
         for name, value in given.items()
         if name in run and not same(value, _DEFAULTS[name]) and not same(value, run[name])
     ]
-    if hyperparams:
-        differ.append("hyperparams (the run keeps its own; start a new run to change them)")
+    recorded = run.get("hyperparams", {})
+    changed = sorted(
+        k for k, v in (hyperparams or {}).items() if json.loads(json.dumps(v, default=str)) != recorded.get(k)
+    )
+    if changed:
+        differ.append(f"hyperparams {', '.join(changed)} (start a new run to change them)")
     if differ:
         raise ValueError(f"resume continues the run as it was started; these differ: {'; '.join(differ)}")
 
@@ -398,6 +403,30 @@ def _logger(out: Path, resumed: bool) -> Logger:
     progress = str(out / "progress.csv")
     table = _ContinuedCSV(progress) if resumed and os.path.isfile(progress) else CSVOutputFormat(progress)
     return Logger(str(out), [table, TensorBoardOutputFormat(str(out / "tb"))])
+
+
+def _elapsed_before(out: Path) -> float:
+    """The last ``time/time_elapsed`` of ``progress.csv``: the seconds the run had trained before a resume."""
+    try:
+        with open(out / "progress.csv", newline="") as file:
+            rows = list(csv.DictReader(file))
+        return max((float(r["time/time_elapsed"]) for r in rows if r.get("time/time_elapsed")), default=0.0)
+    except (OSError, ValueError, KeyError):
+        return 0.0
+
+
+class _ContinuedClock(BaseCallback):
+    """SB3's ``time/time_elapsed`` continuing across a resume instead of restarting at 0."""
+
+    def __init__(self, elapsed_s: float) -> None:
+        super().__init__()
+        self.elapsed_ns = int(elapsed_s * 1e9)
+
+    def _on_training_start(self) -> None:
+        self.model.start_time -= self.elapsed_ns
+
+    def _on_step(self) -> bool:
+        return True
 
 
 class _EpisodeLog(BaseCallback):

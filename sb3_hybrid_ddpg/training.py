@@ -113,11 +113,24 @@ def make_env(
             env.action_space.seed(seed + rank)  # as SB3's make_vec_env does; the env is seeded at its first reset
         filename = None if monitor_dir is None else str(Path(monitor_dir) / f"{rank}.monitor.csv")
         info_keywords = ("is_success",) if "is_success" in _info_keys(env) else ()
-        return Monitor(env, filename, info_keywords=info_keywords, override_existing=not append_monitor)
+        started = _monitor_start(filename) if append_monitor and filename else None
+        monitor = Monitor(env, filename, info_keywords=info_keywords, override_existing=not append_monitor)
+        if started is not None:  # a resumed run: its rows' times continue from the run's start, as load_results sorts
+            monitor.t_start = started
+        return monitor
 
     vec_env = DummyVecEnv([functools.partial(make, rank) for rank in range(n_envs)])
     vec_env.seed(seed)
     return vec_env
+
+
+def _monitor_start(filename: str) -> float | None:
+    """``t_start`` of an existing ``monitor.csv`` (its first line is ``#`` and a JSON header), else None."""
+    try:
+        with open(filename) as file:
+            return float(json.loads(file.readline().removeprefix("#"))["t_start"])
+    except (OSError, ValueError, KeyError):
+        return None
 
 
 def _info_keys(env: gym.Env) -> tuple[str, ...]:

@@ -1,3 +1,4 @@
+import csv
 import json
 import os
 import signal
@@ -286,6 +287,12 @@ def test_sigkill_at_any_moment_then_resume_reaches_the_same_total(tmp_path, mome
     steps = [e["timesteps"] for e in episodes]
     assert steps == sorted(steps) and steps[-1] <= total and len(episodes) == len(load_results(str(out)))
     assert not (out / "checkpoints").exists()
+    # Times continue across the resume, in file order (load_results sorts by t: restarted times interleaved).
+    monitor_times = [float(line.split(",")[2]) for line in (out / "0.monitor.csv").read_text().splitlines()[2:]]
+    assert monitor_times == sorted(monitor_times)
+    with open(out / "progress.csv", newline="") as file:
+        elapsed = [float(r["time/time_elapsed"]) for r in csv.DictReader(file) if r["time/time_elapsed"]]
+    assert elapsed == sorted(elapsed)
 
 
 def test_ctrl_c_saves_a_checkpoint_that_resume_continues(tmp_path):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import math
 import os
 import random
@@ -157,6 +158,10 @@ def check_config(config: TuneConfig) -> None:
         raise ValueError(f"variant must use the hybrid reward to tune it, one of {tunable}; got {config.variant!r}")
     if not (isinstance(config.seeds_per_trial, int) and config.seeds_per_trial >= 1):
         raise ValueError(f"seeds_per_trial must be an integer >= 1, got {config.seeds_per_trial!r}")
+    # The env and the reward on it, built once before any trial: a bad id or a flat env without a distance is one
+    # error here, not a traceback per trial written into the study.
+    entry = {**load_hyperparams(config.algo, config.env_id), **config.hyperparams}
+    make_env(config.env_id, config.variant, env_kwargs=entry.get("env_kwargs")).close()
 
 
 def objective(trial: optuna.Trial, config: TuneConfig, sweep: bool = False) -> float:
@@ -321,7 +326,15 @@ def run_study(
         # A sweep measures every value it lists: nothing is pruned.
         pruner=optuna.pruners.NopPruner() if sweep else optuna.pruners.MedianPruner(3, prune_after(config)),
     )
-    study.set_user_attr("config", vars(config))
+    recorded = study.user_attrs.get("config")
+    asked = json.loads(json.dumps(vars(config), default=str))
+    if recorded is None:
+        study.set_user_attr("config", asked)
+    elif recorded != asked:  # trials of different budgets or settings must not mix in one study
+        differ = sorted(k for k in {*recorded, *asked} if recorded.get(k) != asked.get(k))
+        raise ValueError(
+            f"study {study_name!r} was run with other settings ({', '.join(differ)} differ): use another --study-name"
+        )
     finished = (TrialState.COMPLETE, TrialState.PRUNED)
     running: list[optuna.Trial] = []
 

@@ -156,7 +156,8 @@ def test_killed_workers_trial_is_retried_through_heartbeats(tmp_path):
     process.kill()  # no chance to clean up: only the missing heartbeat tells
     process.wait()
     time.sleep(4)
-    subprocess.run(tune_command(storage, 1, *beat), cwd=tmp_path, check=True, capture_output=True)
+    # The same settings: a study refuses a rerun with others.
+    subprocess.run(tune_command(storage, 1, *beat, timesteps=5000), cwd=tmp_path, check=True, capture_output=True)
     study = optuna.load_study(study_name="kuka-reach", storage=storage)
     first = study.trials[0]
     assert first.state == TrialState.FAIL
@@ -301,3 +302,19 @@ def test_the_default_storage_works_from_a_fresh_folder(tmp_path, monkeypatch):
     del args[1:3]
     main([*args, "--output-dir", str(tmp_path / "out")])
     assert (tmp_path / "runs" / "tune.db").is_file() and (tmp_path / "out" / "best_trial.json").is_file()
+
+
+def test_a_bad_env_is_refused_before_any_trial_and_a_study_keeps_its_settings(tmp_path, capsys):
+    from sb3_hybrid_ddpg.cli import main
+
+    storage = f"sqlite:///{tmp_path / 'tune.db'}"
+    with pytest.raises(SystemExit) as stopped:
+        main([*tune_command(storage, 1, "--env", "Pendulum-v1")[3:], "--output-dir", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert stopped.value.code == 2 and len(err.strip().splitlines()) == 1 and "distance" in err
+    assert not optuna.get_all_study_summaries(storage)  # nothing written into any study
+    main([*tune_command(storage, 1)[3:], "--output-dir", str(tmp_path)])
+    with pytest.raises(SystemExit) as stopped:
+        main([*tune_command(storage, 2, timesteps=200)[3:], "--output-dir", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert stopped.value.code == 2 and "timesteps" in err and "--study-name" in err

@@ -356,6 +356,8 @@ def run_study(
         if len(failures) >= MAX_FAILURES_IN_A_ROW:
             study.stop()
 
+    if sum(t.state in finished for t in study.trials) >= n_trials:  # n_trials counts finished trials: none to add
+        return study
     try:
         study.optimize(
             run_trial,

@@ -314,6 +314,8 @@ def test_a_bad_env_is_refused_before_any_trial_and_a_study_keeps_its_settings(tm
     assert stopped.value.code == 2 and len(err.strip().splitlines()) == 1 and "distance" in err
     assert not optuna.get_all_study_summaries(storage)  # nothing written into any study
     main([*tune_command(storage, 1)[3:], "--output-dir", str(tmp_path)])
+    main([*tune_command(storage, 1)[3:], "--output-dir", str(tmp_path)])  # it holds 1 finished trial: none more
+    assert len(optuna.load_study(study_name="kuka-reach", storage=storage).trials) == 1
     with pytest.raises(SystemExit) as stopped:
         main([*tune_command(storage, 2, timesteps=200)[3:], "--output-dir", str(tmp_path)])
     err = capsys.readouterr().err

@@ -383,11 +383,12 @@ def write_best(study: optuna.Study, config: TuneConfig, out: Path) -> tuple[Path
         params = {best.params["constant"]: best.user_attrs["value"]}
     else:
         params = sample_params(optuna.trial.FixedTrial(best.params), config.tune_learning_rates)
-    hp, reward = apply_params(load_hyperparams(config.algo, config.env_id), params)
-    entry = {k: v for k, v in hp.items() if k not in ("env_wrapper", "replay_buffer_class")}
+    # As the trials trained: the shipped entry, the study's --hyperparams, the trial's parameters.
+    hp, reward = apply_params({**load_hyperparams(config.algo, config.env_id), **config.hyperparams}, params)
+    entry = {k: v for k, v in hp.items() if k not in ("env_wrapper", "replay_buffer_class", "replay_buffer_kwargs")}
     reward["zone_shaping"] = VARIANTS[config.variant]["zone_shaping"]
     entry["env_wrapper"] = [{"sb3_hybrid_ddpg.wrappers.HybridRewardWrapper": reward}]
-    entry["replay_buffer_class"] = "importlib.import_module('sb3_hybrid_ddpg.buffers').RewardRankedReplayBuffer"
+    entry.update(_zoo_buffer(config, hp, reward))
     out.mkdir(parents=True, exist_ok=True)
     json_path, yaml_path = out / "best_trial.json", out / f"best_{config.algo}.yml"
     save_json(
@@ -405,6 +406,25 @@ def write_best(study: optuna.Study, config: TuneConfig, out: Path) -> tuple[Path
         + yaml.safe_dump({config.env_id: entry}, sort_keys=False)
     )
     return json_path, yaml_path
+
+
+def _zoo_buffer(config: TuneConfig, hp: dict[str, Any], reward: dict[str, Any]) -> dict[str, Any]:
+    """The replay buffer a trial built (class and kwargs, read back from a model built the same way), as rl-zoo3
+    YAML: HER's kwargs go to a HER buffer, the ranked buffer's to a ranked one."""
+    env = make_env(config.env_id, config.variant, env_kwargs=hp.get("env_kwargs"), reward_kwargs=reward)
+    try:
+        model = build_model(config.algo, env, config.variant, {**hp, "buffer_size": 100}, seed=0)
+    finally:
+        env.close()
+    cls = type(model.replay_buffer)
+    if cls.__module__.startswith("stable_baselines3.common.buffers"):
+        return {}  # SB3's own flat or Dict buffer: the algorithm's default
+    name = (
+        cls.__name__
+        if cls.__module__.startswith("stable_baselines3")
+        else (f"importlib.import_module('{cls.__module__}').{cls.__name__}")
+    )
+    return {"replay_buffer_class": name, "replay_buffer_kwargs": dict(model.replay_buffer_kwargs)}
 
 
 def plot_sweep(study: optuna.Study, path: Path) -> None:

@@ -253,6 +253,17 @@ def test_tune_on_another_env_from_the_command_line(tmp_path):
     best = json.loads((tmp_path / "best_trial.json").read_text())
     assert "KukaReachGoal-v0" in (tmp_path / "best_ddpg.yml").read_text()
     assert 0 <= best["user_attrs"]["success_rate"] <= 1
+    # best_ddpg.yml trains the best trial as it trained: the study's --hyperparams and the trial's buffer, HER's
+    # kwargs in a HER buffer (they went into the flat ranked buffer, and rl-zoo3 failed with a TypeError).
+    pytest.importorskip("rl_zoo3")
+    entry = yaml.safe_load((tmp_path / "best_ddpg.yml").read_text())["KukaReachGoal-v0"]
+    assert entry["batch_size"] == TINY["batch_size"] and "EpisodeRankedHerReplayBuffer" in entry["replay_buffer_class"]
+    assert entry["replay_buffer_kwargs"]["priority_weight"] == best["params"]["priority_weight"]
+    zoo = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ddpg", "--env", "KukaReachGoal-v0", "--gym-packages",
+           "sb3_hybrid_ddpg", "--conf-file", str(tmp_path / "best_ddpg.yml"), "-n", "100", "--eval-freq", "-1",
+           "--log-folder", str(tmp_path / "logs")]  # fmt: skip
+    done = subprocess.run(zoo, capture_output=True, text=True, check=False, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-3000:]
 
 
 def test_a_study_whose_trials_keep_failing_stops_with_the_reason(tmp_path):

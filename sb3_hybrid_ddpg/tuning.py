@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import logging
 import math
 import os
 import random
@@ -358,6 +359,10 @@ def run_study(
 
     if sum(t.state in finished for t in study.trials) >= n_trials:  # n_trials counts finished trials: none to add
         return study
+    quiet = _NoInterruptTraceback()
+    handlers = logging.getLogger("optuna").handlers
+    for handler in handlers:
+        handler.addFilter(quiet)
     try:
         study.optimize(
             run_trial,
@@ -370,10 +375,20 @@ def run_study(
         if running and running[0].params:
             study.enqueue_trial(running[0].params, user_attrs={"retry_of": running[0].number})
         raise
+    finally:
+        for handler in handlers:
+            handler.removeFilter(quiet)
     if len(failures) >= MAX_FAILURES_IN_A_ROW:
         reason = failures[-1].user_attrs.get("fail_reason", "see the log above")
         raise RunError(f"{MAX_FAILURES_IN_A_ROW} trials in a row failed, the last with: {reason}")
     return study
+
+
+class _NoInterruptTraceback(logging.Filter):
+    """Optuna logs a Ctrl-C as a failed trial with its whole traceback; the command says it in one line instead."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not (record.exc_info and record.exc_info[0] is KeyboardInterrupt)
 
 
 def write_best(study: optuna.Study, config: TuneConfig, out: Path) -> tuple[Path, Path]:

@@ -132,6 +132,8 @@ def test_interrupted_study_resumes_where_it_stopped(tmp_path):
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=120)
     assert process.returncode == 130, err[-2000:]
+    # One line, not Optuna's warning with the Ctrl-C's whole traceback.
+    assert "error: KeyboardInterrupt" not in err and "resume study" in err
     study = optuna.load_study(study_name="kuka-reach", storage=storage)
     interrupted = [t for t in study.trials if t.state == TrialState.FAIL]
     assert len(interrupted) == 1 and len(finished(study)) >= 1

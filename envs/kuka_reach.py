@@ -207,6 +207,9 @@ class KukaReachEnv(gym.Env):
     def close(self) -> None:
         if self._client is not None:
             self._client.disconnect()
+            # BulletClient.__del__ disconnects again unless told it is done: at interpreter exit (after a Ctrl-C)
+            # that printed a traceback from a half torn-down pybullet module.
+            self._client._client = -1
             self._client = None
 
     def _require_client(self) -> BulletClient:

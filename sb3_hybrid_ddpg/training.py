@@ -291,28 +291,30 @@ def evaluate(
     # slot -> (episode index, observation, length so far, return so far); episodes go to slots as they free up.
     slots: dict[int, tuple[int, Any, int, float]] = {}
     next_episode = 0
-    while slots or next_episode < n_episodes:
-        for slot, env in enumerate(envs):
-            if slot not in slots and next_episode < n_episodes:
-                slots[slot] = (next_episode, env.reset(seed=seed + next_episode)[0], 0, 0.0)
-                next_episode += 1
-        order = sorted(slots)
-        actions, _ = model.predict(_stack([slots[slot][1] for slot in order]), deterministic=True)
-        for slot, action in zip(order, actions, strict=True):
-            episode, _, length, total = slots[slot]
-            obs, reward, terminated, truncated, info = envs[slot].step(action)
-            slots[slot] = (episode, obs, length + 1, total + float(reward))
-            if terminated or truncated:
-                del slots[slot]
-                returns.append(total + float(reward))
-                lengths.append(length + 1)
-                if "is_success" in info:
-                    successes.append(bool(info["is_success"]))
-                distance = _final_distance(obs, info)
-                if distance is not None:
-                    distances.append(distance)
-    for env in envs:
-        env.close()
+    try:
+        while slots or next_episode < n_episodes:
+            for slot, env in enumerate(envs):
+                if slot not in slots and next_episode < n_episodes:
+                    slots[slot] = (next_episode, env.reset(seed=seed + next_episode)[0], 0, 0.0)
+                    next_episode += 1
+            order = sorted(slots)
+            actions, _ = model.predict(_stack([slots[slot][1] for slot in order]), deterministic=True)
+            for slot, action in zip(order, actions, strict=True):
+                episode, _, length, total = slots[slot]
+                obs, reward, terminated, truncated, info = envs[slot].step(action)
+                slots[slot] = (episode, obs, length + 1, total + float(reward))
+                if terminated or truncated:
+                    del slots[slot]
+                    returns.append(total + float(reward))
+                    lengths.append(length + 1)
+                    if "is_success" in info:
+                        successes.append(bool(info["is_success"]))
+                    distance = _final_distance(obs, info)
+                    if distance is not None:
+                        distances.append(distance)
+    finally:  # an interrupt too: no env left for the interpreter's exit to tear down
+        for env in envs:
+            env.close()
     result: dict[str, Any] = {
         "episodes": n_episodes,
         "mean_return": float(np.mean(returns)),

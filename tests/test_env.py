@@ -269,3 +269,12 @@ def test_a_closed_env_says_so(env_id):
     for call in (lambda: env.step(env.action_space.sample()), lambda: env.reset(seed=0)):
         with pytest.raises(RuntimeError, match="is closed"):
             call()
+
+
+def test_close_leaves_nothing_for_bullet_clients_del():
+    env = gym.make("KukaReach-v0")
+    env.reset(seed=0)
+    client = env.unwrapped._client
+    env.close()
+    # BulletClient.__del__ would disconnect again; at interpreter exit after a Ctrl-C that printed a traceback.
+    assert client._client == -1

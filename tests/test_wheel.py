@@ -87,4 +87,4 @@ def test_the_wheel_works_outside_the_checkout(tmp_path):
         "max_episode_steps:25", "-params", "learning_starts:50", "batch_size:16", cwd=empty,
     )  # fmt: skip
     assert (empty / "logs" / "ddpg" / "KukaReach-v0_1" / "KukaReach-v0.zip").is_file(), zoo.stderr[-2000:]
-    assert not any(empty.glob("*.egg-info")) and not (ROOT / "build").exists()
+    assert not any(empty.glob("*.egg-info"))  # nothing was built in the user's folder

@@ -21,8 +21,9 @@ from typing import Any
 try:
     import rl_zoo3.train
     from rl_zoo3.exp_manager import ExperimentManager
-except ImportError as error:  # a command-line module: one line naming the extra, as the main command does
-    raise SystemExit(f"sb3_hybrid_ddpg.zoo needs rl-zoo3 ({error}): pip install 'sb3-hybrid-ddpg[zoo]'") from None
+except ImportError as error:  # a command-line module: one line naming the extra, exit 2, as the main command does
+    print(f"sb3_hybrid_ddpg.zoo needs rl-zoo3 ({error}): pip install 'sb3-hybrid-ddpg[zoo]'", file=sys.stderr)
+    raise SystemExit(2) from None
 
 import sb3_hybrid_ddpg  # noqa: F401  (registers KukaReach-v0 and KukaReachGoal-v0)
 

@@ -69,7 +69,7 @@ def test_the_wheel_works_outside_the_checkout(tmp_path):
     assert refused.returncode == 2 and "pip install 'sb3-hybrid-ddpg[extra]'" in refused.stderr
     assert len(refused.stderr.strip().splitlines()) == 1
     refused = run(python, "-m", "sb3_hybrid_ddpg.zoo", "train", cwd=empty, check=False)
-    assert refused.returncode == 1 and "pip install 'sb3-hybrid-ddpg[zoo]'" in refused.stderr
+    assert refused.returncode == 2 and "pip install 'sb3-hybrid-ddpg[zoo]'" in refused.stderr
     # With the extras: train and evaluate from the packaged YAML, and rl-zoo3 with the packaged hyperparameters.
     run(*pip, f"{wheel}[extra,zoo]", cwd=empty)
     tiny = json.dumps({"learning_starts": 50, "batch_size": 16, "policy_kwargs": {"net_arch": [16]}})

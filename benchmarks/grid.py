@@ -146,8 +146,11 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
         **{k: job[k] for k in ("method", "algo", "variant", "env_id", "seed", "config")},
         "task": job.get("task"),
         "her": job.get("her", False),
-        "buffer_kwargs": hyperparams.get("replay_buffer_kwargs"),
-        "buffer_class": type(model.replay_buffer).__name__,  # read back from what was built
+        # Read back from what was built, not copied from the job: what the buffer actually took.
+        "buffer_class": type(model.replay_buffer).__name__,
+        "buffer_kwargs": {
+            k: v for k, v in (model.replay_buffer_kwargs or {}).items() if isinstance(v, (bool, int, float, str))
+        },
         "hyperparams": {k: v for k, v in hyperparams.items() if isinstance(v, (int, float, str, list, dict))},
         "curve": [],
         "episodes": [],

@@ -168,9 +168,12 @@ def main() -> None:
         parse_method(method)
     folder = RESULTS / args.name
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "meta.json").write_text(
-        json.dumps({**run_metadata(), "config": config, "methods": args.methods}, indent=2)
-    )
+    # One folder, many invocations: the methods accumulate; the machine, versions and config are the latest's (each
+    # record keeps its own command, commit and config).
+    meta = folder / "meta.json"
+    known = json.loads(meta.read_text()).get("methods", []) if meta.exists() else []
+    methods = [*known, *(m for m in args.methods if m not in known)]
+    meta.write_text(json.dumps({**run_metadata(), "config": config, "methods": methods}, indent=2))
     jobs = [job(method, seed, config) for seed in config["seeds"] for method in args.methods]
     if grid.run_grid(grid.train_curve, jobs, folder, address=args.address, workers=args.workers):
         raise SystemExit(1)

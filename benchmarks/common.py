@@ -6,6 +6,7 @@ import json
 import os
 import platform
 import subprocess
+from collections import Counter
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -22,8 +23,14 @@ def run_metadata() -> dict[str, Any]:
         commit = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
         ).stdout.strip()
+        # Edits to tracked files not yet committed: the commit alone does not name the code that ran.
+        dirty = bool(
+            subprocess.run(
+                ["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True, check=True
+            ).stdout.strip()
+        )
     except (OSError, subprocess.CalledProcessError):
-        commit = "unknown"
+        commit, dirty = "unknown", False
     versions = {}
     for name in PACKAGES:
         try:
@@ -32,6 +39,7 @@ def run_metadata() -> dict[str, Any]:
             versions[name] = None
     return {
         "commit": commit,
+        "dirty": dirty,
         "versions": versions,
         "python": platform.python_version(),
         "machine": {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count()},
@@ -68,3 +76,20 @@ def compare(values: list[float], baseline: list[float]) -> tuple[float, float]:
     """Probability of improvement over ``baseline`` and the two-sided Mann-Whitney p-value."""
     result = stats.mannwhitneyu(values, baseline, alternative="two-sided")
     return float(result.statistic) / (len(values) * len(baseline)), float(result.pvalue)
+
+
+def provenance(records: list[dict[str, Any]], earlier: str = "") -> list[str]:
+    """Markdown list items: each stored command with its commit and run count; then the runs that predate them
+    (``earlier``: where their commands are written down)."""
+    stored = Counter((r["command"], r["commit"], r.get("dirty", False)) for r in records if "command" in r)
+    lines = [
+        f"- `{command}` at commit `{commit}`{' with uncommitted edits' if dirty else ''}: {n} run{'s' * (n > 1)}"
+        for (command, commit, dirty), n in sorted(stored.items())
+    ]
+    legacy = sum("command" not in r for r in records)
+    if legacy:
+        lines.append(
+            f"- {legacy} run{'s' * (legacy > 1)} recorded before each record stored its command"
+            + (f"; their commands: {earlier}" if earlier else "")
+        )
+    return lines

@@ -15,7 +15,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
-from common import compare, iqm_ci
+from common import compare, iqm_ci, provenance
 from cross_task import BASELINES, SEEDS, TASKS, methods_of
 
 #: A part "helped" or "hurt" on a task when the Mann-Whitney test says so at this level, else "no clear difference".
@@ -209,6 +209,10 @@ def summary(verdicts: dict[str, dict[str, tuple[str, str]]]) -> list[str]:
     return [*lines, *table, ""]
 
 
+#: Where the commands of the runs recorded before each record stored its own are written down.
+LEGACY_COMMANDS = "the Reproduce line above and `benchmarks/studies/her.sh`"
+
+
 def write(folder: Path, page: Path) -> Path:
     runs = load(folder)
     meta = json.loads((folder / "meta.json").read_text()) if (folder / "meta.json").exists() else {}
@@ -218,7 +222,14 @@ def write(folder: Path, page: Path) -> Path:
     for task in TASKS:
         if task in runs:
             lines, verdicts[task] = task_section(task, runs[task], image_dir / f"generalization_{task}.png")
-            sections += lines
+            records = [r for method_records in runs[task].values() for r in method_records]
+            sections += [
+                *lines,
+                f"Commands stored with the {task} runs:",
+                "",
+                *provenance(records, LEGACY_COMMANDS),
+                "",
+            ]
     counts = {task: sum(len(r) for r in methods.values()) for task, methods in runs.items()}
     expected = {task: len(methods_of(task)) * len(SEEDS) for task in TASKS}
     pending = [f"{task} ({counts.get(task, 0)} of {n} runs)" for task, n in expected.items() if counts.get(task, 0) < n]

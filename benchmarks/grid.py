@@ -20,12 +20,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from sb3_hybrid_ddpg.training import save_json
+
+from common import run_metadata
 
 BENCHMARKS = Path(__file__).resolve().parent
 #: Retries of a run whose worker died (killed, out of memory, machine lost); an exception raised by the run
@@ -51,6 +55,33 @@ def is_finished(path: Path) -> bool:
         return False
 
 
+def command_line() -> str:
+    """This process's command, as typed from the repository root."""
+    script = Path(sys.argv[0]).resolve()
+    if script.is_relative_to(BENCHMARKS.parent):
+        script = script.relative_to(BENCHMARKS.parent)
+    return shlex.join(["python", str(script), *sys.argv[1:]])
+
+
+def stored_hyperparams(hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """The JSON part of a run's hyperparameters, as its record stores them."""
+    kept = {k: v for k, v in hyperparams.items() if isinstance(v, (int, float, str, list, dict))}
+    return json.loads(json.dumps(kept))
+
+
+def changed_hyperparams(job: dict[str, Any], path: Path) -> str:
+    """``key: stored -> now`` for each hyperparameter of a finished record that its job now resolves otherwise."""
+    stored = json.loads(path.read_text()).get("hyperparams")
+    if stored is None:
+        return ""
+    now = stored_hyperparams(job["hyperparams"])
+    return ", ".join(
+        f"{key}: {stored.get(key)!r} -> {now.get(key)!r}"
+        for key in sorted(set(stored) | set(now))
+        if stored.get(key) != now.get(key)
+    )
+
+
 def run_grid(
     run: Callable[[dict[str, Any]], dict[str, Any]],
     jobs: list[dict[str, Any]],
@@ -71,8 +102,14 @@ def run_grid(
         raise ValueError(f"job names must be unique, got {sorted(n for n in names if names.count(n) > 1)}")
     todo = [job for job in jobs if not is_finished(folder / f"{job['name']}.json")]
     print(f"{len(jobs) - len(todo)} of {len(jobs)} runs already done; results in {folder}", flush=True)
+    for job in jobs:
+        if job not in todo and (changed := changed_hyperparams(job, folder / f"{job['name']}.json")):
+            print(f"kept {job['name']}: trained with other hyperparameters than its method gives now ({changed})")
     if not todo:
         return 0
+    # Every record carries the command that made it and the commit it ran at (read once: commits made while the
+    # grid runs are not its code).
+    provenance = {"command": command_line(), **run_metadata()}
     # Ray runs its workers at niceness 15: beside anything else on the machine (a test, another study) they starve
     # (a 10 s run took 4 min here). A local cluster gets the niceness of the runs measured before it; a cluster's
     # machines set it when started (RAY_worker_niceness=0 ray start ...).
@@ -97,7 +134,7 @@ def run_grid(
                 failed += 1
                 print(f"failed: {job['name']}: {str(error).strip().splitlines()[-1]}", flush=True)
                 continue
-            save_json(folder / f"{job['name']}.json", {**record, "finished": True})
+            save_json(folder / f"{job['name']}.json", {**record, **provenance, "finished": True})
             done += 1
             left = len(pending)
             eta = (time.monotonic() - start) / done * left  # runs finish at the rate seen so far
@@ -151,7 +188,7 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
         "buffer_kwargs": {
             k: v for k, v in (model.replay_buffer_kwargs or {}).items() if isinstance(v, (bool, int, float, str))
         },
-        "hyperparams": {k: v for k, v in hyperparams.items() if isinstance(v, (int, float, str, list, dict))},
+        "hyperparams": stored_hyperparams(hyperparams),
         "curve": [],
         "episodes": [],
     }

@@ -16,7 +16,7 @@ import numpy as np
 from sb3_hybrid_ddpg.tuning import convergence_episode
 
 from ablation import parse_method
-from common import RESULTS, compare, iqm_ci
+from common import RESULTS, compare, iqm_ci, provenance
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 IMG = DOCS / "img"
@@ -427,6 +427,10 @@ def speed_section() -> list[str]:
     ]
 
 
+#: The run settings a record keeps that ablation.py takes as flags.
+RUN_FLAGS = ("timesteps", "eval_every", "eval_episodes", "checkpoint_episodes")
+
+
 def ablation_section(name: str = "ablation") -> list[str]:
     runs = load_runs(name)
     if not runs:
@@ -505,17 +509,31 @@ def ablation_section(name: str = "ablation") -> list[str]:
             }
         )
     )
+    all_records = [r for records in runs.values() for r in records]
+    if any("command" not in r for r in all_records):  # records from before commands were stored: rebuilt, and said so
+        # From each record's own settings: meta.json holds the last invocation's only.
+        flags = sorted(
+            {
+                " ".join(f"--{k.replace('_', '-')} {r['config'][k]}" for k in RUN_FLAGS if k in r["config"])
+                for r in all_records
+            }
+        )
+        base = f"python benchmarks/ablation.py --name {name} --methods {' '.join(runs)} --seeds {' '.join(map(str, seeds))}"
+        command = "Rebuilt from the records: " + " and ".join(f"`{base} {f}`" for f in flags)
+    else:
+        command = "Commands stored with the runs"
     return [
         f"## Ablation ({name})",
         "",
-        f"`python benchmarks/ablation.py --name {name} --methods {' '.join(runs)} --seeds {' '.join(map(str, seeds))} "
-        f"--timesteps {config['timesteps']}` then `python benchmarks/report.py` (commit `{meta['commit']}`, "
+        f"{command}, then `python benchmarks/report.py` (meta.json: commit `{meta['commit']}`, "
         f"{meta['machine']['cpus']} CPUs, stable-baselines3 {meta['versions']['stable-baselines3']}, "
         f"torch {meta['versions']['torch']}). Hyperparameters from `hyperparams/<algo>.yml` "
         f"(learning rate: {learning_rates}), {config['timesteps']} env steps, training "
         f"episodes of at most 200 steps; test: deterministic episodes on the native env, "
         f"at most {config.get('test_max_steps', 1000)} steps, {episodes} at each checkpoint "
         f"and {config['eval_episodes']} every {config['eval_every']} steps in between. Seeds: {seeds}.",
+        "",
+        *provenance(all_records),
         "",
         f"| method | what | success @ {steps_at[0]} | @ {steps_at[1]} | @ {steps_at[2]} | IQM @ end [95 % CI] | "
         "training episodes | convergence episode (median) | runs reaching 95 %, env steps and training wall-clock to it (medians) | "

@@ -17,6 +17,12 @@ pytest.importorskip("ray")
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
+def head_commit() -> str:
+    return subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True, cwd=BENCHMARKS
+    ).stdout.strip()
+
+
 def descends_from(pid: int, ancestor: int) -> bool:
     while pid > 1:
         if pid == ancestor:
@@ -70,6 +76,17 @@ def test_grid_completes_every_run_once_after_a_worker_is_killed(tmp_path: Path) 
         assert [point["timesteps"] for point in record["curve"]] == [100, 200, 300], path.name
         steps = [episode[0] for episode in record["episodes"]]
         assert steps == sorted(steps) and len(steps) == len(set(steps)), path.name
+        # The command that made it, as typed from the repository root, and the commit it ran at.
+        assert record["command"] == "python benchmarks/cross_task.py " + " ".join(command[2:]), record["command"]
+        assert record["commit"] == head_commit(), record["commit"]
+    # A record made when the YAML said otherwise: kept, and the rerun names what changed.
+    stale = folder / "Pendulum-v1" / "ddpg_seed0.json"
+    record = json.loads(stale.read_text())
+    record["hyperparams"]["learning_rate"] = 0.5
+    stale.write_text(json.dumps(record))
     again = subprocess.run(command, capture_output=True, text=True, timeout=120)
     assert again.returncode == 0, again.stderr
     assert "4 of 4 runs already done" in again.stdout
+    kept = "kept Pendulum-v1/ddpg_seed0: trained with other hyperparameters than its method gives now"
+    assert f"{kept} (learning_rate: 0.5 ->" in again.stdout
+    assert again.stdout.count("kept ") == 1, again.stdout

@@ -1,0 +1,39 @@
+"""The study layer's bookkeeping (benchmarks/): what a page says about the commands behind its runs."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+sys.path.insert(0, str(BENCHMARKS))
+
+import common  # noqa: E402
+import grid  # noqa: E402
+
+
+def test_provenance_lists_each_stored_command_with_its_commit_and_counts_the_older_runs() -> None:
+    records = [
+        {"command": "python benchmarks/ablation.py --seeds 0", "commit": "abc1234"},
+        {"command": "python benchmarks/ablation.py --seeds 0", "commit": "abc1234"},
+        {"command": "python benchmarks/ablation.py --seeds 1", "commit": "def5678", "dirty": True},
+        {"seed": 2},
+    ]
+    assert common.provenance(records, "her.sh") == [
+        "- `python benchmarks/ablation.py --seeds 0` at commit `abc1234`: 2 runs",
+        "- `python benchmarks/ablation.py --seeds 1` at commit `def5678` with uncommitted edits: 1 run",
+        "- 1 run recorded before each record stored its command; their commands: her.sh",
+    ]
+    assert common.provenance(records[:1]) == ["- `python benchmarks/ablation.py --seeds 0` at commit `abc1234`: 1 run"]
+
+
+def test_changed_hyperparams_names_each_key_the_job_now_resolves_otherwise(tmp_path: Path) -> None:
+    path = tmp_path / "run.json"
+    path.write_text(json.dumps({"hyperparams": {"learning_rate": 0.001, "policy_kwargs": {"net_arch": [64, 64]}}}))
+    same = {"hyperparams": {"learning_rate": 0.001, "policy_kwargs": {"net_arch": (64, 64)}, "callback": object()}}
+    assert grid.changed_hyperparams(same, path) == ""  # compared as stored: JSON types, tuples as lists
+    other = {"hyperparams": {"learning_rate": 0.0003, "gamma": 0.9, "policy_kwargs": {"net_arch": [64, 64]}}}
+    assert grid.changed_hyperparams(other, path) == "gamma: None -> 0.9, learning_rate: 0.001 -> 0.0003"
+    path.write_text(json.dumps({"curve": []}))  # a record from before hyperparameters were stored: nothing to compare
+    assert grid.changed_hyperparams(other, path) == ""

@@ -42,6 +42,8 @@ METHODS: dict[str, tuple[str, str, str]] = {
     "potential": ("ddpg", "potential", "KukaReach-v0"),
     "hybrid_potential": ("ddpg", "hybrid_potential", "KukaReach-v0"),
     "her": ("ddpg", "original", "KukaReachGoal-v0"),
+    # DDPG + HER with the episode-ranked HER buffer (sb3_hybrid_ddpg.her): the ranked buffer in HER's form.
+    "her_ranked": ("ddpg", "ranked", "KukaReachGoal-v0"),
     "td3": ("td3", "original", "KukaReach-v0"),
     "sac": ("sac", "original", "KukaReach-v0"),
     "td3_ranked": ("td3", "ranked", "KukaReach-v0"),

@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Issue #26, the speed claim against the strongest peer: the exact commands behind docs/benchmarks.md's
+# speed_sample / speed_peers / speed_matched sections, in the order they ran (2 cores; each command resumable:
+# finished runs are skipped). Run from the repo root. Protocol for all: 15k env steps, 50 deterministic test
+# episodes every 500 steps, 200 at 3.75k / 7.5k / 15k. Screens on seeds 0-2; the comparison on held-out seeds 10-19.
+set -euo pipefail
+PROTOCOL="--timesteps 15000 --eval-every 500 --eval-episodes 50 --checkpoint-episodes 200"
+
+# Sample-efficiency levers of the shipped entry (ranked, [64, 64], lr 1e-3, train_freq 2): gamma (0.92, alone and
+# with the tuned buffer constants), gradient steps per env step, learning_starts.
+python benchmarks/ablation.py --name speed_sample $PROTOCOL --seeds 0 1 2 --workers 1 --methods ranked \
+  ranked:gamma=0.92 \
+  ranked:gamma=0.92,priority_weight=0.71298898,priority_fraction=0.30187264,drop_fraction=0.00627799 \
+  ranked:gradient_steps=2 ranked:train_freq=1,gradient_steps=2 ranked:learning_starts=500
+
+# DDPG + HER's own sweep, the one the ranked entry got: width x learning rate x train_freq; and the episode-ranked
+# HER buffer at the ranked entry's settings.
+python benchmarks/ablation.py --name speed_peers $PROTOCOL --seeds 0 1 2 --workers 1 --methods her \
+  her:learning_rate=0.001 her:train_freq=2 her:learning_rate=0.001,train_freq=2 \
+  her:net_arch=64x64 her:net_arch=64x64,learning_rate=0.001 her:net_arch=64x64,train_freq=2 \
+  her:net_arch=64x64,learning_rate=0.001,train_freq=2 her_ranked:net_arch=64x64,learning_rate=0.001,train_freq=2

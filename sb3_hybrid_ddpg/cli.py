@@ -14,7 +14,7 @@ from typing import Any, NoReturn
 import gymnasium as gym
 
 from . import __version__
-from .runs import DEFAULT_CHECKPOINT_EVERY, RunError, RunExistsError, has_checkpoint, train_run
+from .runs import DEFAULT_CHECKPOINT_EVERY, RunError, RunExistsError, has_checkpoint, is_finished, train_run
 from .training import ALGOS, VARIANTS, evaluate, make_env, record_gif
 
 DEFAULT_ENV = "KukaReach-v0"
@@ -51,14 +51,19 @@ class DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action) or text
 
 
-def positive_int(text: str) -> int:
+def positive_int(text: str, low: int = 1) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+        raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {value}")
     return value
+
+
+def seed_int(text: str) -> int:
+    """A seed: NumPy's and SB3's take integers >= 0."""
+    return positive_int(text, low=0)
 
 
 def default_output_dir(algo: str, env_id: str, variant: str, seed: int) -> Path:
@@ -115,10 +120,13 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             gym_packages=args.gym_packages,
         )
     except RunExistsError as error:
-        raise UsageError(
-            f"{error.path} is not empty: pass --resume to continue its run, --overwrite to replace it, "
-            "or another --output-dir"
-        ) from None
+        if is_finished(error.path):
+            hint = "it holds a finished run: pass --resume with a larger --timesteps to train it further, --overwrite"
+        elif has_checkpoint(error.path):
+            hint = "pass --resume to continue its run, --overwrite"
+        else:  # nothing to resume from: a run that never reached a checkpoint, or not a run of ours
+            hint = "pass --overwrite (a run of this package only)"
+        raise UsageError(f"{error.path} is not empty: {hint} to replace it, or another --output-dir") from None
     except KeyboardInterrupt:
         if has_checkpoint(out):
             print(f"\ninterrupted: checkpoint saved; continue with --resume --output-dir {out}", file=sys.stderr)
@@ -181,15 +189,11 @@ def tune_command(args: argparse.Namespace) -> None:
     import torch
 
     require_extra("tune", "tune")
-    from .tuning import TuneConfig, make_storage, plot_sweep, run_study, write_best
+    from .tuning import TuneConfig, check_config, make_storage, plot_sweep, run_study, write_best
 
     torch.set_num_threads(args.threads)
     import_packages(args.gym_packages)
     hyperparams = _json_argument("--hyperparams", args.hyperparams)
-    if args.storage == DEFAULT_STORAGE:  # the default works from any folder: its runs/ is made here
-        Path("runs").mkdir(exist_ok=True)
-    storage = make_storage(args.storage, args.heartbeat_interval, args.grace_period)
-    out = Path(args.output_dir)
     config = TuneConfig(
         algo=args.algo,
         env_id=args.env,
@@ -203,6 +207,11 @@ def tune_command(args: argparse.Namespace) -> None:
         seeds_per_trial=args.seeds_per_trial,
         hyperparams=hyperparams or {},
     )
+    check_config(config)  # before the storage: a refused study leaves no database behind
+    if args.storage == DEFAULT_STORAGE:  # the default works from any folder: its runs/ is made here
+        Path("runs").mkdir(exist_ok=True)
+    storage = make_storage(args.storage, args.heartbeat_interval, args.grace_period)
+    out = Path(args.output_dir)
     try:
         study = run_study(
             config, args.n_trials, storage, args.study_name, args.sweep, args.sampler_seed, sampler_name=args.sampler
@@ -275,7 +284,7 @@ def parser() -> argparse.ArgumentParser:
         help="HER (goal-conditioned envs): SB3's HerReplayBuffer, or EpisodeRankedHerReplayBuffer for a ranked variant",
     )
     train_p.add_argument("--timesteps", type=positive_int, help="env steps (default: n_timesteps of the YAML entry)")
-    train_p.add_argument("--seed", type=int, default=0, help="seed of the algorithm and the training envs")
+    train_p.add_argument("--seed", type=seed_int, default=0, help="seed of the algorithm and the training envs")
     train_p.add_argument("--n-envs", type=positive_int, default=1, help="training envs side by side")
     train_p.add_argument("--hyperparams", help="JSON overrides of the YAML entry, e.g. '{\"batch_size\": 64}'")
     train_p.add_argument("--output-dir", help="run folder (default: runs/<algo>/<env>_<variant>_seed<seed>)")
@@ -339,7 +348,9 @@ def parser() -> argparse.ArgumentParser:
     tune_p.add_argument("--eval-max-episode-steps", type=positive_int, default=1000, help="test episode step limit")
     tune_p.add_argument("--tune-learning-rates", action="store_true", help="also sample the learning rate")
     tune_p.add_argument("--hyperparams", help="JSON overrides of the YAML entry, e.g. '{\"batch_size\": 64}'")
-    tune_p.add_argument("--seed", type=int, default=0, help="trial n trains seeds from seed + n * --seeds-per-trial")
+    tune_p.add_argument(
+        "--seed", type=seed_int, default=0, help="trial n trains seeds from seed + n * --seeds-per-trial"
+    )
     tune_p.add_argument(
         "--seeds-per-trial", type=positive_int, default=1, help="seeds a trial trains; it scores their mean"
     )

@@ -82,7 +82,9 @@ def train_run(
     :param hyperparams: overrides of the rl-zoo3 entry ``hyperparams/<algo>.yml`` for ``env_id``
     :param checkpoint_every: env steps between two checkpoints
     :param resume: continue the run in ``output_dir`` from its newest checkpoint, with the settings of its
-        ``run.json`` (only ``timesteps`` may be raised)
+        ``run.json`` (only ``timesteps`` may be raised); a finished run with a larger ``timesteps`` trains on
+        from its ``model.zip`` (and ``replay_buffer.pkl`` where it kept one; else with an empty buffer, as
+        rl-zoo3's ``--trained-agent``)
     :param overwrite: delete what ``output_dir`` holds and start anew
     :param eval_episodes: deterministic test episodes after training
     :param save_replay_buffer: also keep ``replay_buffer.pkl``
@@ -106,8 +108,10 @@ def train_run(
     if resume and overwrite:
         raise ValueError("resume and overwrite exclude each other: resume continues the run, overwrite replaces it")
     user_overrides: dict[str, Any] = {}
+    extends = False  # resume a finished run: train it on to a larger timesteps
     if resume:
-        run = _resumable_run(out)
+        run = _resumable_run(out, timesteps)
+        extends = _latest_checkpoint(out) is None
         given = {
             "algo": algo, "env_id": env_id, "variant": variant, "seed": seed, "n_envs": n_envs, "her": her,
             "checkpoint_every": checkpoint_every, "eval_episodes": eval_episodes, "gym_packages": list(gym_packages),
@@ -137,20 +141,18 @@ def train_run(
         timesteps = timesteps or int(hyperparams["n_timesteps"])
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {sorted(VARIANTS)}, got {variant!r}")
-    learning_starts = int(hyperparams.get("learning_starts", 100))
-    if verbose and timesteps <= learning_starts:
-        print(f"warning: timesteps {timesteps} <= learning_starts {learning_starts}: no gradient step", file=sys.stderr)
     # The outermost folder this call creates: removed again if the run cannot start.
     created = None if out.exists() else next(p for p in [*reversed(out.parents), out] if not p.exists())
     out.mkdir(parents=True, exist_ok=True)
-    checkpoint = _latest_checkpoint(out) if resume else None
+    # A finished run's folder holds what a checkpoint does (model.zip, episodes.json, maybe replay_buffer.pkl).
+    checkpoint = (out if extends else _latest_checkpoint(out)) if resume else None
     # --overwrite: the old run is set aside, and deleted only once the new one is built; restored if it fails.
     replaced = _set_aside(out) if not resume and any(out.iterdir()) else None
     env = None
     try:
         if checkpoint is not None:
             episodes = json.loads((checkpoint / "episodes.json").read_text())
-            _restore_logs(out, episodes, _steps_of(checkpoint), n_envs)
+            _restore_logs(out, episodes, run["trained_timesteps"] if extends else _steps_of(checkpoint), n_envs)
         env = make_env(
             env_id,
             variant,
@@ -164,9 +166,16 @@ def train_run(
         )
         if checkpoint is not None:
             model = _load_checkpoint(algo, checkpoint, env)
+            if extends:  # running again until _finish: an interrupt from here on leaves checkpoints to resume from
+                history = sorted({*run.get("extended_from", []), run["trained_timesteps"]})
+                save_json(
+                    out / "run.json", {**run, "status": "running", "timesteps": timesteps, "extended_from": history}
+                )
             if verbose:
                 remaining = max(0, timesteps - model.num_timesteps)
                 print(f"resuming from {checkpoint} at {model.num_timesteps} steps, {remaining} to go")
+                if extends and not (checkpoint / "replay_buffer.pkl").is_file():
+                    print("the run kept no replay buffer (--save-replay-buffer): training on with an empty one")
         else:
             episodes = []
             model = build_model(algo, env, variant, hyperparams, seed=seed, her=her)
@@ -192,6 +201,9 @@ def train_run(
         raise
     if replaced is not None:
         shutil.rmtree(replaced)
+    learning_starts = int(hyperparams.get("learning_starts", 100))
+    if verbose and timesteps <= learning_starts:  # once the run is built: a refused run says only why
+        print(f"warning: timesteps {timesteps} <= learning_starts {learning_starts}: no gradient step", file=sys.stderr)
     try:
         model.set_logger(_logger(out, resumed=checkpoint is not None))
         callbacks: list[BaseCallback] = [_EpisodeLog(episodes), _Checkpoints(out, checkpoint_every, episodes)]
@@ -310,12 +322,24 @@ def is_finished(out: str | Path) -> bool:
     return run_file.is_file() and json.loads(run_file.read_text()).get("status") == "finished"
 
 
-def _resumable_run(out: Path) -> dict[str, Any]:
+def _resumable_run(out: Path, timesteps: int | None) -> dict[str, Any]:
+    """The run.json of a run that ``resume`` continues: one with a checkpoint, or a finished one to extend."""
     if is_finished(out):
-        raise RunError(f"{out} holds a finished run: nothing to resume (train into another folder to train again)")
-    if not (out / "run.json").is_file() or _latest_checkpoint(out) is None:
+        run = json.loads((out / "run.json").read_text())
+        trained = run["trained_timesteps"]
+        if timesteps is None or timesteps <= trained:
+            raise RunError(
+                f"{out} holds a finished run of {trained} steps: to train it further, resume it with timesteps above "
+                f"{trained} (--resume --timesteps), or train into another folder"
+            )
+        return run
+    if not (out / "run.json").is_file():
         raise RunError(f"no checkpoint to resume from in {out}")
-    return json.loads((out / "run.json").read_text())
+    run = json.loads((out / "run.json").read_text())
+    # An extension stopped before its first checkpoint: the finished run's files are still there to start from.
+    if _latest_checkpoint(out) is None and not ("extended_from" in run and (out / "model.zip").is_file()):
+        raise RunError(f"no checkpoint to resume from in {out}")
+    return run
 
 
 # --- checkpoints ---------------------------------------------------------------------------------------------
@@ -360,7 +384,8 @@ def _steps_of(checkpoint: Path) -> int:
 def _load_checkpoint(algo: str, checkpoint: Path, env: VecEnv) -> OffPolicyAlgorithm:
     try:
         model = ALGOS[algo].load(checkpoint / "model.zip", env=env)
-        model.load_replay_buffer(checkpoint / "replay_buffer.pkl")
+        if (checkpoint / "replay_buffer.pkl").is_file():  # always in a checkpoint; in a finished run if it kept one
+            model.load_replay_buffer(checkpoint / "replay_buffer.pkl")
     except Exception as error:
         raise RunError(f"damaged checkpoint {checkpoint}: {error}") from error
     model._last_obs = None  # start a fresh episode: the envs are new

@@ -9,6 +9,7 @@ import itertools
 import json
 import math
 import os
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -20,7 +21,7 @@ from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
@@ -166,10 +167,11 @@ def build_model(
         policy = "MultiInputPolicy"
     if isinstance(kwargs.get("learning_rate"), str):
         kwargs["learning_rate"] = _schedule("learning_rate", kwargs["learning_rate"])
-    if hyperparams.get("noise_type") == "normal":
+    if hyperparams.get("noise_type"):  # rl-zoo3's two kinds, with its default scale
         n_actions = env.action_space.shape[-1]  # type: ignore[index]
         std = float(hyperparams.get("noise_std", 0.1))
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), std * np.ones(n_actions))
+        noise = NOISES[hyperparams["noise_type"]]
+        kwargs["action_noise"] = noise(np.zeros(n_actions), std * np.ones(n_actions))
     entry_her = hyperparams.get("replay_buffer_class") == "HerReplayBuffer"
     entry_buffer_kwargs = zoo_dict(hyperparams.get("replay_buffer_kwargs"))
     ranked = _variant(variant)["ranked_buffer"]
@@ -195,6 +197,7 @@ def build_model(
         buffer_class, buffer_kwargs = ReplayBuffer, entry_buffer_kwargs  # SB3 picks the Dict twin itself
     # The variant's buffer takes its own keys; an entry's keys of another buffer (HER's, the ranked buffer's) stay out.
     taken = {k: v for k, v in buffer_kwargs.items() if k in buffer_keywords(buffer_class)}
+    _check_values(taken, _HER_CHECKS)
     if buffer_class is not ReplayBuffer:
         kwargs["replay_buffer_class"] = buffer_class
     if taken or buffer_class is not ReplayBuffer:
@@ -207,14 +210,13 @@ def build_model(
     if n_steps != 1 and kwargs.get("replay_buffer_class") not in (None, HerReplayBuffer):
         name = kwargs["replay_buffer_class"].__name__
         raise ValueError(f"n_steps must be 1 with {name} (SB3 would ignore it), got {n_steps!r}")
-    return ALGOS[algo](
-        policy,
-        env,
-        seed=seed,
-        tensorboard_log=tensorboard_log,
-        verbose=verbose,
-        **kwargs,
-    )
+    try:
+        return ALGOS[algo](policy, env, seed=seed, tensorboard_log=tensorboard_log, verbose=verbose, **kwargs)
+    except AssertionError as error:  # SB3 checks a policy against the spaces by assert (CnnPolicy on a vector, say)
+        first = str(error).strip().splitlines()[0] if str(error).strip() else "an assertion failed"
+        raise ValueError(
+            f"{ALGOS[algo].__name__} with policy {policy!r} cannot be built for this env: {first[:160]}"
+        ) from error
 
 
 #: The replay buffers build_model chooses from, whose keyword arguments it knows.
@@ -244,13 +246,56 @@ def _known_keys() -> str:
     return ", ".join(sorted(set().union(*map(buffer_keywords, BUFFERS))))
 
 
-def _check_values(hyperparams: dict[str, Any]) -> None:
-    """The values SB3 would take without a word and then learn nothing from (or fail deep inside on)."""
-    gamma, batch = hyperparams.get("gamma", 0.99), hyperparams.get("batch_size", 256)
-    if not (isinstance(gamma, (int, float)) and 0 < gamma <= 1):
-        raise ValueError(f"gamma must be in (0, 1], got {gamma!r}")
-    if not (isinstance(batch, int) and batch >= 1):
-        raise ValueError(f"batch_size must be an integer >= 1, got {batch!r}")
+#: rl-zoo3's ``noise_type`` values.
+NOISES: dict[str, type] = {"normal": NormalActionNoise, "ornstein-uhlenbeck": OrnsteinUhlenbeckActionNoise}
+
+
+def _is_int(value: Any, low: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= low
+
+
+def _is_train_freq(value: Any) -> bool:
+    """An int >= 1, or rl-zoo3's / SB3's ``[n, "step" | "episode"]``."""
+    if isinstance(value, (list, tuple)):
+        return len(value) == 2 and _is_int(value[0], 1) and value[1] in ("step", "episode")
+    return _is_int(value, 1)
+
+
+def _is_number(value: Any, low: float, high: float, low_open: bool = False) -> bool:
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return False
+    return (low < value if low_open else low <= value) and value <= high
+
+
+#: key -> (check, what it must be): values SB3 would take without a word and then learn nothing from, or fail on
+#: deep inside training (after the run folder was made). Keys left out are SB3's own to check.
+_VALUE_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "gamma": (lambda v: _is_number(v, 0, 1, low_open=True), "in (0, 1]"),
+    "tau": (lambda v: _is_number(v, 0, 1, low_open=True), "in (0, 1]"),
+    "batch_size": (lambda v: _is_int(v, 1), "an integer >= 1"),
+    "buffer_size": (lambda v: _is_int(v, 1), "an integer >= 1"),
+    "learning_starts": (lambda v: _is_int(v, 0), "an integer >= 0"),
+    "train_freq": (_is_train_freq, 'an integer >= 1 or [n, "step" | "episode"]'),
+    "gradient_steps": (lambda v: v == -1 or _is_int(v, 1), "an integer >= 1, or -1 (as many as env steps)"),
+    "noise_type": (lambda v: v is None or v in NOISES, f"one of {', '.join(map(repr, NOISES))} or null"),
+    "noise_std": (lambda v: _is_number(v, 0, float("inf")), "a number >= 0"),
+}
+
+
+#: HER's keys, which SB3 takes without a check (a negative n_sampled_goal ends in a ZeroDivisionError).
+_HER_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "n_sampled_goal": (lambda v: _is_int(v, 0), "an integer >= 0"),
+    "goal_selection_strategy": (lambda v: v in ("future", "final", "episode"), "'future', 'final' or 'episode'"),
+}
+
+
+def _check_values(
+    hyperparams: dict[str, Any], checks: dict[str, tuple[Callable[[Any], bool], str]] | None = None
+) -> None:
+    """Refuse, naming it, a value in ``checks`` (:data:`_VALUE_CHECKS`) that SB3 would not refuse itself up front."""
+    for key, (ok, allowed) in (checks or _VALUE_CHECKS).items():
+        if key in hyperparams and not ok(hyperparams[key]):
+            raise ValueError(f"{key} must be {allowed}, got {hyperparams[key]!r}")
     net_arch = zoo_dict(hyperparams.get("policy_kwargs")).get("net_arch", [])
     layers = list(net_arch.values()) if isinstance(net_arch, dict) else [net_arch]
     for layer in layers:

@@ -20,6 +20,7 @@ from typing import Any
 
 try:
     import rl_zoo3.train
+    from rl_zoo3 import exp_manager
     from rl_zoo3.exp_manager import ExperimentManager
 except ImportError as error:  # a command-line module: one line naming the extra, exit 2, as the main command does
     print(f"sb3_hybrid_ddpg.zoo needs rl-zoo3 ({error}): pip install 'sb3-hybrid-ddpg[zoo]'", file=sys.stderr)
@@ -37,24 +38,41 @@ class RewardTuningExperimentManager(ExperimentManager):
     """rl-zoo3's ``ExperimentManager`` whose ``-optimize`` trials also sample ``HybridRewardWrapper``'s constants.
 
     rl-zoo3 has no sampler hook for env-wrapper kwargs. Each trial trains on the env wrapped in
-    ``HybridRewardWrapper(zone_shaping="potential", gamma=<the entry's gamma>, **sampled)``, with the
+    ``HybridRewardWrapper(zone_shaping="potential", gamma=<the trial's gamma>, **sampled)``, with the
     constants of :func:`sb3_hybrid_ddpg.tuning.sample_reward_params` next to rl-zoo3's own
-    hyperparameters in the trial; its evaluation env is the native one (no ``env_wrapper``), so every
-    trial is scored on the same reward, whatever constants it trained with.
+    hyperparameters in the trial; the shaping discounts with the gamma the trial's algorithm uses (rl-zoo3's
+    sampled one, else the entry's), so it stays policy-invariant. Its evaluation env is the native one (no
+    ``env_wrapper``), so every trial is scored on the same reward, whatever constants it trained with.
     """
 
     _trial_wrapper: Any = None
 
     def objective(self, trial: Any) -> float:
         constants = sample_reward_params(trial)
-        gamma = self._hyperparams.get("gamma", 0.99)
-        self._trial_wrapper = functools.partial(HybridRewardWrapper, zone_shaping="potential", gamma=gamma, **constants)
-        return float(super().objective(trial))
+        # rl-zoo3 samples its hyperparameters (gamma among them) inside objective: record what its sampler returns.
+        sampler = exp_manager.HYPERPARAMS_SAMPLER[self.algo]
+        self._sampled: dict[str, Any] = {}
+
+        def recording(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+            self._sampled = sampler(trial, n_actions, n_envs, additional_args)
+            return self._sampled
+
+        exp_manager.HYPERPARAMS_SAMPLER[self.algo] = recording
+        self._trial_wrapper = functools.partial(HybridRewardWrapper, zone_shaping="potential", **constants)
+        try:
+            return float(super().objective(trial))
+        finally:
+            exp_manager.HYPERPARAMS_SAMPLER[self.algo] = sampler
+
+    def shaping_gamma(self) -> float:
+        """The discount of the trial's algorithm: rl-zoo3's sampled gamma, else the entry's (SB3's 0.99 default)."""
+        return float(self._sampled.get("gamma", self._hyperparams.get("gamma", 0.99)))
 
     def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> Any:
         if self._trial_wrapper is None:  # not optimising: the entry's own wrappers
             return super().create_envs(n_envs, eval_env, no_log)
-        entry_wrapper, self.env_wrapper = self.env_wrapper, None if eval_env else self._trial_wrapper
+        wrapper = functools.partial(self._trial_wrapper, gamma=self.shaping_gamma())
+        entry_wrapper, self.env_wrapper = self.env_wrapper, None if eval_env else wrapper
         try:
             return super().create_envs(n_envs, eval_env, no_log)
         finally:

@@ -23,6 +23,8 @@ TINY = {
     "batch_size": 16,
     "env_kwargs": {"max_episode_steps": 50},
 }
+HER_KWARGS = '{{"replay_buffer_kwargs": {{{}}}}}'
+HYBRID = '{{"env_wrapper": [{{"sb3_hybrid_ddpg.wrappers.HybridRewardWrapper": {{{}}}}}]}}'
 FAST = ["--timesteps", "300", "--eval-episodes", "2", "--no-progress-bar", "--hyperparams", json.dumps(TINY)]
 
 
@@ -155,14 +157,67 @@ def test_a_finished_run_is_never_overwritten(tmp_path):
             2,
             "native reward",
         ),
+        # The sweep of issue #22, continued: values SB3 takes and then fails on inside training (after the run
+        # folder was made), or trains on without learning, or ends in a traceback.
+        (["train", "--seed", "-1"], 2, "--seed"),
+        (["train", "--resume", "--overwrite"], 2, "exclude each other"),
+        (["train", "--algo", "nope"], 2, "--algo"),
+        (["train", "--hyperparams", "[1, 2]"], 2, "JSON object"),
+        (["train", "--hyperparams", '{"tau": 2}'], 2, "tau must be in (0, 1]"),
+        (["train", "--hyperparams", '{"buffer_size": 0}'], 2, "buffer_size"),
+        (["train", "--hyperparams", '{"learning_starts": -5}'], 2, "learning_starts"),
+        (["train", "--hyperparams", '{"train_freq": 0}'], 2, "train_freq"),
+        (["train", "--hyperparams", '{"train_freq": [1, "epoch"]}'], 2, "train_freq"),
+        (["train", "--hyperparams", '{"gradient_steps": 0}'], 2, "gradient_steps"),
+        (["train", "--hyperparams", '{"noise_type": "bogus"}'], 2, "noise_type"),
+        (["train", "--hyperparams", '{"noise_std": -1}'], 2, "noise_std"),
+        (["train", "--hyperparams", '{"learning_rate": -1}'], 2, "learning rate"),
+        (["train", "--hyperparams", '{"learning_rate": "lin_abc"}'], 2, "lin_abc"),
+        (["train", "--hyperparams", '{"unknown_key": 1}'], 2, "unknown_key"),
+        (["train", "--hyperparams", '{"policy": "CnnPolicy"}'], 2, "CnnPolicy"),
+        (["train", "--hyperparams", '{"policy_kwargs": {"bogus": 1}}'], 2, "bogus"),
+        (["train", "--hyperparams", '{"policy_kwargs": "dict(net_arch=[-3])"}'], 2, "net_arch"),
+        (["train", "--hyperparams", '{"env_kwargs": {"bogus": 1}}'], 2, "bogus"),
+        (["train", "--hyperparams", '{"replay_buffer_kwargs": {"priority_weight": 2}}'], 2, "priority_weight"),
+        (["train", "--hyperparams", '{"replay_buffer_kwargs": {"drop_fraction": 1}}'], 2, "drop_fraction"),
+        (
+            ["train", "--env", "KukaReachGoal-v0", "--her", "--hyperparams", HER_KWARGS.format('"n_sampled_goal": -1')],
+            2,
+            "n_sampled_goal",
+        ),
+        (
+            [
+                "train",
+                "--env",
+                "KukaReachGoal-v0",
+                "--her",
+                "--hyperparams",
+                HER_KWARGS.format('"goal_selection_strategy": "x"'),
+            ],
+            2,
+            "goal_selection_strategy",
+        ),
+        (["train", "--variant", "hybrid", "--hyperparams", HYBRID.format('"preset": "nope"')], 2, "preset"),
+        (["train", "--variant", "hybrid", "--hyperparams", HYBRID.format('"bogus": 1')], 2, "bogus"),
+        (["train", "--gym-packages", "os", "--env", "Foo-v0"], 2, "Foo"),
+        (["tune", "--env", "Pendulum-v1"], 2, "distance"),
+        (["tune", "--variant", "original"], 2, "variant"),
+        (["tune", "--seeds-per-trial", "0"], 2, "--seeds-per-trial"),
+        (["hyperparams", "--algo", "nope"], 2, "nope"),
     ],
 )
-def test_bad_arguments_end_in_one_line_and_leave_nothing_behind(tmp_path, args, status, names):
+def test_bad_arguments_end_in_one_line_and_leave_nothing_behind(tmp_path, monkeypatch, capsys, args, status, names):
     (tmp_path / "broken.zip").write_bytes(b"PK\x03\x04 not a model")
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "model.zip").write_bytes((tmp_path / "broken.zip").read_bytes())
     before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
-    code, _, err = cli(*args, cwd=tmp_path)
+    monkeypatch.chdir(tmp_path)  # in-process: the command's own code, without a Python start per case
+    try:
+        main([*args, "--no-progress-bar"] if args[0] == "train" else args)
+        code = 0
+    except SystemExit as error:
+        code = error.code
+    err = capsys.readouterr().err
     assert code == status, err
     assert len(err.strip().splitlines()) == 1 and names in err, err
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
@@ -505,3 +560,40 @@ def test_other_packages_pybullet_envs_print_nothing_per_env():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     # panda-gym connects PyBullet with options it prints from C, once per env: argv[0]=... (three lines each).
     assert "argv[" not in done.stdout and done.stdout.strip().endswith("done")
+
+
+def test_resume_with_more_timesteps_trains_a_finished_run_further(tmp_path, capsys):
+    out = tmp_path / "run"
+    main(["train", "--output-dir", str(out), *FAST, "--save-replay-buffer"])
+    first = strict_json(out / "episodes.json")
+    main(["train", "--output-dir", str(out), *FAST, "--save-replay-buffer", "--resume", "--timesteps", "600"])
+    assert "at 300 steps, 300 to go" in capsys.readouterr().out
+    run = strict_json(out / "run.json")
+    assert run["status"] == "finished" and run["trained_timesteps"] == 600 and run["extended_from"] == [300]
+    assert DDPG.load(out / "model.zip").num_timesteps == 600
+    episodes = strict_json(out / "episodes.json")
+    assert episodes[: len(first)] == first and len(episodes) > len(first)
+    # The buffer the run kept came back: it holds every step of both parts.
+    model = DDPG.load(out / "model.zip")
+    model.load_replay_buffer(out / "replay_buffer.pkl")
+    assert model.replay_buffer.size() == 600
+    monitor = load_results(str(out))
+    assert len(monitor) == len(episodes) and monitor["t"].is_monotonic_increasing
+    # A timesteps that does not extend it: refused, naming what would.
+    with pytest.raises(SystemExit) as exit_info:
+        main(["train", "--output-dir", str(out), *FAST, "--resume", "--timesteps", "600"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 1 and "finished run of 600 steps" in err and "--timesteps" in err
+
+
+def test_an_extension_stopped_before_its_first_checkpoint_resumes_from_the_finished_files(tmp_path, capsys):
+    out = tmp_path / "run"
+    main(["train", "--output-dir", str(out), *FAST])
+    # What an extension leaves if killed before its first checkpoint: run.json says running, the files are the run's.
+    run = strict_json(out / "run.json")
+    (out / "run.json").write_text(json.dumps({**run, "status": "running", "timesteps": 500, "extended_from": [300]}))
+    main(["train", "--output-dir", str(out), *FAST[2:], "--resume"])  # its own timesteps: the extension's
+    out_text = capsys.readouterr().out
+    assert "at 300 steps, 200 to go" in out_text and "empty one" in out_text
+    assert strict_json(out / "run.json")["extended_from"] == [300]
+    assert DDPG.load(out / "model.zip").num_timesteps == 500

@@ -169,3 +169,25 @@ def test_rl_zoo3_optimize_runs_on_the_shipped_entry(tmp_path, script):
     assert "params_learning_rate" in columns  # rl-zoo3's own sampler
     # tune_reward also samples the reward constants, in the same trial
     assert ("params_sparse_reward" in columns) == (script[-1] == "tune_reward")
+
+
+def test_tune_reward_shapes_with_the_gamma_the_trial_trains_with(monkeypatch):
+    import optuna
+    from rl_zoo3 import exp_manager
+
+    from sb3_hybrid_ddpg import zoo as shim
+
+    sampler = exp_manager.HYPERPARAMS_SAMPLER["ddpg"]
+    seen = {}
+
+    def zoo_objective(self, trial):  # rl-zoo3's order: sample (gamma among them), then build the training env
+        seen["sampled"] = exp_manager.HYPERPARAMS_SAMPLER[self.algo](trial, 7, 1, {"using_her_replay_buffer": False})
+        seen["shaping"] = self.shaping_gamma()
+        return 0.0
+
+    monkeypatch.setattr(exp_manager.ExperimentManager, "objective", zoo_objective)
+    manager = object.__new__(shim.RewardTuningExperimentManager)
+    manager.algo, manager._hyperparams = "ddpg", {"gamma": 0.5}
+    manager.objective(optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0)).ask())
+    assert seen["shaping"] == seen["sampled"]["gamma"] != 0.5
+    assert exp_manager.HYPERPARAMS_SAMPLER["ddpg"] is sampler  # rl-zoo3's sampler back in place

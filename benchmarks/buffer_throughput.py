@@ -29,7 +29,9 @@ with their range.
 from __future__ import annotations
 
 import argparse
+import subprocess
 import time
+import types
 from typing import Any
 
 import matplotlib.pyplot as plt
@@ -111,8 +113,11 @@ def misplaced_share(buffer: RewardRankedReplayBuffer) -> float:
     return float(np.mean(exact != (buffer.tiers.ravel() == PRIORITY)))
 
 
-def measure(size: int, n_envs: int, steps: int, block_steps: int, warmup: int) -> dict[str, float]:
-    """One interleaved measurement of the five buffers at one size."""
+def measure(
+    size: int, n_envs: int, steps: int, block_steps: int, warmup: int, reference: type | None = None
+) -> dict[str, float]:
+    """One interleaved measurement of the five buffers at one size (six with ``reference``, the ranked buffer of
+    another commit: ``reference_*`` ratios are this commit's against it)."""
     stock = filled(ReplayBuffer, size, n_envs)
     ranked = filled(RewardRankedReplayBuffer, size, n_envs)
     twin = filled(ReplayBuffer, size, n_envs)
@@ -123,6 +128,9 @@ def measure(size: int, n_envs: int, steps: int, block_steps: int, warmup: int) -
     ranked._rerank()
     rerank_ms = (time.perf_counter() - start) * 1e3
     buffers = {"stock": stock, "ranked": ranked, "twin": twin, "busy": busy, "no_copy": no_copy}
+    if reference is not None:
+        buffers["reference"] = filled(reference, size, n_envs)
+        buffers["reference"].sample(BATCH)
     times: dict[str, list[tuple[float, float]]] = {name: [] for name in buffers}
     adds_alone: dict[str, list[float]] = {name: [] for name in buffers}
     rng = np.random.default_rng(1)
@@ -157,6 +165,7 @@ def measure(size: int, n_envs: int, steps: int, block_steps: int, warmup: int) -
         ("busy_", "busy", "stock"),
         ("no_copy_", "no_copy", "stock"),
         ("ranking_", "ranked", "no_copy"),
+        *([("reference_", "ranked", "reference")] if reference is not None else []),
     ):
         ratios = {
             "add_ratio": [r[0] / s[0] for r, s in zip(times[name], times[base], strict=True)],
@@ -166,6 +175,16 @@ def measure(size: int, n_envs: int, steps: int, block_steps: int, warmup: int) -
         }
         row.update({prefix + key: float(np.median(values)) for key, values in ratios.items()})
     return row
+
+
+def reference_buffer(ref: str) -> type:
+    """``RewardRankedReplayBuffer`` as ``sb3_hybrid_ddpg/buffers.py`` was at git ``ref`` (it imports only SB3)."""
+    source = subprocess.run(
+        ["git", "show", f"{ref}:sb3_hybrid_ddpg/buffers.py"], capture_output=True, text=True, check=True
+    ).stdout
+    module = types.ModuleType(f"buffers_at_{ref}")
+    exec(compile(source, f"{ref}:sb3_hybrid_ddpg/buffers.py", "exec"), module.__dict__)
+    return module.RewardRankedReplayBuffer
 
 
 def plot(results: list[dict[str, Any]]) -> Figure:
@@ -197,12 +216,16 @@ def main() -> None:
     parser.add_argument("--block", type=int, default=1000)
     parser.add_argument("--warmup", type=int, default=200, help="untimed steps at the start of every block")
     parser.add_argument("--repeats", type=int, default=3, help="whole measurements, all sizes in turn")
+    parser.add_argument(
+        "--against", metavar="REF", help="also time the ranked buffer of git REF (before/after a change), interleaved"
+    )
     args = parser.parse_args()
+    reference = reference_buffer(args.against) if args.against else None
     sizes = [(size, n_envs) for size in (100_000, 1_000_000) for n_envs in (1, 4)]
     repeats: list[list[dict[str, float]]] = [[] for _ in sizes]
     for repeat in range(args.repeats):
         for index, (size, n_envs) in enumerate(sizes):
-            row = measure(size, n_envs, args.steps, args.block, args.warmup)
+            row = measure(size, n_envs, args.steps, args.block, args.warmup, reference)
             repeats[index].append(row)
             print(
                 f"repeat {repeat} size {size:>9,} n_envs {n_envs}: add {row['stock_add_us']:.1f} -> "
@@ -214,7 +237,13 @@ def main() -> None:
                 f"{row['no_copy_sample_ratio']:.3f}x; ranking alone: add {row['ranking_add_ratio']:.3f}x, sample "
                 f"{row['ranking_sample_ratio']:.3f}x), "
                 f"memory {row['memory_ratio']:.4f}x, full re-rank {row['rerank_ms']:.1f} ms, "
-                f"max misplaced {row['max_misplaced_share']:.4%}",
+                f"max misplaced {row['max_misplaced_share']:.4%}"
+                + (
+                    f"; against {args.against}: add {row['reference_add_ratio']:.3f}x, sample "
+                    f"{row['reference_sample_ratio']:.3f}x, add + sample {row['reference_step_ratio']:.3f}x"
+                    if reference
+                    else ""
+                ),
                 flush=True,
             )
     # Per size: the median over repeats of every figure, and the range of the ratios.
@@ -228,8 +257,9 @@ def main() -> None:
         )
         results.append(summary)
     save(
-        "buffer_throughput",
+        f"buffer_throughput_against_{args.against}" if args.against else "buffer_throughput",
         {
+            "against": args.against,
             "steps": args.steps,
             "block": args.block,
             "warmup": args.warmup,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from enum import IntEnum
 from functools import partial
 from typing import Any
 
@@ -11,9 +12,91 @@ from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
-DROPPED, UNIFORM, PRIORITY, EMPTY = 0, 1, 2, 3
+
+class Tier(IntEnum):
+    """A stored transition's label: never sampled, in the uniform set, in the priority set, or no transition yet.
+
+    The order matters: a reward's tier is the number of ranking thresholds strictly below it.
+    """
+
+    DROPPED = 0
+    UNIFORM = 1
+    PRIORITY = 2
+    EMPTY = 3
+
+
+DROPPED, UNIFORM, PRIORITY, EMPTY = Tier
 #: Below this share of the valid transitions the uniform set is sampled from its index list, not by rejection.
 _REJECTION_MIN_SHARE = 0.05
+#: Rejection sampling draws this many times the candidates it needs (the set's expected hit rate is inside:
+#: ``need / share``), plus a few, so that one round almost always suffices; then at most this many rounds more.
+_OVERDRAW = {Tier.PRIORITY: 1.1, Tier.UNIFORM: 1.15}
+_OVERDRAW_EXTRA = {Tier.PRIORITY: 4, Tier.UNIFORM: 8}
+_REDRAW_ROUNDS = 3
+#: The band kept around each threshold, in ranks: twice the ranks a threshold can move between two re-rankings,
+#: plus this many.
+_BAND_SLACK = 16
+
+
+class _BandedSelect:
+    """The k-th largest of an array, searched first in the band of values around the previous call's answer.
+
+    Between two re-rankings at most ``rerank_fraction`` of the transitions changed, so the answer's rank moved by at
+    most that much: partitioning the few values in the band is exact and touches fewer values than partitioning all
+    of them (benchmarks/buffer_throughput.py measures the whole sample, not this part alone).
+    """
+
+    def __init__(self) -> None:
+        self.band: tuple[Any, Any] | None = None  # (low, high]: the values around the last answer
+
+    def kth_largest(self, values: np.ndarray, k: int, margin: int) -> np.float32:
+        n = values.size
+        if self.band is not None:
+            low, high = self.band
+            above = int(np.count_nonzero(values > high))
+            inside = values[(values > low) & (values <= high)]
+            index = inside.size - (k - above)  # ascending position of the answer within the band
+            if 0 <= index < inside.size:
+                edges = [i for i in (index - margin, index + margin) if 0 <= i < inside.size]
+                ordered = np.partition(inside, [index, *edges])
+                self.band = (
+                    ordered[index - margin] if index - margin >= 0 else low,
+                    ordered[index + margin] if index + margin < inside.size else high,
+                )
+                return ordered[index]
+        index = n - k
+        kth = sorted({i for i in (index - margin, index, index + margin) if 0 <= i < n})
+        ordered = np.partition(values, kth)
+        low = ordered[index - margin] if index - margin >= 0 else -np.inf
+        high = ordered[index + margin] if index + margin < n else np.inf
+        self.band = (low, high)
+        return ordered[index]
+
+
+class _IndexPool:
+    """A growable list of flat indices (the priority set's members), read as one array view."""
+
+    def __init__(self) -> None:
+        self._array = np.zeros(0, dtype=np.intp)
+        self.size = 0
+
+    def reset(self, members: np.ndarray, room: int) -> None:
+        """List ``members``, with room for ``room`` more before the array has to grow."""
+        self._array = np.empty(len(members) + room, dtype=np.intp)
+        self._array[: len(members)] = members
+        self.size = len(members)
+
+    def append(self, flat: np.ndarray | list[int]) -> None:
+        end = self.size + len(flat)
+        if end > len(self._array):
+            grown = np.empty(max(end, 2 * len(self._array) + 16), dtype=np.intp)
+            grown[: self.size] = self._array[: self.size]
+            self._array = grown
+        self._array[self.size : end] = flat
+        self.size = end
+
+    def view(self) -> np.ndarray:
+        return self._array[: self.size]
 
 
 class _RewardRanking:
@@ -33,13 +116,21 @@ class _RewardRanking:
     current member is listed exactly once and drawn uniformly.
     """
 
-    # Set by SB3's buffer __init__.
+    # Set by SB3's buffer __init__ (arrays, or dicts of arrays for observations in the Dict buffer), and its methods.
     buffer_size: int
     n_envs: int
     pos: int
     full: bool
     optimize_memory_usage: bool
+    observations: Any
+    next_observations: Any
+    actions: np.ndarray
     rewards: np.ndarray
+    dones: np.ndarray
+    timeouts: np.ndarray
+    to_torch: Callable[..., Any]
+    _normalize_obs: Callable[..., Any]
+    _normalize_reward: Callable[..., np.ndarray]
 
     def __init__(
         self,
@@ -73,12 +164,11 @@ class _RewardRanking:
         # Sorted (keep, priority): a reward above keep is kept, above priority is in the priority set.
         self._thresholds = np.array([np.inf, np.inf], dtype=np.float32)
         self._tie_shares = (0.0, 0.0)  # chance that a reward equal to a threshold goes above it
-        self._bands: list[tuple[Any, Any] | None] = [None, None]  # see _kth_largest
+        self._selects = (_BandedSelect(), _BandedSelect())  # the keep and the priority threshold's searches
         self._seen = (0, False)  # (pos, full) at the last sync: the rows after it are new
         self._ranked = False
         self._since_rerank = 0  # new rows plus samples since the last re-ranking
-        self._pool = np.zeros(0, dtype=np.intp)  # flat indices of the priority set (and stale ones), see above
-        self._pool_size = 0
+        self._pool = _IndexPool()  # flat indices of the priority set (and stale ones), see above
 
     def _stored_rows(self) -> int:
         return self.buffer_size if self.full else self.pos
@@ -122,23 +212,14 @@ class _RewardRanking:
             first = row * self.n_envs
             joined = [first + env for env, tier in enumerate(tiers) if tier == PRIORITY and old[env] != PRIORITY]
             if joined:
-                self._pool_append(joined)
+                self._pool.append(joined)
         elif new_rows:
             rows = (self.pos - 1 - np.arange(new_rows)) % self.buffer_size
             old, tiers = self.tiers[rows], self._label(self.rewards[rows])
             self.tiers[rows] = tiers
             at, envs = np.nonzero((tiers == PRIORITY) & (old != PRIORITY))
             if len(at):
-                self._pool_append(rows[at] * self.n_envs + envs)
-
-    def _pool_append(self, flat: np.ndarray | list[int]) -> None:
-        end = self._pool_size + len(flat)
-        if end > len(self._pool):
-            grown = np.empty(max(end, 2 * len(self._pool) + 16), dtype=np.intp)
-            grown[: self._pool_size] = self._pool[: self._pool_size]
-            self._pool = grown
-        self._pool[self._pool_size : end] = flat
-        self._pool_size = end
+                self._pool.append(rows[at] * self.n_envs + envs)
 
     def _label(self, rewards: np.ndarray) -> np.ndarray:
         # The number of thresholds strictly below a reward is its tier.
@@ -155,46 +236,15 @@ class _RewardRanking:
                 tiers[up] += np.random.random(int(up.sum())) < share
         return tiers
 
-    def _kth_largest(self, rewards: np.ndarray, k: int, slot: int) -> np.float32:
-        """The k-th largest reward, searched first in the band of values around the last ranking's answer.
-
-        Since the last ranking at most ``rerank_fraction`` of the transitions changed, so the answer's
-        rank moved by at most that much: partitioning the few values in the band is exact and cheaper than
-        partitioning all of them (the speed-up is not measured on its own; benchmarks/buffer_throughput.py measures
-        the whole sample).
-        """
-        n = rewards.size
-        margin = int(2 * self.rerank_fraction * n) + 16
-        band = self._bands[slot]
-        if band is not None:
-            low, high = band
-            above = int(np.count_nonzero(rewards > high))
-            inside = rewards[(rewards > low) & (rewards <= high)]
-            index = inside.size - (k - above)  # ascending position of the answer within the band
-            if 0 <= index < inside.size:
-                edges = [i for i in (index - margin, index + margin) if 0 <= i < inside.size]
-                ordered = np.partition(inside, [index, *edges])
-                self._bands[slot] = (
-                    ordered[index - margin] if index - margin >= 0 else low,
-                    ordered[index + margin] if index + margin < inside.size else high,
-                )
-                return ordered[index]
-        index = n - k
-        kth = sorted({i for i in (index - margin, index, index + margin) if 0 <= i < n})
-        ordered = np.partition(rewards, kth)
-        low = ordered[index - margin] if index - margin >= 0 else -np.inf
-        high = ordered[index + margin] if index + margin < n else np.inf
-        self._bands[slot] = (low, high)
-        return ordered[index]
-
     def _rerank(self) -> None:
         n_rows = self._stored_rows()
         rewards = self.rewards[:n_rows].ravel()
         n = rewards.size
         n_keep = n - int(self.drop_fraction * n)
         n_priority = round(self.priority_fraction * n_keep)
-        keep = self._kth_largest(rewards, n_keep, 0) if n_keep > 0 else np.inf
-        priority = self._kth_largest(rewards, n_priority, 1) if n_priority > 0 else np.inf
+        margin = int(2 * self.rerank_fraction * n) + _BAND_SLACK
+        keep = self._selects[0].kth_largest(rewards, n_keep, margin) if n_keep > 0 else np.inf
+        priority = self._selects[1].kth_largest(rewards, n_priority, margin) if n_priority > 0 else np.inf
         self._thresholds = np.array([keep, priority], dtype=np.float32)
         tiers = (rewards > keep).astype(np.int8) + (rewards > priority)
         # Random tie-breaking: of the rewards equal to a threshold, exactly as many go above it as fill the set.
@@ -207,11 +257,8 @@ class _RewardRanking:
             shares.append(need / len(ties) if len(ties) else 0.0)
         self._tie_shares = (shares[0], shares[1])
         self.tiers[:n_rows] = tiers.reshape(n_rows, self.n_envs)
-        members = np.flatnonzero(tiers == PRIORITY)
         # Room for the rows that may join before the next re-ranking.
-        self._pool = np.empty(len(members) + int(self.rerank_fraction * n) + 2 * self.n_envs + 16, dtype=np.intp)
-        self._pool[: len(members)] = members
-        self._pool_size = len(members)
+        self._pool.reset(np.flatnonzero(tiers == PRIORITY), int(self.rerank_fraction * n) + 2 * self.n_envs + 16)
         counts = [int(np.count_nonzero(tiers == t)) for t in (UNIFORM, PRIORITY)]
         self._shares = {tier: count / max(1, n) for tier, count in zip((UNIFORM, PRIORITY), counts, strict=True)}
         self._ranked, self._since_rerank = True, 0
@@ -245,7 +292,7 @@ class _RewardRanking:
             return candidates[ok]
 
         picked = hits(size)[:size]  # no copy in the usual case, where the first round suffices
-        for _ in range(3):
+        for _ in range(_REDRAW_ROUNDS):
             if len(picked) == size:
                 break
             picked = np.concatenate([picked, hits(size - len(picked))])[:size]
@@ -270,14 +317,22 @@ class _RewardRanking:
                 missing[other] += missing[tier]
                 missing[tier] = 0
         picked: list[np.ndarray] = []
-        pool = self._pool[: self._pool_size]
+        pool = self._pool.view()
         if missing[PRIORITY] and len(pool):
-            draw = lambda need: pool[(np.random.random(int(need * 1.1) + 4) * len(pool)).astype(np.intp)]  # noqa: E731
-            picked.append(self._draw_set(PRIORITY, missing[PRIORITY], draw))
+            over, extra = _OVERDRAW[PRIORITY], _OVERDRAW_EXTRA[PRIORITY]  # the pool's hit rate is about 1
+
+            def from_pool(need: int) -> np.ndarray:
+                return pool[(np.random.random(int(need * over) + extra) * len(pool)).astype(np.intp)]
+
+            picked.append(self._draw_set(PRIORITY, missing[PRIORITY], from_pool))
             missing[PRIORITY] -= len(picked[-1])
         if missing[UNIFORM] and shares[UNIFORM] >= _REJECTION_MIN_SHARE:
-            draw = lambda need: self._valid_draw(int(need / shares[UNIFORM] * 1.15) + 8)  # noqa: E731
-            picked.append(self._draw_set(UNIFORM, missing[UNIFORM], draw))
+            share, over, extra = shares[UNIFORM], _OVERDRAW[UNIFORM], _OVERDRAW_EXTRA[UNIFORM]
+
+            def from_valid(need: int) -> np.ndarray:  # the uniform set's hit rate among them: about its share
+                return self._valid_draw(int(need / share * over) + extra)
+
+            picked.append(self._draw_set(UNIFORM, missing[UNIFORM], from_valid))
             missing[UNIFORM] -= len(picked[-1])
         for tier, other in ((PRIORITY, UNIFORM), (UNIFORM, PRIORITY)):
             if missing[tier]:  # a small set, or the draws ran short: draw from the index list
@@ -289,13 +344,37 @@ class _RewardRanking:
                 picked.append(members[np.random.randint(0, len(members), size=missing[tier])])
         return np.concatenate(picked) if picked else np.zeros(0, dtype=np.intp)
 
-    def _flat(self, array: np.ndarray) -> np.ndarray:
-        """A (buffer_size * n_envs, ...) view: one fancy index on it is cheaper than (rows, envs) on the array."""
-        return array.reshape(self.buffer_size * self.n_envs, *array.shape[2:])
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> Any:
+        """``round(batch_size * priority_weight)`` transitions from the priority set, the rest from the uniform set."""
+        flat = self._sample_indices(batch_size)
+        if self.optimize_memory_usage:  # the next observation is the same env's in the next row (flat buffers only)
+            next_obs = self._take(self.observations, (flat + self.n_envs) % (self.buffer_size * self.n_envs))
+        else:
+            next_obs = self._take(self.next_observations, flat)
+        obs = self._normalize_obs(self._take(self.observations, flat), env)
+        next_obs = self._normalize_obs(next_obs, env)
+        # Only dones that are not due to timeouts, as in ReplayBuffer._get_samples.
+        dones = (self._take(self.dones, flat) * (1 - self._take(self.timeouts, flat))).reshape(-1, 1)
+        rewards = self._normalize_reward(self._take(self.rewards, flat).reshape(-1, 1), env)
+        # Fancy indexing gathered fresh arrays, not views of the buffer: torch may take them without a second copy.
+        tensor = partial(self.to_torch, copy=False)
+        actions, dones, rewards = tensor(self._take(self.actions, flat)), tensor(dones), tensor(rewards)
+        if isinstance(obs, dict):
+            return DictReplayBufferSamples(
+                {k: tensor(v) for k, v in obs.items()},
+                actions,
+                {k: tensor(v) for k, v in next_obs.items()},
+                dones,
+                rewards,
+            )
+        return ReplayBufferSamples(tensor(obs), actions, tensor(next_obs), dones, rewards)
 
-    def _next_flat(self, flat: np.ndarray) -> np.ndarray:
-        # With optimize_memory_usage the next observation is the same env's in the next row.
-        return (flat + self.n_envs) % (self.buffer_size * self.n_envs)
+    def _take(self, array: Any, flat: np.ndarray) -> Any:
+        """``array`` (or each array of a dict) at flat indices ``row * n_envs + env``: one fancy index on a
+        ``(buffer_size * n_envs, ...)`` view is cheaper than ``(rows, envs)`` on the array."""
+        if isinstance(array, dict):
+            return {key: self._take(value, flat) for key, value in array.items()}
+        return array.reshape(self.buffer_size * self.n_envs, *array.shape[2:])[flat]
 
 
 class RewardRankedReplayBuffer(_RewardRanking, ReplayBuffer):
@@ -318,48 +397,7 @@ class RewardRankedReplayBuffer(_RewardRanking, ReplayBuffer):
         rows has been added (or as many batches sampled) since the last re-ranking
     """
 
-    def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
-        flat = self._sample_indices(batch_size)
-        if self.optimize_memory_usage:
-            next_obs = self._flat(self.observations)[self._next_flat(flat)]
-        else:
-            next_obs = self._flat(self.next_observations)[flat]
-        data = (
-            self._normalize_obs(self._flat(self.observations)[flat], env),
-            self._flat(self.actions)[flat],
-            self._normalize_obs(next_obs, env),
-            # Only dones that are not due to timeouts, as in ReplayBuffer._get_samples.
-            (self._flat(self.dones)[flat] * (1 - self._flat(self.timeouts)[flat])).reshape(-1, 1),
-            self._normalize_reward(self._flat(self.rewards)[flat].reshape(-1, 1), env),
-        )
-        # Fancy indexing gathered fresh arrays, not views of the buffer: torch may take them without a second copy.
-        return ReplayBufferSamples(*map(partial(self.to_torch, copy=False), data))
-
 
 class RewardRankedDictReplayBuffer(_RewardRanking, DictReplayBuffer):
-    """:class:`RewardRankedReplayBuffer` for ``Dict`` observations (``MultiInputPolicy``).
-
-    :param buffer_size: see SB3's ``DictReplayBuffer`` (likewise the other positional arguments)
-    :param priority_weight: the paper's w, share of each batch drawn from the priority set
-    :param priority_fraction: share of the kept transitions in the priority set
-    :param drop_fraction: share of the lowest-reward transitions excluded from sampling
-    :param rerank_fraction: see :class:`RewardRankedReplayBuffer`
-    """
-
-    def sample(  # type: ignore[override]
-        self, batch_size: int, env: VecNormalize | None = None
-    ) -> DictReplayBufferSamples:
-        flat = self._sample_indices(batch_size)
-        obs = self._normalize_obs({k: self._flat(v)[flat] for k, v in self.observations.items()}, env)
-        next_obs = self._normalize_obs({k: self._flat(v)[flat] for k, v in self.next_observations.items()}, env)
-        assert isinstance(obs, dict) and isinstance(next_obs, dict)
-        dones = self._flat(self.dones)[flat] * (1 - self._flat(self.timeouts)[flat])
-        rewards = self._normalize_reward(self._flat(self.rewards)[flat].reshape(-1, 1), env)
-        # Fresh arrays, as in RewardRankedReplayBuffer.sample: no second copy.
-        return DictReplayBufferSamples(
-            observations={k: self.to_torch(v, copy=False) for k, v in obs.items()},
-            actions=self.to_torch(self._flat(self.actions)[flat], copy=False),
-            next_observations={k: self.to_torch(v, copy=False) for k, v in next_obs.items()},
-            dones=self.to_torch(dones.reshape(-1, 1), copy=False),
-            rewards=self.to_torch(rewards, copy=False),
-        )
+    """:class:`RewardRankedReplayBuffer` for ``Dict`` observations (``MultiInputPolicy``), on SB3's
+    ``DictReplayBuffer``; it takes the same keyword arguments."""

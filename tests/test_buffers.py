@@ -359,11 +359,11 @@ def test_priority_pool_lists_each_member_once_between_rerankings(n_envs):
     for start in range(0, 900, 3):
         fill(buffer, 3, rewards=rewards, start=start)
         buffer.sample(16)
-        pool = buffer._pool[: buffer._pool_size]
+        pool = buffer._pool.view()
         listed = pool[buffer.tiers.reshape(-1)[pool] == PRIORITY]  # stale entries are rejected when drawn
         members = np.flatnonzero(buffer.tiers == PRIORITY)
         assert len(listed) == len(set(listed)) and set(listed) == set(members)
-    assert buffer._pool_size > len(members)  # there were stale entries, and rows that joined in between
+    assert buffer._pool.size > len(members)  # there were stale entries, and rows that joined in between
 
 
 def _contrib(name):

@@ -86,7 +86,8 @@ def run_block(
     actions = rng.standard_normal((n_steps, n_envs, 7), dtype=np.float32)
     # Upward drift: later transitions earn more, as a learning agent's do.
     rewards = rng.standard_normal((n_steps, n_envs), dtype=np.float32) + 1e-4 * (step0 + np.arange(n_steps))[:, None]
-    dones, infos = np.zeros(n_envs), [{}] * n_envs
+    dones = np.zeros(n_envs)
+    infos: list[dict[str, Any]] = [{} for _ in range(n_envs)]
     add_time = sample_time = 0.0
     for i in range(n_steps):
         start = time.perf_counter()
@@ -119,7 +120,7 @@ def measure(
     """One interleaved measurement of the five buffers at one size (six with ``reference``, the ranked buffer of
     another commit: ``reference_*`` ratios are this commit's against it)."""
     stock = filled(ReplayBuffer, size, n_envs)
-    ranked = filled(RewardRankedReplayBuffer, size, n_envs)
+    ranked: Any = filled(RewardRankedReplayBuffer, size, n_envs)
     twin = filled(ReplayBuffer, size, n_envs)
     busy = filled(BusyReplayBuffer, size, n_envs)
     no_copy = filled(NoCopyReplayBuffer, size, n_envs)
@@ -249,7 +250,7 @@ def main() -> None:
     # Per size: the median over repeats of every figure, and the range of the ratios.
     results = []
     for rows in repeats:
-        summary = {key: float(np.median([r[key] for r in rows])) for key in rows[0]}
+        summary: dict[str, Any] = {key: float(np.median([r[key] for r in rows])) for key in rows[0]}
         summary.update(size=rows[0]["size"], n_envs=rows[0]["n_envs"])
         summary["max_misplaced_share"] = max(r["max_misplaced_share"] for r in rows)
         summary.update(

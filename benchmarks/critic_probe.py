@@ -35,7 +35,7 @@ def probe(method: str, seed: int, timesteps: int, episodes: int, perturbations: 
 
     algo, variant, env_id, hp, env_kwargs, reward_kwargs = configure(method)  # as ablation.py trains it
     env = make_env(env_id, variant, seed=seed, env_kwargs=env_kwargs, reward_kwargs=reward_kwargs)
-    model = build_model(algo, env, variant, hp, seed=seed)
+    model: Any = build_model(algo, env, variant, hp, seed=seed)  # DDPG / TD3: its critic is read below
     model.learn(timesteps)
     env.close()
     gamma, noise_std = float(hp["gamma"]), float(hp.get("noise_std", 0.1))

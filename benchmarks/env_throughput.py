@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import Any
 
 import gymnasium as gym
 import matplotlib.pyplot as plt
@@ -35,7 +36,7 @@ def steps_per_second(env: gym.Env, n_steps: int, seed: int) -> float:
 
 
 def physics_limit(env: gym.Env, n_steps: int) -> float:
-    unwrapped = env.unwrapped
+    unwrapped: Any = env.unwrapped  # KukaReachEnv: its PyBullet client and substeps
     client = unwrapped._client
     start = time.perf_counter()
     for _ in range(n_steps * unwrapped.n_substeps):

@@ -113,7 +113,7 @@ def run_grid(
     # Ray runs its workers at niceness 15: beside anything else on the machine (a test, another study) they starve
     # (a 10 s run took 4 min here). A local cluster gets the niceness of the runs measured before it; a cluster's
     # machines set it when started (RAY_worker_niceness=0 ray start ...).
-    local = {"num_cpus": workers, "_system_config": {"worker_niceness": 0}} if address is None else {}
+    local: dict[str, Any] = {"num_cpus": workers, "_system_config": {"worker_niceness": 0}} if address is None else {}
     ray.init(
         address=address,
         include_dashboard=False,
@@ -229,7 +229,7 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
         config["checkpoints"] = [*config["checkpoints"], model.num_timesteps]
         test()
     record["wall_s"] = time.perf_counter() - start
-    buffer = model.replay_buffer
+    buffer: Any = model.replay_buffer
     if hasattr(buffer, "trivial_episodes"):  # EpisodeRankedHerReplayBuffer: how often an episode succeeds at once
         record["episodes_trivial"] = [buffer.trivial_episodes, buffer.finished_episodes]
     return record

@@ -78,7 +78,8 @@ def main() -> None:
     args = parser.parse_args()
     env = DummyVecEnv([PushSized])
     rng = np.random.default_rng(0)
-    ratios, per_step = [], {"stock": [], "ranked": []}
+    ratios: list[float] = []
+    per_step: dict[str, list[float]] = {"stock": [], "ranked": []}
     for _ in range(args.repeats):
         buffers = {
             "stock": filled(HerReplayBuffer, args.size, env),

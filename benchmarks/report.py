@@ -268,8 +268,8 @@ def speed_goal_lines(name: str) -> list[str]:
         final = [r["curve"][-1]["success_rate"] for r in records]
         collapses = sum(collapsed(r) for r in records)
         if all(reached) and her_s:
-            seconds = float(np.median([c["train_s"] for c in reached]))
-            steps = float(np.median([c["timesteps"] for c in reached]))
+            seconds = float(np.median([c["train_s"] for c in reached if c]))
+            steps = float(np.median([c["timesteps"] for c in reached if c]))
             speed = f"{seconds:.0f} s against {her_s:.0f} s = {seconds / her_s:.2f}× ({steps:.0f} env steps)"
         else:
             speed = f"{sum(map(bool, reached))} of {len(records)} runs reached 95 %"
@@ -282,9 +282,11 @@ def speed_goal_lines(name: str) -> list[str]:
     figure, axis = plt.subplots(figsize=(7, 3.5))
     for index, (method, records) in enumerate(runs.items()):
         for number, record in enumerate(records):
-            steps = [c["timesteps"] for c in record["curve"]]
+            curve_steps = [c["timesteps"] for c in record["curve"]]
             label = method if number == 0 else None
-            axis.plot(steps, [c["success_rate"] for c in record["curve"]], color=f"C{index}", alpha=0.6, label=label)
+            axis.plot(
+                curve_steps, [c["success_rate"] for c in record["curve"]], color=f"C{index}", alpha=0.6, label=label
+            )
     axis.set_xlabel("env steps")
     axis.set_ylabel("test success (each seed)")
     axis.legend(fontsize=7)
@@ -387,11 +389,11 @@ def speed_section() -> list[str]:
             if not record.get("finished"):  # stopped to free the machine: shown, not averaged in
                 curve = record["curve"]
                 first = first_reaching(record)
-                seconds = f"{first['train_s']:.0f} s" if first else "—"
+                seconds_text = f"{first['train_s']:.0f} s" if first else "—"
                 rows.append(
                     f"| {name} | `{record['method']}` (stopped) | [{record['seed']}] | "
                     f"{1e3 * curve[-1]['train_s'] / curve[-1]['timesteps']:.1f} | {int(first is not None)}/1 | "
-                    f"{first['timesteps'] if first else '—'} | {seconds} | "
+                    f"{first['timesteps'] if first else '—'} | {seconds_text} | "
                     f"{curve[-1]['success_rate']:.1%} @ {curve[-1]['timesteps']} (stopped) |"
                 )
     if not rows:
@@ -622,11 +624,15 @@ def terms_section(name: str = "terms5") -> list[str]:
     figure, axis = plt.subplots(figsize=(12, 4.5))
     width = 0.8 / len(columns)
     for index, (gamma, ranked) in enumerate(columns):
-        for row, (label, _, _) in enumerate(TERM_ROWS):
+        for position, (label, _, _) in enumerate(TERM_ROWS):
             values = final.get((label, gamma, ranked), [])
-            x = row + index * width
+            x = position + index * width
             axis.bar(
-                x, np.mean(values) if values else 0, width, color=f"C{index}", label=heads[index] if row == 0 else None
+                x,
+                np.mean(values) if values else 0,
+                width,
+                color=f"C{index}",
+                label=heads[index] if position == 0 else None,
             )
             axis.scatter([x] * len(values), values, s=8, color="k", zorder=3)
     axis.set_xticks(np.arange(len(TERM_ROWS)) + 0.4 - width / 2, [r[0] for r in TERM_ROWS], rotation=15, fontsize=8)

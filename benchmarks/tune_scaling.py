@@ -76,7 +76,9 @@ def measure(workers: int, trials_per_worker: int, timesteps: int) -> dict[str, f
 
 def per_hour(trials: list[FrozenTrial]) -> float:
     """From the first trial's start to the last one's end: process start-up is not the study's throughput."""
-    elapsed = (max(t.datetime_complete for t in trials) - min(t.datetime_start for t in trials)).total_seconds()
+    ends = [t.datetime_complete for t in trials if t.datetime_complete is not None]
+    starts = [t.datetime_start for t in trials if t.datetime_start is not None]
+    elapsed = (max(ends) - min(starts)).total_seconds()
     return len(trials) / elapsed * 3600
 
 

@@ -127,7 +127,7 @@ def _overrides(overrides: dict[str, float]) -> str:
 
 def best_trials(study: optuna.Study, n: int) -> list[optuna.trial.FrozenTrial]:
     done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    return sorted(done, key=lambda t: t.value, reverse=True)[:n]
+    return sorted(done, key=lambda t: float(t.values[0]), reverse=True)[:n]
 
 
 def heldout(args: argparse.Namespace) -> None:
@@ -178,7 +178,7 @@ def study_section(studies: dict[str, optuna.Study], images: Path) -> tuple[list[
         best_so_far = np.maximum.accumulate([t.value if t.value is not None else 0.0 for t in finished])
         axis.plot(np.arange(1, len(finished) + 1), best_so_far, label=f"{sampler} ({len(finished)} trials)")
         best = study.best_trial
-        after_startup[sampler] = [float(t.value) for t in complete if t.number >= TPE_STARTUP_TRIALS]
+        after_startup[sampler] = [float(t.values[0]) for t in complete if t.number >= TPE_STARTUP_TRIALS]
         marks = [f"{best_so_far[n - 1]:.3f}" if len(best_so_far) >= n else "—" for n in (5, 10, 15, 20, 25)]
         rows.append(
             f"| {sampler} | {len(finished)} | {len(complete)} / {pruned} | {' / '.join(marks)} | {best.value:.3f} "

@@ -21,6 +21,7 @@ import argparse
 import json
 import os
 import shlex
+import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -149,87 +150,131 @@ def run_grid(
 
 
 def train_curve(job: dict[str, Any]) -> dict[str, Any]:
-    """Train one run and test it every ``eval_every`` steps; return its record (the curve and the episodes).
+    """Train one run through the package's run path (``sb3_hybrid_ddpg.runs.train_run``: checkpoints, resume) and
+    test it every ``eval_every`` steps; return its record (the curve and the episodes).
 
-    A job holds ``name``, ``method``, ``algo``, ``variant``, ``env_id``, ``seed``, ``hyperparams``, ``env_kwargs``,
-    ``reward_kwargs``, ``her``, ``gym_packages``, optionally ``test_env_kwargs``, and ``config``: ``timesteps``, ``eval_every``, ``eval_episodes``,
-    ``checkpoints`` (steps tested on ``checkpoint_episodes`` instead), ``test_max_steps`` (the test episodes' limit;
-    ``None``: the env's own) and optionally ``episodes`` (stop after that many training episodes). Test episodes
-    are deterministic, on the env's native reward, seeds 10,000 + i; their time is left out of ``train_s``.
+    A job holds ``name``, ``method``, ``algo``, ``variant``, ``env_id``, ``seed``, ``hyperparams`` (the whole
+    entry), ``env_kwargs``, ``reward_kwargs``, ``her``, ``gym_packages``, optionally ``test_env_kwargs``, and
+    ``config``: ``timesteps``, ``eval_every``, ``eval_episodes``, ``checkpoints`` (steps tested on
+    ``checkpoint_episodes`` instead), ``test_max_steps`` (the test episodes' limit; ``None``: the env's own) and
+    optionally ``episodes`` (stop after that many training episodes). Test episodes are deterministic, on the env's
+    native reward, seeds 10,000 + i; their time is left out of ``train_s``.
+
+    With ``folder`` (a driver that shares the folder), the run lives in ``<folder>/runs/<name>/`` and checkpoints at
+    every test: a run whose worker died resumes from its last test instead of starting again.
     """
     import importlib
+    import tempfile
 
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from sb3_hybrid_ddpg.training import build_model, evaluate, make_env
+    from sb3_hybrid_ddpg.runs import has_checkpoint, train_run
+    from sb3_hybrid_ddpg.training import evaluate
 
     torch.set_num_threads(1)  # two threads per process collapse as soon as anything else runs
     for package in job.get("gym_packages", ()):
         importlib.import_module(package)
-    config, env_id, hyperparams = job["config"], job["env_id"], job["hyperparams"]
-    partial = Path(job["folder"]) / f"{job['name']}.json" if job.get("folder") else None
-    n_envs = int(hyperparams.get("n_envs", 1))  # rl-zoo3's key: env steps side by side
-    env = make_env(
-        env_id,
-        job["variant"],
-        n_envs=n_envs,
-        seed=job["seed"],
-        env_kwargs=job["env_kwargs"],
-        reward_kwargs=job["reward_kwargs"],
-    )
-    model = build_model(job["algo"], env, job["variant"], hyperparams, seed=job["seed"], her=job.get("her", False))
+    config, env_id = job["config"], job["env_id"]
+    hyperparams = {k: v for k, v in job["hyperparams"].items() if k != "n_envs"}  # rl-zoo3's key: an argument here
+    hyperparams["env_kwargs"] = dict(job["env_kwargs"])
+    if job["reward_kwargs"]:  # the hybrid reward's constants, as an rl-zoo3 entry gives them
+        hyperparams["env_wrapper"] = [{"sb3_hybrid_ddpg.wrappers.HybridRewardWrapper": dict(job["reward_kwargs"])}]
+    shared = bool(job.get("folder")) and Path(job["folder"]).is_dir()
+    partial = Path(job["folder"]) / f"{job['name']}.json" if shared else None
+    run_dir = Path(job["folder"]) / "runs" / job["name"] if shared else Path(tempfile.mkdtemp()) / job["name"]
+    resume = has_checkpoint(run_dir)
     record: dict[str, Any] = {
         **{k: job[k] for k in ("method", "algo", "variant", "env_id", "seed", "config")},
         "task": job.get("task"),
         "her": job.get("her", False),
-        # Read back from what was built, not copied from the job: what the buffer actually took.
-        "buffer_class": type(model.replay_buffer).__name__,
-        "buffer_kwargs": {
-            k: v for k, v in (model.replay_buffer_kwargs or {}).items() if isinstance(v, (bool, int, float, str))
-        },
-        "hyperparams": stored_hyperparams(hyperparams),
+        "hyperparams": stored_hyperparams(job["hyperparams"]),
         "curve": [],
         "episodes": [],
     }
+    if resume and partial is not None and partial.is_file():  # the curve up to the checkpoint: later points are redone
+        steps = max(int(p.name.removeprefix("step_")) for p in (run_dir / "checkpoints").glob("step_*"))
+        before = json.loads(partial.read_text())
+        record["curve"] = [c for c in before["curve"] if c["timesteps"] <= steps]
+        record["episodes"] = [e for e in before["episodes"] if e[0] <= steps]
+        record["resumed_from"] = [*before.get("resumed_from", []), steps]
+    last = record["curve"][-1] if record["curve"] else {"wall_s": 0.0, "train_s": 0.0}
     test_env_kwargs = dict(job.get("test_env_kwargs", {}))  # the task's own settings (a success radius, say)
     if config.get("test_max_steps"):
         test_env_kwargs["max_episode_steps"] = config["test_max_steps"]
-    start = time.perf_counter()
-    evaluating = 0.0
+    clock = {"start": time.perf_counter() - last["wall_s"], "evaluating": last["wall_s"] - last["train_s"]}
 
-    def test() -> None:
-        nonlocal evaluating
-        begin = time.perf_counter()
-        n = config["checkpoint_episodes"] if model.num_timesteps in config["checkpoints"] else config["eval_episodes"]
-        result = evaluate(model, env_id, n_episodes=n, env_kwargs=test_env_kwargs)
-        evaluating += time.perf_counter() - begin
-        wall = time.perf_counter() - start
-        record["curve"].append(
-            {**result, "timesteps": model.num_timesteps, "wall_s": wall, "train_s": wall - evaluating}
-        )
-        if partial is not None and partial.parent.is_dir():  # a worker that shares the folder: the run can be watched
-            save_json(partial, {**record, "finished": False})
-        score = result.get("success_rate", result["mean_return"])
-        print(f"{job['name']}: {model.num_timesteps} steps, {score:.2f}", flush=True)
+    def is_test_step(steps: int) -> bool:
+        return steps % config["eval_every"] == 0 or steps in config["checkpoints"]
 
     class Curve(BaseCallback):
+        def _on_training_start(self) -> None:
+            tested = record["curve"][-1]["timesteps"] if record["curve"] else 0
+            if self.num_timesteps > tested and is_test_step(self.num_timesteps):  # a checkpoint its test did not reach
+                self.test()
+            # Read back from what was built, not copied from the job: what the buffer actually took.
+            model: Any = self.model
+            record["buffer_class"] = type(model.replay_buffer).__name__
+            record["buffer_kwargs"] = {
+                k: v for k, v in (model.replay_buffer_kwargs or {}).items() if isinstance(v, (bool, int, float, str))
+            }
+
+        def test(self) -> None:
+            begin = time.perf_counter()
+            steps = self.num_timesteps
+            n = config["checkpoint_episodes"] if steps in config["checkpoints"] else config["eval_episodes"]
+            result = evaluate(self.model, env_id, n_episodes=n, env_kwargs=test_env_kwargs)
+            clock["evaluating"] += time.perf_counter() - begin
+            wall = time.perf_counter() - clock["start"]
+            record["curve"].append(
+                {**result, "timesteps": steps, "wall_s": wall, "train_s": wall - clock["evaluating"]}
+            )
+            if partial is not None:  # the driver shares the folder: the run can be watched, and resumed from here
+                save_json(partial, {**record, "finished": False})
+            score = result.get("success_rate", result["mean_return"])
+            print(f"{job['name']}: {steps} steps, {score:.2f}", flush=True)
+
         def _on_step(self) -> bool:
             for info in self.locals["infos"]:
                 if "episode" in info:
                     success = float(info["is_success"]) if "is_success" in info else None
                     record["episodes"].append([self.num_timesteps, info["episode"]["l"], success, info["episode"]["r"]])
-            if self.num_timesteps % config["eval_every"] == 0 or self.num_timesteps in config["checkpoints"]:
-                test()
-            return len(record["episodes"]) < config.get("episodes", float("inf"))
+            stop = len(record["episodes"]) >= config.get("episodes", float("inf"))
+            if stop or self.num_timesteps >= config["timesteps"]:  # stopped by the episodes, or the end: tested
+                if stop and self.num_timesteps not in config["checkpoints"]:
+                    config["checkpoints"] = [*config["checkpoints"], self.num_timesteps]
+                self.test()
+            elif is_test_step(self.num_timesteps):
+                self.test()
+            return not stop
 
-    model.learn(config["timesteps"], callback=Curve())
-    env.close()
-    if not record["curve"] or record["curve"][-1]["timesteps"] != model.num_timesteps:  # stopped by the episodes
-        config["checkpoints"] = [*config["checkpoints"], model.num_timesteps]
-        test()
-    record["wall_s"] = time.perf_counter() - start
-    buffer: Any = model.replay_buffer
-    if hasattr(buffer, "trivial_episodes"):  # EpisodeRankedHerReplayBuffer: how often an episode succeeds at once
-        record["episodes_trivial"] = [buffer.trivial_episodes, buffer.finished_episodes]
+        def _on_training_end(self) -> None:
+            buffer: Any = self.model.replay_buffer  # type: ignore[attr-defined]
+            if hasattr(buffer, "trivial_episodes"):  # EpisodeRankedHerReplayBuffer: how often one succeeds at once
+                record["episodes_trivial"] = [buffer.trivial_episodes, buffer.finished_episodes]
+
+    try:
+        train_run(
+            run_dir,
+            algo=job["algo"],
+            env_id=env_id,
+            variant=job["variant"],
+            timesteps=config["timesteps"],
+            seed=job["seed"],
+            n_envs=int(job["hyperparams"].get("n_envs", 1)),
+            her=job.get("her", False),
+            entry=hyperparams,
+            # A checkpoint at each test: a resumed run redoes at most one interval.
+            checkpoint_every=config["eval_every"],
+            resume=resume,
+            overwrite=not resume and run_dir.exists(),  # a run that died before its first checkpoint starts again
+            eval_episodes=0,  # the tests above are the run's evaluation
+            verbose=0,
+            gym_packages=list(job.get("gym_packages", ())),
+            callbacks=[Curve()],
+        )
+    finally:
+        if not shared:  # a worker elsewhere: its run folder goes with it, the record comes back to the driver
+            shutil.rmtree(run_dir.parent, ignore_errors=True)
+    record["wall_s"] = time.perf_counter() - clock["start"]
     return record

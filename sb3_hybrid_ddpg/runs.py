@@ -68,6 +68,8 @@ def train_run(
     progress_bar: bool = False,
     verbose: int = 1,
     gym_packages: tuple[str, ...] | list[str] = (),
+    callbacks: list[BaseCallback] | None = None,
+    entry: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Train stock SB3 ``algo`` with the variant's parts, checkpointing as it goes, then evaluate it.
 
@@ -86,12 +88,16 @@ def train_run(
         from its ``model.zip`` (and ``replay_buffer.pkl`` where it kept one; else with an empty buffer, as
         rl-zoo3's ``--trained-agent``)
     :param overwrite: delete what ``output_dir`` holds and start anew
-    :param eval_episodes: deterministic test episodes after training
+    :param eval_episodes: deterministic test episodes after training (0: none, no ``eval.json``)
     :param save_replay_buffer: also keep ``replay_buffer.pkl``
     :param progress_bar: SB3's progress bar
     :param verbose: 1: say where a resumed run continues from; 0: nothing
     :param gym_packages: the modules the caller imported to register ``env_id``, recorded in ``run.json`` so that
         ``evaluate`` and ``--resume`` import them again
+    :param callbacks: SB3 callbacks to train with too (periodic tests, pruning), called before the checkpoint of
+        the same step is written; on ``resume`` the caller restores their state to the checkpoint's step
+    :param entry: the rl-zoo3 entry that ``hyperparams`` override (default: the shipped ``hyperparams/<algo>.yml``
+        entry for ``env_id``), for configurations that live outside the shipped files
     :return: the evaluation, as written to ``eval.json``
     """
     out = Path(output_dir)
@@ -99,7 +105,7 @@ def train_run(
         ("timesteps", timesteps, 1),
         ("n_envs", n_envs, 1),
         ("checkpoint_every", checkpoint_every, 1),
-        ("eval_episodes", eval_episodes, 1),
+        ("eval_episodes", eval_episodes, 0),
     ]:
         if value is not None and not (isinstance(value, int) and value >= minimum):
             raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
@@ -137,7 +143,7 @@ def train_run(
             raise ValueError(f"algo must be one of {sorted(ALGOS)}, got {algo!r}")
         user_overrides = dict(hyperparams or {})
         _check_overrides(user_overrides, variant, n_envs)
-        hyperparams = {**load_hyperparams(algo, env_id), **user_overrides}
+        hyperparams = {**(load_hyperparams(algo, env_id) if entry is None else entry), **user_overrides}
         timesteps = timesteps or int(hyperparams["n_timesteps"])
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {sorted(VARIANTS)}, got {variant!r}")
@@ -206,15 +212,20 @@ def train_run(
         print(f"warning: timesteps {timesteps} <= learning_starts {learning_starts}: no gradient step", file=sys.stderr)
     try:
         model.set_logger(_logger(out, resumed=checkpoint is not None))
-        callbacks: list[BaseCallback] = [_EpisodeLog(episodes), _Checkpoints(out, checkpoint_every, episodes)]
+        # The caller's callbacks before the checkpoint: what they record at a step is in the checkpoint of that step.
+        hooks: list[BaseCallback] = [
+            _EpisodeLog(episodes),
+            *(callbacks or []),
+            _Checkpoints(out, checkpoint_every, episodes),
+        ]
         if checkpoint is not None:
-            callbacks.append(_ContinuedClock(_elapsed_before(out)))
+            hooks.append(_ContinuedClock(_elapsed_before(out)))
         if VARIANTS[variant]["zone_shaping"] is not None:
-            callbacks.append(RewardTermsCallback())
+            hooks.append(RewardTermsCallback())
         try:
             model.learn(
                 max(0, timesteps - model.num_timesteps),
-                callback=CallbackList(callbacks),
+                callback=CallbackList(hooks),
                 progress_bar=progress_bar,
                 reset_num_timesteps=checkpoint is None,
             )
@@ -309,8 +320,9 @@ def _finish(
     run = json.loads((out / "run.json").read_text())
     plot_learning_curve(episodes, out / "learning_curve.png", f"{run['algo']} {run['variant']} on {env_id}")
     eval_kwargs = {k: v for k, v in (hyperparams.get("env_kwargs") or {}).items() if k != "max_episode_steps"}
-    result = evaluate(model, env_id, n_episodes=eval_episodes, env_kwargs=eval_kwargs)
-    save_json(out / "eval.json", result)
+    result = evaluate(model, env_id, n_episodes=eval_episodes, env_kwargs=eval_kwargs) if eval_episodes else {}
+    if result:
+        save_json(out / "eval.json", result)
     save_json(out / "run.json", {**run, "status": "finished", "trained_timesteps": model.num_timesteps})
     shutil.rmtree(out / "checkpoints", ignore_errors=True)
     return result

@@ -37,3 +37,32 @@ def test_changed_hyperparams_names_each_key_the_job_now_resolves_otherwise(tmp_p
     assert grid.changed_hyperparams(other, path) == "gamma: None -> 0.9, learning_rate: 0.001 -> 0.0003"
     path.write_text(json.dumps({"curve": []}))  # a record from before hyperparameters were stored: nothing to compare
     assert grid.changed_hyperparams(other, path) == ""
+
+
+def test_a_grid_run_stopped_mid_run_resumes_from_its_checkpoint(tmp_path: Path, monkeypatch) -> None:
+    import pytest
+
+    import cross_task
+    from sb3_hybrid_ddpg import training
+
+    job = {**cross_task.job("Pendulum-v1", "ddpg_ranked", 0, smoke=True), "folder": str(tmp_path)}
+    (tmp_path / "Pendulum-v1").mkdir()
+    real, calls = training.evaluate, []
+
+    def interrupted_once(*args, **kwargs):  # Ctrl-C in the second test: train_run writes a checkpoint at its step
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(training, "evaluate", interrupted_once)
+    with pytest.raises(KeyboardInterrupt):
+        grid.train_curve(dict(job))
+    assert [c["timesteps"] for c in json.loads((tmp_path / f"{job['name']}.json").read_text())["curve"]] == [100]
+    record = grid.train_curve(dict(job))  # what Ray's retry does: the same job again
+    assert record["resumed_from"] == [200]
+    assert [c["timesteps"] for c in record["curve"]] == [100, 200, 300]  # the interrupted test is made up for
+    times = [c["train_s"] for c in record["curve"]]
+    assert times == sorted(times) and record["buffer_class"] == "RewardRankedReplayBuffer"
+    steps = [episode[0] for episode in record["episodes"]]
+    assert steps == sorted(steps) and len(steps) == len(set(steps))  # each episode once, across the two parts

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import tempfile
+from pathlib import Path
 from typing import Any
 
 import matplotlib.pyplot as plt
@@ -31,13 +33,17 @@ from common import RESULTS, save
 
 
 def probe(method: str, seed: int, timesteps: int, episodes: int, perturbations: int) -> dict[str, Any]:
-    from sb3_hybrid_ddpg.training import build_model, make_env
+    from sb3_hybrid_ddpg.runs import train_run
+    from sb3_hybrid_ddpg.training import ALGOS, make_env
 
     algo, variant, env_id, hp, env_kwargs, reward_kwargs = configure(method)  # as ablation.py trains it
-    env = make_env(env_id, variant, seed=seed, env_kwargs=env_kwargs, reward_kwargs=reward_kwargs)
-    model: Any = build_model(algo, env, variant, hp, seed=seed)  # DDPG / TD3: its critic is read below
-    model.learn(timesteps)
-    env.close()
+    entry = {**hp, "env_kwargs": env_kwargs}
+    if reward_kwargs:
+        entry["env_wrapper"] = [{"sb3_hybrid_ddpg.wrappers.HybridRewardWrapper": reward_kwargs}]
+    with tempfile.TemporaryDirectory() as folder:  # trained by the package's run path, then read back
+        run = Path(folder) / "run"
+        train_run(run, algo, env_id, variant, timesteps, seed, entry=entry, eval_episodes=0, verbose=0)
+        model: Any = ALGOS[algo].load(run / "model.zip", device="cpu")  # DDPG / TD3: its critic is read below
     gamma, noise_std = float(hp["gamma"]), float(hp.get("noise_std", 0.1))
     test_kwargs = {k: v for k, v in env_kwargs.items() if k != "max_episode_steps"}  # the registered 1,000 steps
     test = make_env(env_id, variant, seed=10_000 + seed, env_kwargs=test_kwargs, reward_kwargs=reward_kwargs)

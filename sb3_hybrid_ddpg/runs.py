@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import importlib
+import importlib.util
 import inspect
 import json
 import os
@@ -439,7 +440,9 @@ class _ContinuedCSV(CSVOutputFormat):
 def _logger(out: Path, resumed: bool) -> Logger:
     progress = str(out / "progress.csv")
     table = _ContinuedCSV(progress) if resumed and os.path.isfile(progress) else CSVOutputFormat(progress)
-    return Logger(str(out), [table, TensorBoardOutputFormat(str(out / "tb"))])
+    # TensorBoard where it is installed (the [extra] that `train` needs; a tune trial or an API call may lack it).
+    has_tensorboard = importlib.util.find_spec("tensorboard") is not None
+    return Logger(str(out), [table, *([TensorBoardOutputFormat(str(out / "tb"))] if has_tensorboard else [])])
 
 
 def _elapsed_before(out: Path) -> float:

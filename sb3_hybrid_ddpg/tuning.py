@@ -9,6 +9,7 @@ import math
 import os
 import random
 import socket
+import tempfile
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -193,9 +194,10 @@ def objective(trial: optuna.Trial, config: TuneConfig, sweep: bool = False) -> f
 def _train_seed(
     trial: optuna.Trial, config: TuneConfig, hp: dict[str, Any], reward: dict[str, Any], seed: int, offset: int
 ) -> tuple[dict[str, float], list[tuple[float, float]]]:
-    """One seed of a trial: its final test result and its training episodes (length, success)."""
-    env = make_env(config.env_id, config.variant, seed=seed, env_kwargs=hp.get("env_kwargs"), reward_kwargs=reward)
-    model = build_model(config.algo, env, config.variant, hp, seed=seed)
+    """One seed of a trial, trained by :func:`~sb3_hybrid_ddpg.runs.train_run` (the one run path) in a folder of
+    its own that goes once the seed is done: its final test result and its training episodes (length, success)."""
+    from .runs import train_run
+
     callback = _ReportEvaluations(trial, config, offset)
     episodes: list[tuple[float, float]] = []
 
@@ -206,19 +208,34 @@ def _train_seed(
             )
             return True
 
-    try:
-        model.learn(config.timesteps, callback=[callback, Episodes()])
-    finally:
-        env.close()
-    result = callback.last or evaluate(
-        model,
-        config.env_id,
-        n_episodes=config.eval_episodes,
-        env_kwargs={"max_episode_steps": config.eval_max_episode_steps},
-    )
-    if not all(math.isfinite(float(p.detach().sum())) for p in model.policy.parameters()):
-        raise FloatingPointError("the policy's parameters are not finite (diverged training)")
-    return result, episodes
+        def _on_training_end(self) -> None:
+            if not callback.last:  # no periodic test fell on a step: the trained model's
+                callback.last = evaluate(
+                    self.model,
+                    config.env_id,
+                    n_episodes=config.eval_episodes,
+                    env_kwargs={"max_episode_steps": config.eval_max_episode_steps},
+                )
+            if not all(math.isfinite(float(p.detach().sum())) for p in self.model.policy.parameters()):
+                raise FloatingPointError("the policy's parameters are not finite (diverged training)")
+
+    # The trial's reward constants as an rl-zoo3 entry gives them: the shaping discounts with the entry's gamma.
+    entry = {**hp, "env_wrapper": [{"sb3_hybrid_ddpg.wrappers.HybridRewardWrapper": reward}]}
+    with tempfile.TemporaryDirectory(prefix=f"trial{trial.number}_seed{seed}_") as folder:
+        train_run(
+            Path(folder) / "run",
+            algo=config.algo,
+            env_id=config.env_id,
+            variant=config.variant,
+            timesteps=config.timesteps,
+            seed=seed,
+            entry=entry,
+            checkpoint_every=config.timesteps,  # a trial is short: the final checkpoint only
+            eval_episodes=0,  # the trial's own tests, above
+            verbose=0,
+            callbacks=[callback, Episodes()],
+        )
+    return callback.last, episodes
 
 
 def convergence_episode(lengths: list[float], window: int = 100, tolerance: float = 0.1) -> int | None:

@@ -42,8 +42,9 @@ def test_changed_hyperparams_names_each_key_the_job_now_resolves_otherwise(tmp_p
 def test_a_grid_run_stopped_mid_run_resumes_from_its_checkpoint(tmp_path: Path, monkeypatch) -> None:
     import pytest
 
-    import cross_task
     from sb3_hybrid_ddpg import training
+
+    import cross_task
 
     job = {**cross_task.job("Pendulum-v1", "ddpg_ranked", 0, smoke=True), "folder": str(tmp_path)}
     (tmp_path / "Pendulum-v1").mkdir()

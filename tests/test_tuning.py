@@ -81,7 +81,9 @@ def test_two_trial_study_end_to_end_writes_best_json_and_yaml(tmp_path):
 
 
 def test_a_failing_trial_is_recorded_and_the_study_goes_on(tmp_path, monkeypatch):
-    real_build = tuning.build_model
+    from sb3_hybrid_ddpg import runs
+
+    real_build = runs.build_model  # a trial trains through runs.train_run
     calls = []
 
     def flaky(*args, **kwargs):
@@ -90,7 +92,7 @@ def test_a_failing_trial_is_recorded_and_the_study_goes_on(tmp_path, monkeypatch
             raise RuntimeError("simulated NaN loss")
         return real_build(*args, **kwargs)
 
-    monkeypatch.setattr(tuning, "build_model", flaky)
+    monkeypatch.setattr(runs, "build_model", flaky)
     study = run_study(CONFIG, 2, f"sqlite:///{tmp_path / 'tune.db'}", "s")
     states = [t.state for t in study.trials]
     assert states.count(TrialState.FAIL) == 1 and len(finished(study)) == 2

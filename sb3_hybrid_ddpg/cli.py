@@ -15,7 +15,7 @@ import gymnasium as gym
 
 from . import __version__
 from .runs import DEFAULT_CHECKPOINT_EVERY, RunError, RunExistsError, has_checkpoint, is_finished, train_run
-from .training import ALGOS, VARIANTS, evaluate, make_env, record_gif
+from .training import ALGOS, BUFFER_KINDS, REWARDS, VARIANTS, evaluate, make_env, record_gif, variant_of
 
 DEFAULT_ENV = "KukaReach-v0"
 DEFAULT_STORAGE = "sqlite:///runs/tune.db"
@@ -97,6 +97,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     require_extra("train", "extra")  # TensorBoard logs, the learning-curve plot, the progress bar
 
     torch.set_num_threads(args.threads)
+    args.variant = variant_of(args.reward, args.buffer, args.variant)
     import_packages(args.gym_packages)
     out = Path(args.output_dir or default_output_dir(args.algo, args.env, args.variant, args.seed))
     hyperparams = _json_argument("--hyperparams", args.hyperparams)
@@ -274,9 +275,21 @@ def parser() -> argparse.ArgumentParser:
     train_p.add_argument(
         "--variant",
         choices=sorted(VARIANTS),
-        default=DEFAULT_VARIANT,
-        help="original: native reward, stock buffer; hybrid: paper reward; ranked: ranked buffer; "
-        "paper: both; potential: hover-trap-free reward + ranked buffer; hybrid_potential: hover-trap-free reward",
+        help="a name for a reward and a buffer: original: native, sb3; hybrid: hybrid, sb3; ranked: native, ranked; "
+        "paper: hybrid, ranked; potential: hybrid-potential, ranked; hybrid_potential: hybrid-potential, sb3 "
+        f"(default: {DEFAULT_VARIANT}; or name the axes with --reward and --buffer)",
+    )
+    train_p.add_argument(
+        "--reward",
+        choices=list(REWARDS),
+        help="native: the env's own; hybrid: the paper's eq. 6-11; hybrid-potential: its zone bonuses as "
+        "potential-based shaping, free of the hover trap (default: the variant's)",
+    )
+    train_p.add_argument(
+        "--buffer",
+        choices=list(BUFFER_KINDS),
+        help="sb3: SB3's buffer; ranked: the paper's two pools (with --her: SB3's HER buffer or the episode-ranked "
+        "one) (default: the variant's)",
     )
     train_p.add_argument(
         "--her",

@@ -42,6 +42,28 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "potential": {"zone_shaping": "potential", "ranked_buffer": True},
     "hybrid_potential": {"zone_shaping": "potential", "ranked_buffer": False},
 }
+#: The variants' two axes by name (``--reward`` / ``--buffer``): the zone shaping of the hybrid reward (None: the env's
+#: own reward) and whether the buffer is the ranked one; each (reward, buffer) pair is one variant.
+REWARDS: dict[str, str | None] = {"native": None, "hybrid": "paper", "hybrid-potential": "potential"}
+BUFFER_KINDS: dict[str, bool] = {"sb3": False, "ranked": True}
+
+
+def variant_of(reward: str | None = None, buffer: str | None = None, variant: str | None = None) -> str:
+    """The variant named by its axes, the others as in ``variant`` (default ``ranked``); refused if they disagree."""
+    base = _variant(variant or "ranked")
+    axes = {
+        "zone_shaping": base["zone_shaping"] if reward is None else REWARDS[reward],
+        "ranked_buffer": base["ranked_buffer"] if buffer is None else BUFFER_KINDS[buffer],
+    }
+    name = next(n for n, spec in VARIANTS.items() if spec == axes)
+    if variant is not None and name != variant:
+        raise ValueError(
+            f"variant {variant} is not reward {reward or 'as it'} with buffer {buffer or 'as it'} (that is {name}): "
+            "give the variant or the axes"
+        )
+    return name
+
+
 #: HER's settings where the rl-zoo3 entry has none (rl-zoo3's own for the goal-conditioned reach tasks).
 DEFAULT_HER_KWARGS: dict[str, Any] = {"goal_selection_strategy": "future", "n_sampled_goal": 4}
 # Keys of the rl-zoo3 entries that this module translates itself instead of passing to the algorithm.

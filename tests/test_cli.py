@@ -14,7 +14,16 @@ from stable_baselines3.common.monitor import load_results
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_hybrid_ddpg.cli import main
-from sb3_hybrid_ddpg.training import VARIANTS, build_model, evaluate, load_hyperparams, make_env, wilson_interval
+from sb3_hybrid_ddpg.training import (
+    REWARDS,
+    VARIANTS,
+    build_model,
+    evaluate,
+    load_hyperparams,
+    make_env,
+    variant_of,
+    wilson_interval,
+)
 
 # Tiny networks and short episodes: the command line and the run folder are under test, not learning.
 TINY = {
@@ -204,6 +213,8 @@ def test_a_finished_run_is_never_overwritten(tmp_path):
         (["tune", "--variant", "original"], 2, "variant"),
         (["tune", "--seeds-per-trial", "0"], 2, "--seeds-per-trial"),
         (["hyperparams", "--algo", "nope"], 2, "nope"),
+        (["train", "--variant", "original", "--buffer", "ranked"], 2, "give the variant or the axes"),
+        (["train", "--reward", "shaped"], 2, "--reward"),
     ],
 )
 def test_bad_arguments_end_in_one_line_and_leave_nothing_behind(tmp_path, monkeypatch, capsys, args, status, names):
@@ -597,3 +608,16 @@ def test_an_extension_stopped_before_its_first_checkpoint_resumes_from_the_finis
     assert "at 300 steps, 200 to go" in out_text and "empty one" in out_text
     assert strict_json(out / "run.json")["extended_from"] == [300]
     assert DDPG.load(out / "model.zip").num_timesteps == 500
+
+
+def test_the_reward_and_buffer_axes_name_each_variant(tmp_path):
+    for name, spec in VARIANTS.items():
+        reward = next(r for r, shaping in REWARDS.items() if shaping == spec["zone_shaping"])
+        buffer = "ranked" if spec["ranked_buffer"] else "sb3"
+        assert variant_of(reward, buffer) == name == variant_of(reward, buffer, name)
+    assert variant_of(reward="hybrid") == "paper"  # the other axis as in the default variant (ranked)
+    out = tmp_path / "run"
+    main(["train", "--output-dir", str(out), "--reward", "hybrid-potential", "--buffer", "sb3", *FAST])
+    run = strict_json(out / "run.json")
+    assert run["variant"] == "hybrid_potential" and run["reward"]["zone_shaping"] == "potential"
+    assert run["buffer"]["class"] == "stable_baselines3.common.buffers.ReplayBuffer"

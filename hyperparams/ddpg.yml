@@ -29,10 +29,11 @@ KukaReach-v0:
   # [64, 64] at learning rate 1e-3 with a gradient step every 2nd env step (docs/benchmarks.md, "Training speed"):
   # speed_final3, 5 seeds, side by side with DDPG + HER on KukaReachGoal-v0: 95 % test success after a median 10,000
   # env steps and 32 s of training against HER's 131 s (0.25x); 99.9-100 % at 25k and 100 % at 50k in 5 of 5 seeds
-  # (that HER is the KukaReachGoal-v0 entry below, [256, 256] at lr 3e-4: the ratio is the configuration's, not the
-  # buffer's alone; HER at this entry's settings: issue #26, benchmarks/studies/speed.sh)
-  # (1,000 test episodes), no collapse. What a step costs per configuration: docs/benchmarks.md, step_cost_levers. Every env step (train_freq 1) at 1e-3 collapsed on one seed of five after ~33k steps
-  # (speed_final); at 5e-4 it did not, but took 0.59x HER's time; 2e-3 collapsed within 15k.
+  # (1,000 test episodes), no collapse. That HER is the KukaReachGoal-v0 entry below, [256, 256] at lr 3e-4: the
+  # ratio is the configuration's, not the buffer's alone (HER at this entry's settings: issue #26,
+  # benchmarks/studies/speed.sh). What a step costs per configuration: docs/benchmarks.md, step_cost_levers. Every
+  # env step (train_freq 1) at 1e-3 collapsed on one seed of five after ~33k steps (speed_final); at 5e-4 it did not,
+  # but took 0.59x HER's time; 2e-3 collapsed within 15k.
   n_timesteps: 25000
   policy_kwargs: {net_arch: [64, 64]}
   learning_rate: 0.001

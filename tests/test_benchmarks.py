@@ -67,3 +67,49 @@ def test_a_grid_run_stopped_mid_run_resumes_from_its_checkpoint(tmp_path: Path, 
     assert times == sorted(times) and record["buffer_class"] == "RewardRankedReplayBuffer"
     steps = [episode[0] for episode in record["episodes"]]
     assert steps == sorted(steps) and len(steps) == len(set(steps))  # each episode once, across the two parts
+
+
+def _record(method: str, seed: int, successes: list[float], **extra) -> dict:
+    steps = [1000 * (i + 1) for i in range(len(successes))]
+    curve = [
+        {"timesteps": t, "success_rate": s, "mean_return": -s, "wall_s": t / 100, "train_s": t / 200, "episodes": 20}
+        for t, s in zip(steps, successes, strict=True)
+    ]
+    episodes = [[10 * (i + 1), 10, 1.0, -1.0] for i in range(50)]
+    config = {"timesteps": steps[-1], "eval_every": 1000, "eval_episodes": 20, "checkpoint_episodes": 100}
+    config["checkpoints"] = steps[-3:]
+    return {
+        "method": method, "algo": "ddpg", "seed": seed, "curve": curve, "episodes": episodes,
+        "config": config, "hyperparams": {"learning_rate": 0.001}, "finished": True, **extra,
+    }  # fmt: skip
+
+
+def test_the_ablation_page_reports_the_records_and_their_commands(tmp_path: Path, monkeypatch) -> None:
+    import report
+
+    folder = tmp_path / "study"
+    folder.mkdir()
+    meta_config = {"timesteps": 4000, "eval_every": 1000, "eval_episodes": 20}
+    (folder / "meta.json").write_text(json.dumps({**common.run_metadata(), "config": meta_config, "methods": []}))
+    stored = {"command": "python benchmarks/ablation.py --name study", "commit": "abc1234"}
+    runs = [
+        _record("ranked", 0, [0.5, 1.0, 1.0, 1.0], **stored),
+        _record("ranked", 1, [0.2, 0.6, 0.96, 0.9], **stored),
+        _record("original", 0, [0.1, 0.2, 0.3, 0.4], **stored),
+        _record("original", 1, [0.1, 0.3, 0.5, 0.7]),  # recorded before commands were stored
+    ]
+    for record in runs:
+        (folder / f"{record['method']}_seed{record['seed']}.json").write_text(json.dumps(record))
+    monkeypatch.setattr(report, "RESULTS", tmp_path)
+    monkeypatch.setattr(report, "IMG", tmp_path)
+    text = "\n".join(report.ablation_section("study"))
+    # Means ± std over the seeds at the three checkpoints; the final column's IQM; reaching 95 % and its medians.
+    assert "| ranked | " in text and "| 80.0% ± 20.0% | 98.0% ± 2.0% | 95.0% ± 5.0% |" in text
+    assert "| 2/2, 2500 steps, 12 s |" in text  # first at >= 95 %: 2,000 and 3,000 steps, 10 s and 15 s
+    assert "| original | " in text and "| 0/2, — steps, — |" in text
+    assert "- `python benchmarks/ablation.py --name study` at commit `abc1234`: 3 runs" in text
+    assert "- 1 run recorded before each record stored its command" in text
+    assert (
+        text.count("Rebuilt from the records") == 1
+    )  # a record without a command: the command is rebuilt, and says so
+    assert (tmp_path / "study.png").is_file()

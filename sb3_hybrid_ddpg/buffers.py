@@ -25,13 +25,14 @@ class Tier(IntEnum):
     EMPTY = 3
 
 
-DROPPED, UNIFORM, PRIORITY, EMPTY = Tier
+#: The tiers as plain ints, which the code uses: NumPy compares an array with an IntEnum member ~5 us slower per call.
+DROPPED, UNIFORM, PRIORITY, EMPTY = (int(tier) for tier in Tier)
 #: Below this share of the valid transitions the uniform set is sampled from its index list, not by rejection.
 _REJECTION_MIN_SHARE = 0.05
 #: Rejection sampling draws this many times the candidates it needs (the set's expected hit rate is inside:
 #: ``need / share``), plus a few, so that one round almost always suffices; then at most this many rounds more.
-_OVERDRAW = {Tier.PRIORITY: 1.1, Tier.UNIFORM: 1.15}
-_OVERDRAW_EXTRA = {Tier.PRIORITY: 4, Tier.UNIFORM: 8}
+_OVERDRAW: dict[int, float] = {Tier.PRIORITY: 1.1, Tier.UNIFORM: 1.15}
+_OVERDRAW_EXTRA: dict[int, int] = {Tier.PRIORITY: 4, Tier.UNIFORM: 8}
 _REDRAW_ROUNDS = 3
 #: The band kept around each threshold, in ranks: twice the ranks a threshold can move between two re-rankings,
 #: plus this many.

@@ -14,9 +14,9 @@ from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
+from tasks import BASELINES, SEEDS, TASKS, methods_of
 
 from common import compare, iqm_ci, provenance
-from cross_task import BASELINES, SEEDS, TASKS, methods_of
 
 #: A part "helped" or "hurt" on a task when the Mann-Whitney test says so at this level, else "no clear difference".
 ALPHA = 0.05

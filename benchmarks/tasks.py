@@ -1,0 +1,171 @@
+"""The tasks and methods of the cross-task study (cross_task.py runs them, generalization.py reports them): one
+registry that both import, so neither imports the other."""
+
+from __future__ import annotations
+
+from typing import Any
+
+#: Hyperparameters for the goal-conditioned reach tasks. rl-zoo3 has none for DDPG or TD3 there; these are its
+#: TQC entries for PandaReach-v1 and FetchReach-v1 (gamma, learning rate, batch, learning_starts, [64, 64], HER's
+#: "future" with 4 goals) with our choices: Gaussian action noise 0.1 (rl-zoo3's DDPG/TD3 value for Pendulum-v1),
+#: a 100k buffer (rl-zoo3: 1M; either holds every transition of these budgets) and no observation normalisation
+#: (rl-zoo3 normalises for TQC; the parts under test do not depend on it).
+GOAL_HYPERPARAMS: dict[str, Any] = {
+    "policy": "MultiInputPolicy",
+    "gamma": 0.95,
+    "learning_rate": 0.001,
+    "batch_size": 256,
+    "buffer_size": 100_000,
+    "learning_starts": 1000,
+    "train_freq": 1,
+    "gradient_steps": 1,
+    "noise_type": "normal",
+    "noise_std": 0.1,
+    "policy_kwargs": {"net_arch": [64, 64]},
+    "replay_buffer_kwargs": {"goal_selection_strategy": "future", "n_sampled_goal": 4},
+}
+_GOAL = {"timesteps": 5000, "eval_every": 1000, "eval_episodes": 20, "final_episodes": 100, "metric": "success_rate"}
+#: task (its env id) -> packages that register it, its reward, whether it is goal-conditioned, whether the hybrid
+#: reward runs on it, budget and test schedule, the
+#: metric and the threshold that "env steps and wall-clock to" refer to.
+TASKS: dict[str, dict[str, Any]] = {
+    "PandaReach-v3": {
+        "packages": ["panda_gym"],
+        "reward": "sparse",
+        "goal": True,
+        "hybrid": True,
+        **_GOAL,
+        "threshold": 0.9,
+        # Why the hybrid reward fails with HER: its terms one at a time (3 seeds), on this task only.
+        "probes": ["ddpg_her_r1_safe", "ddpg_her_r1_sparse_safe", "ddpg_her_r1_zone_safe", "ddpg_her_hybrid_tuned"],
+    },
+    # rl-zoo3's 20k steps (its TQC entry): at 5k every method but one DDPG + HER seed stayed at 0 % (seeds 0-1,
+    # results/cross_task_fetch5k).
+    "FetchReach-v4": {
+        "packages": ["gymnasium_robotics"],
+        "reward": "sparse",
+        "goal": True,
+        "hybrid": True,
+        **_GOAL,
+        "timesteps": 20000,
+        "eval_every": 2000,
+        "threshold": 0.9,
+    },
+    # The hybrid reward replaces the env's reward, so on the dense twin it would repeat PandaReach-v3's runs.
+    "PandaReachDense-v3": {
+        "packages": ["panda_gym"],
+        "reward": "dense",
+        "goal": True,
+        "hybrid": False,
+        **_GOAL,
+        "threshold": 0.9,
+    },
+    # The paper's future work, a harder arm task (issue #23): sparse pushing, learned with HER. [256, 256] as in the
+    # probe that filed the issue. The budget comes from the pilot (results/push_pilot: stock DDPG + HER, 200k steps,
+    # tested every 10k): 100k, where its median test success lies inside 10-70 % (docs/generalization.md).
+    "PandaPush-v3": {
+        "packages": ["panda_gym"],
+        "reward": "sparse",
+        "goal": True,
+        "hybrid": True,
+        **_GOAL,
+        "timesteps": 100000,
+        "eval_every": 10000,
+        "eval_episodes": 50,
+        "threshold": 0.5,
+        "hyperparams": {"buffer_size": 1_000_000, "policy_kwargs": {"net_arch": [256, 256]}},
+        "methods": ["ddpg_her", "ddpg_her_ranked", "td3_her", "td3_her_ranked", "ddpg_her_hybrid_potential_safe"],
+    },
+    # A precise reach (issue #23): KukaReachGoal-v0 with a 1.5 cm success radius (its default: 5 cm) and 200-step
+    # episodes; the native dense -d reward, success ends an episode. Budget: from the pilot, as for pushing.
+    "KukaReachPrecise": {
+        "env_id": "KukaReachGoal-v0",
+        "env_kwargs": {"distance_threshold": 0.015, "max_episode_steps": 200},
+        "packages": [],
+        "reward": "dense",
+        "goal": True,
+        "hybrid": False,
+        **_GOAL,
+        "timesteps": 50000,
+        "eval_every": 2500,
+        "eval_episodes": 50,
+        "threshold": 0.9,
+        "methods": ["ddpg_her", "ddpg_her_ranked", "td3_her", "td3_her_ranked", "ddpg_her_safe"],
+    },
+    # rl-zoo3's own DDPG and TD3 entries (20k steps, 10k of them random); -200 is a common "solved" return.
+    "Pendulum-v1": {
+        "packages": [],
+        "reward": "dense",
+        "goal": False,
+        "hybrid": False,
+        "timesteps": 20000,
+        "eval_every": 2000,
+        "eval_episodes": 10,
+        "final_episodes": 50,
+        "metric": "mean_return",
+        "threshold": -200.0,
+    },
+}
+#: method -> (algo, variant, her)
+METHODS: dict[str, tuple[str, str, bool]] = {
+    "ddpg": ("ddpg", "original", False),
+    "ddpg_ranked": ("ddpg", "ranked", False),
+    "td3": ("td3", "original", False),
+    "td3_ranked": ("td3", "ranked", False),
+    "ddpg_her": ("ddpg", "original", True),
+    "td3_her": ("td3", "original", True),
+    "ddpg_hybrid": ("ddpg", "hybrid", False),
+    "ddpg_hybrid_potential": ("ddpg", "hybrid_potential", False),
+    "ddpg_her_hybrid": ("ddpg", "hybrid", True),
+    "ddpg_her_hybrid_potential": ("ddpg", "hybrid_potential", True),
+    # Issue #23: episode-ranked HER (EpisodeRankedHerReplayBuffer) and the HER-safe success (terminate_on_success).
+    "ddpg_her_ranked": ("ddpg", "ranked", True),
+    "td3_her_ranked": ("td3", "ranked", True),
+    "ddpg_her_safe": ("ddpg", "original", True),
+    "ddpg_her_hybrid_safe": ("ddpg", "hybrid", True),
+    "ddpg_her_hybrid_potential_safe": ("ddpg", "hybrid_potential", True),
+}
+#: The probe of why the hybrid reward fails with HER (issue #23): the potential shaping with HER-safe success,
+#: one term set or constant set each. method -> HybridRewardWrapper kwargs.
+REWARD_PROBES: dict[str, dict[str, Any]] = {
+    "ddpg_her_r1_safe": {"use_sparse": False, "use_direction": False, "use_zone": False},
+    "ddpg_her_r1_sparse_safe": {"use_direction": False, "use_zone": False},
+    "ddpg_her_r1_zone_safe": {"use_sparse": False, "use_direction": False},
+    "ddpg_her_hybrid_tuned_safe": {"preset": "kuka-tuned"},
+    "ddpg_her_hybrid_tuned": {"preset": "kuka-tuned"},  # the same without the HER-safe success
+}
+METHODS.update({name: ("ddpg", "hybrid_potential", True) for name in REWARD_PROBES})
+#: The methods whose relabelled transitions that reach their goal are terminal.
+SAFE = {name for name in METHODS if name.endswith("_safe")}
+#: method -> the method it changes one part of: what "helped" or "hurt" is measured against.
+BASELINES = {
+    "ddpg_ranked": "ddpg",
+    "td3_ranked": "td3",
+    "ddpg_her": "ddpg",
+    "td3_her": "td3",
+    "ddpg_hybrid": "ddpg",
+    "ddpg_hybrid_potential": "ddpg",
+    "ddpg_her_hybrid": "ddpg_her",
+    "ddpg_her_hybrid_potential": "ddpg_her",
+    "ddpg_her_ranked": "ddpg_her",
+    "td3_her_ranked": "td3_her",
+    "ddpg_her_safe": "ddpg_her",
+    "ddpg_her_hybrid_safe": "ddpg_her",
+    "ddpg_her_hybrid_potential_safe": "ddpg_her",
+    **{name: "ddpg_her" for name in REWARD_PROBES},
+}
+SEEDS = [0, 1, 2, 3, 4]
+SMOKE = {"timesteps": 300, "eval_every": 100, "eval_episodes": 1, "final_episodes": 2, "learning_starts": 100}
+
+
+def methods_of(task: str) -> list[str]:
+    spec = TASKS[task]
+    if "methods" in spec:
+        return list(spec["methods"])
+    names = ["ddpg", "ddpg_ranked", "td3", "td3_ranked"]
+    if spec["goal"]:
+        names += ["ddpg_her", "td3_her", "ddpg_her_ranked", "td3_her_ranked", "ddpg_her_safe"]
+    if spec["hybrid"]:
+        names += ["ddpg_hybrid", "ddpg_hybrid_potential", "ddpg_her_hybrid", "ddpg_her_hybrid_potential"]
+        names += ["ddpg_her_hybrid_safe", "ddpg_her_hybrid_potential_safe", "ddpg_her_hybrid_tuned_safe"]
+    return names + [name for name in REWARD_PROBES if name in spec.get("probes", ())]

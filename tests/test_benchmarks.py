@@ -113,3 +113,11 @@ def test_the_ablation_page_reports_the_records_and_their_commands(tmp_path: Path
         text.count("Rebuilt from the records") == 1
     )  # a record without a command: the command is rebuilt, and says so
     assert (tmp_path / "study.png").is_file()
+
+
+def test_the_summary_links_to_the_headings_mkdocs_makes() -> None:
+    import report
+
+    assert report.anchor("Ablation (speed_final)") == "#ablation-speed_final"
+    assert report.anchor("Training speed (issue 15)") == "#training-speed-issue-15"
+    assert report.anchor("Env throughput") == "#env-throughput"

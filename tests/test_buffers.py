@@ -3,6 +3,7 @@ import pickle
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch as th
 from gymnasium import spaces
 from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
@@ -44,7 +45,9 @@ def test_shapes_dtypes_and_pairing(n_envs, n_adds, optimize_memory_usage):
     batch = buffer.sample(64)
     assert batch.observations.shape == (64, 20) and batch.next_observations.shape == (64, 20)
     assert batch.actions.shape == (64, 7) and batch.rewards.shape == (64, 1) and batch.dones.shape == (64, 1)
-    assert batch.observations.dtype == batch.rewards.dtype == batch.observations.dtype
+    # SB3's stock buffer returns float32 tensors from float32 storage: the ranked one must too.
+    for tensor in (batch.observations, batch.next_observations, batch.actions, batch.rewards, batch.dones):
+        assert tensor.dtype == th.float32, tensor.dtype
     obs = batch.observations.numpy()
     # What was ranked is what is returned: the reward belongs to the returned observation's transition.
     np.testing.assert_array_equal(obs[:, 0], batch.rewards.numpy()[:, 0])
@@ -115,8 +118,9 @@ def test_sets_are_sampled_uniformly():
     tiers = buffer.tiers[:100, 0]
     assert counts[tiers == DROPPED].sum() == 0
     # 20 priority members share half of 51,200 draws: 1,280 each; 60 uniform members 427 each.
-    for tier, expected in ((PRIORITY, 25600 / 20), (UNIFORM, 25600 / 60)):
+    for tier, expected, members in ((PRIORITY, 25600 / 20, 20), (UNIFORM, 25600 / 60, 60)):
         observed = counts[tiers == tier]
+        assert len(observed) == members  # the sets hold what the fractions say, so the check below checks something
         assert np.all(np.abs(observed - expected) < 6 * np.sqrt(expected))
 
 

@@ -270,6 +270,9 @@ SPEED_RUNS = [
     "speed_lr5e4",
     "speed_final3",
     "speed_levers",
+    # Issue #26: sample-efficiency levers of the shipped entry, and DDPG + HER's own sweep (benchmarks/studies/speed.sh).
+    "speed_sample",
+    "speed_peers",
 ]
 
 

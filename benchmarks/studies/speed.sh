@@ -19,3 +19,10 @@ python benchmarks/ablation.py --name speed_peers $PROTOCOL --seeds 0 1 2 --worke
   her:learning_rate=0.001 her:train_freq=2 her:learning_rate=0.001,train_freq=2 \
   her:net_arch=64x64 her:net_arch=64x64,learning_rate=0.001 her:net_arch=64x64,train_freq=2 \
   her:net_arch=64x64,learning_rate=0.001,train_freq=2 her_ranked:net_arch=64x64,learning_rate=0.001,train_freq=2
+
+# Next (not run yet; pick HER's best from speed_peers first, and any lever that reached 95 % sooner than `ranked`):
+# the comparison on 10 held-out seeds, side by side, one command so that the arms share the machine's load:
+# python benchmarks/ablation.py --name speed_matched $PROTOCOL --seeds 10 11 12 13 14 15 16 17 18 19 --workers 2 \
+#   --methods ranked ranked:gamma=0.92,priority_weight=0.71298898,priority_fraction=0.30187264,drop_fraction=0.00627799 \
+#   her:net_arch=64x64,learning_rate=0.001,train_freq=2 her:<best of speed_peers> td3_her... sac_her...
+# (TD3 + HER and SAC + HER need ablation.py methods on KukaReachGoal-v0 first.)

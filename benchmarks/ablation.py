@@ -44,6 +44,9 @@ METHODS: dict[str, tuple[str, str, str]] = {
     "her": ("ddpg", "original", "KukaReachGoal-v0"),
     # DDPG + HER with the episode-ranked HER buffer (sb3_hybrid_ddpg.her): the ranked buffer in HER's form.
     "her_ranked": ("ddpg", "ranked", "KukaReachGoal-v0"),
+    # The strongest peers with HER (issue #26): TD3 and SAC on the goal-conditioned id, their shipped HER entries.
+    "td3_her": ("td3", "original", "KukaReachGoal-v0"),
+    "sac_her": ("sac", "original", "KukaReachGoal-v0"),
     "td3": ("td3", "original", "KukaReach-v0"),
     "sac": ("sac", "original", "KukaReach-v0"),
     "td3_ranked": ("td3", "ranked", "KukaReach-v0"),

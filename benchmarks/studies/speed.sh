@@ -24,5 +24,5 @@ python benchmarks/ablation.py --name speed_peers $PROTOCOL --seeds 0 1 2 --worke
 # the comparison on 10 held-out seeds, side by side, one command so that the arms share the machine's load:
 # python benchmarks/ablation.py --name speed_matched $PROTOCOL --seeds 10 11 12 13 14 15 16 17 18 19 --workers 2 \
 #   --methods ranked ranked:gamma=0.92,priority_weight=0.71298898,priority_fraction=0.30187264,drop_fraction=0.00627799 \
-#   her:net_arch=64x64,learning_rate=0.001,train_freq=2 her:<best of speed_peers> td3_her... sac_her...
-# (TD3 + HER and SAC + HER need ablation.py methods on KukaReachGoal-v0 first.)
+#   her:net_arch=64x64,learning_rate=0.001,train_freq=2 her:<best of speed_peers> td3_her:<...> sac_her:<...>
+# (td3_her / sac_her: their shipped KukaReachGoal-v0 entries, with the best of the same sweep.)

@@ -53,9 +53,12 @@ def job(task: str, method: str, seed: int, smoke: bool = False) -> dict[str, Any
         hp["replay_buffer_kwargs"] = {**hp["replay_buffer_kwargs"], "terminate_on_success": True}
     config = {k: spec[k] for k in ("timesteps", "eval_every", "eval_episodes")}
     config.update(checkpoint_episodes=spec["final_episodes"], test_max_steps=None)
+    env_kwargs = dict(spec.get("env_kwargs", {}))
     if smoke:
         hp["learning_starts"] = SMOKE["learning_starts"]
         config.update({k: v for k, v in SMOKE.items() if k in config}, checkpoint_episodes=SMOKE["final_episodes"])
+        if "max_episode_steps" in env_kwargs:  # an episode ends before learning starts, as SB3's HER needs
+            env_kwargs["max_episode_steps"] = min(env_kwargs["max_episode_steps"], SMOKE["learning_starts"] // 2)
     config["checkpoints"] = [config["timesteps"]]
     return {
         "name": f"{task}/{method}_seed{seed}",
@@ -68,7 +71,7 @@ def job(task: str, method: str, seed: int, smoke: bool = False) -> dict[str, Any
         "gym_packages": spec["packages"],
         "seed": seed,
         "hyperparams": hp,
-        "env_kwargs": dict(spec.get("env_kwargs", {})),
+        "env_kwargs": env_kwargs,
         "test_env_kwargs": {k: v for k, v in spec.get("env_kwargs", {}).items() if k != "max_episode_steps"},
         # The potential shaping's discount is the algorithm's.
         "reward_kwargs": {

@@ -335,3 +335,22 @@ def test_a_bad_env_is_refused_before_any_trial_and_a_study_keeps_its_settings(tm
         main([*tune_command(storage, 2, timesteps=200)[3:], "--output-dir", str(tmp_path)])
     err = capsys.readouterr().err
     assert stopped.value.code == 2 and "timesteps" in err and "--study-name" in err
+
+
+def test_best_yaml_builds_what_the_best_trial_trained(tmp_path, monkeypatch):
+    from sb3_hybrid_ddpg import runs
+
+    built = []
+    describe = runs._describe
+    monkeypatch.setattr(runs, "_describe", lambda *args: built.append(describe(*args)) or built[-1])
+    study = run_study(CONFIG, 1, f"sqlite:///{tmp_path / 'tune.db'}", "s")
+    _, yaml_path = write_best(study, CONFIG, tmp_path)
+    (entry,) = yaml.safe_load(yaml_path.read_text()).values()
+    # The YAML through the package's run path, as a user would train it: the same reward, buffer and algorithm.
+    runs.train_run(tmp_path / "again", variant=CONFIG.variant, timesteps=60, entry=entry, eval_episodes=1, verbose=0)
+    trial, again = built
+    assert again["reward"] == trial["reward"] and again["reward"]["wrapper"] == "HybridRewardWrapper"
+    assert again["buffer"] == trial["buffer"]
+    for key in ("gamma", "learning_rate", "batch_size", "policy_kwargs"):
+        assert again["hyperparams"][key] == trial["hyperparams"][key], key
+    assert trial["reward"]["gamma"] == trial["hyperparams"]["gamma"]  # one discount for the shaping and the algorithm

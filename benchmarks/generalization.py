@@ -14,6 +14,7 @@ from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
+from records import load as load_record
 from tasks import BASELINES, SEEDS, TASKS, methods_of
 
 from common import compare, iqm_ci, provenance
@@ -77,7 +78,7 @@ def load(folder: Path) -> dict[str, dict[str, list[dict[str, Any]]]]:
     """task -> method -> finished records, in seed order."""
     runs: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for path in sorted(folder.glob("*/*.json")):
-        record = json.loads(path.read_text())
+        record = load_record(path)
         if record.get("finished"):
             runs.setdefault(record["task"], {}).setdefault(record["method"], []).append(record)
     for task, methods in runs.items():

@@ -28,6 +28,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import records
+
 from sb3_hybrid_ddpg.training import save_json
 
 from common import run_metadata
@@ -185,6 +187,7 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
     run_dir = Path(job["folder"]) / "runs" / job["name"] if shared else Path(tempfile.mkdtemp()) / job["name"]
     resume = has_checkpoint(run_dir)
     record: dict[str, Any] = {
+        "schema": records.SCHEMA,
         **{k: job[k] for k in ("method", "algo", "variant", "env_id", "seed", "config")},
         "task": job.get("task"),
         "her": job.get("her", False),
@@ -194,9 +197,9 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
     }
     if resume and partial is not None and partial.is_file():  # the curve up to the checkpoint: later points are redone
         steps = max(int(p.name.removeprefix("step_")) for p in (run_dir / "checkpoints").glob("step_*"))
-        before = json.loads(partial.read_text())
+        before = records.load(partial)
         record["curve"] = [c for c in before["curve"] if c["timesteps"] <= steps]
-        record["episodes"] = [e for e in before["episodes"] if e[0] <= steps]
+        record["episodes"] = [e for e in before["episodes"] if e["t"] <= steps]
         record["resumed_from"] = [*before.get("resumed_from", []), steps]
     last = record["curve"][-1] if record["curve"] else {"wall_s": 0.0, "train_s": 0.0}
     test_env_kwargs = dict(job.get("test_env_kwargs", {}))  # the task's own settings (a success radius, say)
@@ -238,7 +241,8 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
             for info in self.locals["infos"]:
                 if "episode" in info:
                     success = float(info["is_success"]) if "is_success" in info else None
-                    record["episodes"].append([self.num_timesteps, info["episode"]["l"], success, info["episode"]["r"]])
+                    episode = records.episode(self.num_timesteps, info["episode"]["l"], success, info["episode"]["r"])
+                    record["episodes"].append(episode)
             stop = len(record["episodes"]) >= config.get("episodes", float("inf"))
             if stop or self.num_timesteps >= config["timesteps"]:  # stopped by the episodes, or the end: tested
                 if stop and self.num_timesteps not in config["checkpoints"]:

@@ -13,6 +13,7 @@ from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
+from records import load as load_record
 
 from sb3_hybrid_ddpg.tuning import convergence_episode
 
@@ -212,7 +213,7 @@ def tune_section() -> list[str]:
 def load_runs(name: str) -> dict[str, list[dict[str, Any]]]:
     runs: dict[str, list[dict[str, Any]]] = {}
     for path in sorted((RESULTS / name).glob("*_seed*.json")):
-        record = json.loads(path.read_text())
+        record = load_record(path)
         if record.get("finished"):
             runs.setdefault(record["method"], []).append(record)
     return runs
@@ -233,7 +234,7 @@ def first_reaching(record: dict[str, Any], level: float = 0.95) -> dict[str, Any
 
 def converged_at(record: dict[str, Any]) -> int | None:
     """The convergence episode; None with under two windows of episodes or lengths settled at the episode limit."""
-    lengths = [e[1] for e in record["episodes"]]
+    lengths = [e["l"] for e in record["episodes"]]
     limit = (record.get("hyperparams", {}).get("env_kwargs") or {}).get("max_episode_steps", 1000)
     if len(lengths) < 2 * WINDOW or np.mean(lengths[-WINDOW:]) >= 0.95 * limit:
         return None
@@ -247,12 +248,12 @@ def collapsed(record: dict[str, Any]) -> bool:
     return first is not None and min(rates[first:]) < 0.8
 
 
-def per_episode(records: list[dict[str, Any]], column: int, window: int = WINDOW) -> np.ndarray:
+def per_episode(runs: list[dict[str, Any]], key: str, window: int = WINDOW) -> np.ndarray:
     """Mean over seeds of a training-episode column, averaged over the last ``window`` episodes (fewer at
     the start), cut to the shortest seed."""
     series = []
-    for record in records:
-        x = np.array([e[column] for e in record["episodes"] if len(e) > column], dtype=float)  # older runs: no returns
+    for record in runs:
+        x = np.array([e[key] for e in record["episodes"] if e[key] is not None], dtype=float)  # older runs: no returns
         sums = np.cumsum(x)
         sums[window:] -= sums[:-window].copy()  # a sum over the last ``window`` episodes
         series.append(sums / np.minimum(np.arange(1, len(x) + 1), window))
@@ -487,8 +488,8 @@ def ablation_section(name: str = "ablation") -> list[str]:
             steps, success.mean(0) - success.std(0), success.mean(0) + success.std(0), alpha=0.15, color=color
         )
         table = np.array([[c["success_rate"] for c in checkpoint_points(r)] for r in records])
-        for column, panel, scale in ((1, axes[0, 1], 1), (3, axes[0, 2], 1), (2, axes[1, 1], 100)):
-            values = per_episode(records, column) * scale
+        for key, panel, scale in (("l", axes[0, 1], 1), ("r", axes[0, 2], 1), ("success", axes[1, 1], 100)):
+            values = per_episode(records, key) * scale
             if len(values):
                 panel.plot(np.arange(1, len(values) + 1), values, label=method, color=color)
         width = 0.8 / len(runs)

@@ -65,7 +65,7 @@ def test_a_grid_run_stopped_mid_run_resumes_from_its_checkpoint(tmp_path: Path, 
     assert [c["timesteps"] for c in record["curve"]] == [100, 200, 300]  # the interrupted test is made up for
     times = [c["train_s"] for c in record["curve"]]
     assert times == sorted(times) and record["buffer_class"] == "RewardRankedReplayBuffer"
-    steps = [episode[0] for episode in record["episodes"]]
+    steps = [episode["t"] for episode in record["episodes"]]
     assert steps == sorted(steps) and len(steps) == len(set(steps))  # each episode once, across the two parts
 
 
@@ -121,3 +121,17 @@ def test_the_summary_links_to_the_headings_mkdocs_makes() -> None:
     assert report.anchor("Ablation (speed_final)") == "#ablation-speed_final"
     assert report.anchor("Training speed (issue 15)") == "#training-speed-issue-15"
     assert report.anchor("Env throughput") == "#env-throughput"
+
+
+def test_older_records_are_migrated_when_read(tmp_path: Path) -> None:
+    import records
+
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps({"episodes": [[100, 100, 1.0], [250, 150, 0.0, -3.5]], "curve": []}))
+    record = records.load(path)
+    assert record["schema"] == records.SCHEMA
+    assert record["episodes"] == [
+        {"t": 100, "l": 100, "success": 1.0, "r": None},  # schema 1 before returns were recorded
+        {"t": 250, "l": 150, "success": 0.0, "r": -3.5},
+    ]
+    assert records.migrate(record) is record  # current records pass through untouched

@@ -74,7 +74,7 @@ def test_grid_completes_every_run_once_after_a_worker_is_killed(tmp_path: Path) 
         assert record["finished"], path.name
         # Once: a restarted run starts its record anew, it does not append to the killed attempt's.
         assert [point["timesteps"] for point in record["curve"]] == [100, 200, 300], path.name
-        steps = [episode[0] for episode in record["episodes"]]
+        steps = [episode["t"] for episode in record["episodes"]]
         assert steps == sorted(steps) and len(steps) == len(set(steps)), path.name
         # The command that made it, as typed from the repository root, and the commit it ran at.
         assert record["command"] == "python benchmarks/cross_task.py " + " ".join(command[2:]), record["command"]

@@ -46,11 +46,16 @@ def run_metadata() -> dict[str, Any]:
     }
 
 
+#: The commit and versions when this benchmark started: commits made while it runs are not its code.
+STARTED = run_metadata()
+
+
 def save(name: str, data: dict[str, Any], figure: Any) -> Path:
-    """Write ``results/<name>.json`` and ``results/<name>.png``; return the JSON path."""
+    """Write ``results/<name>.json`` (with :data:`STARTED`'s commit and versions) and ``results/<name>.png``; return
+    the JSON path."""
     RESULTS.mkdir(parents=True, exist_ok=True)
     path = RESULTS / f"{name}.json"
-    path.write_text(json.dumps({**run_metadata(), **data}, indent=2) + "\n")
+    path.write_text(json.dumps({**STARTED, **data}, indent=2) + "\n")
     figure.savefig(RESULTS / f"{name}.png", dpi=120, bbox_inches="tight")
     return path
 

@@ -98,18 +98,26 @@ def spin(_: int) -> float:
 
 
 def train(_: int) -> float:
-    """Seconds for one trial's training alone, without Optuna: the same workload as a trial."""
+    """Seconds for one trial's training alone, without Optuna: the same workload as a trial (the run path a trial
+    trains through, into a folder of its own, without its tests)."""
     import torch
 
-    from sb3_hybrid_ddpg.training import build_model, load_hyperparams, make_env
+    from sb3_hybrid_ddpg.runs import train_run
+    from sb3_hybrid_ddpg.training import load_hyperparams
 
     torch.set_num_threads(1)
-    hp = {**load_hyperparams("ddpg"), **SMALL}
-    env = make_env("KukaReach-v0", "paper", seed=0, env_kwargs=hp["env_kwargs"])
-    model = build_model("ddpg", env, "paper", hp, seed=0)  # tune's default variant
-    start = time.perf_counter()
-    model.learn(TRAIN_STEPS)
-    return time.perf_counter() - start
+    with tempfile.TemporaryDirectory() as folder:
+        start = time.perf_counter()
+        train_run(
+            Path(folder) / "run",
+            variant="paper",  # tune's default variant
+            timesteps=TRAIN_STEPS,
+            entry={**load_hyperparams("ddpg"), **SMALL},
+            checkpoint_every=TRAIN_STEPS,
+            eval_episodes=0,
+            verbose=0,
+        )
+        return time.perf_counter() - start
 
 
 def ceiling(work: Callable[[int], float]) -> float:

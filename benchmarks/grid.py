@@ -267,7 +267,7 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
             seed=job["seed"],
             n_envs=int(job["hyperparams"].get("n_envs", 1)),
             her=job.get("her", False),
-            entry=hyperparams,
+            entry=None if resume else hyperparams,  # a resumed run continues with its run.json
             # A checkpoint at each test: a resumed run redoes at most one interval.
             checkpoint_every=config["eval_every"],
             resume=resume,

@@ -40,11 +40,8 @@ KukaReach-v0:
   train_freq: 2
   # The native -d reward. The hybrid reward with the paper's constants learned far slower (40.4 % on 5 held-out seeds
   # at 15k steps against 97.0 % for this entry); with the tuned constants (preset kuka-tuned) it reached 99.4 %
-  # +- 0.5 %, as good as this entry, and -d at the tuned gamma as well (99.8 %): docs/tuning_study.md. To train on
-  # the tuned hybrid reward, set gamma: 0.92031384 and
-  # replay_buffer_kwargs: {priority_weight: 0.71298898, priority_fraction: 0.30187264, drop_fraction: 0.00627799}
-  # and add (preset: paper gives the paper's constants; zone_shaping: paper is eq. 10 as printed):
-  #   env_wrapper: [{sb3_hybrid_ddpg.wrappers.HybridRewardWrapper: {preset: kuka-tuned, zone_shaping: potential}}]
+  # +- 0.5 %, as good as this entry, and -d at the tuned gamma as well (99.8 %): docs/tuning_study.md. The tuned
+  # hybrid reward (with its gamma and buffer constants) is an entry of its own: hyperparams/ddpg_kuka_tuned.yml.
   replay_buffer_class: importlib.import_module('sb3_hybrid_ddpg.buffers').RewardRankedReplayBuffer
   replay_buffer_kwargs: {priority_weight: 0.5, priority_fraction: 0.2, drop_fraction: 0.1}
 

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 import gymnasium as gym
+import yaml
 
 from . import __version__
 from .runs import DEFAULT_CHECKPOINT_EVERY, RunError, RunExistsError, has_checkpoint, is_finished, train_run
@@ -119,6 +120,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             save_replay_buffer=args.save_replay_buffer,
             progress_bar=args.progress_bar,
             gym_packages=args.gym_packages,
+            entry=_conf_entry(args.conf_file, args.env),
         )
     except RunExistsError as error:
         if is_finished(error.path):
@@ -244,6 +246,23 @@ def hyperparams_command(args: argparse.Namespace) -> None:
     print(path)
 
 
+def _conf_entry(conf_file: str | None, env_id: str) -> dict[str, Any] | None:
+    """``--conf-file``'s entry for ``env_id`` (rl-zoo3's option of the same name), or None for the shipped one."""
+    if conf_file is None:
+        return None
+    path = Path(conf_file)
+    if not path.is_file():
+        raise UsageError(f"--conf-file: no such file: {conf_file}")
+    try:
+        entries = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise UsageError(f"--conf-file {conf_file}: not valid YAML ({str(error).splitlines()[0]})") from None
+    if not isinstance(entries, dict) or not isinstance(entries.get(env_id), dict):
+        named = sorted(entries) if isinstance(entries, dict) else []
+        raise UsageError(f"--conf-file {conf_file} has no entry for {env_id}; it has: {', '.join(map(str, named))}")
+    return dict(entries[env_id])
+
+
 def _json_argument(name: str, text: str | None) -> dict[str, Any] | None:
     if text is None:
         return None
@@ -299,6 +318,10 @@ def parser() -> argparse.ArgumentParser:
     train_p.add_argument("--timesteps", type=positive_int, help="env steps (default: n_timesteps of the YAML entry)")
     train_p.add_argument("--seed", type=seed_int, default=0, help="seed of the algorithm and the training envs")
     train_p.add_argument("--n-envs", type=positive_int, default=1, help="training envs side by side")
+    train_p.add_argument(
+        "--conf-file",
+        help="an rl-zoo3 YAML file whose --env entry to train (default: the shipped hyperparams/<algo>.yml)",
+    )
     train_p.add_argument("--hyperparams", help="JSON overrides of the YAML entry, e.g. '{\"batch_size\": 64}'")
     train_p.add_argument("--output-dir", help="run folder (default: runs/<algo>/<env>_<variant>_seed<seed>)")
     train_p.add_argument("--resume", action="store_true", help="continue the run in --output-dir from its checkpoint")

@@ -117,6 +117,8 @@ def train_run(
     user_overrides: dict[str, Any] = {}
     extends = False  # resume a finished run: train it on to a larger timesteps
     if resume:
+        if entry is not None:
+            raise ValueError("entry (--conf-file) starts a run; resume continues with the hyperparameters in run.json")
         run = _resumable_run(out, timesteps)
         extends = _latest_checkpoint(out) is None
         given = {
@@ -143,7 +145,8 @@ def train_run(
         if algo not in ALGOS:
             raise ValueError(f"algo must be one of {sorted(ALGOS)}, got {algo!r}")
         user_overrides = dict(hyperparams or {})
-        _check_overrides(user_overrides, variant, n_envs)
+        # A caller's entry is checked as overrides are: its rl-zoo3 keys are honoured or refused, never dropped.
+        _check_overrides({**(entry or {}), **user_overrides}, variant, n_envs)
         hyperparams = {**(load_hyperparams(algo, env_id) if entry is None else entry), **user_overrides}
         timesteps = timesteps or int(hyperparams["n_timesteps"])
     if variant not in VARIANTS:

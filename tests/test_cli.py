@@ -32,6 +32,7 @@ TINY = {
     "batch_size": 16,
     "env_kwargs": {"max_episode_steps": 50},
 }
+TUNED = Path(__file__).resolve().parents[1] / "hyperparams" / "ddpg_kuka_tuned.yml"
 HER_KWARGS = '{{"replay_buffer_kwargs": {{{}}}}}'
 HYBRID = '{{"env_wrapper": [{{"sb3_hybrid_ddpg.wrappers.HybridRewardWrapper": {{{}}}}}]}}'
 FAST = ["--timesteps", "300", "--eval-episodes", "2", "--no-progress-bar", "--hyperparams", json.dumps(TINY)]
@@ -215,6 +216,15 @@ def test_a_finished_run_is_never_overwritten(tmp_path):
         (["hyperparams", "--algo", "nope"], 2, "nope"),
         (["train", "--variant", "original", "--buffer", "ranked"], 2, "give the variant or the axes"),
         (["train", "--reward", "shaped"], 2, "--reward"),
+        (["train", "--conf-file", "missing.yml"], 2, "missing.yml"),
+        (["train", "--conf-file", "broken.zip"], 2, "not valid YAML"),
+        (
+            ["train", "--env", "Pendulum-v1", "--conf-file", str(TUNED)],
+            2,
+            "no entry for Pendulum-v1; it has: KukaReach-v0",
+        ),
+        (["train", "--conf-file", str(TUNED)], 2, "which trains on the native reward"),  # its reward needs a variant
+        (["train", "--resume", "--conf-file", str(TUNED), "--variant", "potential"], 2, "resume continues"),
     ],
 )
 def test_bad_arguments_end_in_one_line_and_leave_nothing_behind(tmp_path, monkeypatch, capsys, args, status, names):
@@ -621,3 +631,15 @@ def test_the_reward_and_buffer_axes_name_each_variant(tmp_path):
     run = strict_json(out / "run.json")
     assert run["variant"] == "hybrid_potential" and run["reward"]["zone_shaping"] == "potential"
     assert run["buffer"]["class"] == "stable_baselines3.common.buffers.ReplayBuffer"
+
+
+def test_a_conf_file_entry_trains_with_its_reward_and_buffer(tmp_path):
+    from sb3_hybrid_ddpg.wrappers import PRESETS
+
+    out = tmp_path / "run"
+    main(["train", "--output-dir", str(out), "--conf-file", str(TUNED), "--variant", "potential", *FAST])
+    run = strict_json(out / "run.json")
+    tuned = PRESETS["kuka-tuned"]  # the same trial's constants, rounded to 8 decimals there
+    assert all(abs(run["reward"][key] - value) < 1e-7 for key, value in tuned.items()), run["reward"]
+    assert abs(run["hyperparams"]["gamma"] - tuned["gamma"]) < 1e-7
+    assert run["buffer"]["kwargs"]["priority_weight"] == pytest.approx(0.7129889803826767)

@@ -58,19 +58,16 @@ def test_every_shipped_entry_trains(algo, env_id, tmp_path):
     assert ("RewardRankedReplayBuffer" in config) == (env_id == "KukaReach-v0")
 
 
-def test_the_hybrid_reward_as_the_yaml_comments_add_it(tmp_path):
-    """The entries train on the native reward (the measured best); the form the YAML's comment gives adds the reward."""
-    entries = yaml.safe_load((ROOT / "hyperparams" / "ddpg.yml").read_text())
-    assert "env_wrapper" not in entries["KukaReach-v0"]
-    lines = (ROOT / "hyperparams" / "ddpg.yml").read_text().splitlines()
-    comment = next(line for line in lines if "#   env_wrapper" in line)
-    wrapper = yaml.safe_load(comment.split("env_wrapper:", 1)[1])
-    conf = tmp_path / "hybrid.yml"
-    conf.write_text(yaml.safe_dump({"KukaReach-v0": {**entries["KukaReach-v0"], "env_wrapper": wrapper}}))
-    result = train("ddpg", "KukaReach-v0", tmp_path, conf_file=conf)
+def test_the_tuned_hybrid_entry_is_the_studys_output_and_trains(tmp_path):
+    """ddpg.yml's entries train on the native reward (the measured best); the tuned hybrid reward is its own file."""
+    assert "env_wrapper" not in yaml.safe_load((ROOT / "hyperparams" / "ddpg.yml").read_text())["KukaReach-v0"]
+    shipped = ROOT / "hyperparams" / "ddpg_kuka_tuned.yml"
+    study = ROOT / "benchmarks" / "results" / "tune_study" / "random" / "best_ddpg.yml"
+    assert yaml.safe_load(shipped.read_text()) == yaml.safe_load(study.read_text())  # a copy, never edited by hand
+    result = train("ddpg", "KukaReach-v0", tmp_path, conf_file=shipped)
     assert result.returncode == 0, result.stderr[-3000:]
     config = (tmp_path / "logs" / "ddpg" / "KukaReach-v0_1" / "KukaReach-v0" / "config.yml").read_text()
-    assert "HybridRewardWrapper" in config
+    assert "HybridRewardWrapper" in config and "RewardRankedReplayBuffer" in config
 
 
 def test_train_enjoy_record_video_plot(tmp_path):

@@ -2,9 +2,12 @@
 
     python benchmarks/critic_probe.py                      # default rewards, seeds 0-2, 15k steps
     python benchmarks/critic_probe.py --methods original hybrid:use_direction=false,use_zone=false --seeds 0 1 2
+    python benchmarks/critic_probe.py --task FetchReach-v4 --methods ddpg_her_safe ddpg_her_hybrid_tuned_safe \
+        --timesteps 20000 --name critic_probe_fetch       # a cross_task.py task and its methods (HER among them)
 
 Each run trains DDPG (the shipped KukaReach-v0 entry, the method's reward and buffer as in ``ablation.py``), then
-runs ``--episodes`` deterministic test episodes on the *training* reward (up to 1,000 steps) and, at every step t
+runs ``--episodes`` deterministic test episodes on the *training* reward (up to 1,000 steps, whatever the env's own
+limit) and, at every step t
 that is at least ``1 / (1 - gamma)`` x 5 steps before a truncation (or in an episode that terminated):
 
 - ``q``: the critic's Q(s_t, pi(s_t)); ``mc``: the discounted return of the rest of the episode;
@@ -19,6 +22,7 @@ Results: ``results/<name>.json`` and ``.png`` (one point per run: action gap / Q
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import tempfile
 from pathlib import Path
@@ -27,26 +31,45 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
+from tasks import TASKS
 
+import cross_task
 from ablation import configure
 from common import RESULTS, save
 
 
-def probe(method: str, seed: int, timesteps: int, episodes: int, perturbations: int) -> dict[str, Any]:
+def setup(method: str, seed: int, task: str | None) -> dict[str, Any]:
+    """A method's run as ablation.py trains it on KukaReach-v0, or as cross_task.py does on ``task``."""
+    if task is None:
+        algo, variant, env_id, hp, env_kwargs, reward_kwargs = configure(method)
+        return {"algo": algo, "variant": variant, "env_id": env_id, "hyperparams": hp, "env_kwargs": env_kwargs,
+                "reward_kwargs": reward_kwargs, "her": False, "gym_packages": []}  # fmt: skip
+    return cross_task.job(task, method, seed)
+
+
+def probe(method: str, seed: int, timesteps: int, episodes: int, perturbations: int, task: str | None = None) -> dict:
     from sb3_hybrid_ddpg.runs import train_run
     from sb3_hybrid_ddpg.training import ALGOS, make_env
 
-    algo, variant, env_id, hp, env_kwargs, reward_kwargs = configure(method)  # as ablation.py trains it
-    entry = {**hp, "env_kwargs": env_kwargs}
+    job = setup(method, seed, task)
+    for package in job["gym_packages"]:
+        importlib.import_module(package)
+    algo, variant, env_id, hp, reward_kwargs = (
+        job[k] for k in ("algo", "variant", "env_id", "hyperparams", "reward_kwargs")
+    )
+    entry = {k: v for k, v in hp.items() if k != "n_envs"} | {"env_kwargs": job["env_kwargs"]}
     if reward_kwargs:
         entry["env_wrapper"] = [{"sb3_hybrid_ddpg.wrappers.HybridRewardWrapper": reward_kwargs}]
+    # 1,000-step test episodes (KukaReach-v0's registered limit): long enough to compare Q with the return where an
+    # env's own limit is shorter than the 5 / (1 - gamma) steps a comparison needs (FetchReach-v4: 50).
+    test_kwargs = {**job["env_kwargs"], "max_episode_steps": 1000}
+    test = make_env(env_id, variant, seed=10_000 + seed, env_kwargs=test_kwargs, reward_kwargs=reward_kwargs)
     with tempfile.TemporaryDirectory() as folder:  # trained by the package's run path, then read back
         run = Path(folder) / "run"
-        train_run(run, algo, env_id, variant, timesteps, seed, entry=entry, eval_episodes=0, verbose=0)
-        model: Any = ALGOS[algo].load(run / "model.zip", device="cpu")  # DDPG / TD3: its critic is read below
+        train_run(run, algo, env_id, variant, timesteps, seed, her=job["her"], entry=entry, eval_episodes=0, verbose=0)
+        # DDPG / TD3: its critic is read below; a HER model loads with an env.
+        model: Any = ALGOS[algo].load(run / "model.zip", env=test, device="cpu")
     gamma, noise_std = float(hp["gamma"]), float(hp.get("noise_std", 0.1))
-    test_kwargs = {k: v for k, v in env_kwargs.items() if k != "max_episode_steps"}  # the registered 1,000 steps
-    test = make_env(env_id, variant, seed=10_000 + seed, env_kwargs=test_kwargs, reward_kwargs=reward_kwargs)
     horizon = int(5 / (1 - gamma))
     q_all, mc_all, gaps, successes = [], [], [], []
     rng = np.random.default_rng(seed)
@@ -64,7 +87,12 @@ def probe(method: str, seed: int, timesteps: int, episodes: int, perturbations: 
                     -1,
                     1,
                 )
-                q_noisy = model.critic(obs_t.repeat(perturbations, 1), torch.as_tensor(noisy, dtype=torch.float32))[0]
+                repeated = (
+                    {k: v.repeat(perturbations, 1) for k, v in obs_t.items()}
+                    if isinstance(obs_t, dict)
+                    else obs_t.repeat(perturbations, 1)
+                )
+                q_noisy = model.critic(repeated, torch.as_tensor(noisy, dtype=torch.float32))[0]
             gaps.append(q - q_noisy.mean().item())
             qs.append(q)
             obs, reward, dones, infos = test.step(action)
@@ -83,6 +111,7 @@ def probe(method: str, seed: int, timesteps: int, episodes: int, perturbations: 
     test.close()
     q_arr, mc_arr = np.array(q_all), np.array(mc_all)
     return {
+        "task": task or "KukaReach-v0",
         "method": method,
         "seed": seed,
         "timesteps": timesteps,
@@ -111,6 +140,7 @@ def main() -> None:
             "hybrid_potential",
         ],
     )
+    parser.add_argument("--task", choices=sorted(TASKS), help="a cross_task.py task (default: the Kuka ablation's)")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--timesteps", type=int, default=15000)
     parser.add_argument("--episodes", type=int, default=20)
@@ -126,7 +156,7 @@ def main() -> None:
         for method in args.methods:
             if any(r["method"] == method and r["seed"] == seed for r in runs):
                 continue  # resumable: a finished run is kept
-            runs.append(probe(method, seed, args.timesteps, args.episodes, args.perturbations))
+            runs.append(probe(method, seed, args.timesteps, args.episodes, args.perturbations, args.task))
             print(json.dumps(runs[-1]), flush=True)
             save(args.name, {"runs": runs, "args": vars(args)}, figure)
     for index, method in enumerate(args.methods):

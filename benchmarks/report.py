@@ -167,6 +167,22 @@ def buffer_section() -> list[str]:
         "![buffer throughput](img/buffer_throughput.png)",
         "",
     ]
+    for path in sorted(RESULTS.glob("buffer_throughput_against_*.json")):  # a change to the buffer, before/after
+        other = json.loads(path.read_text())
+        lines += [
+            f"Against commit `{other['against']}`: `python benchmarks/buffer_throughput.py --against {other['against']} "
+            f"--repeats {other['repeats']}` (commit `{other['commit']}`): this commit's ranked buffer / that commit's, "
+            "interleaved with the others in one run; the twin control reads what identical code does.",
+            "",
+            "| size | n_envs | sample | add + sample | twin: sample | twin: add + sample |",
+            "| --- | --- | --- | --- | --- | --- |",
+            *(
+                f"| {r['size']:.0e} | {int(r['n_envs'])} | {_ratio(r, 'reference_sample_ratio')} | "
+                f"{_ratio(r, 'reference_step_ratio')} | {_ratio(r, 'twin_sample_ratio')} | {_ratio(r, 'twin_step_ratio')} |"
+                for r in other["results"]
+            ),
+            "",
+        ]
     return lines
 
 

@@ -11,8 +11,11 @@ Each job is one training run, a dict with a ``name``; its record is written to `
 driver when the run finishes, atomically, so a finished run is never written twice and a run that was killed
 leaves no finished record. Finished records are skipped when the grid is run again. A worker on a machine that
 shares the folder also writes the record after every evaluation (``finished: false``) so long runs can be
-watched; workers elsewhere return theirs when done. ``sb3_hybrid_ddpg`` (and the envs' packages) must be
-installed on every machine; this folder travels to the workers as Ray's ``working_dir``.
+watched, and trains in ``<folder>/runs/<name>/`` through the package's run path, checkpointing at each test: a
+run whose worker died (or a grid stopped at a session's end) resumes from its last test when run again. Workers
+elsewhere return their records when done. Each finished record carries the driver's command, commit and versions
+(``records.py``: the schema). ``sb3_hybrid_ddpg`` (and the envs' packages) must be installed on every machine;
+this folder travels to the workers as Ray's ``working_dir``.
 """
 
 from __future__ import annotations

@@ -65,8 +65,10 @@ ENGINE = [
     " when the run ends (atomically), so they land in one folder however many machines ran them; a worker that"
     " shares that folder also writes the record after every test (`finished: false`), to watch a long run.",
     "- Resumable: finished records are skipped when the command runs again. A run whose worker dies (killed, out of"
-    " memory, machine lost) is re-run from its start by Ray, up to 3 times (`tests/test_grid.py` kills one mid-run"
-    " and checks that every record is there once); a run that raises is reported and the command exits non-zero.",
+    " memory, machine lost) is re-run by Ray, up to 3 times (`tests/test_grid.py` kills one mid-run and checks that"
+    " every record is there once); where the worker shares the folder, the run trains in"
+    " `benchmarks/results/<name>/runs/` through the package's run path and resumes from its last test, also when the"
+    " whole command is stopped and run again. A run that raises is reported and the command exits non-zero.",
     "- Progress: a line per finished run with runs done, running and waiting, and an ETA from the rate so far.",
     "- Ray runs its workers at niceness 15, which starves them beside anything else on the machine; the local"
     " cluster sets 0, and `RAY_worker_niceness=0` does it for a cluster's machines.",

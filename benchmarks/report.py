@@ -390,21 +390,32 @@ def critic_probe_section(name: str = "critic_probe") -> list[str]:
     shutil.copy(RESULTS / f"{name}.png", IMG / f"{name}.png")
     keys = ["success_rate", "q_mean", "mc_mean", "q_error_abs", "q_mc_correlation", "action_gap", "q_spread"]
     rows = []
-    for method in dict.fromkeys(r["method"] for r in data["runs"]):
-        mine = [r for r in data["runs"] if r["method"] == method]
+    args = data["args"]
+    # A probe of chosen seeds (a cross-task one: a failed seed against a succeeding one) shows each run; else medians.
+    groups = (
+        [[r] for r in sorted(data["runs"], key=lambda r: (r["method"], r["seed"]))]
+        if args.get("task")
+        else [[r for r in data["runs"] if r["method"] == m] for m in dict.fromkeys(r["method"] for r in data["runs"])]
+    )
+    for mine in groups:
         medians = [float(np.median([r[k] for r in mine])) for k in keys]
         ratio = float(np.median([r["gap_over_spread"] for r in mine]))
         rows.append(
-            f"| `{method}` | {sorted(r['seed'] for r in mine)} | {medians[0]:.0%} | {medians[1]:.2f} | {medians[2]:.2f} | "
-            f"{medians[3]:.2f} | {medians[4]:.2f} | {medians[5]:.4f} | {medians[6]:.3f} | {ratio:.3f} |"
+            f"| `{mine[0]['method']}` | {sorted(r['seed'] for r in mine)} | {medians[0]:.0%} | {medians[1]:.2f} | "
+            f"{medians[2]:.2f} | {medians[3]:.2f} | {medians[4]:.2f} | {medians[5]:.4f} | {medians[6]:.3f} | {ratio:.3f} |"
         )
-    args = data["args"]
     return [
         f"## What the critic learns under each reward ({name})",
         "",
-        f"`python benchmarks/critic_probe.py --methods {' '.join(args['methods'])} --seeds {' '.join(map(str, args['seeds']))} "
-        f"--timesteps {args['timesteps']} --episodes {args['episodes']}` (commit `{data['commit']}`): DDPG with the "
-        "shipped `KukaReach-v0` entry and the method's reward, then deterministic test episodes on the training reward. "
+        f"`python benchmarks/critic_probe.py{' --task ' + args['task'] if args.get('task') else ''} --methods "
+        f"{' '.join(args['methods'])} --seeds {' '.join(map(str, args['seeds']))} --timesteps {args['timesteps']} "
+        f"--episodes {args['episodes']} --name {name}` (commit `{data['commit']}`): "
+        + (
+            f"the `{args['task']}` methods of `benchmarks/cross_task.py`, as that study trains them"
+            if args.get("task")
+            else "DDPG with the shipped `KukaReach-v0` entry and the method's reward"
+        )
+        + ", then deterministic test episodes (up to 1,000 steps) on the training reward. "
         "Q: the critic's Q(s, π(s)); MC: the discounted return actually collected from s (steps within 5/(1 − γ) of a "
         "truncation left out); action gap: Q(s, π(s)) minus the mean Q of 16 exploration-noise perturbations of π(s); "
         "Q spread: the std of Q over the visited states. Medians over seeds.",
@@ -817,6 +828,7 @@ def main() -> None:
         *terms_section(),
         *terms_section("terms5_td3"),
         *critic_probe_section(),
+        *critic_probe_section("critic_probe_fetch"),
         *step_cost_section(),
         *step_cost_section("step_cost_levers"),
         *speed_section(),

@@ -26,10 +26,11 @@ python benchmarks/cross_task.py --tasks PandaPush-v3 --methods ddpg_her ddpg_her
 # python benchmarks/cross_task.py --tasks PandaPush-v3 --methods td3_her td3_her_ranked ddpg_her_hybrid_potential_safe --seeds 10 11 12 13 14 --workers 2
 # python benchmarks/cross_task.py --name precise_pilot --tasks KukaReachPrecise --methods ddpg_her --seeds 0 1 2 --workers 1
 
-# Next (not run yet): why the kuka-tuned hybrid reward with HER-safe success reached 32 % on FetchReach-v4 (0/0/75/99/21)
-# while HER-safe alone reached 100 %: the critic against Monte-Carlo returns and its action gap, same seeds.
-# python benchmarks/critic_probe.py --task FetchReach-v4 --methods ddpg_her_safe ddpg_her_hybrid_tuned_safe \
-#   --seeds 0 1 2 3 4 --timesteps 20000 --name critic_probe_fetch
+# Why the kuka-tuned hybrid reward with HER-safe success reached 32 % on FetchReach-v4 (0/0/75/99/21) while HER-safe
+# alone reached 100 %: the critic against Monte-Carlo returns and its action gap, on a failed seed (0) and a
+# succeeding one (3) of the same runs (results/critic_probe_fetch.json); the other seeds: the same command with them.
+python benchmarks/critic_probe.py --task FetchReach-v4 --methods ddpg_her_hybrid_tuned_safe ddpg_her_safe \
+  --seeds 0 3 --timesteps 20000 --name critic_probe_fetch
 
 # Costs: one add + sample(256) at 1e6 stored transitions against SB3's HerReplayBuffer, interleaved.
 python benchmarks/her_throughput.py

@@ -214,8 +214,9 @@ def train_run(
     learning_starts = int(hyperparams.get("learning_starts", 100))
     if verbose and timesteps <= learning_starts:  # once the run is built: a refused run says only why
         print(f"warning: timesteps {timesteps} <= learning_starts {learning_starts}: no gradient step", file=sys.stderr)
+    logger = _logger(out, resumed=checkpoint is not None)
     try:
-        model.set_logger(_logger(out, resumed=checkpoint is not None))
+        model.set_logger(logger)
         # The caller's callbacks before the checkpoint: what they record at a step is in the checkpoint of that step.
         hooks: list[BaseCallback] = [
             _EpisodeLog(episodes),
@@ -241,6 +242,7 @@ def train_run(
         write_checkpoint(out, model, episodes)
     finally:
         env.close()
+        logger.close()  # progress.csv and the TensorBoard writer: closed, not left to the garbage collector
     return _finish(out, model, env_id, hyperparams, episodes, eval_episodes, save_replay_buffer)
 
 

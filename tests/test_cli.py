@@ -643,3 +643,16 @@ def test_a_conf_file_entry_trains_with_its_reward_and_buffer(tmp_path):
     assert all(abs(run["reward"][key] - value) < 1e-7 for key, value in tuned.items()), run["reward"]
     assert abs(run["hyperparams"]["gamma"] - tuned["gamma"]) < 1e-7
     assert run["buffer"]["kwargs"]["priority_weight"] == pytest.approx(0.7129889803826767)
+
+
+def test_a_run_closes_its_log_files(tmp_path):
+    import gc
+    import warnings
+
+    from sb3_hybrid_ddpg.runs import train_run
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ResourceWarning)
+        train_run(tmp_path / "run", timesteps=60, hyperparams=TINY, eval_episodes=1, verbose=0)
+        gc.collect()  # an unclosed progress.csv would warn here, when its logger is collected
+    assert not [w for w in caught if issubclass(w.category, ResourceWarning)], [str(w.message) for w in caught]

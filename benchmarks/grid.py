@@ -35,7 +35,7 @@ import records
 
 from sb3_hybrid_ddpg.training import save_json
 
-from common import run_metadata
+from common import STARTED
 
 BENCHMARKS = Path(__file__).resolve().parent
 #: Retries of a run whose worker died (killed, out of memory, machine lost); an exception raised by the run
@@ -115,7 +115,7 @@ def run_grid(
         return 0
     # Every record carries the command that made it and the commit it ran at (read once: commits made while the
     # grid runs are not its code).
-    provenance = {"command": command_line(), **run_metadata()}
+    provenance = {"command": command_line(), **STARTED}
     # Ray runs its workers at niceness 15: beside anything else on the machine (a test, another study) they starve
     # (a 10 s run took 4 min here). A local cluster gets the niceness of the runs measured before it; a cluster's
     # machines set it when started (RAY_worker_niceness=0 ray start ...).
@@ -189,6 +189,10 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
     partial = Path(job["folder"]) / f"{job['name']}.json" if shared else None
     run_dir = Path(job["folder"]) / "runs" / job["name"] if shared else Path(tempfile.mkdtemp()) / job["name"]
     resume = has_checkpoint(run_dir)
+    if not resume and run_dir.is_dir() and not (run_dir / "run.json").is_file():
+        # This grid's own folder, left by a worker killed before the run was built: nothing in it to keep (and
+        # train_run's overwrite refuses a folder without a run.json of ours).
+        shutil.rmtree(run_dir)
     record: dict[str, Any] = {
         "schema": records.SCHEMA,
         **{k: job[k] for k in ("method", "algo", "variant", "env_id", "seed", "config")},

@@ -1,4 +1,4 @@
-# The hybrid reward with the tuned constants (preset kuka-tuned), gamma 0.92 and the tuned buffer constants: the best
+# The hybrid reward with the tuned constants (preset kuka-tuned), with its gamma and buffer constants: the best
 # trial of the reward-constant study's random-search arm, as `tune` wrote it (docs/tuning_study.md; held out on 5 new
 # seeds there). This file is that output, copied: tests/test_zoo.py checks it equals
 # benchmarks/results/tune_study/random/best_ddpg.yml and trains it. Train it with the potential-shaping variant:

@@ -327,7 +327,7 @@ def _finish(
     plot_learning_curve(episodes, out / "learning_curve.png", f"{run['algo']} {run['variant']} on {env_id}")
     eval_kwargs = {k: v for k, v in (hyperparams.get("env_kwargs") or {}).items() if k != "max_episode_steps"}
     result = evaluate(model, env_id, n_episodes=eval_episodes, env_kwargs=eval_kwargs) if eval_episodes else {}
-    if result:
+    if eval_episodes:
         save_json(out / "eval.json", result)
     save_json(out / "run.json", {**run, "status": "finished", "trained_timesteps": model.num_timesteps})
     shutil.rmtree(out / "checkpoints", ignore_errors=True)

@@ -283,6 +283,13 @@ def _is_train_freq(value: Any) -> bool:
     return _is_int(value, 1)
 
 
+def _has_layer_sizes(policy_kwargs: Any) -> bool:
+    """``policy_kwargs`` (or rl-zoo3's string form) whose ``net_arch`` is a list of layer sizes, or a dict of them."""
+    net_arch = zoo_dict(policy_kwargs).get("net_arch", [])
+    layers = list(net_arch.values()) if isinstance(net_arch, dict) else [net_arch]
+    return all(isinstance(layer, list) and all(_is_int(n, 1) for n in layer) for layer in layers)
+
+
 def _is_number(value: Any, low: float, high: float, low_open: bool = False) -> bool:
     if not isinstance(value, (int, float)) or isinstance(value, bool):
         return False
@@ -301,6 +308,7 @@ _VALUE_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
     "gradient_steps": (lambda v: v == -1 or _is_int(v, 1), "an integer >= 1, or -1 (as many as env steps)"),
     "noise_type": (lambda v: v is None or v in NOISES, f"one of {', '.join(map(repr, NOISES))} or null"),
     "noise_std": (lambda v: _is_number(v, 0, float("inf")), "a number >= 0"),
+    "policy_kwargs": (_has_layer_sizes, "a dict whose net_arch is a list of layer sizes (or a dict of them)"),
 }
 
 
@@ -318,13 +326,6 @@ def _check_values(
     for key, (ok, allowed) in (checks or _VALUE_CHECKS).items():
         if key in hyperparams and not ok(hyperparams[key]):
             raise ValueError(f"{key} must be {allowed}, got {hyperparams[key]!r}")
-    net_arch = zoo_dict(hyperparams.get("policy_kwargs")).get("net_arch", [])
-    layers = list(net_arch.values()) if isinstance(net_arch, dict) else [net_arch]
-    for layer in layers:
-        if not (isinstance(layer, list) and all(isinstance(n, int) and n >= 1 for n in layer)):
-            raise ValueError(
-                f"policy_kwargs net_arch must be a list of layer sizes (or a dict of them), got {net_arch!r}"
-            )
 
 
 def default_callbacks() -> list[BaseCallback]:

@@ -111,15 +111,18 @@ def parse_method(method: str) -> tuple[str, str, str, dict[str, Any]]:
 
 def configure(method: str) -> tuple[str, str, str, dict[str, Any], dict[str, Any], dict[str, Any]]:
     """A method's algo, variant, env id, hyperparameters, env kwargs and reward kwargs, overrides applied."""
-    from sb3_hybrid_ddpg.training import load_hyperparams, reward_kwargs_of
+    from sb3_hybrid_ddpg.training import VARIANTS, load_hyperparams, reward_kwargs_of
 
     algo, variant, env_id, overrides = parse_method(method)
     hp = load_hyperparams(algo, env_id)
     buffer_kwargs = {k: v for k, v in overrides.items() if k in BUFFER_KEYS}
     if buffer_kwargs:
         hp["replay_buffer_kwargs"] = {**(hp.get("replay_buffer_kwargs") or {}), **buffer_kwargs}
-    # gamma is the algorithm's and the potential shaping's; the env's keys go to gym.make, the reward's to the wrapper.
+    # gamma is the algorithm's and the potential shaping's; the env's keys go to gym.make, the reward's to the wrapper
+    # (none under the native reward, where a wrapper's kwargs are refused).
     reward_kwargs = {**reward_kwargs_of(hp), **{k: v for k, v in overrides.items() if k in REWARD_KEYS}}
+    if VARIANTS[variant]["zone_shaping"] is None:
+        reward_kwargs = {}
     env_kwargs = {**(hp.get("env_kwargs") or {}), **{k: v for k, v in overrides.items() if k in ENV_KEYS}}
     hp.update(
         {k: v for k, v in overrides.items() if k not in BUFFER_KEYS | ENV_KEYS | RUN_KEYS | (REWARD_KEYS - {"gamma"})}

@@ -277,75 +277,9 @@ def per_episode(runs: list[dict[str, Any]], key: str, window: int = WINDOW) -> n
     return np.mean([x[:shortest] for x in series], axis=0)
 
 
-#: The speed study (issue 15): screens of network size, batch and learning rate, then the finalist against HER.
-SPEED_RUNS = [
-    "speed_screen",
-    "speed_screen2",
-    "speed_final",
-    "speed_final2",
-    "speed_15k",
-    "speed_lr5e4",
-    "speed_final3",
-    "speed_levers",
-    # Issue #26: sample-efficiency levers of the shipped entry, and DDPG + HER's own sweep (benchmarks/studies/speed.sh).
-    "speed_sample",
-    "speed_peers",
-]
-
-
-def speed_goal_lines(name: str) -> list[str]:
-    """Issue 15's goal, per DDPG configuration of a side-by-side study against DDPG + HER, as measured."""
-    runs = load_runs(name)
-    her_method = next((m for m in runs if m.split(":")[0] == "her"), None)
-    if her_method is None:
-        return []
-    her = [first_reaching(r) for r in runs[her_method]]
-    her_s = np.median([c["train_s"] for c in her if c]) if all(her) else None
-    lines = [
-        f"Goal check ({name}; ≤ 0.5× the training wall-clock to 95 % of `{her_method}` in the same run, medians over seeds; ≥ 98 % final test "
-        "success; no collapse — reached 95 % and later below 80 %):",
-        "",
-    ]
-    for method, records in runs.items():
-        if method == her_method:
-            continue
-        reached = [first_reaching(r) for r in records]
-        final = [r["curve"][-1]["success_rate"] for r in records]
-        collapses = sum(collapsed(r) for r in records)
-        if all(reached) and her_s:
-            seconds = float(np.median([c["train_s"] for c in reached if c]))
-            steps = float(np.median([c["timesteps"] for c in reached if c]))
-            speed = f"{seconds:.0f} s against {her_s:.0f} s = {seconds / her_s:.2f}× ({steps:.0f} env steps)"
-        else:
-            speed = f"{sum(map(bool, reached))} of {len(records)} runs reached 95 %"
-        verdict = len(records) >= 5 and all(reached) and her_s and seconds / her_s <= 0.5 and min(final) >= 0.98
-        verdict = verdict and not collapses
-        SUMMARY.append(
-            (
-                f"How fast does `{method}` reach 95 % test success against `{her_method}` ({name})?",
-                speed,
-                f"Ablation ({name})" if name == "speed_final" else "Training speed (issue 15)",
-            )
-        )
-        lines.append(
-            f"- `{method}`: {speed}; final test success {np.mean(final):.1%} (min {min(final):.1%}) over "
-            f"{len(records)} seeds; {collapses} collapse(s) — goal {'met' if verdict else 'not met'}."
-        )
-    figure, axis = plt.subplots(figsize=(7, 3.5))
-    for index, (method, records) in enumerate(runs.items()):
-        for number, record in enumerate(records):
-            curve_steps = [c["timesteps"] for c in record["curve"]]
-            label = method if number == 0 else None
-            axis.plot(
-                curve_steps, [c["success_rate"] for c in record["curve"]], color=f"C{index}", alpha=0.6, label=label
-            )
-    axis.set_xlabel("env steps")
-    axis.set_ylabel("test success (each seed)")
-    axis.legend(fontsize=7)
-    figure.tight_layout()
-    figure.savefig(IMG / f"{name}_curves.png", dpi=100)
-    plt.close(figure)
-    return [*lines, "", f"![{name}](img/{name}_curves.png)", ""]
+#: Issue #26's screens (benchmarks/studies/speed.sh): the shipped entry's sample-efficiency levers and DDPG + HER's own
+#: sweep; issue 15's earlier screens are in results/archive/.
+SPEED_RUNS = ["speed_sample", "speed_peers"]
 
 
 def step_cost_section(name: str = "step_cost") -> list[str]:
@@ -447,18 +381,6 @@ def speed_section() -> list[str]:
                 f"{np.mean(final):.1%} ± {np.std(final):.1%} @ {steps} |"
             )
             points.append((method, name, np.median(to95) if len(to95) == len(records) else np.nan, np.mean(final)))
-        for path in sorted((RESULTS / name).glob("*_seed*.json")):
-            record = json.loads(path.read_text())
-            if not record.get("finished"):  # stopped to free the machine: shown, not averaged in
-                curve = record["curve"]
-                first = first_reaching(record)
-                seconds_text = f"{first['train_s']:.0f} s" if first else "—"
-                rows.append(
-                    f"| {name} | `{record['method']}` (stopped) | [{record['seed']}] | "
-                    f"{1e3 * curve[-1]['train_s'] / curve[-1]['timesteps']:.1f} | {int(first is not None)}/1 | "
-                    f"{first['timesteps'] if first else '—'} | {seconds_text} | "
-                    f"{curve[-1]['success_rate']:.1%} @ {curve[-1]['timesteps']} (stopped) |"
-                )
     if not rows:
         return []
     figure, axis = plt.subplots(figsize=(8, 4.5))
@@ -472,16 +394,17 @@ def speed_section() -> list[str]:
     figure.savefig(IMG / "speed.png", dpi=110)
     plt.close(figure)
     return [
-        "## Training speed (issue 15)",
+        "## Training speed (screens)",
         "",
-        "`python benchmarks/ablation.py --name <study> --eval-every 1000 --eval-episodes 50 --methods ...` with the "
-        "methods and seeds below (method syntax: `ranked:net_arch=64x64,learning_rate=0.001` overrides the YAML "
-        "entry), then `python benchmarks/report.py`. Training wall-clock excludes the test episodes. Each study ran its "
-        "methods two at a time, seed by seed, but other work shared the 2 cores with every study (at times five "
-        "training processes): compare wall-clock only between methods of one study, and see ms per step for the "
-        "load each saw. Steps and wall-clock to 95 %: the first evaluation "
-        "(every 1,000 steps, 50 test episodes; 1,000 at the three checkpoints) at ≥ 95 %, medians over the runs "
-        "that got there.",
+        "The screens of `benchmarks/studies/speed.sh`, then `python benchmarks/report.py`; method syntax: "
+        "`ranked:net_arch=64x64,learning_rate=0.001` overrides the YAML entry. Training wall-clock leaves the test "
+        "episodes out; the methods of one study ran two at a time, seed by seed, with other work on the 2 cores: "
+        "compare wall-clock only within a study, with ms per step for the load each saw. Steps and wall-clock to "
+        "95 %: the first test at ≥ 95 %, medians over the runs that got there.",
+        "",
+        *provenance(
+            [r for name in SPEED_RUNS for rs in load_runs(name).values() for r in rs], "`benchmarks/studies/speed.sh`"
+        ),
         "",
         "| study | method | seeds | ms per env step | runs reaching 95 % | env steps to 95 % | wall-clock to 95 % | final test success |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
@@ -490,6 +413,142 @@ def speed_section() -> list[str]:
         "![speed](img/speed.png)",
         "",
     ]
+
+
+#: Issue #26's comparison on held-out seeds (benchmarks/studies/speed.sh): the shipped entry is its ``ranked`` arm.
+MATCHED = "speed_matched"
+#: Issue #22's question, one arm of it: the shipped entry at the tuned study's gamma and buffer constants.
+TUNED_GAMMA = "ranked:gamma=0.92,priority_weight=0.71298898,priority_fraction=0.30187264,drop_fraction=0.00627799"
+
+
+def to95(record: dict[str, Any], key: str) -> float:
+    """Env steps (``timesteps``) or training seconds (``train_s``) to the first test at ≥ 95 %; inf: not reached."""
+    first = first_reaching(record)
+    return float(first[key]) if first else np.inf
+
+
+def _median_to95(values: list[float], unit: str = "") -> str:
+    median = float(np.median(values))
+    return f"{median:,.0f}{unit}" if np.isfinite(median) else "not reached by half"
+
+
+def matched_section(name: str = MATCHED) -> list[str]:
+    """The shipped entry against matched and tuned DDPG + HER, TD3 + HER and SAC + HER, side by side: issue #26's goal
+    and issue #22's gamma question, as measured. Written to docs/generated/ too, for the pages that include it."""
+    found = load_runs(name)
+    if "ranked" not in found:
+        return []
+    runs = {"ranked": found.pop("ranked"), **found}  # the shipped entry first: every row is compared with it
+    budget = runs["ranked"][0]["curve"][-1]["timesteps"]
+    measured: dict[str, dict[str, Any]] = {
+        method: {
+            "steps": [to95(r, "timesteps") for r in records],
+            "seconds": [to95(r, "train_s") for r in records],
+            "final": [r["curve"][-1]["success_rate"] for r in records],
+            "ms": float(np.median([1e3 * r["curve"][-1]["train_s"] / budget for r in records])),
+        }
+        for method, records in runs.items()
+    }
+    shipped = measured["ranked"]
+    rows = []
+    for method, m in measured.items():
+        reached = [s for s in m["steps"] if np.isfinite(s)]
+        steps_iqm = "{:,.0f} [{:,.0f}, {:,.0f}]".format(*iqm_ci(reached)) if reached else "—"
+        final = "{:.1%} [{:.1%}, {:.1%}]".format(*iqm_ci(m["final"]))
+        if method == "ranked":
+            tests = "— | —"
+        else:  # fewer steps is better: P(this arm needs fewer steps than the shipped entry) = P(shipped > arm)
+            fewer, p_steps = compare(shipped["steps"], m["steps"])
+            better, p_final = compare(m["final"], shipped["final"])
+            tests = f"{fewer:.2f} (p = {p_steps:.2g}) | {better:.2f} (p = {p_final:.2g})"
+        rows.append(
+            f"| `{method}` | {len(m['final'])} | {len(reached)}/{len(m['final'])} | {_median_to95(m['steps'])} | "
+            f"{steps_iqm} | {_median_to95(m['seconds'], ' s')} | {m['ms']:.1f} | {final} | {tests} |"
+        )
+    # The goal: the fastest DDPG + HER configuration by median training seconds to 95 % (unreached seeds count as never).
+    her = [m for m in measured if m.partition(":")[0] == "her"]
+    best = min(her, key=lambda m: float(np.median(measured[m]["seconds"]))) if her else None
+    steps_median = float(np.median(shipped["steps"]))
+    within = sum(np.isfinite(shipped["steps"]))
+    lines = [
+        f"Goal (issue #26): the shipped entry (`ranked`) reaches 95 % in a median {_median_to95(shipped['steps'])} env "
+        f"steps (goal ≤ 5,000: {'met' if steps_median <= 5000 else 'not met'}), {within} of {len(shipped['steps'])} "
+        f"seeds within {budget:,} (goal: all: {'met' if within == len(shipped['steps']) else 'not met'})"
+    ]
+    if best:
+        ratio = float(np.median(shipped["seconds"]) / np.median(measured[best]["seconds"]))
+        lines[0] += (
+            f"; the fastest DDPG + HER configuration here by median training seconds to 95 % is `{best}` "
+            f"({_median_to95(measured[best]['seconds'], ' s')} against the shipped entry's "
+            f"{_median_to95(shipped['seconds'], ' s')}: {ratio:.2f}×, goal ≤ 0.5×: "
+            f"{'met' if ratio <= 0.5 else 'not met'})"
+        )
+        SUMMARY.append(
+            (
+                "How fast is the shipped entry against the fastest DDPG + HER, side by side (held-out seeds)?",
+                f"{_median_to95(shipped['steps'])} env steps to 95 % (median), {ratio:.2f}× the training seconds "
+                f"of `{best}`",
+                f"Against the strongest peer ({name})",
+            )
+        )
+    lines[0] += "."
+    if TUNED_GAMMA in measured:
+        tuned = measured[TUNED_GAMMA]
+        better, p_final = compare(tuned["final"], shipped["final"])
+        fewer_steps = float(np.median(tuned["steps"])) <= steps_median
+        # The rule, fixed before the runs: gamma 0.92 replaces the shipped entry if its final success is at least as
+        # likely higher as lower (P >= 0.5) and it needs no more env steps to 95 % (median).
+        winner = "`γ 0.92` + tuned constants" if better >= 0.5 and fewer_steps else "the shipped γ 0.98 entry"
+        lines.append(
+            f"\nIssue #22's γ question on the same seeds: γ 0.92 with the tuned buffer constants against the shipped "
+            f"γ 0.98 entry, final test success P(improvement) {better:.2f} (p = {p_final:.2g}), median env steps to "
+            f"95 % {_median_to95(tuned['steps'])} against {_median_to95(shipped['steps'])}. Rule (P ≥ 0.5 and no more "
+            f"steps): {winner} wins."
+        )
+        SUMMARY.append(
+            ("Which γ should the shipped entry use (held-out seeds)?", winner, f"Against the strongest peer ({name})")
+        )
+    figure, axis = plt.subplots(figsize=(8, 4.5))
+    for index, (method, records) in enumerate(runs.items()):
+        steps = [c["timesteps"] for c in records[0]["curve"]]
+        success = np.array([[c["success_rate"] for c in r["curve"]] for r in records])
+        low, median, high = np.percentile(success, [25, 50, 75], axis=0)
+        axis.plot(steps, median, color=f"C{index}", label=method)
+        axis.fill_between(steps, low, high, color=f"C{index}", alpha=0.12)
+    axis.axhline(0.95, color="k", lw=0.6, ls=":")
+    axis.set_xlabel("env steps")
+    axis.set_ylabel("test success (median, IQR over seeds)")
+    axis.legend(fontsize=6, loc="lower right")
+    figure.tight_layout()
+    figure.savefig(IMG / f"{name}.png", dpi=110)
+    plt.close(figure)
+    records = [r for rs in runs.values() for r in rs]
+    config = records[0]["config"]
+    body = [
+        f"`benchmarks/studies/speed.sh`, the last command; then `python benchmarks/report.py`. {budget:,} env steps, "
+        f"{config['eval_episodes']} deterministic test episodes every {config['eval_every']} steps "
+        f"({config['checkpoint_episodes']} at the checkpoints and at the end), held-out seeds "
+        f"{sorted({r['seed'] for r in records})}, all arms two at a time seed by seed on the same machine. Training "
+        "seconds leave the test episodes out. Unreached seeds count as never (medians) and are left out of the IQM.",
+        "",
+        *provenance(records),
+        "",
+        "| method | seeds | reached 95 % | env steps to 95 % (median) | IQM of those reaching [95 % CI] | training "
+        "s to 95 % (median) | ms per env step | final test success, IQM [95 % CI] | P(fewer steps than `ranked`) | "
+        "P(higher final success than `ranked`) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        *rows,
+        "",
+        "P: probability of improvement over the shipped entry, with the two-sided Mann-Whitney p.",
+        "",
+        *lines,
+        "",
+        f"![{name}](img/{name}.png)",
+        "",
+    ]
+    (DOCS / "generated").mkdir(exist_ok=True)
+    (DOCS / "generated" / f"{name}.md").write_text("\n".join(body))
+    return [f"## Against the strongest peer ({name})", "", *body]
 
 
 #: The run settings a record keeps that ablation.py takes as flags.
@@ -832,10 +891,8 @@ def main() -> None:
         *step_cost_section(),
         *step_cost_section("step_cost_levers"),
         *speed_section(),
+        *matched_section(),
         *ablation_section("speed_final"),
-        *speed_goal_lines("speed_final"),
-        *speed_goal_lines("speed_final2"),
-        *speed_goal_lines("speed_final3"),
     ]
     lines = [
         "# Benchmarks",

@@ -115,11 +115,55 @@ def test_the_ablation_page_reports_the_records_and_their_commands(tmp_path: Path
     assert (tmp_path / "study.png").is_file()
 
 
+def test_the_matched_comparison_reports_steps_seconds_and_the_goals(tmp_path: Path, monkeypatch) -> None:
+    import report
+
+    folder = tmp_path / "matched"
+    folder.mkdir()
+    stored = {"command": "python benchmarks/ablation.py --name matched", "commit": "abc1234"}
+    curves = {
+        "ranked": [[0.5, 0.96, 1.0, 1.0], [0.2, 0.6, 0.97, 0.99], [0.1, 0.96, 0.98, 1.0]],
+        report.TUNED_GAMMA: [[0.96, 1.0, 1.0, 1.0], [0.3, 0.96, 1.0, 1.0], [0.2, 0.5, 0.96, 1.0]],
+        "her:learning_rate=0.001": [[0.97, 1.0, 1.0, 1.0], [0.1, 0.2, 0.3, 0.4], [0.1, 0.2, 0.3, 0.5]],
+        "her:train_freq=2": [[0.1, 0.96, 1.0, 1.0], [0.1, 0.2, 0.95, 1.0], [0.1, 0.96, 1.0, 1.0]],
+    }
+    for method, runs in curves.items():
+        for seed, successes in enumerate(runs):
+            record = _record(method, seed, successes, **stored)
+            (folder / f"{method.replace(':', '_')}_seed{seed}.json").write_text(json.dumps(record))
+    for name, value in (("RESULTS", tmp_path), ("IMG", tmp_path), ("DOCS", tmp_path)):
+        monkeypatch.setattr(report, name, value)
+    monkeypatch.setattr(report, "SUMMARY", [])
+    text = "\n".join(report.matched_section("matched"))
+    # ranked: 95 % first at 2k, 3k, 2k steps (train_s = steps / 200); the fastest HER by median seconds is train_freq=2
+    # (2k, 3k, 2k: 10 s) - learning_rate=0.001 reached it once in three, so its median is never.
+    assert "| `ranked` | 3 | 3/3 | 2,000 | " in text and "| 10 s | " in text
+    never = "not reached by half"
+    assert f"| `her:learning_rate=0.001` | 3 | 1/3 | {never} | 1,000 [1,000, 1,000] | {never} |" in text
+    goal = "1.00\u00d7, goal \u2264 0.5\u00d7: not met"
+    assert f"is `her:train_freq=2` (10 s against the shipped entry's 10 s: {goal})" in text
+    assert "median 2,000 env steps (goal ≤ 5,000: met), 3 of 3 seeds within 4,000 (goal: all: met)" in text
+    # gamma 0.92: 1k, 2k, 3k steps (median 2,000, no more than ranked's) and final 1.0 x3 against 1.0, 0.99, 1.0
+    assert "`\u03b3 0.92` + tuned constants wins." in text
+    assert "- `python benchmarks/ablation.py --name matched` at commit `abc1234`: 12 runs" in text
+    assert (tmp_path / "generated" / "matched.md").read_text() in text and (tmp_path / "matched.png").is_file()
+    assert [row[2] for row in report.SUMMARY] == ["Against the strongest peer (matched)"] * 2
+
+
+def test_an_override_of_gamma_under_the_native_reward_sets_the_algorithms_gamma_and_no_wrapper() -> None:
+    import ablation
+
+    job = ablation.job("ranked:gamma=0.92,priority_weight=0.7", 0, {})
+    assert job["hyperparams"]["gamma"] == 0.92 and job["reward_kwargs"] == {}
+    assert job["hyperparams"]["replay_buffer_kwargs"]["priority_weight"] == 0.7
+    assert ablation.job("potential:gamma=0.9", 0, {})["reward_kwargs"]["gamma"] == 0.9  # the shaping's too
+
+
 def test_the_summary_links_to_the_headings_mkdocs_makes() -> None:
     import report
 
     assert report.anchor("Ablation (speed_final)") == "#ablation-speed_final"
-    assert report.anchor("Training speed (issue 15)") == "#training-speed-issue-15"
+    assert report.anchor("Training speed (screens)") == "#training-speed-screens"
     assert report.anchor("Env throughput") == "#env-throughput"
 
 

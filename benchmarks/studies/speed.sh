@@ -20,12 +20,12 @@ python benchmarks/ablation.py --name speed_peers $PROTOCOL --seeds 0 1 2 --worke
   her:net_arch=64x64 her:net_arch=64x64,learning_rate=0.001 her:net_arch=64x64,train_freq=2 \
   her:net_arch=64x64,learning_rate=0.001,train_freq=2 her_ranked:net_arch=64x64,learning_rate=0.001,train_freq=2
 
-# Next (not run yet): the comparison on 10 held-out seeds, side by side, one command so that the arms share the
-# machine's load. The arms from the screens (docs/benchmarks.md, "Training speed"): the shipped entry; the ranked
-# entry at gamma 0.92 with the tuned buffer constants (issue #22's gamma question); HER at the ranked entry's settings
-# (the matched peer, fastest in seconds in speed_peers); HER at lr 1e-3 (fastest in env steps) and at lr 1e-3 with
+# The comparison on 10 held-out seeds, side by side, one command so that the arms share the machine's load
+# (docs/benchmarks.md, "Against the strongest peer"). The arms from the screens: the shipped entry; the ranked entry at
+# gamma 0.92 with the tuned buffer constants (issue #22's gamma question); HER at the ranked entry's settings (the
+# matched peer, fastest in seconds in speed_peers); HER at lr 1e-3 (fastest in env steps) and at lr 1e-3 with
 # train_freq 2; TD3 + HER and SAC + HER at lr 1e-3.
-# python benchmarks/ablation.py --name speed_matched $PROTOCOL --seeds 10 11 12 13 14 15 16 17 18 19 --workers 2 \
-#   --methods ranked ranked:gamma=0.92,priority_weight=0.71298898,priority_fraction=0.30187264,drop_fraction=0.00627799 \
-#   her:net_arch=64x64,learning_rate=0.001,train_freq=2 her:learning_rate=0.001 her:learning_rate=0.001,train_freq=2 \
-#   td3_her:learning_rate=0.001 sac_her:learning_rate=0.001
+python benchmarks/ablation.py --name speed_matched $PROTOCOL --seeds 10 11 12 13 14 15 16 17 18 19 --workers 2 \
+  --methods ranked ranked:gamma=0.92,priority_weight=0.71298898,priority_fraction=0.30187264,drop_fraction=0.00627799 \
+  her:net_arch=64x64,learning_rate=0.001,train_freq=2 her:learning_rate=0.001 her:learning_rate=0.001,train_freq=2 \
+  td3_her:learning_rate=0.001 sac_her:learning_rate=0.001

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -434,7 +435,7 @@ def _median_to95(values: list[float], unit: str = "") -> str:
 
 def matched_section(name: str = MATCHED) -> list[str]:
     """The shipped entry against matched and tuned DDPG + HER, TD3 + HER and SAC + HER, side by side: issue #26's goal
-    and issue #22's gamma question, as measured. Written to docs/generated/ too, for the pages that include it."""
+    and issue #22's gamma question, as measured."""
     found = load_runs(name)
     if "ranked" not in found:
         return []
@@ -546,8 +547,6 @@ def matched_section(name: str = MATCHED) -> list[str]:
         f"![{name}](img/{name}.png)",
         "",
     ]
-    (DOCS / "generated").mkdir(exist_ok=True)
-    (DOCS / "generated" / f"{name}.md").write_text("\n".join(body))
     return [f"## Against the strongest peer ({name})", "", *body]
 
 
@@ -908,7 +907,20 @@ def main() -> None:
         *sections,
     ]
     (DOCS / "benchmarks.md").write_text("\n".join(lines).rstrip() + "\n")
-    print(f"wrote {DOCS / 'benchmarks.md'}")
+    print(f"wrote {DOCS / 'benchmarks.md'} and, for the pages that include a section, {write_fragments(sections)}")
+
+
+def write_fragments(sections: list[str]) -> Path:
+    """Each ``## <title> (<study>)`` section's body as ``docs/generated/<study>.md`` (pymdownx.snippets), so that a
+    hand-written page includes the measured table instead of typing its figures."""
+    folder = DOCS / "generated"
+    folder.mkdir(exist_ok=True)
+    starts = [i for i, line in enumerate(sections) if line.startswith("## ")] + [len(sections)]
+    for start, end in pairwise(starts):
+        study = re.search(r"\((\w+)\)$", sections[start])
+        if study:
+            (folder / f"{study.group(1)}.md").write_text("\n".join(sections[start + 1 : end]).strip() + "\n")
+    return folder
 
 
 if __name__ == "__main__":

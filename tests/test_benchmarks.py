@@ -146,8 +146,11 @@ def test_the_matched_comparison_reports_steps_seconds_and_the_goals(tmp_path: Pa
     # gamma 0.92: 1k, 2k, 3k steps (median 2,000, no more than ranked's) and final 1.0 x3 against 1.0, 0.99, 1.0
     assert "`\u03b3 0.92` + tuned constants wins." in text
     assert "- `python benchmarks/ablation.py --name matched` at commit `abc1234`: 12 runs" in text
-    assert (tmp_path / "generated" / "matched.md").read_text() in text and (tmp_path / "matched.png").is_file()
+    assert (tmp_path / "matched.png").is_file()
     assert [row[2] for row in report.SUMMARY] == ["Against the strongest peer (matched)"] * 2
+    report.write_fragments(report.matched_section("matched"))  # the body, for a page that includes it
+    fragment = (tmp_path / "generated" / "matched.md").read_text()
+    assert fragment.strip() in text and not fragment.startswith("#")
 
 
 def test_an_override_of_gamma_under_the_native_reward_sets_the_algorithms_gamma_and_no_wrapper() -> None:

@@ -42,8 +42,9 @@ LABELS = {
 }
 
 
-#: (question, answer computed by the section, section heading): the page's opening summary, filled as sections run.
-SUMMARY: list[tuple[str, str, str]] = []
+#: The page's opening summary: (question, answer computed by the section, section heading), one row per answer; each
+#: section that answers a question appends its row to the list it is given.
+Summary = list[tuple[str, str, str]]
 
 
 def anchor(heading: str) -> str:
@@ -51,14 +52,14 @@ def anchor(heading: str) -> str:
     return "#" + re.sub(r"[\s]+", "-", re.sub(r"[^\w\s-]", "", heading).strip().lower())
 
 
-def env_section() -> list[str]:
+def env_section(answers: Summary) -> list[str]:
     path = RESULTS / "env_throughput.json"
     if not path.exists():
         return []
     data = json.loads(path.read_text())
     shutil.copy(RESULTS / "env_throughput.png", IMG / "env_throughput.png")
     m = data["median"]
-    SUMMARY.append(
+    answers.append(
         (
             "How fast does KukaReach-v0 step against panda-gym's PandaReach-v3?",
             f"{m['ratio']:.1f}× the steps per second",
@@ -94,7 +95,7 @@ def _ratio(row: dict[str, Any], key: str) -> str:
     return f"{row[key]:.3f}x" + (f" ({low:.2f}–{high:.2f})" if low is not None and low != high else "")
 
 
-def buffer_section() -> list[str]:
+def buffer_section(answers: Summary) -> list[str]:
     path = RESULTS / "buffer_throughput.json"
     if not path.exists():
         return []
@@ -133,7 +134,7 @@ def buffer_section() -> list[str]:
         ("the ranking alone, add between samples ≤ 1.05x", "ranking_add_ratio", 1.05),
     ]
     steps = [r["step_ratio"] for r in data["results"]]
-    SUMMARY.append(
+    answers.append(
         (
             "What does the ranked buffer cost per add + sample against SB3's?",
             f"{min(steps):.2f}–{max(steps):.2f}× over {len(steps)} sizes (medians)",
@@ -433,7 +434,7 @@ def _median_to95(values: list[float], unit: str = "") -> str:
     return f"{median:,.0f}{unit}" if np.isfinite(median) else "not reached by half"
 
 
-def matched_section(name: str = MATCHED) -> list[str]:
+def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
     """The shipped entry against matched and tuned DDPG + HER, TD3 + HER and SAC + HER, side by side: issue #26's goal
     and issue #22's gamma question, as measured."""
     found = load_runs(name)
@@ -484,7 +485,7 @@ def matched_section(name: str = MATCHED) -> list[str]:
             f"{_median_to95(shipped['seconds'], ' s')}: {ratio:.2f}×, goal ≤ 0.5×: "
             f"{'met' if ratio <= 0.5 else 'not met'})"
         )
-        SUMMARY.append(
+        answers.append(
             (
                 "How fast is the shipped entry against the fastest DDPG + HER, side by side (held-out seeds)?",
                 f"{_median_to95(shipped['steps'])} env steps to 95 % (median), {ratio:.2f}× the training seconds "
@@ -506,7 +507,7 @@ def matched_section(name: str = MATCHED) -> list[str]:
             f"95 % {_median_to95(tuned['steps'])} against {_median_to95(shipped['steps'])}. Rule (P ≥ 0.5 and no more "
             f"steps): {winner} wins."
         )
-        SUMMARY.append(
+        answers.append(
             ("Which γ should the shipped entry use (held-out seeds)?", winner, f"Against the strongest peer ({name})")
         )
     figure, axis = plt.subplots(figsize=(8, 4.5))
@@ -554,7 +555,7 @@ def matched_section(name: str = MATCHED) -> list[str]:
 RUN_FLAGS = ("timesteps", "eval_every", "eval_episodes", "checkpoint_episodes")
 
 
-def ablation_section(name: str = "ablation") -> list[str]:
+def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
     runs = load_runs(name)
     if not runs:
         return []
@@ -636,7 +637,7 @@ def ablation_section(name: str = "ablation") -> list[str]:
     if name == "ablation":
         final_iqm = {method: iqm_ci(list(summary[method]["final"]))[0] for method in summary}
         answer = ", ".join(f"`{m}` {final_iqm[m]:.0%}" for m in sorted(final_iqm, key=lambda m: -final_iqm[m]))
-        SUMMARY.append(
+        answers.append(
             ("Which of the paper's parts helps on KukaReach-v0 (IQM final test success)?", answer, f"Ablation ({name})")
         )
     all_records = [r for records in runs.values() for r in records]
@@ -872,17 +873,17 @@ def _median_or_dash(values: list[Any], fmt: str = "{:.0f}") -> str:
 
 def main() -> None:
     IMG.mkdir(parents=True, exist_ok=True)
-    SUMMARY.clear()
+    answers: Summary = []
     sections = [
-        *env_section(),
-        *buffer_section(),
+        *env_section(answers),
+        *buffer_section(answers),
         *tune_section(),
-        *ablation_section("ablation"),
-        *ablation_section("ablation_50k"),
-        *ablation_section("buffer_sweep"),
-        *ablation_section("buffer_fractions"),
-        *ablation_section("lr_sweep"),
-        *ablation_section("terms"),
+        *ablation_section(answers, "ablation"),
+        *ablation_section(answers, "ablation_50k"),
+        *ablation_section(answers, "buffer_sweep"),
+        *ablation_section(answers, "buffer_fractions"),
+        *ablation_section(answers, "lr_sweep"),
+        *ablation_section(answers, "terms"),
         *terms_section(),
         *terms_section("terms5_td3"),
         *critic_probe_section(),
@@ -890,8 +891,8 @@ def main() -> None:
         *step_cost_section(),
         *step_cost_section("step_cost_levers"),
         *speed_section(),
-        *matched_section(),
-        *ablation_section("speed_final"),
+        *matched_section(answers),
+        *ablation_section(answers, "speed_final"),
     ]
     lines = [
         "# Benchmarks",
@@ -902,7 +903,7 @@ def main() -> None:
         "",
         "| question | answer, as measured | section |",
         "| --- | --- | --- |",
-        *(f"| {question} | {answer} | [{heading}]({anchor(heading)}) |" for question, answer, heading in SUMMARY),
+        *(f"| {question} | {answer} | [{heading}]({anchor(heading)}) |" for question, answer, heading in answers),
         "",
         *sections,
     ]

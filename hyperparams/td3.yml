@@ -25,8 +25,8 @@ default: &default
 
 KukaReach-v0:
   <<: *default
-  # The native -d reward: the paper's hybrid reward learned slower in every measurement (docs/reward.md; with TD3
-  # at gamma 0.95 and the ranked buffer, 5 seeds: 27.8 % against 100 % for its distance term alone). To train
+  # The native -d reward: the paper's hybrid reward learned slower in every measurement (docs/reward.md; with TD3:
+  # docs/benchmarks.md, "Term by term (terms5_td3)"). To train
   # on it, add (the hover-trap-free shaping; zone_shaping: paper is eq. 10 as printed):
   #   env_wrapper: [{sb3_hybrid_ddpg.wrappers.HybridRewardWrapper: {zone_shaping: potential, gamma: 0.98}}]
   replay_buffer_class: importlib.import_module('sb3_hybrid_ddpg.buffers').RewardRankedReplayBuffer

@@ -56,7 +56,7 @@ class TuneConfig:
     :param tune_learning_rates: also sample the learning rate
     :param seed: trial ``n`` trains seeds ``seed + n * seeds_per_trial`` up to ``seed + (n + 1) * seeds_per_trial - 1``
     :param seeds_per_trial: seeds a trial trains one after the other; its score is their mean (seeds of one
-        configuration spanned 5-54 % test success, docs/tuning.md: one seed's score is mostly noise)
+        configuration spread widely in test success, docs/tuning.md: one seed's score is mostly noise)
     :param hyperparams: overrides of the rl-zoo3 entry (tests shrink the networks and buffers)
     """
 
@@ -299,9 +299,9 @@ def make_storage(url: str, heartbeat_interval: int = 30, grace_period: int = 120
 
 def prune_after(config: TuneConfig) -> int:
     """The step from which the median pruner may stop a trial: after its first seed's whole run, or half the budget
-    with one seed. Early tests score about 0 for every trial (50 episodes: 0-20 % at 3,000 steps), so pruning there
-    prunes on noise: with pruning from the first test, 18 of the first 27 finished trials of a 3-seed study were pruned,
-    12 of them at the first test (benchmarks/results/tune_study_pruned_early). A trial's best report so far counts,
+    with one seed. Early tests score about 0 for every trial, so pruning there prunes on noise: with pruning from the
+    first test, most of the first finished trials of a 3-seed study were pruned, many at the first test
+    (the study: benchmarks/results/tune_study_pruned_early/tune.db). A trial's best report so far counts,
     so a trial whose first seed scored well is not stopped by the next seed's early tests."""
     return config.timesteps if config.seeds_per_trial > 1 else config.timesteps // 2
 

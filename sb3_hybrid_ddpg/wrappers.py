@@ -16,8 +16,8 @@ _GOAL_KEYS = ("achieved_goal", "desired_goal")
 #: ``"paper"``: §4.1's constants (with gamma 0.98, the discount of the shipped entries), the default.
 #: ``"kuka-tuned"``: the reward-constant study on ``KukaReach-v0``
 #: (``docs/tuning_study.md``: 25 TPE and 25 random-search trials of 3 seeds x 15k steps, DDPG, potential shaping,
-#: ranked buffer): random-search trial 14, the best of the four best trials retrained on 5 held-out seeds, 99.4 % +-
-#: 0.5 % test success at 15k steps against 97.0 % +- 3.2 % for -d + ranked and 40.4 % for the paper's constants.
+#: ranked buffer): random-search trial 14, the best of the four best trials retrained on 5 held-out seeds, as good as
+#: -d + ranked and far above the paper's constants (``docs/tuning_study.md``, "Held-out seeds").
 #: Use it with ``zone_shaping="potential"``, DDPG's ``gamma`` equal to the preset's and the trial's ranked-buffer
 #: constants, as the comment of ``hyperparams/ddpg.yml`` shows.
 PRESETS: dict[str, dict[str, Any]] = {
@@ -65,9 +65,8 @@ class HybridRewardWrapper(gym.Wrapper):
     finish (the hover trap, ``docs/reward.md``). ``zone_shaping="potential"`` pays instead
     F = gamma Phi(d') - Phi(d) with Phi = the zone bonus and Phi = 0 after termination
     (Ng, Harada & Russell 1999), which keeps the zones' pull but leaves the optimal policy unchanged;
-    it is the default: the tuned constants that reach 99 % (``preset="kuka-tuned"``) were tuned with it, and with the
-    paper's constants neither shaping learned well (held-out seeds: 21.3 % potential, 40.4 % paper, p = 0.31;
-    ``docs/tuning_study.md``).
+    it is the default: the tuned constants (``preset="kuka-tuned"``) were tuned with it, and with the paper's
+    constants neither shaping learned well on held-out seeds (``docs/tuning_study.md``).
 
     The distance comes from the wrapped env's ``info["distance"]`` when the env declares it in
     ``metadata["info_keys"]``, else from the ``achieved_goal`` / ``desired_goal`` entries of a ``Dict``

@@ -102,7 +102,7 @@ def test_the_ablation_page_reports_the_records_and_their_commands(tmp_path: Path
         (folder / f"{record['method']}_seed{record['seed']}.json").write_text(json.dumps(record))
     monkeypatch.setattr(report, "RESULTS", tmp_path)
     monkeypatch.setattr(report, "IMG", tmp_path)
-    text = "\n".join(report.ablation_section("study"))
+    text = "\n".join(report.ablation_section([], "study"))
     # Means ± std over the seeds at the three checkpoints; the final column's IQM; reaching 95 % and its medians.
     assert "| ranked | " in text and "| 80.0% ± 20.0% | 98.0% ± 2.0% | 95.0% ± 5.0% |" in text
     assert "| 2/2, 2500 steps, 12 s |" in text  # first at >= 95 %: 2,000 and 3,000 steps, 10 s and 15 s
@@ -133,8 +133,8 @@ def test_the_matched_comparison_reports_steps_seconds_and_the_goals(tmp_path: Pa
             (folder / f"{method.replace(':', '_')}_seed{seed}.json").write_text(json.dumps(record))
     for name, value in (("RESULTS", tmp_path), ("IMG", tmp_path), ("DOCS", tmp_path)):
         monkeypatch.setattr(report, name, value)
-    monkeypatch.setattr(report, "SUMMARY", [])
-    text = "\n".join(report.matched_section("matched"))
+    summary: report.Summary = []
+    text = "\n".join(report.matched_section(summary, "matched"))
     # ranked: 95 % first at 2k, 3k, 2k steps (train_s = steps / 200); the fastest HER by median seconds is train_freq=2
     # (2k, 3k, 2k: 10 s) - learning_rate=0.001 reached it once in three, so its median is never.
     assert "| `ranked` | 3 | 3/3 | 2,000 | " in text and "| 10 s | " in text
@@ -147,8 +147,8 @@ def test_the_matched_comparison_reports_steps_seconds_and_the_goals(tmp_path: Pa
     assert "`\u03b3 0.92` + tuned constants wins." in text
     assert "- `python benchmarks/ablation.py --name matched` at commit `abc1234`: 12 runs" in text
     assert (tmp_path / "matched.png").is_file()
-    assert [row[2] for row in report.SUMMARY] == ["Against the strongest peer (matched)"] * 2
-    report.write_fragments(report.matched_section("matched"))  # the body, for a page that includes it
+    assert [row[2] for row in summary] == ["Against the strongest peer (matched)"] * 2
+    report.write_fragments(report.matched_section([], "matched"))  # the body, for a page that includes it
     fragment = (tmp_path / "generated" / "matched.md").read_text()
     assert fragment.strip() in text and not fragment.startswith("#")
 

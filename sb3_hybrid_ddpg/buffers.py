@@ -388,9 +388,9 @@ class RewardRankedReplayBuffer(_RewardRanking, ReplayBuffer):
     (position, env) pair, and the returned data is that of the ranked transition.
 
     Use: ``DDPG("MlpPolicy", env, replay_buffer_class=RewardRankedReplayBuffer,
-    replay_buffer_kwargs=dict(priority_weight=0.5))``; TD3 and SAC likewise.
+    replay_buffer_kwargs=dict(priority_weight=0.5))``; TD3 and SAC likewise. The positional arguments are those of
+    SB3's ``ReplayBuffer``.
 
-    :param buffer_size: see SB3's ``ReplayBuffer`` (likewise the other positional arguments)
     :param priority_weight: the paper's w, share of each batch drawn from the priority set
     :param priority_fraction: share of the kept transitions in the priority set
     :param drop_fraction: share of the lowest-reward transitions excluded from sampling

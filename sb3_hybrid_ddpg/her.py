@@ -44,9 +44,8 @@ class SuccessTerminalHerReplayBuffer(HerReplayBuffer):
     would otherwise teach the bonus / (1 - gamma) that the relabelled ones no longer do (docs/generalization.md).
 
     Success is d(next achieved goal, relabelled goal) < ``success_threshold``, the rule of panda-gym and
-    gymnasium-robotics.
+    gymnasium-robotics. The positional arguments and HER's keyword arguments are those of SB3's ``HerReplayBuffer``.
 
-    :param buffer_size: see SB3's ``HerReplayBuffer`` (likewise the other positional and HER's keyword arguments)
     :param terminate_on_success: make a relabelled transition that reaches its goal terminal
     :param success_threshold: the success radius; default: the env's (``success_threshold`` of a
         :class:`~sb3_hybrid_ddpg.wrappers.HybridRewardWrapper`, else ``distance_threshold`` of the unwrapped env or
@@ -132,16 +131,16 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
     at the goal) is never in the priority set: it would fill it with transitions that teach nothing.
 
     Use: ``DDPG("MultiInputPolicy", env, replay_buffer_class=EpisodeRankedHerReplayBuffer,
-    replay_buffer_kwargs=dict(priority_weight=0.5, n_sampled_goal=4))``; TD3 and SAC likewise.
+    replay_buffer_kwargs=dict(priority_weight=0.5, n_sampled_goal=4))``; TD3 and SAC likewise. The positional
+    arguments and HER's keyword arguments are those of SB3's ``HerReplayBuffer``; ``success_threshold`` is
+    :class:`SuccessTerminalHerReplayBuffer`'s.
 
-    :param buffer_size: see SB3's ``HerReplayBuffer`` (likewise the other positional and HER's keyword arguments)
     :param priority_weight: the paper's w, share of each batch drawn from the priority set
     :param priority_fraction: share of the kept episodes in the priority set
     :param drop_fraction: share of the lowest-scoring episodes excluded from sampling
     :param score: ``"return"``, ``"success"`` or ``"final_distance"``
     :param trivial_steps: an episode successful within this many first steps stays out of the priority set
     :param terminate_on_success: see :class:`SuccessTerminalHerReplayBuffer` (off by default here)
-    :param success_threshold: see :class:`SuccessTerminalHerReplayBuffer`
     """
 
     def __init__(

@@ -263,26 +263,28 @@ def write(folder: Path, page: Path) -> Path:
         "",
         *summary(verdicts),
         *sections,
-        *pilot_section(folder.parent / "push_pilot"),
+        *pilot_section(folder.parent / "push_pilot", "PandaPush-v3"),
+        *pilot_section(folder.parent / "precise_pilot", "KukaReachPrecise"),
         *ENGINE,
     ]
     page.write_text("\n".join(text))
     return page
 
 
-def pilot_section(folder: Path) -> list[str]:
-    """The pushing pilot that chose PandaPush-v3's budget: stock DDPG + HER's test success per seed and step."""
-    records = [json.loads(p.read_text()) for p in sorted(folder.glob("*/*.json"))]
+def pilot_section(folder: Path, task: str) -> list[str]:
+    """A pilot that chose a task's budget (issue #23): stock DDPG + HER's test success per seed and step."""
+    records = [json.loads(p.read_text()) for p in sorted((folder / task).glob("*.json"))]
     if not records:
         return []
     steps = sorted({c["timesteps"] for r in records for c in r["curve"]})
     by_step = {r["seed"]: {c["timesteps"]: c["success_rate"] for c in r["curve"]} for r in records}
     lines = [
-        "## The pushing pilot (PandaPush-v3's budget)",
+        f"## The {task} pilot ({folder.name})",
         "",
-        "`python benchmarks/cross_task.py --name push_pilot --tasks PandaPush-v3 --methods ddpg_her --seeds 0 1 2"
-        " --workers 1` (200k steps, stopped once it had chosen; runs cut short show their tests so far). The budget is"
-        " the step count at which stock DDPG + HER's median test success (50 episodes) lies inside 10-70 %.",
+        f"The budget of {task} is the step count at which stock DDPG + HER's median test success lies inside 10-70 %"
+        " (runs stopped once it had chosen show their tests so far).",
+        "",
+        *provenance(records, "`benchmarks/studies/her.sh`"),
         "",
         f"| env steps | {' | '.join(f'seed {seed}' for seed in sorted(by_step))} | median |",
         f"|---|{'---|' * len(by_step)}---|",

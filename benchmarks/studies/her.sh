@@ -22,9 +22,11 @@ python benchmarks/cross_task.py --tasks FetchReach-v4 --methods td3_her_ranked d
 
 # Pushing at the pilot's budget (100k steps): 10 seeds for the two DDPG arms (started; resumable), then 5 for the rest.
 python benchmarks/cross_task.py --tasks PandaPush-v3 --methods ddpg_her ddpg_her_ranked --seeds 10 11 12 13 14 15 16 17 18 19 --workers 1
-# Next (not run yet): the other pushing arms and the precise reach (KukaReachPrecise: KukaReachGoal-v0 at 1.5 cm).
+# The precise-reach pilot (KukaReachPrecise: KukaReachGoal-v0 at 1.5 cm): stock DDPG + HER, 50k steps, tested every
+# 2.5k on 50 episodes, 3 seeds; it picks the task's budget as the pushing pilot did.
+python benchmarks/cross_task.py --name precise_pilot --tasks KukaReachPrecise --methods ddpg_her --seeds 0 1 2 --workers 2
+# Next (not run yet): the other pushing arms.
 # python benchmarks/cross_task.py --tasks PandaPush-v3 --methods td3_her td3_her_ranked ddpg_her_hybrid_potential_safe --seeds 10 11 12 13 14 --workers 2
-# python benchmarks/cross_task.py --name precise_pilot --tasks KukaReachPrecise --methods ddpg_her --seeds 0 1 2 --workers 1
 
 # Why the kuka-tuned hybrid reward with HER-safe success reached 32 % on FetchReach-v4 (0/0/75/99/21) while HER-safe
 # alone reached 100 %: the critic against Monte-Carlo returns and its action gap, on a failed seed (0) and a

@@ -25,35 +25,34 @@ import json
 from typing import Any
 
 import yaml
+from tasks import METHODS as TASK_METHODS
+from tasks import REWARD_PROBES, SAFE
 
 from sb3_hybrid_ddpg.wrappers import HybridRewardWrapper
 
 import grid
 from common import RESULTS, run_metadata
 
-#: method -> (algo, variant, env id): the 2 x 2 ablation, the hover-trap-free reward, the peers a
-#: practitioner would pick instead (DDPG + HER on the goal-conditioned id, TD3, SAC; native reward), and
-#: the ranked buffer on the strongest peer (TD3), and TD3 with the hybrid reward (the term study's finalists).
+#: The ablation's names for the registry's methods (tasks.METHODS), kept since stored records and commands use them:
+#: the 2 x 2 ablation and the hover-trap-free reward, DDPG + HER and its episode-ranked buffer.
+ALIASES = {
+    "original": "ddpg",
+    "hybrid": "ddpg_hybrid",
+    "ranked": "ddpg_ranked",
+    "paper": "ddpg_paper",
+    "potential": "ddpg_potential",
+    "hybrid_potential": "ddpg_hybrid_potential",
+    "her": "ddpg_her",
+    "her_ranked": "ddpg_her_ranked",
+}
+#: method -> (algo, variant, env id): every registry method but the HER-safe and reward-probe ones (cross_task.py's
+#: own), on KukaReach-v0 or, with HER, on its goal form KukaReachGoal-v0.
 METHODS: dict[str, tuple[str, str, str]] = {
-    "original": ("ddpg", "original", "KukaReach-v0"),
-    "hybrid": ("ddpg", "hybrid", "KukaReach-v0"),
-    "ranked": ("ddpg", "ranked", "KukaReach-v0"),
-    "paper": ("ddpg", "paper", "KukaReach-v0"),
-    "potential": ("ddpg", "potential", "KukaReach-v0"),
-    "hybrid_potential": ("ddpg", "hybrid_potential", "KukaReach-v0"),
-    "her": ("ddpg", "original", "KukaReachGoal-v0"),
-    # DDPG + HER with the episode-ranked HER buffer (sb3_hybrid_ddpg.her): the ranked buffer in HER's form.
-    "her_ranked": ("ddpg", "ranked", "KukaReachGoal-v0"),
-    # The strongest peers with HER (issue #26): TD3 and SAC on the goal-conditioned id, their shipped HER entries.
-    "td3_her": ("td3", "original", "KukaReachGoal-v0"),
-    "sac_her": ("sac", "original", "KukaReachGoal-v0"),
-    "td3": ("td3", "original", "KukaReach-v0"),
-    "sac": ("sac", "original", "KukaReach-v0"),
-    "td3_ranked": ("td3", "ranked", "KukaReach-v0"),
-    "td3_hybrid": ("td3", "hybrid", "KukaReach-v0"),
-    "td3_hybrid_potential": ("td3", "hybrid_potential", "KukaReach-v0"),
-    "td3_paper": ("td3", "paper", "KukaReach-v0"),
-    "td3_potential": ("td3", "potential", "KukaReach-v0"),
+    name: (algo, variant, "KukaReachGoal-v0" if her else "KukaReach-v0")
+    for name, (algo, variant, her) in [
+        *((name, spec) for name, spec in TASK_METHODS.items() if name not in SAFE | set(REWARD_PROBES)),
+        *((alias, TASK_METHODS[name]) for alias, name in ALIASES.items()),
+    ]
 }
 ABLATION = ["original", "hybrid", "ranked", "paper", "potential"]
 PEERS = ["her", "td3", "sac"]

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from sb3_hybrid_ddpg.training import VARIANTS
+
 #: Hyperparameters for the goal-conditioned reach tasks. rl-zoo3 has none for DDPG or TD3 there; these are its
 #: TQC entries for PandaReach-v1 and FetchReach-v1 (gamma, learning rate, batch, learning_starts, [64, 64], HER's
 #: "future" with 4 goals) with our choices: Gaussian action noise 0.1 (rl-zoo3's DDPG/TD3 value for Pendulum-v1),
@@ -106,25 +108,22 @@ TASKS: dict[str, dict[str, Any]] = {
         "threshold": -200.0,
     },
 }
-#: method -> (algo, variant, her)
+#: The one method registry: method -> (algo, variant, her), a method being algorithm x reward x buffer (the
+#: variant, sb3_hybrid_ddpg.training.VARIANTS) x HER; named ``<algo>[_her][_<variant>]`` ("ddpg", "td3_her_ranked",
+#: "ddpg_hybrid_potential"). The task is the study's (cross_task.py: --tasks; ablation.py: KukaReach-v0, whose goal
+#: form trains the HER methods, and its older names as aliases).
 METHODS: dict[str, tuple[str, str, bool]] = {
-    "ddpg": ("ddpg", "original", False),
-    "ddpg_ranked": ("ddpg", "ranked", False),
-    "td3": ("td3", "original", False),
-    "td3_ranked": ("td3", "ranked", False),
-    "ddpg_her": ("ddpg", "original", True),
-    "td3_her": ("td3", "original", True),
-    "ddpg_hybrid": ("ddpg", "hybrid", False),
-    "ddpg_hybrid_potential": ("ddpg", "hybrid_potential", False),
-    "ddpg_her_hybrid": ("ddpg", "hybrid", True),
-    "ddpg_her_hybrid_potential": ("ddpg", "hybrid_potential", True),
-    # Issue #23: episode-ranked HER (EpisodeRankedHerReplayBuffer) and the HER-safe success (terminate_on_success).
-    "ddpg_her_ranked": ("ddpg", "ranked", True),
-    "td3_her_ranked": ("td3", "ranked", True),
-    "ddpg_her_safe": ("ddpg", "original", True),
-    "ddpg_her_hybrid_safe": ("ddpg", "hybrid", True),
-    "ddpg_her_hybrid_potential_safe": ("ddpg", "hybrid_potential", True),
+    f"{algo}{'_her' * her}{'' if variant == 'original' else '_' + variant}": (algo, variant, her)
+    for algo in ("ddpg", "td3", "sac")
+    for her in (False, True)
+    for variant in VARIANTS
 }
+# Issue #23: the HER-safe success (terminate_on_success) on the native and the hybrid rewards.
+METHODS.update(
+    ddpg_her_safe=("ddpg", "original", True),
+    ddpg_her_hybrid_safe=("ddpg", "hybrid", True),
+    ddpg_her_hybrid_potential_safe=("ddpg", "hybrid_potential", True),
+)
 #: The probe of why the hybrid reward fails with HER (issue #23): the potential shaping with HER-safe success,
 #: one term set or constant set each. method -> HybridRewardWrapper kwargs.
 REWARD_PROBES: dict[str, dict[str, Any]] = {

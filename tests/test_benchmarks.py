@@ -182,3 +182,20 @@ def test_older_records_are_migrated_when_read(tmp_path: Path) -> None:
         {"t": 250, "l": 150, "success": 0.0, "r": -3.5},
     ]
     assert records.migrate(record) is record  # current records pass through untouched
+
+
+def test_one_method_registry_keeps_the_ablations_names_as_aliases() -> None:
+    import tasks
+
+    import ablation
+
+    # A method is algorithm x variant (reward x buffer) x HER; the ablation's task is KukaReach-v0 or, with HER, its
+    # goal form.
+    assert tasks.METHODS["td3_her_ranked"] == ("td3", "ranked", True)
+    assert tasks.METHODS["sac"] == ("sac", "original", False)
+    assert ablation.METHODS["ranked"] == ablation.METHODS["ddpg_ranked"] == ("ddpg", "ranked", "KukaReach-v0")
+    assert ablation.METHODS["her"] == ("ddpg", "original", "KukaReachGoal-v0")
+    assert ablation.METHODS["td3_her"] == ("td3", "original", "KukaReachGoal-v0")
+    assert ablation.METHODS["potential"] == ("ddpg", "potential", "KukaReach-v0")
+    assert "ddpg_her_safe" not in ablation.METHODS and "ddpg_her_hybrid_tuned" not in ablation.METHODS
+    assert ablation.job("her", 0, {})["env_id"] == "KukaReachGoal-v0"

@@ -27,8 +27,6 @@ IMG = DOCS / "img"
 PAPER = {"original": (43.76, 2200), "hybrid": (61.34, 1100), "ranked": (70.96, 1400), "paper": (91.27, 200)}
 #: Episodes per moving window: the paper's 100-episode averages (Figs. 11, 14 and its convergence rule).
 WINDOW = 100
-#: Peers with the stock buffer and native reward: not candidates for the goal's "best hybrid configuration".
-STOCK_PEERS = {"her", "td3", "sac"}
 LABELS = {
     "original": "native −d, stock buffer (paper: original DDPG)",
     "hybrid": "paper reward, stock buffer (paper: improved reward)",
@@ -479,17 +477,18 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
     ]
     if best:
         ratio = float(np.median(shipped["seconds"]) / np.median(measured[best]["seconds"]))
+        ratio_text = f"{ratio:.2f}×" if np.isfinite(ratio) else "no ratio (a median is never)"
         lines[0] += (
             f"; the fastest DDPG + HER configuration here by median training seconds to 95 % is `{best}` "
             f"({_median_to95(measured[best]['seconds'], ' s')} against the shipped entry's "
-            f"{_median_to95(shipped['seconds'], ' s')}: {ratio:.2f}×, goal ≤ 0.5×: "
+            f"{_median_to95(shipped['seconds'], ' s')}: {ratio_text}, goal ≤ 0.5×: "
             f"{'met' if ratio <= 0.5 else 'not met'})"
         )
         answers.append(
             (
                 "How fast is the shipped entry against the fastest DDPG + HER, side by side (held-out seeds)?",
-                f"{_median_to95(shipped['steps'])} env steps to 95 % (median), {ratio:.2f}× the training seconds "
-                f"of `{best}`",
+                f"env steps to 95 % (median): {_median_to95(shipped['steps'])}; training seconds: {ratio_text} "
+                f"those of `{best}`",
                 f"Against the strongest peer ({name})",
             )
         )
@@ -527,7 +526,7 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
     records = [r for rs in runs.values() for r in rs]
     config = records[0]["config"]
     body = [
-        f"`benchmarks/studies/speed.sh`, the last command; then `python benchmarks/report.py`. {budget:,} env steps, "
+        f"The `{name}` command of `benchmarks/studies/speed.sh`, then `python benchmarks/report.py`. {budget:,} env steps, "
         f"{config['eval_episodes']} deterministic test episodes every {config['eval_every']} steps "
         f"({config['checkpoint_episodes']} at the checkpoints and at the end), held-out seeds "
         f"{sorted({r['seed'] for r in records})}, all arms two at a time seed by seed on the same machine. Training "
@@ -563,7 +562,7 @@ def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
     config = meta["config"]
     figure, axes = plt.subplots(2, 3, figsize=(15, 8))
     rows: list[str] = []
-    summary: dict[str, dict[str, Any]] = {}
+    final_iqm: dict[str, float] = {}
     steps_at = [c["timesteps"] for c in checkpoint_points(next(iter(runs.values()))[0])]
     for index, (method, records) in enumerate(runs.items()):
         steps = np.array([c["timesteps"] for c in records[0]["curve"]])
@@ -589,13 +588,7 @@ def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
         to95 = [c.get("train_s", c["wall_s"]) for c in reached if c is not None]
         steps95 = [c["timesteps"] for c in reached if c is not None]
         collapses = sum(collapsed(r) for r in records)
-        summary[method] = {
-            "final": table[:, -1],
-            "to95": to95,
-            "steps95": steps95,
-            "reached": len(to95),
-            "collapses": collapses,
-        }
+        final_iqm[method] = iqm
         paper = PAPER.get(method)
         rows.append(
             f"| {method} | {LABELS.get(method, method)} | "
@@ -635,7 +628,6 @@ def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
         )
     )
     if name == "ablation":
-        final_iqm = {method: iqm_ci(list(summary[method]["final"]))[0] for method in summary}
         answer = ", ".join(f"`{m}` {final_iqm[m]:.0%}" for m in sorted(final_iqm, key=lambda m: -final_iqm[m]))
         answers.append(
             ("Which of the paper's parts helps on KukaReach-v0 (IQM final test success)?", answer, f"Ablation ({name})")
@@ -687,7 +679,6 @@ def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
         "reward. Per-episode panels: the mean over the last 100 training episodes (fewer before the 100th), "
         "averaged over seeds up to the shortest seed's episode count.",
         "",
-        *(goal_lines(summary, config["timesteps"]) if name.startswith("ablation") else []),
         f"![ablation curves](img/{name}.png)",
         "",
     ]
@@ -815,55 +806,6 @@ def terms_section(name: str = "terms5") -> list[str]:
         f"![term by term](img/{name}.png)",
         "",
     ]
-
-
-def goal_lines(summary: dict[str, dict[str, Any]], timesteps: int) -> list[str]:
-    """The issue's goal, checked on the measured runs: best configuration by mean final success."""
-    ours = {m: s for m, s in summary.items() if m.partition(":")[0] not in STOCK_PEERS}
-    if not ours:
-        return []
-    best = max(ours, key=lambda m: float(np.mean(ours[m]["final"])))
-    s = ours[best]
-    lines = [
-        f"Goal check (≥ 98 % test success within 50k steps, no collapse after 95 %, faster than DDPG + HER to 95 %): "
-        f"the best configuration built with the paper's parts (all but the stock peers) is **{best}**, "
-        f"{np.mean(s['final']):.1%} mean test success at "
-        f"{timesteps} steps ({'meets' if np.mean(s['final']) >= 0.98 else 'misses'} 98 %), {s['collapses']} "
-        f"collapse(s) in {len(s['final'])} seeds, {s['reached']} of {len(s['final'])} runs reached 95 %"
-        + (
-            f", median {np.median(s['steps95']):.0f} env steps and {np.median(s['to95']):.0f} s of training to do so"
-            if s["to95"]
-            else ""
-        )
-    ]
-    her = summary.get("her")
-    if her:
-        lines[0] += (
-            f"; DDPG + HER: {np.mean(her['final']):.1%}, {her['collapses']} collapse(s), {her['reached']} runs "
-            + (
-                f"reached 95 %, median {np.median(her['steps95']):.0f} steps and {np.median(her['to95']):.0f} s"
-                if her["to95"]
-                else "reached 95 %"
-            )
-        )
-    lines[0] += "."
-    # The three conditions, as measured; "faster" needs every run to reach 95 %, and compares medians.
-    reached_all = s["reached"] == len(s["final"])
-    if not her:
-        faster = "not measured here (no DDPG + HER runs)"
-    elif not reached_all:
-        faster = "no (not every run reached 95 %)"
-    elif not her["to95"]:
-        faster = "yes (DDPG + HER never reached 95 %)"
-    else:
-        by_time, by_steps = (bool(np.median(s[k]) < np.median(her[k])) for k in ("to95", "steps95"))
-        faster = f"{'yes' if by_time else 'no'} by training wall-clock, {'yes' if by_steps else 'no'} by env steps"
-    lines += [
-        "",
-        f"- ≥ 98 %: {'yes' if np.mean(s['final']) >= 0.98 else 'no'}; no collapse: "
-        f"{'yes' if reached_all and not s['collapses'] else 'no'}; faster than DDPG + HER: {faster}.",
-    ]
-    return [*lines, ""]
 
 
 def _median_or_dash(values: list[Any], fmt: str = "{:.0f}") -> str:

@@ -18,8 +18,10 @@ from records import load as load_record
 
 from sb3_hybrid_ddpg.tuning import convergence_episode
 
+from ablation import job as ablation_job
 from ablation import parse_method
 from common import RESULTS, compare, iqm_ci, provenance
+from grid import stored_hyperparams
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 IMG = DOCS / "img"
@@ -438,8 +440,11 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
     found = load_runs(name)
     if "ranked" not in found:
         return []
-    runs = {"ranked": found.pop("ranked"), **found}  # the shipped entry first: every row is compared with it
-    budget = runs["ranked"][0]["curve"][-1]["timesteps"]
+    # The shipped entry: the arm trained with what hyperparams/ddpg.yml's KukaReach-v0 entry resolves to today.
+    today = stored_hyperparams(ablation_job("ranked", 0, {})["hyperparams"])
+    arm = next((m for m, rs in found.items() if rs[0].get("hyperparams") == today), "ranked")
+    runs = {arm: found.pop(arm), **found}  # the shipped entry first: every row is compared with it
+    budget = runs[arm][0]["curve"][-1]["timesteps"]
     measured: dict[str, dict[str, Any]] = {
         method: {
             "steps": [to95(r, "timesteps") for r in records],
@@ -449,13 +454,13 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
         }
         for method, records in runs.items()
     }
-    shipped = measured["ranked"]
+    shipped = measured[arm]
     rows = []
     for method, m in measured.items():
         reached = [s for s in m["steps"] if np.isfinite(s)]
         steps_iqm = "{:,.0f} [{:,.0f}, {:,.0f}]".format(*iqm_ci(reached)) if reached else "—"
         final = "{:.1%} [{:.1%}, {:.1%}]".format(*iqm_ci(m["final"]))
-        if method == "ranked":
+        if method == arm:
             tests = "— | —"
         else:  # fewer steps is better: P(this arm needs fewer steps than the shipped entry) = P(shipped > arm)
             fewer, p_steps = compare(shipped["steps"], m["steps"])
@@ -471,7 +476,7 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
     steps_median = float(np.median(shipped["steps"]))
     within = sum(np.isfinite(shipped["steps"]))
     lines = [
-        f"Goal (issue #26): the shipped entry (`ranked`) reaches 95 % in a median {_median_to95(shipped['steps'])} env "
+        f"Goal (issue #26): the shipped entry (`{arm}`) reaches 95 % in a median {_median_to95(shipped['steps'])} env "
         f"steps (goal ≤ 5,000: {'met' if steps_median <= 5000 else 'not met'}), {within} of {len(shipped['steps'])} "
         f"seeds within {budget:,} (goal: all: {'met' if within == len(shipped['steps']) else 'not met'})"
     ]
@@ -494,17 +499,17 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
         )
     lines[0] += "."
     if TUNED_GAMMA in measured:
-        tuned = measured[TUNED_GAMMA]
-        better, p_final = compare(tuned["final"], shipped["final"])
-        fewer_steps = float(np.median(tuned["steps"])) <= steps_median
-        # The rule, fixed before the runs: gamma 0.92 replaces the shipped entry if its final success is at least as
+        tuned, entry = measured[TUNED_GAMMA], measured["ranked"]
+        better, p_final = compare(tuned["final"], entry["final"])
+        fewer_steps = float(np.median(tuned["steps"])) <= float(np.median(entry["steps"]))
+        # The rule, fixed before the runs: gamma 0.92 replaces the gamma 0.98 entry if its final success is at least as
         # likely higher as lower (P >= 0.5) and it needs no more env steps to 95 % (median).
-        winner = "`γ 0.92` + tuned constants" if better >= 0.5 and fewer_steps else "the shipped γ 0.98 entry"
+        winner = "`γ 0.92` + tuned constants" if better >= 0.5 and fewer_steps else "the γ 0.98 entry"
         lines.append(
-            f"\nIssue #22's γ question on the same seeds: γ 0.92 with the tuned buffer constants against the shipped "
-            f"γ 0.98 entry, final test success P(improvement) {better:.2f} (p = {p_final:.2g}), median env steps to "
-            f"95 % {_median_to95(tuned['steps'])} against {_median_to95(shipped['steps'])}. Rule (P ≥ 0.5 and no more "
-            f"steps): {winner} wins."
+            f"\nIssue #22's γ question on the same seeds: γ 0.92 with the tuned buffer constants (`{TUNED_GAMMA}`) "
+            f"against the γ 0.98 entry (`ranked`, as it ran), final test success P(improvement) {better:.2f} "
+            f"(p = {p_final:.2g}), median env steps to 95 % {_median_to95(tuned['steps'])} against "
+            f"{_median_to95(entry['steps'])}. Rule (P ≥ 0.5 and no more steps): {winner} wins."
         )
         answers.append(
             ("Which γ should the shipped entry use (held-out seeds)?", winner, f"Against the strongest peer ({name})")
@@ -535,8 +540,8 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
         *provenance(records),
         "",
         "| method | seeds | reached 95 % | env steps to 95 % (median) | IQM of those reaching [95 % CI] | training "
-        "s to 95 % (median) | ms per env step | final test success, IQM [95 % CI] | P(fewer steps than `ranked`) | "
-        "P(higher final success than `ranked`) |",
+        f"s to 95 % (median) | ms per env step | final test success, IQM [95 % CI] | P(fewer steps than `{arm}`) | "
+        f"P(higher final success than `{arm}`) |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         *rows,
         "",

@@ -199,3 +199,22 @@ def test_one_method_registry_keeps_the_ablations_names_as_aliases() -> None:
     assert ablation.METHODS["potential"] == ("ddpg", "potential", "KukaReach-v0")
     assert "ddpg_her_safe" not in ablation.METHODS and "ddpg_her_hybrid_tuned" not in ablation.METHODS
     assert ablation.job("her", 0, {})["env_id"] == "KukaReachGoal-v0"
+
+
+def test_the_matched_comparisons_shipped_entry_is_the_arm_trained_as_the_yaml_entry_is_today(tmp_path, monkeypatch):
+    import report
+
+    import ablation
+
+    folder = tmp_path / "matched"
+    folder.mkdir()
+    today = grid.stored_hyperparams(ablation.job("ranked", 0, {})["hyperparams"])
+    older = {**today, "gamma": 0.5}  # the entry as it was when "ranked" ran
+    for method, hyperparams in (("ranked", older), ("ranked:gamma=0.5", today), ("her", today | {"policy": "x"})):
+        record = _record(method, 0, [0.5, 0.96, 1.0, 1.0], hyperparams=hyperparams)
+        (folder / f"{method.replace(':', '_')}_seed0.json").write_text(json.dumps(record))
+    for name, value in (("RESULTS", tmp_path), ("IMG", tmp_path), ("DOCS", tmp_path)):
+        monkeypatch.setattr(report, name, value)
+    text = "\n".join(report.matched_section([], "matched"))
+    assert "the shipped entry (`ranked:gamma=0.5`) reaches 95 %" in text
+    assert "| P(fewer steps than `ranked:gamma=0.5`) |" in text

@@ -218,3 +218,74 @@ def test_the_matched_comparisons_shipped_entry_is_the_arm_trained_as_the_yaml_en
     text = "\n".join(report.matched_section([], "matched"))
     assert "the shipped entry (`ranked:gamma=0.5`) reaches 95 %" in text
     assert "| P(fewer steps than `ranked:gamma=0.5`) |" in text
+
+
+def _task_record(task: str, method: str, seed: int, successes: list[float], **extra) -> dict:
+    record = _record(method, seed, successes, **extra)
+    record["config"]["checkpoint_episodes"] = 100
+    return {**record, "task": task}
+
+
+def test_the_generalization_page_judges_each_part_against_the_method_without_it(tmp_path: Path) -> None:
+    import generalization
+
+    folder = tmp_path / "cross_task"
+    (folder / "PandaReach-v3").mkdir(parents=True)
+    stored = {"command": "python benchmarks/cross_task.py --tasks PandaReach-v3", "commit": "abc1234"}
+    finals = {"ddpg": [0.0, 0.1, 0.0, 0.1, 0.0], "ddpg_her": [1.0, 1.0, 0.95, 1.0, 1.0]}
+    for method, values in finals.items():
+        for seed, value in enumerate(values):
+            record = _task_record("PandaReach-v3", method, seed, [0.0, 0.5 * value, value], **stored)
+            (folder / "PandaReach-v3" / f"{method}_seed{seed}.json").write_text(json.dumps(record))
+    pilot = tmp_path / "precise_pilot" / "KukaReachPrecise"
+    pilot.mkdir(parents=True)
+    for seed in (0, 1):
+        record = _task_record("KukaReachPrecise", "ddpg_her", seed, [0.1, 0.3 + 0.2 * seed, 0.8], **stored)
+        (pilot / f"ddpg_her_seed{seed}.json").write_text(json.dumps(record))
+    text = generalization.write(folder, tmp_path / "page.md").read_text()
+    # HER against DDPG alone: every HER seed above every DDPG seed (P = 1; p 0.009, ties among the DDPG seeds); the
+    # threshold (0.9) first at the third test, 3,000 steps and 15 s.
+    row = next(line for line in text.splitlines() if line.startswith("| ddpg_her | 5 |"))
+    assert "| 5/5 | 3,000 | 15 |" in row and "| ddpg | +" in row and "| 1.00 | 0.009 | helped |" in row
+    assert "| HER (DDPG) | helped (+" in text  # the "which part, when" cell
+    assert "- `python benchmarks/cross_task.py --tasks PandaReach-v3` at commit `abc1234`: 10 runs" in text
+    # The pilot: each seed's test success per step and the median over seeds.
+    assert (
+        "## The KukaReachPrecise pilot (precise_pilot)" in text and "| 2,000 | 30 % | 50 % | 40 % (2 seeds) |" in text
+    )
+    assert (tmp_path / "img" / "generalization_PandaReach-v3.png").is_file()
+
+
+def test_the_speed_screens_and_the_critic_probe_pages_report_their_records(tmp_path: Path, monkeypatch) -> None:
+    import matplotlib.pyplot as plt
+    import report
+
+    folder = tmp_path / "screen"
+    folder.mkdir()
+    stored = {"command": "python benchmarks/ablation.py --name screen", "commit": "abc1234"}
+    for seed, successes in enumerate([[0.5, 0.96, 1.0], [0.2, 0.5, 0.97]]):
+        record = _record("ranked", seed, successes, **stored)
+        (folder / f"ranked_seed{seed}.json").write_text(json.dumps(record))
+    probe = {
+        "args": {"methods": ["original"], "seeds": [0, 1], "timesteps": 300, "episodes": 2},
+        "commit": "def5678",
+        "runs": [
+            {"method": "original", "seed": seed, "success_rate": rate, "q_mean": -0.4, "mc_mean": -0.5,
+             "q_error_abs": 0.1, "q_mc_correlation": 0.9, "action_gap": 0.01, "q_spread": 0.4, "gap_over_spread": 0.025}
+            for seed, rate in ((0, 1.0), (1, 0.5))
+        ],
+    }  # fmt: skip
+    (tmp_path / "probe.json").write_text(json.dumps(probe))
+    plt.figure().savefig(tmp_path / "probe.png")
+    for name, value in (("RESULTS", tmp_path), ("IMG", tmp_path / "img"), ("SPEED_RUNS", ["screen"])):
+        monkeypatch.setattr(report, name, value)
+    (tmp_path / "img").mkdir()
+    speed = "\n".join(report.speed_section())
+    # 5 ms per step (train_s = steps / 200); both seeds reach 95 % (2,000 and 3,000 steps: median 2,500, 12 s); final
+    # 100 % and 97 %.
+    assert "| screen | `ranked` | [0, 1] | 5.0 | 2/2 | 2500 | 12 s | 98.5% ± 1.5% @ 3000 |" in speed
+    assert "- `python benchmarks/ablation.py --name screen` at commit `abc1234`: 2 runs" in speed
+    critic = "\n".join(report.critic_probe_section("probe"))
+    assert "--seeds 0 1 --timesteps 300 --episodes 2 --name probe` (commit `def5678`)" in critic
+    assert "| `original` | [0, 1] | 75% | -0.40 | -0.50 | 0.10 | 0.90 | 0.0100 | 0.400 | 0.025 |" in critic  # medians
+    assert (tmp_path / "img" / "probe.png").is_file()

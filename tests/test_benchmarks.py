@@ -289,3 +289,21 @@ def test_the_speed_screens_and_the_critic_probe_pages_report_their_records(tmp_p
     assert "--seeds 0 1 --timesteps 300 --episodes 2 --name probe` (commit `def5678`)" in critic
     assert "| `original` | [0, 1] | 75% | -0.40 | -0.50 | 0.10 | 0.90 | 0.0100 | 0.400 | 0.025 |" in critic  # medians
     assert (tmp_path / "img" / "probe.png").is_file()
+
+
+def test_the_pages_reproduce_from_the_stored_records(tmp_path: Path, monkeypatch) -> None:
+    """docs/benchmarks.md, its fragments and docs/generalization.md are what the generators make of the records in
+    benchmarks/results/ as committed: no figure on them is typed by hand or left behind by a study that moved on."""
+    import report
+
+    import generalization
+
+    docs = BENCHMARKS.parent / "docs"
+    monkeypatch.setattr(report, "DOCS", tmp_path)
+    monkeypatch.setattr(report, "IMG", tmp_path / "img")
+    report.main()
+    assert (tmp_path / "benchmarks.md").read_text() == (docs / "benchmarks.md").read_text()
+    for fragment in sorted((tmp_path / "generated").glob("*.md")):
+        assert fragment.read_text() == (docs / "generated" / fragment.name).read_text(), fragment.name
+    page = generalization.write(common.RESULTS / "cross_task", tmp_path / "generalization.md")
+    assert page.read_text() == (docs / "generalization.md").read_text()

@@ -30,7 +30,8 @@ python benchmarks/ablation.py --name speed_matched $PROTOCOL --seeds 10 11 12 13
   her:net_arch=64x64,learning_rate=0.001,train_freq=2 her:learning_rate=0.001 her:learning_rate=0.001,train_freq=2 \
   td3_her:learning_rate=0.001 sac_her:learning_rate=0.001
 
-# After the comparison: HER's fastest settings in env steps ([256, 256] at lr 1e-3) given to the ranked entry, a
-# gradient step every env step and every 2nd (screen seeds 0-2, added to speed_sample).
+# After the comparison, two more levers (screen seeds 0-2, added to speed_sample): HER's fastest settings in env steps
+# ([256, 256] at lr 1e-3) given to the ranked entry, a gradient step every env step and every 2nd; and n-step returns
+# (SB3's NStepReplayBuffer, which the ranked buffer does not combine with) against SB3's buffer at the entry's settings.
 python benchmarks/ablation.py --name speed_sample $PROTOCOL --seeds 0 1 2 --workers 2 --methods \
-  ranked:net_arch=256x256,train_freq=1 ranked:net_arch=256x256
+  ranked:net_arch=256x256,train_freq=1 ranked:net_arch=256x256 original original:n_steps=3

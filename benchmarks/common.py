@@ -77,6 +77,17 @@ def iqm_ci(values: list[float]) -> tuple[float, float, float]:
     return iqm, float(interval.low), float(interval.high)
 
 
+#: The significance level of every verdict on the pages (two-sided Mann-Whitney).
+ALPHA = 0.05
+
+
+def verdict(probability: float, p_value: float) -> str:
+    """What a comparison says: "helped" or "hurt" at p < ALPHA (by the probability of improvement), else no verdict."""
+    if p_value < ALPHA:
+        return "helped" if probability > 0.5 else "hurt"
+    return "no clear difference"
+
+
 def compare(values: list[float], baseline: list[float]) -> tuple[float, float]:
     """Probability of improvement over ``baseline`` and the two-sided Mann-Whitney p-value."""
     result = stats.mannwhitneyu(values, baseline, alternative="two-sided")

@@ -17,10 +17,8 @@ import numpy as np
 from records import load as load_record
 from tasks import BASELINES, SEEDS, TASKS, methods_of
 
-from common import compare, iqm_ci, provenance
+from common import ALPHA, compare, iqm_ci, provenance, verdict
 
-#: A part "helped" or "hurt" on a task when the Mann-Whitney test says so at this level, else "no clear difference".
-ALPHA = 0.05
 #: The part each comparison changes, as the summary names it.
 PARTS = {
     "ddpg_ranked": "the ranked buffer (DDPG)",
@@ -98,12 +96,6 @@ def to_threshold(record: dict[str, Any]) -> dict[str, Any] | None:
     """The first test at or above the task's threshold."""
     spec = TASKS[record["task"]]
     return next((p for p in record["curve"] if p[spec["metric"]] >= spec["threshold"]), None)
-
-
-def verdict(probability: float, p_value: float) -> str:
-    if p_value < ALPHA:
-        return "helped" if probability > 0.5 else "hurt"
-    return "no clear difference"
 
 
 def _fmt(value: float, metric: str) -> str:

@@ -35,7 +35,7 @@ from sb3_hybrid_ddpg.wrappers import PRESETS
 
 import ablation
 import grid
-from common import RESULTS, compare, iqm_ci, run_metadata
+from common import ALPHA, RESULTS, compare, iqm_ci, run_metadata
 
 FOLDER = RESULTS / "tune_study"
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -238,7 +238,7 @@ TABLE_1_READINGS = {
 PAPER_TABLE_1 = (0.4376, 0.6134, 0.7096, 0.9127)
 #: The issue-13 goal: the hybrid reward + ranked buffer at this mean test success on the held-out seeds, and no worse
 #: than -d + ranked side by side (Mann-Whitney, two-sided, at ALPHA).
-GOAL, ALPHA = 0.98, 0.05
+GOAL = 0.98
 
 
 def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, Any]]:

@@ -18,19 +18,20 @@ RESULTS = Path(__file__).resolve().parent / "results"
 PACKAGES = ("sb3-hybrid-ddpg", "stable-baselines3", "gymnasium", "pybullet", "torch", "numpy", "panda-gym", "optuna")
 
 
-def run_metadata() -> dict[str, Any]:
+def run_metadata(root: Path = RESULTS.parents[1]) -> dict[str, Any]:
+    """The commit, whether tracked files had uncommitted edits, the versions and the machine."""
     try:
-        commit = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-        # Edits to tracked files not yet committed: the commit alone does not name the code that ran.
+        git = ["git", "-C", str(root)]
+        commit = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
+        # Edits to tracked files not yet committed: the commit alone does not name the code that ran. What studies
+        # write (results, the pages) is not code: a study running beside another would otherwise mark it dirty.
+        status = [*git, "status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)benchmarks/results"]
         dirty = bool(
-            subprocess.run(
-                ["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True, check=True
-            ).stdout.strip()
+            subprocess.run([*status, ":(exclude)docs"], capture_output=True, text=True, check=True).stdout.strip()
         )
+        commit_id = commit.stdout.strip()
     except (OSError, subprocess.CalledProcessError):
-        commit, dirty = "unknown", False
+        commit_id, dirty = "unknown", False
     versions: dict[str, str | None] = {}
     for name in PACKAGES:
         try:
@@ -38,7 +39,7 @@ def run_metadata() -> dict[str, Any]:
         except metadata.PackageNotFoundError:
             versions[name] = None
     return {
-        "commit": commit,
+        "commit": commit_id,
         "dirty": dirty,
         "versions": versions,
         "python": platform.python_version(),

@@ -307,3 +307,24 @@ def test_the_pages_reproduce_from_the_stored_records(tmp_path: Path, monkeypatch
         assert fragment.read_text() == (docs / "generated" / fragment.name).read_text(), fragment.name
     page = generalization.write(common.RESULTS / "cross_task", tmp_path / "generalization.md")
     assert page.read_text() == (docs / "generalization.md").read_text()
+
+
+def test_a_record_is_dirty_for_uncommitted_code_not_for_what_studies_write(tmp_path: Path) -> None:
+    import subprocess
+
+    def git(*args: str) -> None:
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    (tmp_path / "benchmarks" / "results").mkdir(parents=True)
+    (tmp_path / "docs").mkdir()
+    files = [tmp_path / "train.py", tmp_path / "benchmarks" / "results" / "run.json", tmp_path / "docs" / "page.md"]
+    for path in files:
+        path.write_text("0")
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "start")
+    for path in files[1:]:  # a study's record and a regenerated page: not the code that runs
+        path.write_text("1")
+    assert common.run_metadata(tmp_path)["dirty"] is False
+    files[0].write_text("1")
+    assert common.run_metadata(tmp_path)["dirty"] is True

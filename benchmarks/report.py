@@ -540,12 +540,13 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
         *provenance(records),
         "",
         "| method | seeds | reached 95 % | env steps to 95 % (median) | IQM of those reaching [95 % CI] | training "
-        f"s to 95 % (median) | ms per env step | final test success, IQM [95 % CI] | P(fewer steps than `{arm}`) | "
-        f"P(higher final success than `{arm}`) |",
+        "s to 95 % (median) | ms per env step | final test success, IQM [95 % CI] | P(fewer steps than the shipped "
+        "entry) | P(higher final success than the shipped entry) |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         *rows,
         "",
-        "P: probability of improvement over the shipped entry, with the two-sided Mann-Whitney p.",
+        f"The shipped entry: `{arm}`, the arm trained with what `hyperparams/ddpg.yml`'s `KukaReach-v0` entry resolves "
+        "to today (first row). P: probability of improvement over it, with the two-sided Mann-Whitney p.",
         "",
         *lines,
         "",

@@ -29,16 +29,23 @@ KukaReach-v0:
   # docs/benchmarks.md, "Training speed (screens)"; against DDPG + HER, TD3 + HER and SAC + HER at matched and tuned
   # settings on held-out seeds: "Against the strongest peer (speed_matched)"; what a step costs: "step_cost_levers".
   # A gradient step every env step (train_freq 1) at 1e-3 collapsed in some seeds over 50k steps ("speed_final").
+  # Status (speed_matched): fewer training seconds to 95 % test success than every DDPG + HER configuration there,
+  # more env steps than DDPG + HER and TD3 + HER at their best settings.
   n_timesteps: 25000
   policy_kwargs: {net_arch: [64, 64]}
   learning_rate: 0.001
   train_freq: 2
+  # gamma and the buffer constants of the reward-constant study's best trial (hyperparams/ddpg_kuka_tuned.yml, to the
+  # digits measured): against gamma 0.98 with the buffer's default constants on 10 held-out seeds side by side, and
+  # chosen by the rule fixed before those runs (issue #22): docs/benchmarks.md, "Against the strongest peer
+  # (speed_matched)".
+  gamma: 0.92
   # The native -d reward. The hybrid reward with the paper's constants learned far slower on held-out seeds; with the
   # tuned constants (preset kuka-tuned) it was as good as this entry, and -d at the tuned gamma as well
   # (docs/tuning_study.md, "Held-out seeds"). The tuned hybrid reward (with its gamma and buffer constants) is an
   # entry of its own: hyperparams/ddpg_kuka_tuned.yml.
   replay_buffer_class: importlib.import_module('sb3_hybrid_ddpg.buffers').RewardRankedReplayBuffer
-  replay_buffer_kwargs: {priority_weight: 0.5, priority_fraction: 0.2, drop_fraction: 0.1}
+  replay_buffer_kwargs: {priority_weight: 0.71298898, priority_fraction: 0.30187264, drop_fraction: 0.00627799}
 
 KukaReachGoal-v0:
   <<: *default

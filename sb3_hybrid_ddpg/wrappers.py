@@ -13,7 +13,7 @@ ZONE_SHAPINGS = ("paper", "potential")
 TERM_NAMES = ("distance", "sparse", "direction", "zone")
 _GOAL_KEYS = ("achieved_goal", "desired_goal")
 #: Named sets of the reward's constants (``HybridRewardWrapper(env, preset=...)``); a keyword passed as well wins.
-#: ``"paper"``: §4.1's constants (with gamma 0.98, the discount of the shipped entries), the default.
+#: ``"paper"``: §4.1's constants (with gamma 0.98, the default block's discount in the shipped YAML files), the default.
 #: ``"kuka-tuned"``: the reward-constant study on ``KukaReach-v0``
 #: (``docs/tuning_study.md``: 25 TPE and 25 random-search trials of 3 seeds x 15k steps, DDPG, potential shaping,
 #: ranked buffer): random-search trial 14, the best of the four best trials retrained on 5 held-out seeds, as good as

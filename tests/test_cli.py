@@ -74,7 +74,8 @@ def test_train_writes_what_the_docs_list_and_evaluate_reads_it(tmp_path, capsys)
     run = strict_json(out / "run.json")
     assert run["status"] == "finished" and run["reward"] == "native" and "env_wrapper" not in run["hyperparams"]
     assert run["buffer"]["class"] == "sb3_hybrid_ddpg.buffers.RewardRankedReplayBuffer"
-    assert run["buffer"]["kwargs"]["priority_weight"] == 0.5
+    shipped = load_hyperparams("ddpg")["replay_buffer_kwargs"]  # what was built is what the entry ships
+    assert {key: run["buffer"]["kwargs"][key] for key in shipped} == shipped
     assert run["versions"]["stable-baselines3"] and run["env_id"] == "KukaReach-v0"
     gif = tmp_path / "episodes.gif"
     main(

@@ -79,7 +79,9 @@ TASKS: dict[str, dict[str, Any]] = {
         "methods": ["ddpg_her", "ddpg_her_ranked", "td3_her", "td3_her_ranked", "ddpg_her_hybrid_potential_safe"],
     },
     # A precise reach (issue #23): KukaReachGoal-v0 with a 1.5 cm success radius (its default: 5 cm) and 200-step
-    # episodes; the native dense -d reward, success ends an episode. Budget: from the pilot, as for pushing.
+    # episodes; the native dense -d reward, success ends an episode. Budget 50k, from the pilot (results/precise_pilot,
+    # docs/generalization.md): stock HER's median test success lies inside 10-70 % over most of it, and most seeds
+    # reach the 90 % threshold within it, so env steps to 90 % are measurable.
     "KukaReachPrecise": {
         "env_id": "KukaReachGoal-v0",
         "env_kwargs": {"distance_threshold": 0.015, "max_episode_steps": 200},

@@ -35,3 +35,9 @@ python benchmarks/ablation.py --name speed_matched $PROTOCOL --seeds 10 11 12 13
 # (SB3's NStepReplayBuffer, which the ranked buffer does not combine with) against SB3's buffer at the entry's settings.
 python benchmarks/ablation.py --name speed_sample $PROTOCOL --seeds 0 1 2 --workers 2 --methods \
   ranked:net_arch=256x256,train_freq=1 ranked:net_arch=256x256 original original:n_steps=3
+
+# TD3 + HER's and SAC + HER's own small sweep (issue #26: "at their best"), on the screen seeds, in speed_peers beside
+# DDPG + HER's: the shipped entry, lr 1e-3 with train_freq 2, and the small network at lr 1e-3 with train_freq 2.
+python benchmarks/ablation.py --name speed_peers $PROTOCOL --seeds 0 1 2 --workers 2 --methods \
+  td3_her td3_her:learning_rate=0.001,train_freq=2 td3_her:net_arch=64x64,learning_rate=0.001,train_freq=2 \
+  sac_her sac_her:learning_rate=0.001,train_freq=2 sac_her:net_arch=64x64,learning_rate=0.001,train_freq=2

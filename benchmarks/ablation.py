@@ -119,9 +119,10 @@ def configure(method: str) -> tuple[str, str, str, dict[str, Any], dict[str, Any
         hp["replay_buffer_kwargs"] = {**(hp.get("replay_buffer_kwargs") or {}), **buffer_kwargs}
     # gamma is the algorithm's and the potential shaping's; the env's keys go to gym.make, the reward's to the wrapper
     # (none under the native reward, where a wrapper's kwargs are refused).
-    reward_kwargs = {**reward_kwargs_of(hp), **{k: v for k, v in overrides.items() if k in REWARD_KEYS}}
-    if VARIANTS[variant]["zone_shaping"] is None:
-        reward_kwargs = {}
+    hybrid = VARIANTS[variant]["zone_shaping"] is not None
+    reward_kwargs = (
+        {**reward_kwargs_of(hp), **{k: v for k, v in overrides.items() if k in REWARD_KEYS}} if hybrid else {}
+    )
     env_kwargs = {**(hp.get("env_kwargs") or {}), **{k: v for k, v in overrides.items() if k in ENV_KEYS}}
     hp.update(
         {k: v for k, v in overrides.items() if k not in BUFFER_KEYS | ENV_KEYS | RUN_KEYS | (REWARD_KEYS - {"gamma"})}

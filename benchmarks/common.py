@@ -25,10 +25,11 @@ def run_metadata(root: Path = RESULTS.parents[1]) -> dict[str, Any]:
         commit = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
         # Edits to tracked files not yet committed: the commit alone does not name the code that ran. What studies
         # write (results, the pages) is not code: a study running beside another would otherwise mark it dirty.
-        status = [*git, "status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)benchmarks/results"]
-        dirty = bool(
-            subprocess.run([*status, ":(exclude)docs"], capture_output=True, text=True, check=True).stdout.strip()
+        code = ["--", ".", ":(exclude)benchmarks/results", ":(exclude)docs"]
+        status = subprocess.run(
+            [*git, "status", "--porcelain", "--untracked-files=no", *code], capture_output=True, text=True, check=True
         )
+        dirty = bool(status.stdout.strip())
         commit_id = commit.stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         commit_id, dirty = "unknown", False

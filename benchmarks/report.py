@@ -419,6 +419,8 @@ def speed_section() -> list[str]:
 
 #: Issue #26's comparison on held-out seeds (benchmarks/studies/speed.sh): the shipped entry is its ``ranked`` arm.
 MATCHED = "speed_matched"
+#: Issue #26's goals: env steps to 95 % (median) and training seconds against the fastest DDPG + HER.
+STEP_GOAL, TIME_GOAL = 5000, 0.5
 #: Issue #22's question, one arm of it: the shipped entry at the tuned study's gamma and buffer constants.
 TUNED_GAMMA = "ranked:gamma=0.92,priority_weight=0.71298898,priority_fraction=0.30187264,drop_fraction=0.00627799"
 
@@ -477,7 +479,7 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
     within = sum(np.isfinite(shipped["steps"]))
     lines = [
         f"Goal (issue #26): the shipped entry (`{arm}`) reaches 95 % in a median {_median_to95(shipped['steps'])} env "
-        f"steps (goal ≤ 5,000: {'met' if steps_median <= 5000 else 'not met'}), {within} of {len(shipped['steps'])} "
+        f"steps (goal ≤ {STEP_GOAL:,}: {'met' if steps_median <= STEP_GOAL else 'not met'}), {within} of {len(shipped['steps'])} "
         f"seeds within {budget:,} (goal: all: {'met' if within == len(shipped['steps']) else 'not met'})"
     ]
     if best:
@@ -486,8 +488,8 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
         lines[0] += (
             f"; the fastest DDPG + HER configuration here by median training seconds to 95 % is `{best}` "
             f"({_median_to95(measured[best]['seconds'], ' s')} against the shipped entry's "
-            f"{_median_to95(shipped['seconds'], ' s')}: {ratio_text}, goal ≤ 0.5×: "
-            f"{'met' if ratio <= 0.5 else 'not met'})"
+            f"{_median_to95(shipped['seconds'], ' s')}: {ratio_text}, goal ≤ {TIME_GOAL}×: "
+            f"{'met' if ratio <= TIME_GOAL else 'not met'})"
         )
         answers.append(
             (
@@ -502,8 +504,8 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
         tuned, entry = measured[TUNED_GAMMA], measured["ranked"]
         better, p_final = compare(tuned["final"], entry["final"])
         fewer_steps = float(np.median(tuned["steps"])) <= float(np.median(entry["steps"]))
-        # The rule, fixed before the runs: gamma 0.92 replaces the gamma 0.98 entry if its final success is at least as
-        # likely higher as lower (P >= 0.5) and it needs no more env steps to 95 % (median).
+        # The rule, written when one of the ten seeds had run: gamma 0.92 replaces the gamma 0.98 entry if its final
+        # success is at least as likely higher as lower (P >= 0.5) and it needs no more env steps to 95 % (median).
         winner = "`γ 0.92` + tuned constants" if better >= 0.5 and fewer_steps else "the γ 0.98 entry"
         lines.append(
             f"\nIssue #22's γ question on the same seeds: γ 0.92 with the tuned buffer constants (`{TUNED_GAMMA}`) "

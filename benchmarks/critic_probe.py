@@ -14,7 +14,9 @@ that is at least ``1 / (1 - gamma)`` x 5 steps before a truncation (or in an epi
 - ``q_error`` = q - mc (bias) and the Pearson correlation of q and mc over all such steps;
 - ``action_gap``: Q(s, pi(s)) - Q(s, pi(s) + noise), noise ~ N(0, noise_std) as in training, averaged over
   ``--perturbations`` draws: how much better the greedy action looks than the explored ones;
-- ``q_spread``: the std of Q(s, pi(s)) over the steps, the scale that gap must stand out from.
+- ``q_spread``: the std of Q(s, pi(s)) over the steps, the scale that gap must stand out from;
+- ``saturation``: the share of the greedy actions' components at the bound (|a| >= 0.99 in [-1, 1]), over all steps:
+  an actor driven into tanh's flat ends, where its gradient vanishes and it stops following the goal.
 
 Results: ``results/<name>.json`` and ``.png`` (one point per run: action gap / Q spread against test success).
 """
@@ -36,6 +38,9 @@ from tasks import TASKS
 import cross_task
 from ablation import configure
 from common import RESULTS, save
+
+#: A scaled action component this close to the bound of [-1, 1] counts as saturated.
+SATURATED = 0.99
 
 
 def setup(method: str, seed: int, task: str | None) -> dict[str, Any]:
@@ -71,7 +76,7 @@ def probe(method: str, seed: int, timesteps: int, episodes: int, perturbations: 
         model: Any = ALGOS[algo].load(run / "model.zip", env=test, device="cpu")
     gamma, noise_std = float(hp["gamma"]), float(hp.get("noise_std", 0.1))
     horizon = int(5 / (1 - gamma))
-    q_all, mc_all, gaps, successes = [], [], [], []
+    q_all, mc_all, gaps, successes, saturated = [], [], [], [], []
     rng = np.random.default_rng(seed)
     for _ in range(episodes):
         obs, rewards, qs, done, info = test.reset(), [], [], False, {}
@@ -94,6 +99,7 @@ def probe(method: str, seed: int, timesteps: int, episodes: int, perturbations: 
                 )
                 q_noisy = model.critic(repeated, torch.as_tensor(noisy, dtype=torch.float32))[0]
             gaps.append(q - q_noisy.mean().item())
+            saturated.append(float(np.mean(np.abs(model.policy.scale_action(action)) >= SATURATED)))
             qs.append(q)
             obs, reward, dones, infos = test.step(action)
             rewards.append(float(reward[0]))
@@ -125,6 +131,7 @@ def probe(method: str, seed: int, timesteps: int, episodes: int, perturbations: 
         "action_gap": float(np.mean(gaps)),
         "q_spread": float(q_arr.std()),
         "gap_over_spread": float(np.mean(gaps) / q_arr.std()),
+        "saturation": float(np.mean(saturated)),
     }
 
 

@@ -8,6 +8,7 @@ Mann-Whitney U statistic with its two-sided p-value.
 
 from __future__ import annotations
 
+import inspect
 import json
 from pathlib import Path
 from typing import Any
@@ -17,8 +18,12 @@ import numpy as np
 from records import load as load_record
 from tasks import BASELINES, SEEDS, TASKS, methods_of
 
+from sb3_hybrid_ddpg.her import EpisodeRankedHerReplayBuffer
+
 from common import ALPHA, compare, iqm_ci, provenance, verdict
 
+#: EpisodeRankedHerReplayBuffer's default: an episode that succeeds within as many steps never enters the priority set.
+TRIVIAL_STEPS = inspect.signature(EpisodeRankedHerReplayBuffer).parameters["trivial_steps"].default
 #: The part each comparison changes, as the summary names it.
 PARTS = {
     "ddpg_ranked": "the ranked buffer (DDPG)",
@@ -157,6 +162,15 @@ def task_section(
             f"{' / '.join(_fmt(v, metric) for v in values)} | {len(reached)}/{len(records)} | {steps} | {seconds} | "
             f"{against} | {difference} | {probability} | {p_value} | {judged} |"
         )
+    trivial = [r["episodes_trivial"] for rs in methods.values() for r in rs if "episodes_trivial" in r]
+    if trivial:  # issue #23: episodes that succeed at once (an object that starts at the goal) never rank high
+        share = [t / n for t, n in trivial]
+        lines += [
+            "",
+            f"Training episodes that succeeded within their first {TRIVIAL_STEPS} steps, kept out of episode-ranked HER's priority "
+            f"set: {100 * np.median(share):.1f} % (median over its {len(trivial)} runs that count them; range "
+            f"{100 * min(share):.1f}-{100 * max(share):.1f} %).",
+        ]
     lines += ["", f"![{task} learning curves](img/{image.name})", ""]
     return lines, verdicts
 
@@ -202,6 +216,75 @@ def summary(verdicts: dict[str, dict[str, tuple[str, str]]]) -> list[str]:
         if any(cells):
             table.append(f"| {part} | {' | '.join(cells)} |")
     return [*lines, *table, ""]
+
+
+#: Issue #23's goals: pushing (median final success of ranked HER against stock HER), the precise reach (median env
+#: steps to the threshold, unreached seeds counting as never) and the HER-safe hybrid reward (points of final success
+#: short of stock HER's at most).
+PUSH_RATIO, PUSH_P_IMPROVEMENT, PRECISE_RATIO, HYBRID_POINTS = 1.5, 0.75, 0.7, 2.0
+
+
+def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
+    """Issue #23's goals, each as measured so far: met or not, with the figures it is judged on."""
+
+    def steps(record: dict[str, Any]) -> float:
+        hit = to_threshold(record)
+        return float(hit["timesteps"]) if hit else np.inf
+
+    lines = ["## Issue #23's goals, as measured", ""]
+    push = runs.get("PandaPush-v3", {})
+    if {"ddpg_her", "ddpg_her_ranked"} <= set(push):
+        ranked, stock = ([final(r) for r in push[m]] for m in ("ddpg_her_ranked", "ddpg_her"))
+        ratio = float(np.median(ranked) / np.median(stock)) if np.median(stock) > 0 else np.inf
+        pi, p = compare(ranked, stock)
+        met = ratio >= PUSH_RATIO and pi >= PUSH_P_IMPROVEMENT and p < ALPHA
+        lines.append(
+            f"- PandaPush-v3, DDPG + ranked HER against stock DDPG + HER ({len(ranked)} and {len(stock)} seeds): median "
+            f"final success {100 * np.median(ranked):.1f} % against {100 * np.median(stock):.1f} % ({ratio:.2f}×, goal ≥ "
+            f"{PUSH_RATIO}×), P(improvement) {pi:.2f} (goal ≥ {PUSH_P_IMPROVEMENT}), p = {p:.3f} (goal < {ALPHA}): "
+            f"{_status(met, min(len(ranked), len(stock)))}."
+        )
+    precise = runs.get("KukaReachPrecise", {})
+    if {"ddpg_her", "ddpg_her_ranked"} <= set(precise):
+        ranked, stock = ([steps(r) for r in precise[m]] for m in ("ddpg_her_ranked", "ddpg_her"))
+        ratio = float(np.median(ranked) / np.median(stock))
+        fewer, p = compare(stock, ranked)  # fewer steps is better: P(stock needs more)
+        met = bool(np.isfinite(ratio) and ratio <= PRECISE_RATIO)
+        lines.append(
+            f"- KukaReachPrecise, median env steps to {100 * TASKS['KukaReachPrecise']['threshold']:.0f} % test success"
+            f" (unreached seeds count as never), DDPG + ranked HER against stock DDPG + HER ({len(ranked)} and "
+            f"{len(stock)} seeds): {_steps(ranked)} against {_steps(stock)} (ratio "
+            f"{f'{ratio:.2f}×' if np.isfinite(ratio) else 'none: a median is never'}, goal ≤ {PRECISE_RATIO}×), "
+            f"P(fewer steps) {fewer:.2f}, p = {p:.3f}: {_status(met, min(len(ranked), len(stock)))}."
+        )
+    for task in ("PandaReach-v3", "FetchReach-v4"):
+        methods = runs.get(task, {})
+        hybrid = [m for m in methods if m.startswith("ddpg_her_") and "hybrid" in m]
+        if "ddpg_her" not in methods or not hybrid:
+            continue
+        stock = float(iqm_ci([final(r) for r in methods["ddpg_her"]])[0])
+        cells = [
+            f"`{m}` {100 * (iqm_ci([final(r) for r in methods[m]])[0] - stock):+.1f} points ({len(methods[m])} seeds)"
+            for m in hybrid
+        ]
+        best = max(iqm_ci([final(r) for r in methods[m]])[0] for m in hybrid if len(methods[m]) >= 5)
+        met = 100 * (stock - best) <= HYBRID_POINTS
+        lines.append(
+            f"- {task}, the hybrid reward with HER (each form run) against stock DDPG + HER's final IQM "
+            f"({100 * stock:.1f} %): {'; '.join(cells)}; goal (within {HYBRID_POINTS:.0f} points, ≥ 5 seeds) for its"
+            f" best form: **{'met' if met else 'not met'}**."
+        )
+    return [*lines, ""] if len(lines) > 2 else []
+
+
+def _status(met: bool, seeds: int, wanted: int = 10) -> str:
+    """A goal's verdict, which is final only once both arms have the seeds the issue asks for."""
+    return f"**{'met' if met else 'not met'}**" if seeds >= wanted else f"open ({seeds} of {wanted} seeds so far)"
+
+
+def _steps(values: list[float]) -> str:
+    median = float(np.median(values))
+    return f"{median:,.0f}" if np.isfinite(median) else "never (most seeds did not reach it)"
 
 
 #: Where the commands of the runs recorded before each record stored its own are written down.
@@ -254,6 +337,7 @@ def write(folder: Path, page: Path) -> Path:
         " difference.",
         "",
         *summary(verdicts),
+        *goal_section(runs),
         *sections,
         *pilot_section(folder.parent / "push_pilot", "PandaPush-v3"),
         *pilot_section(folder.parent / "precise_pilot", "KukaReachPrecise"),

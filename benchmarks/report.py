@@ -336,9 +336,11 @@ def critic_probe_section(name: str = "critic_probe") -> list[str]:
     for mine in groups:
         medians = [float(np.median([r[k] for r in mine])) for k in keys]
         ratio = float(np.median([r["gap_over_spread"] for r in mine]))
+        # Older probes did not measure saturation.
+        saturation = f"{np.median([r['saturation'] for r in mine]):.0%}" if "saturation" in mine[0] else "—"
         rows.append(
             f"| `{mine[0]['method']}` | {sorted(r['seed'] for r in mine)} | {medians[0]:.0%} | {medians[1]:.2f} | "
-            f"{medians[2]:.2f} | {medians[3]:.2f} | {medians[4]:.2f} | {medians[5]:.4f} | {medians[6]:.3f} | {ratio:.3f} |"
+            f"{medians[2]:.2f} | {medians[3]:.2f} | {medians[4]:.2f} | {medians[5]:.4f} | {medians[6]:.3f} | {ratio:.3f} | {saturation} |"
         )
     return [
         f"## What the critic learns under each reward ({name})",
@@ -354,10 +356,11 @@ def critic_probe_section(name: str = "critic_probe") -> list[str]:
         + ", then deterministic test episodes (up to 1,000 steps) on the training reward. "
         "Q: the critic's Q(s, π(s)); MC: the discounted return actually collected from s (steps within 5/(1 − γ) of a "
         "truncation left out); action gap: Q(s, π(s)) minus the mean Q of 16 exploration-noise perturbations of π(s); "
-        "Q spread: the std of Q over the visited states. Medians over seeds.",
+        "Q spread: the std of Q over the visited states; saturated: the share of the greedy actions' components at the "
+        "bound of [-1, 1] (|a| ≥ 0.99; — where a probe did not measure it). Medians over seeds.",
         "",
-        "| method | seeds | test success | Q mean | MC mean | mean abs(Q − MC) | corr(Q, MC) | action gap | Q spread | gap / spread |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| method | seeds | test success | Q mean | MC mean | mean abs(Q − MC) | corr(Q, MC) | action gap | Q spread | gap / spread | saturated |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         *rows,
         "",
         f"![critic probe](img/{name}.png)",
@@ -436,6 +439,11 @@ def _median_to95(values: list[float], unit: str = "") -> str:
     return f"{median:,.0f}{unit}" if np.isfinite(median) else "not reached by half"
 
 
+def shipped_entry(method: str) -> dict[str, Any]:
+    """The hyperparameters a method trains with today (its YAML entry), as a record stores them."""
+    return stored_hyperparams(ablation_job(method, 0, {})["hyperparams"])
+
+
 def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
     """The shipped entry against matched and tuned DDPG + HER, TD3 + HER and SAC + HER, side by side: issue #26's goal
     and issue #22's gamma question, as measured."""
@@ -443,8 +451,7 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
     if "ranked" not in found:
         return []
     # The shipped entry: the arm trained with what hyperparams/ddpg.yml's KukaReach-v0 entry resolves to today.
-    today = stored_hyperparams(ablation_job("ranked", 0, {})["hyperparams"])
-    arm = next((m for m, rs in found.items() if rs[0].get("hyperparams") == today), "ranked")
+    arm = next((m for m, rs in found.items() if rs[0].get("hyperparams") == shipped_entry("ranked")), "ranked")
     runs = {arm: found.pop(arm), **found}  # the shipped entry first: every row is compared with it
     budget = runs[arm][0]["curve"][-1]["timesteps"]
     measured: dict[str, dict[str, Any]] = {
@@ -468,8 +475,11 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
             fewer, p_steps = compare(shipped["steps"], m["steps"])
             better, p_final = compare(m["final"], shipped["final"])
             tests = f"{fewer:.2f} (p = {p_steps:.2g}) | {better:.2f} (p = {p_final:.2g})"
+        # An arm whose stored hyperparameters are what its method's YAML entry resolves to today is that entry.
+        base = method.partition(":")[0]
+        entry = " (its shipped entry)" if runs[method][0].get("hyperparams") == shipped_entry(base) else ""
         rows.append(
-            f"| `{method}` | {len(m['final'])} | {len(reached)}/{len(m['final'])} | {_median_to95(m['steps'])} | "
+            f"| `{method}`{entry} | {len(m['final'])} | {len(reached)}/{len(m['final'])} | {_median_to95(m['steps'])} | "
             f"{steps_iqm} | {_median_to95(m['seconds'], ' s')} | {m['ms']:.1f} | {final} | {tests} |"
         )
     # The goal: the fastest DDPG + HER configuration by median training seconds to 95 % (unreached seeds count as never).
@@ -548,7 +558,8 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
         *rows,
         "",
         f"The shipped entry: `{arm}`, the arm trained with what `hyperparams/ddpg.yml`'s `KukaReach-v0` entry resolves "
-        "to today (first row). P: probability of improvement over it, with the two-sided Mann-Whitney p.",
+        'to today (first row); "its shipped entry": an arm whose hyperparameters are its method\'s YAML entry today. '
+        "P: probability of improvement over it, with the two-sided Mann-Whitney p.",
         "",
         *lines,
         "",
@@ -838,6 +849,7 @@ def main() -> None:
         *terms_section("terms5_td3"),
         *critic_probe_section(),
         *critic_probe_section("critic_probe_fetch"),
+        *critic_probe_section("critic_probe_fetch_saturation"),
         *step_cost_section(),
         *step_cost_section("step_cost_levers"),
         *speed_section(),

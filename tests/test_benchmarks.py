@@ -287,7 +287,9 @@ def test_the_speed_screens_and_the_critic_probe_pages_report_their_records(tmp_p
     assert "- `python benchmarks/ablation.py --name screen` at commit `abc1234`: 2 runs" in speed
     critic = "\n".join(report.critic_probe_section("probe"))
     assert "--seeds 0 1 --timesteps 300 --episodes 2 --name probe` (commit `def5678`)" in critic
-    assert "| `original` | [0, 1] | 75% | -0.40 | -0.50 | 0.10 | 0.90 | 0.0100 | 0.400 | 0.025 |" in critic  # medians
+    assert (
+        "| `original` | [0, 1] | 75% | -0.40 | -0.50 | 0.10 | 0.90 | 0.0100 | 0.400 | 0.025 | — |" in critic
+    )  # medians
     assert (tmp_path / "img" / "probe.png").is_file()
 
 
@@ -309,6 +311,23 @@ def test_the_pages_reproduce_from_the_stored_records(tmp_path: Path, monkeypatch
     assert page.read_text() == (docs / "generalization.md").read_text()
 
 
+def test_the_tuning_study_page_reproduces_from_its_storage(tmp_path: Path) -> None:
+    """docs/tuning_study.md is what ``tune_study.py report`` makes of the stored Optuna storage and held-out runs (on a
+    copy: the report also writes the study's summary.json)."""
+    import argparse
+    import shutil
+
+    import tune_study
+
+    folder = shutil.copytree(tune_study.FOLDER, tmp_path / "tune_study")
+    page = tmp_path / "docs" / "tuning_study.md"
+    page.parent.mkdir()
+    args = argparse.Namespace(folder=str(folder), page=str(page), storage=f"sqlite:///{folder / 'tune.db'}")
+    tune_study.report(args)
+    assert page.read_text() == (BENCHMARKS.parent / "docs" / "tuning_study.md").read_text()
+    assert (page.parent / "img" / "tuning_tpe_vs_random.png").is_file()
+
+
 def test_a_record_is_dirty_for_uncommitted_code_not_for_what_studies_write(tmp_path: Path) -> None:
     import subprocess
 
@@ -328,3 +347,41 @@ def test_a_record_is_dirty_for_uncommitted_code_not_for_what_studies_write(tmp_p
     assert common.run_metadata(tmp_path)["dirty"] is False
     files[0].write_text("1")
     assert common.run_metadata(tmp_path)["dirty"] is True
+
+
+def test_issue_23s_goals_are_judged_from_the_records_and_stay_open_until_ten_seeds() -> None:
+    import generalization
+
+    def runs(task: str, curves: dict[str, list[list[float]]]) -> dict[str, list[dict]]:
+        return {m: [_task_record(task, m, s, c) for s, c in enumerate(cs)] for m, cs in curves.items()}
+
+    # Precise reach (threshold 90 %, a test every 1,000 steps): stock HER first at 4,000 steps, ranked HER at 2,000.
+    precise = runs("KukaReachPrecise", {"ddpg_her": [[0, 0, 0, 0.9]] * 10, "ddpg_her_ranked": [[0, 0.95, 1, 1]] * 10})
+    # Pushing: ranked HER twice stock HER's final success on 10 seeds, but only 4 seeds so far of the stock arm.
+    push = runs("PandaPush-v3", {"ddpg_her": [[0.2], [0.3], [0.2], [0.3]], "ddpg_her_ranked": [[0.5], [0.6]] * 5})
+    reach = runs("FetchReach-v4", {"ddpg_her": [[1.0]] * 5, "ddpg_her_hybrid_tuned": [[0.99]] * 5})
+    text = "\n".join(
+        generalization.goal_section({"KukaReachPrecise": precise, "PandaPush-v3": push, "FetchReach-v4": reach})
+    )
+    assert "2,000 against 4,000 (ratio 0.50×, goal ≤ 0.7×), P(fewer steps) 1.00" in text
+    assert "(ratio 0.50×, goal ≤ 0.7×), P(fewer steps) 1.00, p = 0.000: **met**." in text
+    assert "median final success 55.0 % against 25.0 % (2.20×, goal ≥ 1.5×)" in text
+    assert "open (4 of 10 seeds so far)" in text
+    assert (
+        "`ddpg_her_hybrid_tuned` -1.0 points (5 seeds); goal (within 2 points, ≥ 5 seeds) for its best form: **met**"
+        in text
+    )
+
+
+def test_the_task_section_reports_how_often_an_episode_succeeds_at_once(tmp_path: Path) -> None:
+    import generalization
+
+    records = [
+        _task_record("PandaPush-v3", "ddpg_her_ranked", seed, [0.1, 0.2], episodes_trivial=[trivial, 100])
+        for seed, trivial in enumerate((10, 30, 20))
+    ]
+    lines, _ = generalization.task_section("PandaPush-v3", {"ddpg_her_ranked": records}, tmp_path / "curves.png")
+    assert "first 2 steps, kept out of episode-ranked HER's priority set: 20.0 % (median over its 3 runs" in "\n".join(
+        lines
+    )
+    assert "range 10.0-30.0 %" in "\n".join(lines)

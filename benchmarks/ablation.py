@@ -19,19 +19,16 @@ load alike. ``benchmarks/report.py`` turns the results into docs/benchmarks.md.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import inspect
-import json
 from typing import Any
 
-import yaml
+from tasks import BUFFER_KEYS, REWARD_PROBES, SAFE, file_stem, split_method
 from tasks import METHODS as TASK_METHODS
-from tasks import REWARD_PROBES, SAFE
 
 from sb3_hybrid_ddpg.wrappers import HybridRewardWrapper
 
 import grid
-from common import RESULTS, run_metadata
+from common import RESULTS
 
 #: The ablation's names for the registry's methods (tasks.METHODS), kept since stored records and commands use them:
 #: the 2 x 2 ablation and the hover-trap-free reward, DDPG + HER and its episode-ranked buffer.
@@ -57,7 +54,6 @@ METHODS: dict[str, tuple[str, str, str]] = {
 ABLATION = ["original", "hybrid", "ranked", "paper", "potential"]
 PEERS = ["her", "td3", "sac"]
 EXTENSIONS = ["td3_ranked"]
-BUFFER_KEYS = {"priority_weight", "priority_fraction", "drop_fraction", "rerank_fraction"}
 #: Overrides that go to the env (``original:reward_type=sparse``: the sparse baseline) and to the hybrid reward
 #: (``hybrid:use_sparse=false``: the term-by-term study).
 ENV_KEYS = {"reward_type"}
@@ -96,16 +92,11 @@ CONFIGS: dict[str, dict[str, Any]] = {
 
 
 def parse_method(method: str) -> tuple[str, str, str, dict[str, Any]]:
-    """``<method>`` or ``<method>:<key>=<value>,...``: buffer kwargs or hyperparameters, values read as YAML
-    (``ranked:priority_weight=0.25``, ``original:learning_rate=0.0003,batch_size=64``); ``net_arch=64x64`` sets
-    the policy's hidden layers."""
-    name, _, overrides = method.partition(":")
+    """A method's algo, variant, env id and overrides (``tasks.split_method``)."""
+    name, overrides = split_method(method)
     if name not in METHODS:
         raise ValueError(f"method must be one of {sorted(METHODS)}, optionally with :key=value,...; got {method!r}")
-    kwargs = {k: yaml.safe_load(v) for k, v in (item.split("=") for item in overrides.split(","))} if overrides else {}
-    if "net_arch" in kwargs:
-        kwargs["policy_kwargs"] = {"net_arch": [int(width) for width in str(kwargs.pop("net_arch")).split("x")]}
-    return (*METHODS[name], kwargs)
+    return (*METHODS[name], overrides)
 
 
 def configure(method: str) -> tuple[str, str, str, dict[str, Any], dict[str, Any], dict[str, Any]]:
@@ -133,11 +124,8 @@ def configure(method: str) -> tuple[str, str, str, dict[str, Any], dict[str, Any
 def job(method: str, seed: int, config: dict[str, Any]) -> dict[str, Any]:
     """The grid job (``grid.train_curve``) of one method and seed."""
     algo, variant, env_id, hp, env_kwargs, reward_kwargs = configure(method)
-    stem = method.replace(":", "_").replace(",", "_").replace("=", "")
-    if len(stem) > 100:  # a tuned trial's ten overrides: too long for a file name; the record keeps the method
-        stem = f"{method.partition(':')[0]}_{hashlib.sha1(method.encode()).hexdigest()[:10]}"
     return {
-        "name": f"{stem}_seed{seed}",
+        "name": f"{file_stem(method)}_seed{seed}",
         "method": method,
         "algo": algo,
         "variant": variant,
@@ -150,19 +138,9 @@ def job(method: str, seed: int, config: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--full", action="store_true")
-    parser.add_argument("--methods", nargs="+", default=ABLATION + PEERS + EXTENSIONS, help="default: all")
-    parser.add_argument("--seeds", nargs="+", type=int)
-    parser.add_argument("--timesteps", type=int)
-    parser.add_argument("--eval-every", type=int, help="env steps between test evaluations")
-    parser.add_argument("--eval-episodes", type=int, help="test episodes per evaluation between checkpoints")
-    parser.add_argument("--checkpoint-episodes", type=int, help="test episodes at each of the three checkpoints")
-    parser.add_argument("--name", default="ablation", help="results folder under benchmarks/results/")
-    grid.add_arguments(parser)
-    args = parser.parse_args()
+def run(args: argparse.Namespace) -> None:
+    """The runs of ``args.methods`` x seeds under the protocol of ``args`` (a preset, then its flags), in
+    ``results/<args.study>/``."""
     config = dict(CONFIGS["quick" if args.quick else "full" if args.full else "default"])
     if args.seeds:
         config["seeds"] = args.seeds
@@ -174,17 +152,27 @@ def main() -> None:
             config[key] = getattr(args, key)
     for method in args.methods:
         parse_method(method)
-    folder = RESULTS / args.name
-    folder.mkdir(parents=True, exist_ok=True)
-    # One folder, many invocations: the methods accumulate; the machine, versions and config are the latest's (each
-    # record keeps its own command, commit and config).
-    meta = folder / "meta.json"
-    known = json.loads(meta.read_text()).get("methods", []) if meta.exists() else []
-    methods = [*known, *(m for m in args.methods if m not in known)]
-    meta.write_text(json.dumps({**run_metadata(), "config": config, "methods": methods}, indent=2))
     jobs = [job(method, seed, config) for seed in config["seeds"] for method in args.methods]
-    if grid.run_grid(grid.train_curve, jobs, folder, address=args.address, workers=args.workers):
-        raise SystemExit(1)
+    # One folder, many invocations: the methods accumulate; the config is the latest's (each record keeps its own
+    # command, commit and config).
+    grid.launch(
+        RESULTS / args.study, jobs, {"config": config}, {"methods": list(args.methods)}, args.address, args.workers
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--full", action="store_true")
+    parser.add_argument("--methods", nargs="+", default=ABLATION + PEERS + EXTENSIONS, help="default: all")
+    parser.add_argument("--seeds", nargs="+", type=int)
+    parser.add_argument("--timesteps", type=int)
+    parser.add_argument("--eval-every", type=int, help="env steps between test evaluations")
+    parser.add_argument("--eval-episodes", type=int, help="test episodes per evaluation between checkpoints")
+    parser.add_argument("--checkpoint-episodes", type=int, help="test episodes at each of the three checkpoints")
+    parser.add_argument("--name", dest="study", default="ablation", help="results folder under benchmarks/results/")
+    grid.add_arguments(parser)
+    run(parser.parse_args())
 
 
 if __name__ == "__main__":

@@ -18,17 +18,26 @@ from __future__ import annotations
 import argparse
 import copy
 import importlib
-import json
 from pathlib import Path
 from typing import Any
 
 import yaml
-from tasks import GOAL_HYPERPARAMS, METHODS, REWARD_PROBES, SAFE, SEEDS, SMOKE, TASKS, methods_of
-
-from sb3_hybrid_ddpg.training import save_json
+from tasks import (
+    BUFFER_KEYS,
+    GOAL_HYPERPARAMS,
+    METHODS,
+    REWARD_PROBES,
+    SAFE,
+    SEEDS,
+    SMOKE,
+    TASKS,
+    file_stem,
+    methods_of,
+    split_method,
+)
 
 import grid
-from common import RESULTS, run_metadata
+from common import RESULTS
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 
@@ -45,14 +54,23 @@ def hyperparams(task: str, algo: str) -> dict[str, Any]:
     return entry
 
 
-def job(task: str, method: str, seed: int, smoke: bool = False) -> dict[str, Any]:
-    algo, variant, her = METHODS[method]
+def job(
+    task: str, method: str, seed: int, smoke: bool = False, protocol: dict[str, int] | None = None
+) -> dict[str, Any]:
+    """The grid job of one method (``tasks.split_method``: with ``:key=value`` overrides) and seed on ``task``, under
+    the task's protocol with ``protocol``'s changes (``timesteps``, ``eval_every``, ``eval_episodes``,
+    ``checkpoint_episodes``: the final test)."""
+    name, overrides = split_method(method)
+    algo, variant, her = METHODS[name]
     spec = TASKS[task]
     hp = hyperparams(task, algo)
-    if method in SAFE:
-        hp["replay_buffer_kwargs"] = {**hp["replay_buffer_kwargs"], "terminate_on_success": True}
+    buffer_kwargs = {k: overrides.pop(k) for k in list(overrides) if k in BUFFER_KEYS}
+    if extra := {**({"terminate_on_success": True} if name in SAFE else {}), **buffer_kwargs}:
+        hp["replay_buffer_kwargs"] = {**hp.get("replay_buffer_kwargs", {}), **extra}
     config = {k: spec[k] for k in ("timesteps", "eval_every", "eval_episodes")}
     config.update(checkpoint_episodes=spec["final_episodes"], test_max_steps=None)
+    config.update({**(protocol or {}), **{k: overrides.pop(k) for k in list(overrides) if k == "timesteps"}})
+    hp.update(overrides)
     env_kwargs = dict(spec.get("env_kwargs", {}))
     if smoke:
         hp["learning_starts"] = SMOKE["learning_starts"]
@@ -61,7 +79,7 @@ def job(task: str, method: str, seed: int, smoke: bool = False) -> dict[str, Any
             env_kwargs["max_episode_steps"] = min(env_kwargs["max_episode_steps"], SMOKE["learning_starts"] // 2)
     config["checkpoints"] = [config["timesteps"]]
     return {
-        "name": f"{task}/{method}_seed{seed}",
+        "name": f"{task}/{file_stem(method)}_seed{seed}",
         "task": task,
         "method": method,
         "algo": algo,
@@ -75,45 +93,51 @@ def job(task: str, method: str, seed: int, smoke: bool = False) -> dict[str, Any
         "test_env_kwargs": {k: v for k, v in spec.get("env_kwargs", {}).items() if k != "max_episode_steps"},
         # The potential shaping's discount is the algorithm's.
         "reward_kwargs": {
-            **REWARD_PROBES.get(method, {}),
+            **REWARD_PROBES.get(name, {}),
             **({"gamma": hp["gamma"]} if variant == "hybrid_potential" else {}),
         },
         "config": config,
     }
 
 
+#: The protocol flags a study may change (``benchmarks/run.py``); the rest of a task's protocol is tasks.TASKS'.
+PROTOCOL = ("timesteps", "eval_every", "eval_episodes", "checkpoint_episodes")
+
+
+def run(args: argparse.Namespace) -> None:
+    """The runs of ``args.methods`` (default: each task's) x ``args.seeds`` on ``args.tasks``, in
+    ``results/<args.study>/<task>/``."""
+    for method in args.methods or ():
+        if split_method(method)[0] not in METHODS:
+            raise SystemExit(f"--methods: {method!r} is not one of {sorted(METHODS)} (with optional :key=value,...)")
+    protocol = {k: getattr(args, k) for k in PROTOCOL if getattr(args, k, None)}
+    jobs = [
+        job(task, method, seed, args.smoke, protocol)
+        for seed in args.seeds
+        for task in args.tasks
+        for method in (args.methods or methods_of(task))
+    ]
+    # One folder, many invocations: the tasks' settings accumulate.
+    tasks = {t: TASKS[t] for t in args.tasks}
+    grid.launch(RESULTS / args.study, jobs, {}, {"tasks": tasks}, args.address, args.workers)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--tasks", nargs="+", choices=list(TASKS), default=list(TASKS))
-    parser.add_argument("--methods", nargs="+", choices=list(METHODS), help="default: every method of each task")
+    parser.add_argument("--methods", nargs="+", help="default: every method of each task; name[:key=value,...]")
     parser.add_argument("--seeds", nargs="+", type=int, default=SEEDS)
-    parser.add_argument("--name", default="cross_task", help="results folder under benchmarks/results/, or a path")
+    parser.add_argument("--name", dest="study", default="cross_task", help="results folder under benchmarks/results/")
     parser.add_argument("--smoke", action="store_true", help="a few hundred steps per run: checks the set-up")
     parser.add_argument("--report", action="store_true", help="only write docs/generalization.md from the results")
     grid.add_arguments(parser)
     args = parser.parse_args()
-    folder = RESULTS / args.name
     if not args.report:
-        jobs = [
-            job(task, method, seed, args.smoke)
-            for seed in args.seeds
-            for task in args.tasks
-            for method in (args.methods or methods_of(task))
-        ]
-        for task in args.tasks:
-            (folder / task).mkdir(parents=True, exist_ok=True)
-        # One folder, many invocations: the tasks' settings accumulate, the machine and versions are the latest.
-        known = (
-            json.loads((folder / "meta.json").read_text()).get("tasks", {}) if (folder / "meta.json").exists() else {}
-        )
-        save_json(folder / "meta.json", {**run_metadata(), "tasks": {**known, **{t: TASKS[t] for t in args.tasks}}})
-        failed = grid.run_grid(grid.train_curve, jobs, folder, address=args.address, workers=args.workers)
-        if failed:
-            raise SystemExit(f"{failed} runs failed; run the command again to retry them")
-    if args.name == "cross_task":
+        run(args)
+    if args.study == "cross_task":
         import generalization
 
-        print(f"wrote {generalization.write(folder, DOCS / 'generalization.md')}")
+        print(f"wrote {generalization.write(RESULTS / args.study, DOCS / 'generalization.md')}")
 
 
 if __name__ == "__main__":

@@ -262,16 +262,13 @@ def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
         hybrid = [m for m in methods if m.startswith("ddpg_her_") and "hybrid" in m]
         if "ddpg_her" not in methods or not hybrid:
             continue
-        stock = float(iqm_ci([final(r) for r in methods["ddpg_her"]])[0])
-        cells = [
-            f"`{m}` {100 * (iqm_ci([final(r) for r in methods[m]])[0] - stock):+.1f} points ({len(methods[m])} seeds)"
-            for m in hybrid
-        ]
-        best = max(iqm_ci([final(r) for r in methods[m]])[0] for m in hybrid if len(methods[m]) >= 5)
-        met = 100 * (stock - best) <= HYBRID_POINTS
+        iqm = {m: iqm_ci([final(r) for r in methods[m]])[0] for m in ["ddpg_her", *hybrid]}
+        cells = [f"`{m}` {100 * (iqm[m] - iqm['ddpg_her']):+.1f} points ({len(methods[m])} seeds)" for m in hybrid]
+        best = max((iqm[m] for m in hybrid if len(methods[m]) >= 5), default=-np.inf)
+        met = 100 * (iqm["ddpg_her"] - best) <= HYBRID_POINTS
         lines.append(
             f"- {task}, the hybrid reward with HER (each form run) against stock DDPG + HER's final IQM "
-            f"({100 * stock:.1f} %): {'; '.join(cells)}; goal (within {HYBRID_POINTS:.0f} points, ≥ 5 seeds) for its"
+            f"({100 * iqm['ddpg_her']:.1f} %): {'; '.join(cells)}; goal (within {HYBRID_POINTS:.0f} points, ≥ 5 seeds) for its"
             f" best form: **{'met' if met else 'not met'}**."
         )
     return [*lines, ""] if len(lines) > 2 else []

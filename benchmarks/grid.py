@@ -35,7 +35,7 @@ import records
 
 from sb3_hybrid_ddpg.training import save_json
 
-from common import STARTED
+from common import STARTED, run_metadata
 
 BENCHMARKS = Path(__file__).resolve().parent
 #: Retries of a run whose worker died (killed, out of memory, machine lost); an exception raised by the run
@@ -152,6 +152,30 @@ def run_grid(
         return failed
     finally:
         ray.shutdown()
+
+
+def launch(
+    folder: Path,
+    jobs: list[dict[str, Any]],
+    latest: dict[str, Any],
+    accumulated: dict[str, Any],
+    address: str | None,
+    workers: int | None,
+) -> None:
+    """Record this invocation in ``<folder>/meta.json`` and run ``jobs`` through :func:`train_curve`; exit non-zero
+    when a run failed. One folder, many invocations: the lists and dicts of ``accumulated`` (methods, tasks) add to
+    what earlier ones recorded; the machine, the versions and ``latest`` are this one's."""
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "meta.json"
+    known = json.loads(path.read_text()) if path.exists() else {}
+    for key, value in accumulated.items():
+        before = known.get(key, type(value)())
+        accumulated[key] = (
+            {**before, **value} if isinstance(value, dict) else [*before, *(v for v in value if v not in before)]
+        )
+    save_json(path, {**run_metadata(), **latest, **accumulated})
+    if failed := run_grid(train_curve, jobs, folder, address=address, workers=workers):
+        raise SystemExit(f"{failed} runs failed; run the command again to retry them")
 
 
 def train_curve(job: dict[str, Any]) -> dict[str, Any]:

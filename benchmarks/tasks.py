@@ -3,7 +3,10 @@ registry that both import, so neither imports the other."""
 
 from __future__ import annotations
 
+import hashlib
 from typing import Any
+
+import yaml
 
 from sb3_hybrid_ddpg.training import VARIANTS
 
@@ -155,6 +158,9 @@ BASELINES = {
     "ddpg_her_hybrid_potential_safe": "ddpg_her",
     **{name: "ddpg_her" for name in REWARD_PROBES},
 }
+#: Overrides (``method:key=value``) that go to the replay buffer's kwargs: the ranked buffers' constants and HER's.
+BUFFER_KEYS = {"priority_weight", "priority_fraction", "drop_fraction", "rerank_fraction", "score", "trivial_steps"}
+BUFFER_KEYS |= {"n_sampled_goal", "goal_selection_strategy", "terminate_on_success"}
 SEEDS = [0, 1, 2, 3, 4]
 SMOKE = {"timesteps": 300, "eval_every": 100, "eval_episodes": 1, "final_episodes": 2, "learning_starts": 100}
 
@@ -170,3 +176,22 @@ def methods_of(task: str) -> list[str]:
         names += ["ddpg_hybrid", "ddpg_hybrid_potential", "ddpg_her_hybrid", "ddpg_her_hybrid_potential"]
         names += ["ddpg_her_hybrid_safe", "ddpg_her_hybrid_potential_safe", "ddpg_her_hybrid_tuned_safe"]
     return names + [name for name in REWARD_PROBES if name in spec.get("probes", ())]
+
+
+def split_method(method: str) -> tuple[str, dict[str, Any]]:
+    """``<method>`` or ``<method>:<key>=<value>,...``: the name and its overrides (buffer kwargs, hyperparameters,
+    ``timesteps``), values read as YAML (``ranked:priority_weight=0.25``, ``ddpg_her:learning_rate=0.0003``);
+    ``net_arch=64x64`` sets the policy's hidden layers."""
+    name, _, text = method.partition(":")
+    overrides = {k: yaml.safe_load(v) for k, v in (item.split("=") for item in text.split(","))} if text else {}
+    if "net_arch" in overrides:
+        overrides["policy_kwargs"] = {"net_arch": [int(width) for width in str(overrides.pop("net_arch")).split("x")]}
+    return name, overrides
+
+
+def file_stem(method: str) -> str:
+    """A method's record file name (without the seed): its name and overrides, or the name and a hash if too long."""
+    stem = method.replace(":", "_").replace(",", "_").replace("=", "")
+    if len(stem) > 100:  # a tuned trial's ten overrides: too long for a file name; the record keeps the method
+        stem = f"{method.partition(':')[0]}_{hashlib.sha1(method.encode()).hexdigest()[:10]}"
+    return stem

@@ -363,9 +363,9 @@ def test_issue_23s_goals_are_judged_from_the_records_and_stay_open_until_ten_see
     text = "\n".join(
         generalization.goal_section({"KukaReachPrecise": precise, "PandaPush-v3": push, "FetchReach-v4": reach})
     )
-    assert "2,000 against 4,000 (ratio 0.50×, goal ≤ 0.7×), P(fewer steps) 1.00" in text
-    assert "(ratio 0.50×, goal ≤ 0.7×), P(fewer steps) 1.00, p = 0.000: **met**." in text
-    assert "median final success 55.0 % against 25.0 % (2.20×, goal ≥ 1.5×)" in text
+    assert "2,000 against 4,000 (ratio 0.50×, goal ≤ 0.7×), P(fewer steps) 1.00" in text  # noqa: RUF001
+    assert "(ratio 0.50×, goal ≤ 0.7×), P(fewer steps) 1.00, p = 0.000: **met**." in text  # noqa: RUF001
+    assert "median final success 55.0 % against 25.0 % (2.20×, goal ≥ 1.5×)" in text  # noqa: RUF001
     assert "open (4 of 10 seeds so far)" in text
     assert (
         "`ddpg_her_hybrid_tuned` -1.0 points (5 seeds); goal (within 2 points, ≥ 5 seeds) for its best form: **met**"
@@ -385,3 +385,61 @@ def test_the_task_section_reports_how_often_an_episode_succeeds_at_once(tmp_path
         lines
     )
     assert "range 10.0-30.0 %" in "\n".join(lines)
+
+
+def test_one_runner_builds_the_jobs_the_studies_own_commands_build(monkeypatch) -> None:
+    import run
+
+    import ablation
+    import cross_task
+
+    launched: list[tuple] = []
+    monkeypatch.setattr(grid, "launch", lambda folder, jobs, *rest: launched.append((folder.name, jobs)))
+    kuka = ["--methods", "ranked", "her:learning_rate=0.001", "--seeds", "3", "--timesteps", "2000"]
+    run.main(["--study", "s", *kuka])
+    monkeypatch.setattr(sys, "argv", ["ablation.py", "--name", "s", *kuka])
+    ablation.main()
+    push = ["--methods", "ddpg_her", "ddpg_her_ranked:priority_weight=0.25", "--seeds", "10"]
+    run.main(["--task", "PandaPush-v3", *push])
+    monkeypatch.setattr(sys, "argv", ["cross_task.py", "--tasks", "PandaPush-v3", *push])
+    cross_task.main()
+    (study, jobs), again, (task_study, task_jobs), task_again = launched
+    assert (
+        (study, jobs) == again
+        and study == "s"
+        and [j["name"] for j in jobs]
+        == [
+            "ranked_seed3",
+            "her_learning_rate0.001_seed3",
+        ]
+    )
+    assert jobs[1]["hyperparams"]["learning_rate"] == 0.001 and jobs[0]["config"]["timesteps"] == 2000
+    assert (task_study, task_jobs) == task_again and task_study == "cross_task"
+    ranked = task_jobs[1]
+    assert ranked["name"] == "PandaPush-v3/ddpg_her_ranked_priority_weight0.25_seed10"
+    assert ranked["hyperparams"]["replay_buffer_kwargs"]["priority_weight"] == 0.25
+    assert task_jobs[0]["name"] == "PandaPush-v3/ddpg_her_seed10"  # no overrides: the records' names as before
+
+
+def test_a_task_methods_overrides_reach_the_hyperparameters_the_buffer_and_the_budget() -> None:
+    import cross_task
+
+    job = cross_task.job("FetchReach-v4", "ddpg_her_safe:learning_rate=0.0005,n_sampled_goal=8,timesteps=3000", 0)
+    assert job["hyperparams"]["learning_rate"] == 0.0005 and job["config"]["timesteps"] == 3000
+    assert job["hyperparams"]["replay_buffer_kwargs"] == {
+        "goal_selection_strategy": "future",
+        "n_sampled_goal": 8,
+        "terminate_on_success": True,
+    }
+    assert "timesteps" not in job["hyperparams"] and "n_sampled_goal" not in job["hyperparams"]
+
+
+def test_the_runner_refuses_an_unknown_method_naming_it(monkeypatch) -> None:
+    import pytest
+    import run
+
+    monkeypatch.setattr(grid, "launch", lambda *args: pytest.fail("launched"))
+    with pytest.raises(SystemExit, match="'ddpg_herr' is not one of"):
+        run.main(["--task", "FetchReach-v4", "--methods", "ddpg_herr"])
+    with pytest.raises(ValueError, match=r"got 'rankd:gamma=0\.9'"):
+        run.main(["--methods", "rankd:gamma=0.9"])

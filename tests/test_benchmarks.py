@@ -400,8 +400,9 @@ def test_one_runner_builds_the_jobs_the_studies_own_commands_build(monkeypatch) 
     monkeypatch.setattr(sys, "argv", ["ablation.py", "--name", "s", *kuka])
     ablation.main()
     push = ["--methods", "ddpg_her", "ddpg_her_ranked:priority_weight=0.25", "--seeds", "10"]
-    run.main(["--task", "PandaPush-v3", *push])
-    monkeypatch.setattr(sys, "argv", ["cross_task.py", "--tasks", "PandaPush-v3", *push])
+    run.main(["--task", "PandaPush-v3", "--study", "push", *push])
+    # (not the cross_task study: its command also writes docs/generalization.md)
+    monkeypatch.setattr(sys, "argv", ["cross_task.py", "--tasks", "PandaPush-v3", "--name", "push", *push])
     cross_task.main()
     (study, jobs), again, (task_study, task_jobs), task_again = launched
     assert (
@@ -414,11 +415,13 @@ def test_one_runner_builds_the_jobs_the_studies_own_commands_build(monkeypatch) 
         ]
     )
     assert jobs[1]["hyperparams"]["learning_rate"] == 0.001 and jobs[0]["config"]["timesteps"] == 2000
-    assert (task_study, task_jobs) == task_again and task_study == "cross_task"
+    assert (task_study, task_jobs) == task_again and task_study == "push"
     ranked = task_jobs[1]
     assert ranked["name"] == "PandaPush-v3/ddpg_her_ranked_priority_weight0.25_seed10"
     assert ranked["hyperparams"]["replay_buffer_kwargs"]["priority_weight"] == 0.25
     assert task_jobs[0]["name"] == "PandaPush-v3/ddpg_her_seed10"  # no overrides: the records' names as before
+    run.main(["--task", "PandaPush-v3", "--methods", "ddpg_her"])  # the runner writes no page
+    assert launched[-1][0] == "cross_task" and len(launched[-1][1]) == 5  # the study's folder and seeds by default
 
 
 def test_a_task_methods_overrides_reach_the_hyperparameters_the_buffer_and_the_budget() -> None:

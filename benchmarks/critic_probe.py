@@ -15,8 +15,9 @@ that is at least ``1 / (1 - gamma)`` x 5 steps before a truncation (or in an epi
 - ``action_gap``: Q(s, pi(s)) - Q(s, pi(s) + noise), noise ~ N(0, noise_std) as in training, averaged over
   ``--perturbations`` draws: how much better the greedy action looks than the explored ones;
 - ``q_spread``: the std of Q(s, pi(s)) over the steps, the scale that gap must stand out from;
-- ``saturation``: the share of the greedy actions' components at the bound (|a| >= 0.99 in [-1, 1]), over all steps:
-  an actor driven into tanh's flat ends, where its gradient vanishes and it stops following the goal.
+- ``saturation``: per action dimension, the share of steps whose greedy action sits at the bound (|a| >= 0.99 in
+  [-1, 1]): an actor driven into tanh's flat ends, where its gradient vanishes and it stops following the goal (a
+  dimension the env ignores, FetchReach's gripper, may sit there harmlessly).
 
 Results: ``results/<name>.json`` and ``.png`` (one point per run: action gap / Q spread against test success).
 """
@@ -99,7 +100,7 @@ def probe(method: str, seed: int, timesteps: int, episodes: int, perturbations: 
                 )
                 q_noisy = model.critic(repeated, torch.as_tensor(noisy, dtype=torch.float32))[0]
             gaps.append(q - q_noisy.mean().item())
-            saturated.append(float(np.mean(np.abs(model.policy.scale_action(action)) >= SATURATED)))
+            saturated.append(np.abs(model.policy.scale_action(action)).reshape(-1) >= SATURATED)
             qs.append(q)
             obs, reward, dones, infos = test.step(action)
             rewards.append(float(reward[0]))
@@ -131,7 +132,7 @@ def probe(method: str, seed: int, timesteps: int, episodes: int, perturbations: 
         "action_gap": float(np.mean(gaps)),
         "q_spread": float(q_arr.std()),
         "gap_over_spread": float(np.mean(gaps) / q_arr.std()),
-        "saturation": float(np.mean(saturated)),
+        "saturation": np.mean(saturated, axis=0).tolist(),
     }
 
 

@@ -337,7 +337,8 @@ def critic_probe_section(name: str = "critic_probe") -> list[str]:
         medians = [float(np.median([r[k] for r in mine])) for k in keys]
         ratio = float(np.median([r["gap_over_spread"] for r in mine]))
         # Older probes did not measure saturation.
-        saturation = f"{np.median([r['saturation'] for r in mine]):.0%}" if "saturation" in mine[0] else "—"
+        by_dim = np.median([r["saturation"] for r in mine], axis=0) if "saturation" in mine[0] else []
+        saturation = " / ".join(f"{share:.0%}" for share in by_dim) or "—"
         rows.append(
             f"| `{mine[0]['method']}` | {sorted(r['seed'] for r in mine)} | {medians[0]:.0%} | {medians[1]:.2f} | "
             f"{medians[2]:.2f} | {medians[3]:.2f} | {medians[4]:.2f} | {medians[5]:.4f} | {medians[6]:.3f} | {ratio:.3f} | {saturation} |"
@@ -356,8 +357,8 @@ def critic_probe_section(name: str = "critic_probe") -> list[str]:
         + ", then deterministic test episodes (up to 1,000 steps) on the training reward. "
         "Q: the critic's Q(s, π(s)); MC: the discounted return actually collected from s (steps within 5/(1 − γ) of a "
         "truncation left out); action gap: Q(s, π(s)) minus the mean Q of 16 exploration-noise perturbations of π(s); "
-        "Q spread: the std of Q over the visited states; saturated: the share of the greedy actions' components at the "
-        "bound of [-1, 1] (|a| ≥ 0.99; — where a probe did not measure it). Medians over seeds.",
+        "Q spread: the std of Q over the visited states; saturated: per action dimension, the share of steps whose greedy "
+        "action sits at the bound of [-1, 1] (|a| ≥ 0.99; — where a probe did not measure it). Medians over seeds.",
         "",
         "| method | seeds | test success | Q mean | MC mean | mean abs(Q − MC) | corr(Q, MC) | action gap | Q spread | gap / spread | saturated |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",

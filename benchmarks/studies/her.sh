@@ -41,7 +41,7 @@ python benchmarks/cross_task.py --tasks FetchReach-v4 --methods td3_her_ranked -
 # Whether the failed FetchReach-v4 runs' actors sit at the action bound (their test episodes end at one distance from
 # every goal, results/cross_task): the share of saturated action components, beside the critic's Q.
 python benchmarks/critic_probe.py --task FetchReach-v4 --methods ddpg_her_hybrid_tuned_safe ddpg_her_safe \
-  ddpg_her_hybrid_potential --seeds 0 1 --timesteps 20000 --name critic_probe_fetch_saturation
+  ddpg_her_hybrid_potential --seeds 0 1 --timesteps 20000 --episodes 5 --name critic_probe_fetch_saturation
 # The precise reach at the pilot's budget (50k): 10 seeds for the two DDPG arms (resumable), then 5 for the rest.
 python benchmarks/cross_task.py --tasks KukaReachPrecise --methods ddpg_her ddpg_her_ranked \
   --seeds 10 11 12 13 14 15 16 17 18 19 --workers 2

@@ -55,6 +55,9 @@ TASKS: dict[str, dict[str, Any]] = {
         "timesteps": 20000,
         "eval_every": 2000,
         "threshold": 0.9,
+        # Why the kuka-tuned hybrid reward with HER-safe success fails here but not on PandaReach-v3: on SB3's own
+        # HER (this env never ends an episode at success), and the distance term alone.
+        "probes": ["ddpg_her_r1_safe", "ddpg_her_hybrid_tuned"],
     },
     # The hybrid reward replaces the env's reward, so on the dense twin it would repeat PandaReach-v3's runs.
     "PandaReachDense-v3": {

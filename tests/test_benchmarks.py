@@ -290,6 +290,11 @@ def test_the_speed_screens_and_the_critic_probe_pages_report_their_records(tmp_p
     assert (
         "| `original` | [0, 1] | 75% | -0.40 | -0.50 | 0.10 | 0.90 | 0.0100 | 0.400 | 0.025 | — |" in critic
     )  # medians
+    # A probe that measured saturation: per action dimension, the median over seeds.
+    for run, shares in zip(probe["runs"], ([0.0, 1.0], [0.5, 1.0]), strict=True):
+        run["saturation"] = shares
+    (tmp_path / "probe.json").write_text(json.dumps(probe))
+    assert "| 0.025 | 25% / 100% |" in "\n".join(report.critic_probe_section("probe"))
     assert (tmp_path / "img" / "probe.png").is_file()
 
 

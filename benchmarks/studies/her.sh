@@ -35,13 +35,15 @@ python benchmarks/critic_probe.py --task FetchReach-v4 --methods ddpg_her_hybrid
   --seeds 0 3 --timesteps 20000 --name critic_probe_fetch
 
 # Twelfth session. On FetchReach-v4, which never ends an episode at success, the kuka-tuned hybrid reward on SB3's own
-# HerReplayBuffer (relabelled successes not terminal, as the env's own are not), and TD3 + ranked HER's other seeds.
+# HerReplayBuffer (relabelled successes not terminal, as the env's own are not).
 python benchmarks/cross_task.py --tasks FetchReach-v4 --methods ddpg_her_hybrid_tuned --workers 2
-python benchmarks/cross_task.py --tasks FetchReach-v4 --methods td3_her_ranked --workers 2
 # Whether the failed FetchReach-v4 runs' actors sit at the action bound (their test episodes end at one distance from
 # every goal, results/cross_task): the share of saturated action components, beside the critic's Q.
 python benchmarks/critic_probe.py --task FetchReach-v4 --methods ddpg_her_hybrid_tuned_safe ddpg_her_safe \
   ddpg_her_hybrid_potential --seeds 0 1 --timesteps 20000 --episodes 5 --name critic_probe_fetch_saturation
+# They do: the distance term alone (HER-safe), which isolates the bonuses (as the PandaReach-v3 term probe did), and
+# TD3 + ranked HER's other seeds.
+python benchmarks/cross_task.py --tasks FetchReach-v4 --methods td3_her_ranked ddpg_her_r1_safe --workers 2
 # The precise reach at the pilot's budget (50k): 10 seeds for the two DDPG arms (resumable), then 5 for the rest.
 python benchmarks/cross_task.py --tasks KukaReachPrecise --methods ddpg_her ddpg_her_ranked \
   --seeds 10 11 12 13 14 15 16 17 18 19 --workers 2

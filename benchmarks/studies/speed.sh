@@ -42,6 +42,3 @@ python benchmarks/ablation.py --name speed_peers $PROTOCOL --seeds 0 1 2 --worke
   td3_her td3_her:learning_rate=0.001,train_freq=2 td3_her:net_arch=64x64,learning_rate=0.001,train_freq=2 \
   sac_her sac_her:learning_rate=0.001,train_freq=2 sac_her:net_arch=64x64,learning_rate=0.001,train_freq=2
 
-# SAC + HER learned on none of those (seeds 0-1): a lead that its entropy term swamps the -d reward (SB3 starts the
-# entropy coefficient at 1); the same entry with the coefficient starting at 0.01.
-python benchmarks/ablation.py --name speed_peers $PROTOCOL --seeds 0 1 --workers 2 --methods sac_her:ent_coef=auto_0.01

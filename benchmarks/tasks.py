@@ -57,7 +57,7 @@ TASKS: dict[str, dict[str, Any]] = {
         "threshold": 0.9,
         # Why the kuka-tuned hybrid reward with HER-safe success fails here but not on PandaReach-v3: on SB3's own
         # HER (this env never ends an episode at success), and the distance term alone.
-        "probes": ["ddpg_her_r1_safe", "ddpg_her_hybrid_tuned"],
+        "probes": ["ddpg_her_r1_safe", "ddpg_her_hybrid_tuned", "td3_her_hybrid_tuned_safe"],
     },
     # The hybrid reward replaces the env's reward, so on the dense twin it would repeat PandaReach-v3's runs.
     "PandaReachDense-v3": {
@@ -142,6 +142,10 @@ REWARD_PROBES: dict[str, dict[str, Any]] = {
     "ddpg_her_hybrid_tuned": {"preset": "kuka-tuned"},  # the same without the HER-safe success
 }
 METHODS.update({name: ("ddpg", "hybrid_potential", True) for name in REWARD_PROBES})
+# The same with TD3, whose twin critics and target smoothing damp the overestimation DDPG's saturated actors show
+# on FetchReach-v4 (docs/reward.md).
+REWARD_PROBES["td3_her_hybrid_tuned_safe"] = REWARD_PROBES["ddpg_her_hybrid_tuned_safe"]
+METHODS["td3_her_hybrid_tuned_safe"] = ("td3", "hybrid_potential", True)
 #: The methods whose relabelled transitions that reach their goal are terminal.
 SAFE = {name for name in METHODS if name.endswith("_safe")}
 #: method -> the method it changes one part of: what "helped" or "hurt" is measured against.
@@ -160,6 +164,7 @@ BASELINES = {
     "ddpg_her_hybrid_safe": "ddpg_her",
     "ddpg_her_hybrid_potential_safe": "ddpg_her",
     **{name: "ddpg_her" for name in REWARD_PROBES},
+    "td3_her_hybrid_tuned_safe": "td3_her",
 }
 #: Overrides (``method:key=value``) that go to the replay buffer's kwargs: the ranked buffers' constants and HER's.
 BUFFER_KEYS = {"priority_weight", "priority_fraction", "drop_fraction", "rerank_fraction", "score", "trivial_steps"}

@@ -45,8 +45,10 @@ python benchmarks/critic_probe.py --task FetchReach-v4 --methods ddpg_her_hybrid
 python benchmarks/cross_task.py --tasks KukaReachPrecise --methods ddpg_her ddpg_her_ranked \
   --seeds 10 11 12 13 14 15 16 17 18 19 --workers 2
 # Next (the probe found the failed runs' actors at the action bound): the distance term alone (HER-safe), which
-# isolates the bonuses (as the PandaReach-v3 term probe did), and TD3 + ranked HER's other seeds.
-python benchmarks/cross_task.py --tasks FetchReach-v4 --methods td3_her_ranked ddpg_her_r1_safe --workers 2
+# isolates the bonuses (as the PandaReach-v3 term probe did), the kuka-tuned constants with TD3 (twin critics, target
+# smoothing) against TD3 + HER, and TD3 + ranked HER's other seeds.
+python benchmarks/cross_task.py --tasks FetchReach-v4 --methods ddpg_her_r1_safe td3_her_hybrid_tuned_safe \
+  td3_her_ranked --workers 2
 
 # Costs: one add + sample(256) at 1e6 stored transitions against SB3's HerReplayBuffer, interleaved.
 python benchmarks/her_throughput.py

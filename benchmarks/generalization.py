@@ -236,7 +236,8 @@ def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
     push = runs.get("PandaPush-v3", {})
     if {"ddpg_her", "ddpg_her_ranked"} <= set(push):
         ranked, stock = ([final(r) for r in push[m]] for m in ("ddpg_her_ranked", "ddpg_her"))
-        ratio = float(np.median(ranked) / np.median(stock)) if np.median(stock) > 0 else np.inf
+        with np.errstate(invalid="ignore"):  # never against never: no ratio
+            ratio = float(np.median(ranked) / np.median(stock)) if np.median(stock) > 0 else np.inf
         pi, p = compare(ranked, stock)
         met = ratio >= PUSH_RATIO and pi >= PUSH_P_IMPROVEMENT and p < ALPHA
         lines.append(
@@ -248,7 +249,8 @@ def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
     precise = runs.get("KukaReachPrecise", {})
     if {"ddpg_her", "ddpg_her_ranked"} <= set(precise):
         ranked, stock = ([steps(r) for r in precise[m]] for m in ("ddpg_her_ranked", "ddpg_her"))
-        ratio = float(np.median(ranked) / np.median(stock))
+        with np.errstate(invalid="ignore"):  # never against never: no ratio
+            ratio = float(np.median(ranked) / np.median(stock))
         fewer, p = compare(stock, ranked)  # fewer steps is better: P(stock needs more)
         met = bool(np.isfinite(ratio) and ratio <= PRECISE_RATIO)
         lines.append(

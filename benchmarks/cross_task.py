@@ -69,7 +69,9 @@ def job(
         hp["replay_buffer_kwargs"] = {**hp.get("replay_buffer_kwargs", {}), **extra}
     config = {k: spec[k] for k in ("timesteps", "eval_every", "eval_episodes")}
     config.update(checkpoint_episodes=spec["final_episodes"], test_max_steps=None)
-    config.update({**(protocol or {}), **{k: overrides.pop(k) for k in list(overrides) if k == "timesteps"}})
+    config.update(protocol or {})
+    if "timesteps" in overrides:  # this method's own budget
+        config["timesteps"] = overrides.pop("timesteps")
     hp.update(overrides)
     env_kwargs = dict(spec.get("env_kwargs", {}))
     if smoke:
@@ -111,6 +113,10 @@ def run(args: argparse.Namespace) -> None:
         if split_method(method)[0] not in METHODS:
             raise SystemExit(f"--methods: {method!r} is not one of {sorted(METHODS)} (with optional :key=value,...)")
     protocol = {k: getattr(args, k) for k in PROTOCOL if getattr(args, k, None)}
+    if args.smoke and protocol:  # a smoke run's budget and tests are fixed: the flags would be dropped
+        raise SystemExit(
+            f"--smoke sets the budget and the tests; drop {', '.join('--' + k.replace('_', '-') for k in protocol)}"
+        )
     jobs = [
         job(task, method, seed, args.smoke, protocol)
         for seed in args.seeds

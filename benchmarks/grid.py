@@ -168,12 +168,13 @@ def launch(
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "meta.json"
     known = json.loads(path.read_text()) if path.exists() else {}
-    for key, value in accumulated.items():
-        before = known.get(key, type(value)())
-        accumulated[key] = (
-            {**before, **value} if isinstance(value, dict) else [*before, *(v for v in value if v not in before)]
-        )
-    save_json(path, {**run_metadata(), **latest, **accumulated})
+    merged = {
+        key: {**known.get(key, {}), **value}
+        if isinstance(value, dict)
+        else [*known.get(key, []), *(v for v in value if v not in known.get(key, []))]
+        for key, value in accumulated.items()
+    }
+    save_json(path, {**run_metadata(), **latest, **merged})
     if failed := run_grid(train_curve, jobs, folder, address=address, workers=workers):
         raise SystemExit(f"{failed} runs failed; run the command again to retry them")
 

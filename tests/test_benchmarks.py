@@ -449,5 +449,7 @@ def test_the_runner_refuses_an_unknown_method_naming_it(monkeypatch) -> None:
     monkeypatch.setattr(grid, "launch", lambda *args: pytest.fail("launched"))
     with pytest.raises(SystemExit, match="'ddpg_herr' is not one of"):
         run.main(["--task", "FetchReach-v4", "--methods", "ddpg_herr"])
+    with pytest.raises(SystemExit, match="--smoke sets the budget and the tests; drop --timesteps"):
+        run.main(["--task", "FetchReach-v4", "--methods", "ddpg_her", "--smoke", "--timesteps", "5000"])
     with pytest.raises(ValueError, match=r"got 'rankd:gamma=0\.9'"):
         run.main(["--methods", "rankd:gamma=0.9"])

@@ -101,13 +101,13 @@ def parse_method(method: str) -> tuple[str, str, str, dict[str, Any]]:
 
 def configure(method: str) -> tuple[str, str, str, dict[str, Any], dict[str, Any], dict[str, Any]]:
     """A method's algo, variant, env id, hyperparameters, env kwargs and reward kwargs, overrides applied."""
-    from sb3_hybrid_ddpg.training import VARIANTS, load_hyperparams, reward_kwargs_of
+    from sb3_hybrid_ddpg.training import VARIANTS, load_hyperparams, reward_kwargs_of, zoo_dict
 
     algo, variant, env_id, overrides = parse_method(method)
     hp = load_hyperparams(algo, env_id)
     buffer_kwargs = {k: v for k, v in overrides.items() if k in BUFFER_KEYS}
     if buffer_kwargs:
-        hp["replay_buffer_kwargs"] = {**(hp.get("replay_buffer_kwargs") or {}), **buffer_kwargs}
+        hp["replay_buffer_kwargs"] = {**zoo_dict(hp.get("replay_buffer_kwargs")), **buffer_kwargs}
     # gamma is the algorithm's and the potential shaping's; the env's keys go to gym.make, the reward's to the wrapper
     # (none under the native reward, where a wrapper's kwargs are refused).
     hybrid = VARIANTS[variant]["zone_shaping"] is not None
@@ -151,7 +151,8 @@ def run(args: argparse.Namespace) -> None:
         if getattr(args, key):
             config[key] = getattr(args, key)
     for method in args.methods:
-        parse_method(method)
+        if split_method(method)[0] not in METHODS:
+            raise SystemExit(f"--methods: {method!r} is not one of {sorted(METHODS)} (with optional :key=value,...)")
     jobs = [job(method, seed, config) for seed in config["seeds"] for method in args.methods]
     # One folder, many invocations: the methods accumulate; the config is the latest's (each record keeps its own
     # command, commit and config).

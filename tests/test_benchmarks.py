@@ -451,5 +451,12 @@ def test_the_runner_refuses_an_unknown_method_naming_it(monkeypatch) -> None:
         run.main(["--task", "FetchReach-v4", "--methods", "ddpg_herr"])
     with pytest.raises(SystemExit, match="--smoke sets the budget and the tests; drop --timesteps"):
         run.main(["--task", "FetchReach-v4", "--methods", "ddpg_her", "--smoke", "--timesteps", "5000"])
-    with pytest.raises(ValueError, match=r"got 'rankd:gamma=0\.9'"):
+    with pytest.raises(SystemExit, match=r"--methods: 'rankd:gamma=0\.9' is not one of"):
         run.main(["--methods", "rankd:gamma=0.9"])
+
+
+def test_a_kuka_her_methods_buffer_overrides_join_the_yamls_string_kwargs() -> None:
+    import ablation
+
+    kwargs = ablation.job("her:n_sampled_goal=8", 0, {})["hyperparams"]["replay_buffer_kwargs"]
+    assert kwargs == {"goal_selection_strategy": "future", "n_sampled_goal": 8}

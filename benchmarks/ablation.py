@@ -19,13 +19,10 @@ load alike. ``benchmarks/report.py`` turns the results into docs/benchmarks.md.
 from __future__ import annotations
 
 import argparse
-import inspect
 from typing import Any
 
-from tasks import BUFFER_KEYS, REWARD_PROBES, SAFE, file_stem, split_method
+from tasks import BUFFER_KEYS, REWARD_KEYS, REWARD_PROBES, SAFE, file_stem, refuse_reward_keys, split_method
 from tasks import METHODS as TASK_METHODS
-
-from sb3_hybrid_ddpg.wrappers import HybridRewardWrapper
 
 import grid
 from common import RESULTS
@@ -59,7 +56,6 @@ EXTENSIONS = ["td3_ranked"]
 ENV_KEYS = {"reward_type"}
 #: ``her:timesteps=15000``: this method's own budget (a wall-clock reference that need not run the whole study).
 RUN_KEYS = {"timesteps"}
-REWARD_KEYS = set(inspect.signature(HybridRewardWrapper).parameters) - {"env", "zone_shaping"}
 _TEST = {"test_max_steps": 200, "checkpoint_episodes": 1000}
 CONFIGS: dict[str, dict[str, Any]] = {
     "quick": {
@@ -111,6 +107,7 @@ def configure(method: str) -> tuple[str, str, str, dict[str, Any], dict[str, Any
     # gamma is the algorithm's and the potential shaping's; the env's keys go to gym.make, the reward's to the wrapper
     # (none under the native reward, where a wrapper's kwargs are refused).
     hybrid = VARIANTS[variant]["zone_shaping"] is not None
+    refuse_reward_keys(method, variant, overrides)
     reward_kwargs = (
         {**reward_kwargs_of(hp), **{k: v for k, v in overrides.items() if k in REWARD_KEYS}} if hybrid else {}
     )

@@ -26,6 +26,7 @@ from tasks import (
     BUFFER_KEYS,
     GOAL_HYPERPARAMS,
     METHODS,
+    REWARD_KEYS,
     REWARD_PROBES,
     SAFE,
     SEEDS,
@@ -33,6 +34,7 @@ from tasks import (
     TASKS,
     file_stem,
     methods_of,
+    refuse_reward_keys,
     split_method,
 )
 
@@ -65,6 +67,8 @@ def job(
     spec = TASKS[task]
     hp = hyperparams(task, algo)
     buffer_kwargs = {k: overrides.pop(k) for k in list(overrides) if k in BUFFER_KEYS}
+    refuse_reward_keys(method, variant, overrides)
+    reward_overrides = {k: overrides.pop(k) for k in list(overrides) if k in REWARD_KEYS - {"gamma"}}
     if extra := {**({"terminate_on_success": True} if name in SAFE else {}), **buffer_kwargs}:
         hp["replay_buffer_kwargs"] = {**hp.get("replay_buffer_kwargs", {}), **extra}
     config = {k: spec[k] for k in ("timesteps", "eval_every", "eval_episodes")}
@@ -96,6 +100,7 @@ def job(
         # The potential shaping's discount is the algorithm's.
         "reward_kwargs": {
             **REWARD_PROBES.get(name, {}),
+            **reward_overrides,
             **({"gamma": hp["gamma"]} if variant == "hybrid_potential" else {}),
         },
         "config": config,

@@ -4,11 +4,13 @@ registry that both import, so neither imports the other."""
 from __future__ import annotations
 
 import hashlib
+import inspect
 from typing import Any
 
 import yaml
 
 from sb3_hybrid_ddpg.training import VARIANTS
+from sb3_hybrid_ddpg.wrappers import HybridRewardWrapper
 
 #: Hyperparameters for the goal-conditioned reach tasks. rl-zoo3 has none for DDPG or TD3 there; these are its
 #: TQC entries for PandaReach-v1 and FetchReach-v1 (gamma, learning rate, batch, learning_starts, [64, 64], HER's
@@ -169,6 +171,9 @@ BASELINES = {
 #: Overrides (``method:key=value``) that go to the replay buffer's kwargs: the ranked buffers' constants and HER's.
 BUFFER_KEYS = {"priority_weight", "priority_fraction", "drop_fraction", "rerank_fraction", "score", "trivial_steps"}
 BUFFER_KEYS |= {"n_sampled_goal", "goal_selection_strategy", "terminate_on_success"}
+#: Overrides that go to the hybrid reward (``ddpg_her_hybrid_tuned_safe:sparse_reward=1``; ``gamma`` is the
+#: algorithm's and the potential shaping's); refused under the env's own reward, which has no constants.
+REWARD_KEYS = set(inspect.signature(HybridRewardWrapper).parameters) - {"env", "zone_shaping"}
 SEEDS = [0, 1, 2, 3, 4]
 SMOKE = {"timesteps": 300, "eval_every": 100, "eval_episodes": 1, "final_episodes": 2, "learning_starts": 100}
 
@@ -184,6 +189,12 @@ def methods_of(task: str) -> list[str]:
         names += ["ddpg_hybrid", "ddpg_hybrid_potential", "ddpg_her_hybrid", "ddpg_her_hybrid_potential"]
         names += ["ddpg_her_hybrid_safe", "ddpg_her_hybrid_potential_safe", "ddpg_her_hybrid_tuned_safe"]
     return names + [name for name in REWARD_PROBES if name in spec.get("probes", ())]
+
+
+def refuse_reward_keys(method: str, variant: str, overrides: dict[str, Any]) -> None:
+    """Refuse a method's reward constants where its variant trains on the env's own reward."""
+    if VARIANTS[variant]["zone_shaping"] is None and (given := sorted(set(overrides) & REWARD_KEYS - {"gamma"})):
+        raise SystemExit(f"--methods: {method!r} trains on the env's own reward, which takes no {', '.join(given)}")
 
 
 def split_method(method: str) -> tuple[str, dict[str, Any]]:

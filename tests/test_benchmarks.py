@@ -460,3 +460,21 @@ def test_a_kuka_her_methods_buffer_overrides_join_the_yamls_string_kwargs() -> N
 
     kwargs = ablation.job("her:n_sampled_goal=8", 0, {})["hyperparams"]["replay_buffer_kwargs"]
     assert kwargs == {"goal_selection_strategy": "future", "n_sampled_goal": 8}
+
+
+def test_a_methods_reward_constants_reach_the_wrapper_or_are_refused_naming_them() -> None:
+    import pytest
+
+    import ablation
+    import cross_task
+
+    job = cross_task.job("FetchReach-v4", "ddpg_her_hybrid_tuned_safe:sparse_reward=0.5", 0)
+    assert job["reward_kwargs"]["sparse_reward"] == 0.5 and job["reward_kwargs"]["preset"] == "kuka-tuned"
+    assert "sparse_reward" not in job["hyperparams"]
+    assert ablation.job("hybrid:zone1_reward=2", 0, {})["reward_kwargs"] == {"zone1_reward": 2}
+    with pytest.raises(
+        SystemExit, match="'ddpg_her:sparse_reward=1' trains on the env's own reward, which takes no sparse_reward"
+    ):
+        cross_task.job("FetchReach-v4", "ddpg_her:sparse_reward=1", 0)
+    with pytest.raises(SystemExit, match="takes no zone1_reward"):
+        ablation.job("original:zone1_reward=1", 0, {})

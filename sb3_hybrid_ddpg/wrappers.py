@@ -96,6 +96,9 @@ class HybridRewardWrapper(gym.Wrapper):
         env's ``distance_threshold`` (``unwrapped`` or ``unwrapped.task``, as in panda-gym)
     :param preset: the named constants (:data:`PRESETS`) that fill the keywords left at ``None``: ``"paper"``
         (default) or ``"kuka-tuned"``
+    :param end_on_success: end the episode (``terminated``) on a successful step, as ``KukaReach-v0``, panda-gym
+        and the paper's env do, on an env that goes on after success (FetchReach): its success bonus is then paid
+        once per episode, not on every step spent at the goal
     """
 
     def __init__(
@@ -118,6 +121,7 @@ class HybridRewardWrapper(gym.Wrapper):
         use_zone: bool = True,
         success_threshold: float | None = None,
         preset: str = "paper",
+        end_on_success: bool = False,
     ) -> None:
         super().__init__(env)
         if preset not in PRESETS:
@@ -176,6 +180,7 @@ class HybridRewardWrapper(gym.Wrapper):
         self.gamma = float(gamma)
         self.enabled = {"distance": use_distance, "sparse": use_sparse, "direction": use_direction, "zone": use_zone}
         self.success_threshold = success_threshold
+        self.end_on_success = end_on_success
         self._previous_distance = 0.0
         self._previous_achieved_goal: np.ndarray | None = None
 
@@ -183,7 +188,7 @@ class HybridRewardWrapper(gym.Wrapper):
         """The keyword arguments that rebuild this reward: ``HybridRewardWrapper(env, **wrapper.constants())``."""
         names = ["sparse_reward", "direction_reward", "zone1_reward", "zone2_reward", "zone1_radius", "zone2_radius"]
         names += ["distance_scale", "distance_decay", "direction_tolerance", "zone_shaping", "gamma"]
-        names += ["success_threshold"]
+        names += ["success_threshold", "end_on_success"]
         return {
             **{name: getattr(self, name) for name in names},
             **{f"use_{term}": enabled for term, enabled in self.enabled.items()},
@@ -233,6 +238,7 @@ class HybridRewardWrapper(gym.Wrapper):
         obs, _, terminated, truncated, info = self.env.step(action)
         distance = self._distance(obs, info)
         success = bool(info.get("is_success", distance < (self.success_threshold or 0.0)))
+        terminated = bool(terminated or (self.end_on_success and success))
         terms = self.reward_terms(
             np.asarray(distance), np.asarray(self._previous_distance), np.asarray(success), np.asarray(terminated)
         )

@@ -272,3 +272,28 @@ def test_hover_trap_threshold_gamma():
     env.close()
     threshold = 1 - hover / finish  # hovering wins for gamma above this
     assert 0.97 < threshold < 0.98
+
+
+@pytest.mark.parametrize("end_on_success", [False, True])
+def test_end_on_success_ends_an_episode_that_goes_on_after_success(end_on_success):
+    pytest.importorskip("gymnasium_robotics")
+    gym.register_envs(__import__("gymnasium_robotics"))
+    env = HybridRewardWrapper(gym.make("FetchReach-v4"), preset="kuka-tuned", end_on_success=end_on_success)
+    obs, _ = env.reset(seed=0)
+    for _ in range(50):  # straight at the goal: FetchReach itself never ends an episode
+        move = np.clip(20 * (obs["desired_goal"] - obs["achieved_goal"]), -1, 1)
+        obs, _, terminated, truncated, info = env.step(np.append(move, 0.0))
+        if info["is_success"] or terminated or truncated:
+            break
+    assert info["is_success"] and terminated is end_on_success and not truncated
+    assert info["terminated"] is end_on_success  # what compute_reward redoes a relabelled step with
+    # Ended: the zone potential after the step is 0 (Ng et al.): it pays -Phi(before), not gamma Phi - Phi.
+    before = env.zone_potential(np.asarray(goal_distance(info["previous_achieved_goal"], obs["desired_goal"])))
+    after = (
+        0.0
+        if end_on_success
+        else env.zone_potential(np.asarray(goal_distance(obs["achieved_goal"], obs["desired_goal"])))
+    )
+    assert info["reward_terms"]["zone"] == pytest.approx(env.gamma * after - before)
+    assert env.constants()["end_on_success"] is end_on_success
+    env.close()

@@ -16,7 +16,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 from records import load as load_record
-from tasks import BASELINES, SEEDS, TASKS, methods_of
+from tasks import BASELINES, SEEDS, TASKS, methods_of, split_method
 
 from sb3_hybrid_ddpg.her import EpisodeRankedHerReplayBuffer
 
@@ -90,7 +90,9 @@ def load(folder: Path) -> dict[str, dict[str, list[dict[str, Any]]]]:
     for task, methods in runs.items():
         for records in methods.values():
             records.sort(key=lambda r: r["seed"])
-        runs[task] = {m: methods[m] for m in methods_of(task) if m in methods}
+        # The task's methods in the registry's order, then what else ran there (a probe, a method:key=value).
+        order = [m for m in methods_of(task) if m in methods] + sorted(set(methods) - set(methods_of(task)))
+        runs[task] = {m: methods[m] for m in order}
     return runs
 
 
@@ -150,7 +152,7 @@ def task_section(
         steps = f"{np.median([h['timesteps'] for h in reached]):,.0f}" if reached else "—"
         seconds = f"{np.median([h['train_s'] for h in reached]):.0f}" if reached else "—"
         against = difference = probability = p_value = judged = "—"
-        baseline = BASELINES.get(method)
+        baseline = BASELINES.get(split_method(method)[0])
         if baseline in methods:
             base = [final(r) for r in methods[baseline]]
             pi, p = compare(values, base)

@@ -233,10 +233,11 @@ def test_the_generalization_page_judges_each_part_against_the_method_without_it(
     (folder / "PandaReach-v3").mkdir(parents=True)
     stored = {"command": "python benchmarks/cross_task.py --tasks PandaReach-v3", "commit": "abc1234"}
     finals = {"ddpg": [0.0, 0.1, 0.0, 0.1, 0.0], "ddpg_her": [1.0, 1.0, 0.95, 1.0, 1.0]}
+    finals["ddpg_her:learning_rate=0.01"] = [0.0] * 5  # a method with overrides: on the page, judged as its name
     for method, values in finals.items():
         for seed, value in enumerate(values):
             record = _task_record("PandaReach-v3", method, seed, [0.0, 0.5 * value, value], **stored)
-            (folder / "PandaReach-v3" / f"{method}_seed{seed}.json").write_text(json.dumps(record))
+            (folder / "PandaReach-v3" / f"{method.replace(':', '_')}_seed{seed}.json").write_text(json.dumps(record))
     pilot = tmp_path / "precise_pilot" / "KukaReachPrecise"
     pilot.mkdir(parents=True)
     for seed in (0, 1):
@@ -248,7 +249,9 @@ def test_the_generalization_page_judges_each_part_against_the_method_without_it(
     row = next(line for line in text.splitlines() if line.startswith("| ddpg_her | 5 |"))
     assert "| 5/5 | 3,000 | 15 |" in row and "| ddpg | +" in row and "| 1.00 | 0.009 | helped |" in row
     assert "| HER (DDPG) | helped (+" in text  # the "which part, when" cell
-    assert "- `python benchmarks/cross_task.py --tasks PandaReach-v3` at commit `abc1234`: 10 runs" in text
+    row = next(line for line in text.splitlines() if line.startswith("| ddpg_her:learning_rate=0.01 | 5 |"))
+    assert "| ddpg | -3.3 points | 0.30 | 0.177 | no clear difference |" in row
+    assert "- `python benchmarks/cross_task.py --tasks PandaReach-v3` at commit `abc1234`: 15 runs" in text
     # The pilot: each seed's test success per step and the median over seeds.
     assert (
         "## The KukaReachPrecise pilot (precise_pilot)" in text and "| 2,000 | 30 % | 50 % | 40 % (2 seeds) |" in text

@@ -251,15 +251,19 @@ def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
     precise = runs.get("KukaReachPrecise", {})
     if {"ddpg_her", "ddpg_her_ranked"} <= set(precise):
         ranked, stock = ([steps(r) for r in precise[m]] for m in ("ddpg_her_ranked", "ddpg_her"))
+        budget = precise["ddpg_her"][0]["config"]["timesteps"]
+        # A median beyond the budget ("never") is at least the budget: against it the ratio is an upper bound.
+        bound = np.isinf(np.median(stock)) and np.isfinite(np.median(ranked))
         with np.errstate(invalid="ignore"):  # never against never: no ratio
-            ratio = float(np.median(ranked) / np.median(stock))
+            ratio = float(np.median(ranked) / (budget if bound else np.median(stock)))
         fewer, p = compare(stock, ranked)  # fewer steps is better: P(stock needs more)
         met = bool(np.isfinite(ratio) and ratio <= PRECISE_RATIO)
+        shown = f"{'< ' if bound else ''}{ratio:.2f}×" if np.isfinite(ratio) else "none: a median is never"
         lines.append(
             f"- KukaReachPrecise, median env steps to {100 * TASKS['KukaReachPrecise']['threshold']:.0f} % test success"
             f" (unreached seeds count as never), DDPG + ranked HER against stock DDPG + HER ({len(ranked)} and "
             f"{len(stock)} seeds): {_steps(ranked)} against {_steps(stock)} (ratio "
-            f"{f'{ratio:.2f}×' if np.isfinite(ratio) else 'none: a median is never'}, goal ≤ {PRECISE_RATIO}×), "
+            f"{shown}{f', against the {budget:,}-step budget' if bound else ''}, goal ≤ {PRECISE_RATIO}×), "
             f"P(fewer steps) {fewer:.2f}, p = {p:.3f}: {_status(met, min(len(ranked), len(stock)))}."
         )
     for task in ("PandaReach-v3", "FetchReach-v4"):

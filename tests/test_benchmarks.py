@@ -379,6 +379,11 @@ def test_issue_23s_goals_are_judged_from_the_records_and_stay_open_until_ten_see
         "`ddpg_her_hybrid_tuned` -1.0 points (5 seeds); goal (within 2 points, ≥ 5 seeds) for its best form: **met**"
         in text
     )
+    # Stock HER never at 90 % within the 4,000-step budget, ranked HER at 2,000: the ratio is bounded by the budget.
+    never = runs("KukaReachPrecise", {"ddpg_her": [[0, 0, 0, 0.5]] * 10, "ddpg_her_ranked": [[0, 0.95, 1, 1]] * 10})
+    text = "\n".join(generalization.goal_section({"KukaReachPrecise": never}))
+    assert "2,000 against never (most seeds did not reach it) (ratio < 0.50×, against the 4,000-step budget" in text  # noqa: RUF001
+    assert text.rstrip().endswith("**met**.")
 
 
 def test_the_task_section_reports_how_often_an_episode_succeeds_at_once(tmp_path: Path) -> None:

@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 ZONE_SHAPINGS = ("paper", "potential")
-TERM_NAMES = ("distance", "sparse", "direction", "zone")
+TERM_NAMES = ("distance", "sparse", "direction", "zone", "action")
 _GOAL_KEYS = ("achieved_goal", "desired_goal")
 #: Named sets of the reward's constants (``HybridRewardWrapper(env, preset=...)``); a keyword passed as well wins.
 #: ``"paper"``: §4.1's constants (with gamma 0.98, the default block's discount in the shipped YAML files), the default.
@@ -73,7 +73,12 @@ class HybridRewardWrapper(gym.Wrapper):
     observation. Success is ``info["is_success"]`` on a step and d < ``success_threshold`` in
     :meth:`compute_reward`, which HER calls with relabelled goals.
 
-    ``info["reward_terms"]`` holds the four terms of each step;
+    Beyond the paper, ``action_cost`` > 0 adds r5 = -``action_cost`` mean(a²), the squared action averaged over its
+    dimensions: a reward-side form of the action penalty OpenAI's HER implementation puts on its actor
+    (``action_l2``), against actors that sit at the action bound under a dense reward (``docs/reward.md``). 0 (the
+    default) leaves the paper's reward.
+
+    ``info["reward_terms"]`` holds the terms of each step;
     :class:`~sb3_hybrid_ddpg.callbacks.RewardTermsCallback` logs their episode sums.
 
     :param env: the env to wrap
@@ -96,6 +101,7 @@ class HybridRewardWrapper(gym.Wrapper):
         env's ``distance_threshold`` (``unwrapped`` or ``unwrapped.task``, as in panda-gym)
     :param preset: the named constants (:data:`PRESETS`) that fill the keywords left at ``None``: ``"paper"``
         (default) or ``"kuka-tuned"``
+    :param action_cost: the weight of r5, the squared-action cost (0: off, the paper's reward)
     :param end_on_success: end the episode (``terminated``) on a successful step, as ``KukaReach-v0``, panda-gym
         and the paper's env do, on an env that goes on after success (FetchReach): its success bonus is then paid
         once per episode, not on every step spent at the goal
@@ -121,6 +127,7 @@ class HybridRewardWrapper(gym.Wrapper):
         use_zone: bool = True,
         success_threshold: float | None = None,
         preset: str = "paper",
+        action_cost: float = 0.0,
         end_on_success: bool = False,
     ) -> None:
         super().__init__(env)
@@ -147,6 +154,8 @@ class HybridRewardWrapper(gym.Wrapper):
             )
         if not 0 <= gamma <= 1:
             raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
+        if not action_cost >= 0:
+            raise ValueError(f"action_cost must be >= 0, got {action_cost!r}")
         if not direction_tolerance >= 0:
             raise ValueError(f"direction_tolerance must be >= 0, got {direction_tolerance!r}")
         obs_space = env.observation_space
@@ -180,6 +189,7 @@ class HybridRewardWrapper(gym.Wrapper):
         self.gamma = float(gamma)
         self.enabled = {"distance": use_distance, "sparse": use_sparse, "direction": use_direction, "zone": use_zone}
         self.success_threshold = success_threshold
+        self.action_cost = float(action_cost)
         self.end_on_success = end_on_success
         self._previous_distance = 0.0
         self._previous_achieved_goal: np.ndarray | None = None
@@ -188,7 +198,7 @@ class HybridRewardWrapper(gym.Wrapper):
         """The keyword arguments that rebuild this reward: ``HybridRewardWrapper(env, **wrapper.constants())``."""
         names = ["sparse_reward", "direction_reward", "zone1_reward", "zone2_reward", "zone1_radius", "zone2_radius"]
         names += ["distance_scale", "distance_decay", "direction_tolerance", "zone_shaping", "gamma"]
-        names += ["success_threshold", "end_on_success"]
+        names += ["success_threshold", "action_cost", "end_on_success"]
         return {
             **{name: getattr(self, name) for name in names},
             **{f"use_{term}": enabled for term, enabled in self.enabled.items()},
@@ -200,8 +210,10 @@ class HybridRewardWrapper(gym.Wrapper):
         previous_distance: np.ndarray,
         success: np.ndarray,
         terminated: np.ndarray,
+        action: np.ndarray | None = None,
     ) -> dict[str, np.ndarray]:
-        """The four terms, vectorised; a switched-off term is 0."""
+        """The terms, vectorised (``action``: the step's action, last axis its dimensions, for r5); a switched-off
+        term is 0."""
         r1 = self.distance_scale * (np.exp(-self.distance_decay * distance) - 1.0)
         r2 = np.where(success, self.sparse_reward, 0.0)
         change = distance - previous_distance
@@ -213,8 +225,15 @@ class HybridRewardWrapper(gym.Wrapper):
         else:
             next_potential = np.where(terminated, 0.0, self.zone_potential(distance))
             r4 = self.gamma * next_potential - self.zone_potential(previous_distance)
-        terms = {"distance": r1, "sparse": r2, "direction": r3, "zone": r4}
-        return {name: (term if self.enabled[name] else np.zeros_like(term)) for name, term in terms.items()}
+        r5 = np.zeros_like(r1)
+        if self.action_cost and action is not None:
+            r5 = -self.action_cost * np.mean(np.square(np.asarray(action, dtype=np.float64)), axis=-1) + r5
+        terms = {"distance": r1, "sparse": r2, "direction": r3, "zone": r4, "action": r5}
+        return {
+            # r5 has no use_ switch: action_cost=0 is off.
+            name: (term if self.enabled.get(name, True) else np.zeros_like(term))
+            for name, term in terms.items()
+        }
 
     def zone_potential(self, distance: np.ndarray) -> np.ndarray:
         """Eq. 10: R_zone2 for 0 < d <= zone2_radius, R_zone1 up to zone1_radius, else 0."""
@@ -240,11 +259,16 @@ class HybridRewardWrapper(gym.Wrapper):
         success = bool(info.get("is_success", distance < (self.success_threshold or 0.0)))
         terminated = bool(terminated or (self.end_on_success and success))
         terms = self.reward_terms(
-            np.asarray(distance), np.asarray(self._previous_distance), np.asarray(success), np.asarray(terminated)
+            np.asarray(distance),
+            np.asarray(self._previous_distance),
+            np.asarray(success),
+            np.asarray(terminated),
+            np.asarray(action),
         )
         info["reward_terms"] = {name: float(term) for name, term in terms.items()}
         # What compute_reward needs to redo this step's reward for a relabelled goal.
         info["terminated"] = bool(terminated)
+        info["action"] = np.array(action, dtype=np.float64)
         if self._goal_conditioned:
             info["previous_achieved_goal"] = self._previous_achieved_goal
             self._previous_achieved_goal = np.array(obs["achieved_goal"])
@@ -273,7 +297,15 @@ class HybridRewardWrapper(gym.Wrapper):
         previous = np.stack([i["previous_achieved_goal"] for i in infos]).reshape(np.shape(achieved_goal))
         terminated = np.array([i["terminated"] for i in infos]).reshape(np.shape(achieved_goal)[:-1])
         distance = goal_distance(achieved_goal, desired_goal)
+        # The action does not depend on the goal: r5 is the same for a relabelled step (older infos have none).
+        action = (
+            np.stack([i["action"] for i in infos]).reshape((*np.shape(achieved_goal)[:-1], -1))
+            if all("action" in i for i in infos)
+            else None
+        )
+        if self.action_cost and action is None:
+            raise ValueError("compute_reward with action_cost needs the steps' info['action'], which step() writes")
         terms = self.reward_terms(
-            distance, goal_distance(previous, desired_goal), distance < self.success_threshold, terminated
+            distance, goal_distance(previous, desired_goal), distance < self.success_threshold, terminated, action
         )
         return np.asarray(sum(terms.values()))

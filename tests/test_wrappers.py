@@ -65,7 +65,7 @@ def test_switched_off_terms(off):
     terms = _terms(env, 0.04, 0.06, success=True)
     env.close()
     assert terms[off] == 0.0
-    assert all(v != 0.0 for k, v in terms.items() if k != off)
+    assert all(v != 0.0 for k, v in terms.items() if k not in (off, "action"))  # r5: off without an action_cost
 
 
 def test_default_shaping_is_the_hover_trap_free_one():
@@ -296,4 +296,30 @@ def test_end_on_success_ends_an_episode_that_goes_on_after_success(end_on_succes
     )
     assert info["reward_terms"]["zone"] == pytest.approx(env.gamma * after - before)
     assert env.constants()["end_on_success"] is end_on_success
+    env.close()
+
+
+def test_the_action_cost_is_a_fifth_term_that_relabelling_keeps():
+    pytest.importorskip("panda_gym")
+    with pytest.raises(ValueError, match="action_cost must be >= 0"):
+        HybridRewardWrapper(gym.make("PandaReach-v3"), action_cost=-1)
+    env = HybridRewardWrapper(gym.make("PandaReach-v3"), preset="kuka-tuned", action_cost=0.5)
+    env.reset(seed=0)
+    obs, reward, *_, info = env.step(np.array([1.0, -0.5, 0.0], dtype=np.float32))
+    assert info["reward_terms"]["action"] == pytest.approx(-0.5 * (1 + 0.25) / 3)
+    assert reward == pytest.approx(sum(info["reward_terms"].values()))
+    # Relabelled to the goal it reached, every term but r5 changes; r5 stays, as the action does.
+    relabelled = env.compute_reward(obs["achieved_goal"][None], obs["achieved_goal"][None], np.array([info]))
+    terms = env.reward_terms(
+        np.zeros(1),
+        goal_distance(info["previous_achieved_goal"], obs["achieved_goal"])[None],
+        np.ones(1, bool),
+        np.zeros(1, bool),
+        info["action"][None],
+    )
+    assert relabelled == pytest.approx(sum(terms.values())) and terms["action"] == pytest.approx(-0.5 * 1.25 / 3)
+    older = {k: v for k, v in info.items() if k != "action"}  # an info from before the action was stored
+    with pytest.raises(ValueError, match="needs the steps' info\\['action'\\]"):
+        env.compute_reward(obs["achieved_goal"], obs["desired_goal"], older)
+    assert HybridRewardWrapper(gym.make("PandaReach-v3"), **env.constants()).action_cost == 0.5
     env.close()

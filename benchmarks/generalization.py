@@ -42,6 +42,9 @@ PARTS = {
     "ddpg_her_hybrid_tuned_safe": "the hybrid reward, kuka-tuned constants, with HER-safe success",
     "ddpg_her_hybrid_tuned": "the hybrid reward, kuka-tuned constants, with HER",
     "td3_her_hybrid_tuned_safe": "the hybrid reward, kuka-tuned constants, with HER-safe success (TD3)",
+    "ddpg_her_hybrid_tuned_safe:end_on_success=true": (
+        "the hybrid reward, kuka-tuned constants, with HER-safe success, training episodes ended at success"
+    ),
     "ddpg_her_r1_safe": "probe: distance term r1 alone, HER-safe",
     "ddpg_her_r1_sparse_safe": "probe: r1 + the success bonus (30), HER-safe",
     "ddpg_her_r1_zone_safe": "probe: r1 + the zone bonuses (1, 5; potential shaping), HER-safe",

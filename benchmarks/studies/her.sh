@@ -44,11 +44,22 @@ python benchmarks/critic_probe.py --task FetchReach-v4 --methods ddpg_her_hybrid
 # The precise reach at the pilot's budget (50k): 10 seeds for the two DDPG arms (resumable), then 5 for the rest.
 python benchmarks/cross_task.py --tasks KukaReachPrecise --methods ddpg_her ddpg_her_ranked \
   --seeds 10 11 12 13 14 15 16 17 18 19 --workers 2
-# Next (the probe found the failed runs' actors at the action bound): the distance term alone (HER-safe), which
-# isolates the bonuses (as the PandaReach-v3 term probe did), the kuka-tuned constants with TD3 (twin critics, target
-# smoothing) against TD3 + HER, and TD3 + ranked HER's other seeds.
+# Thirteenth session. The probe found the failed runs' actors at the action bound: the distance term alone
+# (HER-safe), which isolates the bonuses (as the PandaReach-v3 term probe did), and the kuka-tuned constants with TD3
+# (twin critics, target smoothing), on two seeds first.
 python benchmarks/cross_task.py --tasks FetchReach-v4 --methods ddpg_her_r1_safe td3_her_hybrid_tuned_safe \
-  td3_her_ranked --workers 2
+  --seeds 0 1 --workers 2
+# Whether it is the episode that goes on after success (panda-gym's and the Kuka env's end there): the same reward
+# with the training episodes ended at success (tests stay on the native env: success at its 50th step).
+python benchmarks/cross_task.py --tasks FetchReach-v4 --methods ddpg_her_hybrid_tuned_safe:end_on_success=true \
+  --workers 2
+python benchmarks/cross_task.py --tasks FetchReach-v4 --methods ddpg_her_r1_safe --workers 2
+# The distance term alone swings too: a dense reward's pull. A reward-side action cost (OpenAI HER's action_l2 on the
+# actor) against the saturated actors, two weights on three seeds.
+python benchmarks/cross_task.py --tasks FetchReach-v4 --methods ddpg_her_hybrid_tuned_safe:action_cost=0.1 \
+  ddpg_her_hybrid_tuned_safe:action_cost=1.0 --seeds 0 1 2 --workers 2
+# Next: TD3's other seeds, and TD3 + ranked HER's.
+python benchmarks/cross_task.py --tasks FetchReach-v4 --methods td3_her_hybrid_tuned_safe td3_her_ranked --workers 2
 
 # Costs: one add + sample(256) at 1e6 stored transitions against SB3's HerReplayBuffer, interleaved.
 python benchmarks/her_throughput.py

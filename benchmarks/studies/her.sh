@@ -58,7 +58,12 @@ python benchmarks/cross_task.py --tasks FetchReach-v4 --methods ddpg_her_r1_safe
 # actor) against the saturated actors, two weights on three seeds.
 python benchmarks/cross_task.py --tasks FetchReach-v4 --methods ddpg_her_hybrid_tuned_safe:action_cost=0.1 \
   ddpg_her_hybrid_tuned_safe:action_cost=1.0 --seeds 0 1 2 --workers 2
-# Next: TD3's other seeds, and TD3 + ranked HER's.
+# The weight that kept the actors off the bound on the screen seeds, on the other two (five in all, as the goal asks).
+python benchmarks/cross_task.py --tasks FetchReach-v4 --methods ddpg_her_hybrid_tuned_safe:action_cost=1.0 --seeds 3 4 \
+  --workers 2
+# Next: five more seeds of the ended-at-success form, TD3's other seeds, and TD3 + ranked HER's.
+python benchmarks/cross_task.py --tasks FetchReach-v4 --methods ddpg_her_hybrid_tuned_safe:end_on_success=true \
+  --seeds 5 6 7 8 9 --workers 2
 python benchmarks/cross_task.py --tasks FetchReach-v4 --methods td3_her_hybrid_tuned_safe td3_her_ranked --workers 2
 
 # Costs: one add + sample(256) at 1e6 stored transitions against SB3's HerReplayBuffer, interleaved.

@@ -293,7 +293,7 @@ def _status(met: bool, seeds: int, wanted: int = 10) -> str:
 
 def _steps(values: list[float]) -> str:
     median = float(np.median(values))
-    return f"{median:,.0f}" if np.isfinite(median) else "never (most seeds did not reach it)"
+    return f"{median:,.0f}" if np.isfinite(median) else "never (half the seeds or more did not reach it)"
 
 
 #: Where the commands of the runs recorded before each record stored its own are written down.

@@ -382,7 +382,8 @@ def test_issue_23s_goals_are_judged_from_the_records_and_stay_open_until_ten_see
     # Stock HER never at 90 % within the 4,000-step budget, ranked HER at 2,000: the ratio is bounded by the budget.
     never = runs("KukaReachPrecise", {"ddpg_her": [[0, 0, 0, 0.5]] * 10, "ddpg_her_ranked": [[0, 0.95, 1, 1]] * 10})
     text = "\n".join(generalization.goal_section({"KukaReachPrecise": never}))
-    assert "2,000 against never (most seeds did not reach it) (ratio < 0.50×, against the 4,000-step budget" in text  # noqa: RUF001
+    assert "2,000 against never (half the seeds or more did not reach it) (ratio < 0.50×" in text  # noqa: RUF001
+    assert "against the 4,000-step budget" in text
     assert text.rstrip().endswith("**met**.")
 
 

@@ -21,7 +21,16 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from tasks import BUFFER_KEYS, REWARD_KEYS, REWARD_PROBES, SAFE, file_stem, refuse_reward_keys, split_method
+from tasks import (
+    BUFFER_KEYS,
+    REWARD_KEYS,
+    REWARD_PROBES,
+    SAFE,
+    file_stem,
+    refuse_reward_keys,
+    refuse_unknown,
+    split_method,
+)
 from tasks import METHODS as TASK_METHODS
 
 import grid
@@ -147,9 +156,7 @@ def run(args: argparse.Namespace) -> None:
     for key in ("eval_every", "eval_episodes", "checkpoint_episodes"):
         if getattr(args, key):
             config[key] = getattr(args, key)
-    for method in args.methods:
-        if split_method(method)[0] not in METHODS:
-            raise SystemExit(f"--methods: {method!r} is not one of {sorted(METHODS)} (with optional :key=value,...)")
+    refuse_unknown(args.methods, METHODS)
     jobs = [job(method, seed, config) for seed in config["seeds"] for method in args.methods]
     # One folder, many invocations: the methods accumulate; the config is the latest's (each record keeps its own
     # command, commit and config).

@@ -32,9 +32,11 @@ from tasks import (
     SEEDS,
     SMOKE,
     TASKS,
+    VARIANTS,
     file_stem,
     methods_of,
     refuse_reward_keys,
+    refuse_unknown,
     split_method,
 )
 
@@ -101,7 +103,7 @@ def job(
         "reward_kwargs": {
             **REWARD_PROBES.get(name, {}),
             **reward_overrides,
-            **({"gamma": hp["gamma"]} if variant == "hybrid_potential" else {}),
+            **({"gamma": hp["gamma"]} if VARIANTS[variant]["zone_shaping"] == "potential" else {}),
         },
         "config": config,
     }
@@ -114,9 +116,7 @@ PROTOCOL = ("timesteps", "eval_every", "eval_episodes", "checkpoint_episodes")
 def run(args: argparse.Namespace) -> None:
     """The runs of ``args.methods`` (default: each task's) x ``args.seeds`` on ``args.tasks``, in
     ``results/<args.study>/<task>/``."""
-    for method in args.methods or ():
-        if split_method(method)[0] not in METHODS:
-            raise SystemExit(f"--methods: {method!r} is not one of {sorted(METHODS)} (with optional :key=value,...)")
+    refuse_unknown(args.methods or [], METHODS)
     protocol = {k: getattr(args, k) for k in PROTOCOL if getattr(args, k, None)}
     if args.smoke and protocol:  # a smoke run's budget and tests are fixed: the flags would be dropped
         raise SystemExit(

@@ -191,6 +191,13 @@ def methods_of(task: str) -> list[str]:
     return names + [name for name in REWARD_PROBES if name in spec.get("probes", ())]
 
 
+def refuse_unknown(methods: list[str], known: Any) -> None:
+    """Refuse, in one line naming it, a method whose name is not in ``known``."""
+    for method in methods:
+        if split_method(method)[0] not in known:
+            raise SystemExit(f"--methods: {method!r} is not one of {sorted(known)} (with optional :key=value,...)")
+
+
 def refuse_reward_keys(method: str, variant: str, overrides: dict[str, Any]) -> None:
     """Refuse a method's reward constants where its variant trains on the env's own reward."""
     if VARIANTS[variant]["zone_shaping"] is None and (given := sorted(set(overrides) & REWARD_KEYS - {"gamma"})):

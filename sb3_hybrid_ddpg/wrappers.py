@@ -227,7 +227,7 @@ class HybridRewardWrapper(gym.Wrapper):
             r4 = self.gamma * next_potential - self.zone_potential(previous_distance)
         r5 = np.zeros_like(r1)
         if self.action_cost and action is not None:
-            r5 = -self.action_cost * np.mean(np.square(np.asarray(action, dtype=np.float64)), axis=-1) + r5
+            r5 = -self.action_cost * np.mean(np.square(np.asarray(action, dtype=np.float64)), axis=-1)
         terms = {"distance": r1, "sparse": r2, "direction": r3, "zone": r4, "action": r5}
         return {
             # r5 has no use_ switch: action_cost=0 is off.
@@ -263,12 +263,13 @@ class HybridRewardWrapper(gym.Wrapper):
             np.asarray(self._previous_distance),
             np.asarray(success),
             np.asarray(terminated),
-            np.asarray(action),
+            np.asarray(action) if self.action_cost else None,
         )
         info["reward_terms"] = {name: float(term) for name, term in terms.items()}
         # What compute_reward needs to redo this step's reward for a relabelled goal.
         info["terminated"] = bool(terminated)
-        info["action"] = np.array(action, dtype=np.float64)
+        if self.action_cost:  # only then: HER's copy_info_dict stores every info
+            info["action"] = np.array(action, dtype=np.float64)
         if self._goal_conditioned:
             info["previous_achieved_goal"] = self._previous_achieved_goal
             self._previous_achieved_goal = np.array(obs["achieved_goal"])
@@ -297,14 +298,12 @@ class HybridRewardWrapper(gym.Wrapper):
         previous = np.stack([i["previous_achieved_goal"] for i in infos]).reshape(np.shape(achieved_goal))
         terminated = np.array([i["terminated"] for i in infos]).reshape(np.shape(achieved_goal)[:-1])
         distance = goal_distance(achieved_goal, desired_goal)
-        # The action does not depend on the goal: r5 is the same for a relabelled step (older infos have none).
-        action = (
-            np.stack([i["action"] for i in infos]).reshape((*np.shape(achieved_goal)[:-1], -1))
-            if all("action" in i for i in infos)
-            else None
-        )
-        if self.action_cost and action is None:
-            raise ValueError("compute_reward with action_cost needs the steps' info['action'], which step() writes")
+        # The action does not depend on the goal: r5 is the same for a relabelled step.
+        action = None
+        if self.action_cost:
+            if not all("action" in i for i in infos):
+                raise ValueError("compute_reward with action_cost needs the steps' info['action'], which step() writes")
+            action = np.stack([i["action"] for i in infos]).reshape((*np.shape(achieved_goal)[:-1], -1))
         terms = self.reward_terms(
             distance, goal_distance(previous, desired_goal), distance < self.success_threshold, terminated, action
         )

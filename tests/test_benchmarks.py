@@ -480,6 +480,8 @@ def test_a_methods_reward_constants_reach_the_wrapper_or_are_refused_naming_them
     job = cross_task.job("FetchReach-v4", "ddpg_her_hybrid_tuned_safe:sparse_reward=0.5", 0)
     assert job["reward_kwargs"]["sparse_reward"] == 0.5 and job["reward_kwargs"]["preset"] == "kuka-tuned"
     assert "sparse_reward" not in job["hyperparams"]
+    # Every potential shaping discounts with the algorithm's gamma, with the ranked buffer too.
+    assert cross_task.job("PandaReach-v3", "ddpg_potential", 0)["reward_kwargs"]["gamma"] == 0.95
     assert ablation.job("hybrid:zone1_reward=2", 0, {})["reward_kwargs"] == {"zone1_reward": 2}
     with pytest.raises(
         SystemExit, match="'ddpg_her:sparse_reward=1' trains on the env's own reward, which takes no sparse_reward"

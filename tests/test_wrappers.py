@@ -323,3 +323,8 @@ def test_the_action_cost_is_a_fifth_term_that_relabelling_keeps():
         env.compute_reward(obs["achieved_goal"], obs["desired_goal"], older)
     assert HybridRewardWrapper(gym.make("PandaReach-v3"), **env.constants()).action_cost == 0.5
     env.close()
+    plain = HybridRewardWrapper(gym.make("PandaReach-v3"), preset="kuka-tuned")  # no cost: no action in the infos
+    plain.reset(seed=0)
+    *_, info = plain.step(np.array([1.0, -0.5, 0.0], dtype=np.float32))
+    assert "action" not in info and info["reward_terms"]["action"] == 0.0
+    plain.close()

@@ -22,8 +22,10 @@ from sb3_hybrid_ddpg.her import EpisodeRankedHerReplayBuffer
 
 from common import ALPHA, compare, iqm_ci, provenance, verdict
 
-#: EpisodeRankedHerReplayBuffer's default: an episode that succeeds within as many steps never enters the priority set.
-TRIVIAL_STEPS = inspect.signature(EpisodeRankedHerReplayBuffer).parameters["trivial_steps"].default
+#: EpisodeRankedHerReplayBuffer's defaults (an episode that succeeds within ``trivial_steps`` steps never enters the
+#: priority set).
+RANKED = {k: v.default for k, v in inspect.signature(EpisodeRankedHerReplayBuffer).parameters.items() if k != "args"}
+TRIVIAL_STEPS = RANKED["trivial_steps"]
 #: The part each comparison changes, as the summary names it.
 PARTS = {
     "ddpg_ranked": "the ranked buffer (DDPG)",
@@ -109,6 +111,29 @@ def to_threshold(record: dict[str, Any]) -> dict[str, Any] | None:
     return next((p for p in record["curve"] if p[spec["metric"]] >= spec["threshold"]), None)
 
 
+def priority_share(record: dict[str, Any]) -> float | None:
+    """Episode-ranked HER's priority set's share of the sampled transitions at the run's end: as the buffer reported
+    it, or, for a run recorded before it did, rebuilt from the stored training episodes where that is exact up to
+    ties (the default constants and score, no episode overwritten, trivial = successful within ``trivial_steps``
+    steps, exact in an env that ends at success)."""
+    if record.get("buffer_class") != "EpisodeRankedHerReplayBuffer":
+        return None
+    if "priority_share" in record["curve"][-1]:
+        return float(record["curve"][-1]["priority_share"])
+    kwargs = {**RANKED, **record["buffer_kwargs"]}
+    episodes = record["episodes"]
+    lengths = np.array([e["l"] for e in episodes])
+    if any(kwargs[k] != RANKED[k] for k in ("priority_fraction", "drop_fraction", "score", "fractions_of")) or (
+        lengths.sum() > record["hyperparams"]["buffer_size"]
+    ):
+        return None
+    trivial = np.array([bool(e["success"]) and e["l"] <= TRIVIAL_STEPS for e in episodes])
+    kept = np.argsort([e["r"] for e in episodes], kind="stable")[int(kwargs["drop_fraction"] * len(episodes)) :]
+    candidates = kept[~trivial[kept]]
+    n_priority = min(round(kwargs["priority_fraction"] * len(kept)), len(candidates))
+    return float(lengths[candidates[len(candidates) - n_priority :]].sum() / lengths[kept].sum())
+
+
 def _fmt(value: float, metric: str) -> str:
     return f"{100 * value:.1f} %" if metric == "success_rate" else f"{value:.0f}"
 
@@ -177,8 +202,28 @@ def task_section(
             f"set: {100 * np.median(share):.1f} % (median over its {len(trivial)} runs that count them; range "
             f"{100 * min(share):.1f}-{100 * max(share):.1f} %).",
         ]
+    lines += priority_lines(methods)
     lines += ["", f"![{task} learning curves](img/{image.name})", ""]
     return lines, verdicts
+
+
+def priority_lines(methods: dict[str, list[dict[str, Any]]]) -> list[str]:
+    """Per episode-ranked method: how much of what it samples its priority set is, against each seed's success."""
+    lines = []
+    for method, records in methods.items():
+        shares = [(final(r), share) for r in records if (share := priority_share(r)) is not None]
+        if not shares:
+            continue
+        weight = {**RANKED, **records[0]["buffer_kwargs"]}["priority_weight"]
+        median = float(np.median([share for _, share in shares]))
+        lines += [
+            "",
+            f"`{method}`: its priority set, {100 * weight:.0f} % of every batch, held {100 * median:.1f} % of the sampled "
+            f"transitions at the end (median over {len(shares)} runs), so each of them was replayed "
+            f"{weight / median:.0f}× as often as a uniform one. Per seed, final {TASKS[records[0]['task']]['metric']}: "
+            "share at the end: " + ", ".join(f"{100 * v:.0f} %: {100 * share:.1f} %" for v, share in shares) + ".",
+        ]
+    return lines
 
 
 def advice(by_verdict: dict[str, list[str]]) -> str:

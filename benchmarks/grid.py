@@ -261,9 +261,11 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
             result = evaluate(self.model, env_id, n_episodes=n, env_kwargs=test_env_kwargs)
             clock["evaluating"] += time.perf_counter() - begin
             wall = time.perf_counter() - clock["start"]
-            record["curve"].append(
-                {**result, "timesteps": steps, "wall_s": wall, "train_s": wall - clock["evaluating"]}
-            )
+            point = {**result, "timesteps": steps, "wall_s": wall, "train_s": wall - clock["evaluating"]}
+            buffer: Any = self.model.replay_buffer  # type: ignore[attr-defined]
+            if hasattr(buffer, "priority_share"):  # EpisodeRankedHerReplayBuffer: the priority set's transitions
+                point["priority_share"] = buffer.priority_share
+            record["curve"].append(point)
             if partial is not None:  # the driver shares the folder: the run can be watched, and resumed from here
                 save_json(partial, {**record, "finished": False})
             score = result.get("success_rate", result["mean_return"])

@@ -169,7 +169,15 @@ BASELINES = {
     "td3_her_hybrid_tuned_safe": "td3_her",
 }
 #: Overrides (``method:key=value``) that go to the replay buffer's kwargs: the ranked buffers' constants and HER's.
-BUFFER_KEYS = {"priority_weight", "priority_fraction", "drop_fraction", "rerank_fraction", "score", "trivial_steps"}
+BUFFER_KEYS = {
+    "priority_weight",
+    "priority_fraction",
+    "drop_fraction",
+    "rerank_fraction",
+    "score",
+    "fractions_of",
+    "trivial_steps",
+}
 BUFFER_KEYS |= {"n_sampled_goal", "goal_selection_strategy", "terminate_on_success"}
 #: Overrides that go to the hybrid reward (``ddpg_her_hybrid_tuned_safe:sparse_reward=1``; ``gamma`` is the
 #: algorithm's and the potential shaping's); refused under the env's own reward, which has no constants.

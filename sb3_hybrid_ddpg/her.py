@@ -21,7 +21,8 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from .wrappers import goal_distance
 
-SCORES = ("return", "success", "final_distance")
+SCORES = ("return", "success", "final_distance", "progress")
+FRACTIONS_OF = ("episodes", "transitions")
 
 
 class Tier(enum.IntEnum):
@@ -120,10 +121,17 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
     """HER with the paper's two-pool replay (§3.2, Figs. 3-4) over whole episodes, ranked when they are stored.
 
     Each finished episode gets a score when its last transition is stored: its ``return`` (the env's own reward,
-    as stored, not normalised), its ``success`` (``info["is_success"]`` of its last step) or minus its
-    ``final_distance`` (achieved to desired goal after its last step). Of the stored episodes, the lowest
-    ``drop_fraction`` is never sampled; of the rest, the top ``priority_fraction`` forms the priority set, the
-    remainder the uniform set; ties are broken at random. Each batch draws ``round(batch_size * priority_weight)``
+    as stored, not normalised), its ``success`` (``info["is_success"]`` of its last step), minus its
+    ``final_distance`` (achieved to desired goal after its last step) or its ``progress`` (that distance before its
+    first step minus the final one: how far the episode moved the achieved goal towards the desired one; an object
+    that starts at its goal makes none). Of the stored episodes, the lowest ``drop_fraction`` is never sampled; of
+    the rest, the top ``priority_fraction`` forms the priority set, the remainder the uniform set; ties are broken
+    at random. With ``fractions_of="transitions"`` the two fractions count the episodes' transitions instead, as in
+    :class:`~sb3_hybrid_ddpg.buffers.RewardRankedReplayBuffer`: whole episodes from the top until their transitions
+    reach ``priority_fraction`` of the kept ones. Where successful episodes are short (an env that ends at success),
+    counted in episodes the priority set holds a far smaller share of the transitions than ``priority_fraction``,
+    and each of its transitions is replayed ``priority_weight`` / that share times as often as a uniform one
+    (docs/generalization.md measures it per task). Each batch draws ``round(batch_size * priority_weight)``
     transitions uniformly from the priority set's transitions and the rest uniformly from the uniform set's, then
     HER relabels them with its own strategy exactly as SB3 does (``n_sampled_goal``, ``goal_selection_strategy``).
 
@@ -138,7 +146,8 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
     :param priority_weight: the paper's w, share of each batch drawn from the priority set
     :param priority_fraction: share of the kept episodes in the priority set
     :param drop_fraction: share of the lowest-scoring episodes excluded from sampling
-    :param score: ``"return"``, ``"success"`` or ``"final_distance"``
+    :param score: ``"return"``, ``"success"``, ``"final_distance"`` or ``"progress"``
+    :param fractions_of: what ``drop_fraction`` and ``priority_fraction`` count: ``"episodes"`` or ``"transitions"``
     :param trivial_steps: an episode successful within this many first steps stays out of the priority set
     :param terminate_on_success: see :class:`SuccessTerminalHerReplayBuffer` (off by default here)
     """
@@ -150,6 +159,7 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
         priority_fraction: float = 0.2,
         drop_fraction: float = 0.1,
         score: str = "return",
+        fractions_of: str = "episodes",
         trivial_steps: int = 2,
         terminate_on_success: bool = False,
         **kwargs: Any,
@@ -163,6 +173,8 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
                 raise ValueError(f"{name} must be in {allowed}, got {value!r}")
         if score not in SCORES:
             raise ValueError(f"score must be one of {SCORES}, got {score!r}")
+        if fractions_of not in FRACTIONS_OF:
+            raise ValueError(f"fractions_of must be one of {FRACTIONS_OF}, got {fractions_of!r}")
         if not (isinstance(trivial_steps, int) and trivial_steps >= 0):
             raise ValueError(f"trivial_steps must be an integer >= 0, got {trivial_steps!r}")
         super().__init__(*args, terminate_on_success=terminate_on_success, **kwargs)
@@ -170,6 +182,7 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
         self.priority_fraction = float(priority_fraction)
         self.drop_fraction = float(drop_fraction)
         self.score = score
+        self.fractions_of = fractions_of
         self.trivial_steps = trivial_steps
         shape = (self.buffer_size, self.n_envs)
         self.step_successes = np.zeros(shape, dtype=bool)  # info["is_success"] of each stored step
@@ -208,6 +221,11 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
         else:
             goals = self.next_observations
             value = -float(goal_distance(goals["achieved_goal"][last, env_idx], goals["desired_goal"][last, env_idx]))
+            if self.score == "progress":
+                first = self.observations
+                value += float(
+                    goal_distance(first["achieved_goal"][start, env_idx], first["desired_goal"][start, env_idx])
+                )
         trivial = bool(self.step_successes[rows[: self.trivial_steps], env_idx].any())
         self.episode_scores[start, env_idx] = value
         self.episode_trivial[start, env_idx] = trivial
@@ -224,9 +242,17 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
         scores, trivial = self.episode_scores[rows, cols], self.episode_trivial[rows, cols]
         n = len(rows)
         order = np.lexsort((np.random.random(n), scores))  # ascending score, ties in random order
-        kept = order[int(self.drop_fraction * n) :]
-        candidates = kept[~trivial[kept]]
-        n_priority = min(round(self.priority_fraction * len(kept)), len(candidates))
+        if self.fractions_of == "episodes":
+            kept = order[int(self.drop_fraction * n) :]
+            candidates = kept[~trivial[kept]]
+            n_priority = min(round(self.priority_fraction * len(kept)), len(candidates))
+        else:  # whole episodes: the dropped ones stay within drop_fraction, the priority set just reaches its share
+            lengths = self.ep_length[rows, cols]
+            n_drop = np.searchsorted(np.cumsum(lengths[order]), self.drop_fraction * lengths.sum(), side="right")
+            kept = order[n_drop:]
+            candidates = kept[~trivial[kept]]
+            before = np.cumsum(lengths[candidates[::-1]]) - lengths[candidates[::-1]]
+            n_priority = int(np.searchsorted(before, self.priority_fraction * lengths[kept].sum(), side="left"))
         tiers = np.full(n, Tier.DROPPED, dtype=np.int8)
         tiers[kept] = Tier.UNIFORM
         tiers[candidates[len(candidates) - n_priority :]] = Tier.PRIORITY
@@ -280,6 +306,14 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
             dones=th.cat((real.dones, virtual.dones)),
             rewards=th.cat((real.rewards, virtual.rewards)),
         )
+
+    @property
+    def priority_share(self) -> float:
+        """The priority set's share of the sampled transitions, as the next batch sees them."""
+        if self._stale:
+            self._rank()
+        n_priority, n_uniform = len(self._members[Tier.PRIORITY]), len(self._members[Tier.UNIFORM])
+        return n_priority / max(n_priority + n_uniform, 1)
 
     def tier_of(self, row: int, env_idx: int = 0) -> Tier:
         """The tier of the stored transition at ``(row, env_idx)``, as the next batch samples it."""

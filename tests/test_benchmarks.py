@@ -489,3 +489,28 @@ def test_a_methods_reward_constants_reach_the_wrapper_or_are_refused_naming_them
         cross_task.job("FetchReach-v4", "ddpg_her:sparse_reward=1", 0)
     with pytest.raises(SystemExit, match="takes no zone1_reward"):
         ablation.job("original:zone1_reward=1", 0, {})
+
+
+def test_the_priority_share_rebuilt_from_a_runs_episodes_is_what_the_buffer_reports(tmp_path: Path) -> None:
+    import pytest
+    from test_her import add_episode, make, vec_env
+
+    import generalization
+
+    buffer, episodes = make(vec_env()), []
+    for e in range(40):  # lengths 2-11, the shorter the better; every one of 2 steps succeeds at once (trivial)
+        length = 2 + e % 10
+        successes = [False] * (length - 1) + [length < 8]
+        add_episode(buffer, e, [-1.0] * length, successes=successes)
+        episodes.append({"t": 0, "l": length, "success": float(length < 8), "r": -float(length)})
+    assert 0 < buffer.priority_share < 0.2 and buffer.trivial_episodes == 4
+    record = _task_record("PandaPush-v3", "ddpg_her_ranked", 0, [0.5], buffer_class="EpisodeRankedHerReplayBuffer")
+    record |= {"episodes": episodes, "buffer_kwargs": {}, "hyperparams": {"buffer_size": 1000}}
+    assert generalization.priority_share(record) == pytest.approx(buffer.priority_share)
+    record["curve"][-1]["priority_share"] = 0.3  # what a newer run's buffer reported is read back as it is
+    assert generalization.priority_share(record) == 0.3
+    lines = "\n".join(generalization.priority_lines({"ddpg_her_ranked": [record]}))
+    assert "held 30.0 % of the sampled transitions" in lines and "replayed 2× as often" in lines  # noqa: RUF001
+    record["buffer_kwargs"] = {"score": "progress"}  # not rebuilt where the record cannot say what the buffer did
+    del record["curve"][-1]["priority_share"]
+    assert generalization.priority_share(record) is None

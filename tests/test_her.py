@@ -58,19 +58,19 @@ def make(env, size=1000, cls=EpisodeRankedHerReplayBuffer, **kwargs):
 
 
 def add_episode(buffer, tag, rewards, successes=None, goal=1.0):
-    """One whole episode per env, its observations tagged ``tag`` (per env), its step rewards given."""
-    n_envs = buffer.n_envs
-    successes = successes if successes is not None else [False] * LENGTH
+    """One whole episode per env, as long as ``rewards``, its observations tagged ``tag`` (per env)."""
+    n_envs, length = buffer.n_envs, len(rewards)
+    successes = successes if successes is not None else [False] * length
     tags = np.broadcast_to(np.asarray(tag, np.float32), (n_envs,))
-    for t in range(LENGTH):
+    for t in range(length):
         obs = {
             "observation": np.stack([tags, np.full(n_envs, t, np.float32)], axis=1),
             "achieved_goal": np.full((n_envs, 2), 0.1 * t, np.float32),
             "desired_goal": np.full((n_envs, 2), goal, np.float32),
         }
         next_obs = {**obs, "achieved_goal": np.full((n_envs, 2), 0.1 * (t + 1), np.float32)}
-        done = np.full(n_envs, t == LENGTH - 1)
-        infos = [{"is_success": successes[t], "TimeLimit.truncated": t == LENGTH - 1}] * n_envs
+        done = np.full(n_envs, t == length - 1)
+        infos = [{"is_success": successes[t], "TimeLimit.truncated": t == length - 1}] * n_envs
         buffer.add(obs, next_obs, np.zeros((n_envs, 2)), np.full(n_envs, rewards[t], np.float32), done, infos)
 
 
@@ -122,17 +122,40 @@ def test_trivial_episodes_never_fill_the_priority_set():
     assert set(np.unique(tags)) == set(range(10))
 
 
-@pytest.mark.parametrize("score", ["success", "final_distance", "return"])
+@pytest.mark.parametrize("score", ["success", "final_distance", "return", "progress"])
 def test_scores_rank_as_documented(score):
     set_random_seed(0)
     env = vec_env()
     buffer = make(env, score=score, priority_weight=1.0, priority_fraction=0.1, drop_fraction=0.0, trivial_steps=0)
     for episode in range(10):
         best = episode == 7
-        # Episode 7 alone ends successful, nearest its goal, and with the highest return.
+        # Episode 7 alone ends successful, at its goal, with the highest return; the others move away from theirs.
         successes = [False] * (LENGTH - 1) + [best]
-        add_episode(buffer, episode, [0.0 if best else -1.0] * LENGTH, successes=successes, goal=0.5 if best else 2.0)
+        add_episode(buffer, episode, [0.0 if best else -1.0] * LENGTH, successes=successes, goal=0.5 if best else -1.0)
     assert set(np.unique(tags_of(buffer.sample(200)))) == {7}
+
+
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_fractions_of_transitions_give_the_priority_set_its_share_of_the_transitions(n_envs):
+    set_random_seed(0)
+    env = vec_env(n_envs)
+    kwargs = dict(priority_weight=0.5, priority_fraction=0.2, drop_fraction=0.1)
+    by_episodes, by_transitions = (
+        make(env, 1000 * n_envs, **kwargs, fractions_of=of) for of in ("episodes", "transitions")
+    )
+    for episode in range(60):  # lengths 2-21, three times: the shorter, the better (an env that ends at success)
+        length = 2 + episode % 20
+        for buffer in (by_episodes, by_transitions):
+            add_episode(buffer, episode, [-float(length)] * length)
+    # Per env 690 transitions. In episodes: 6 dropped (the three of 21 and of 20 steps), the 11 shortest of the 54
+    # kept are the priority set: 2 + 2 + 2 + 3 + 3 + 3 + 4 + 4 + 4 + 5 + 5 = 37 of the kept 567 transitions.
+    assert by_episodes.priority_share == pytest.approx(37 / 567)
+    # In transitions: the three of 21 steps per env (63 <= 69) dropped, the shortest episodes up to the first past
+    # 20 % of the kept 627 per env: 132 (every episode of 2 to 9 steps); 255 of 1254 over two envs (one 9 left out).
+    assert by_transitions.priority_share == pytest.approx(132 / 627 if n_envs == 1 else 255 / 1254)
+    tags = np.concatenate([tags_of(by_transitions.sample(500)) for _ in range(10)])
+    assert not np.isin(tags, [19, 39, 59]).any()
+    assert np.mean(np.isin(tags, [e for e in range(60) if e % 20 < 8])) == pytest.approx(0.5, abs=0.02)
 
 
 def test_overwritten_episodes_leave_the_sets():
@@ -184,6 +207,7 @@ def test_pickle_round_trip_continues_sampling_identically(tmp_path):
         ({"priority_fraction": 1.0}, "priority_fraction"),
         ({"drop_fraction": -0.1}, "drop_fraction"),
         ({"score": "energy"}, "score"),
+        ({"fractions_of": "steps"}, "fractions_of"),
         ({"trivial_steps": -1}, "trivial_steps"),
         ({"success_threshold": 0.0}, "success_threshold"),
     ],

@@ -284,21 +284,21 @@ def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
 
     lines = ["## Issue #23's goals, as measured", ""]
     push = runs.get("PandaPush-v3", {})
-    if {"ddpg_her", "ddpg_her_ranked"} <= set(push):
-        ranked, stock = ([final(r) for r in push[m]] for m in ("ddpg_her_ranked", "ddpg_her"))
+    for form in (m for m in push if split_method(m)[0] == "ddpg_her_ranked" and "ddpg_her" in push):
+        ranked, stock = ([final(r) for r in push[m]] for m in (form, "ddpg_her"))
         with np.errstate(invalid="ignore"):  # never against never: no ratio
             ratio = float(np.median(ranked) / np.median(stock)) if np.median(stock) > 0 else np.inf
         pi, p = compare(ranked, stock)
         met = ratio >= PUSH_RATIO and pi >= PUSH_P_IMPROVEMENT and p < ALPHA
         lines.append(
-            f"- PandaPush-v3, DDPG + ranked HER against stock DDPG + HER ({len(ranked)} and {len(stock)} seeds): median "
-            f"final success {100 * np.median(ranked):.1f} % against {100 * np.median(stock):.1f} % ({ratio:.2f}×, goal ≥ "
-            f"{PUSH_RATIO}×), P(improvement) {pi:.2f} (goal ≥ {PUSH_P_IMPROVEMENT}), p = {p:.3f} (goal < {ALPHA}): "
-            f"{_status(met, min(len(ranked), len(stock)))}."
+            f"- PandaPush-v3, DDPG + ranked HER (`{form}`) against stock DDPG + HER ({len(ranked)} and {len(stock)} "
+            f"seeds): median final success {100 * np.median(ranked):.1f} % against {100 * np.median(stock):.1f} % "
+            f"({ratio:.2f}×, goal ≥ {PUSH_RATIO}×), P(improvement) {pi:.2f} (goal ≥ {PUSH_P_IMPROVEMENT}), p = {p:.3f} "
+            f"(goal < {ALPHA}): {_status(met, min(len(ranked), len(stock)))}."
         )
     precise = runs.get("KukaReachPrecise", {})
-    if {"ddpg_her", "ddpg_her_ranked"} <= set(precise):
-        ranked, stock = ([steps(r) for r in precise[m]] for m in ("ddpg_her_ranked", "ddpg_her"))
+    for form in (m for m in precise if split_method(m)[0] == "ddpg_her_ranked" and "ddpg_her" in precise):
+        ranked, stock = ([steps(r) for r in precise[m]] for m in (form, "ddpg_her"))
         budget = precise["ddpg_her"][0]["config"]["timesteps"]
         # A median beyond the budget ("never") is at least the budget: against it the ratio is an upper bound.
         bound = np.isinf(np.median(stock)) and np.isfinite(np.median(ranked))
@@ -309,8 +309,8 @@ def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
         shown = f"{'< ' if bound else ''}{ratio:.2f}×" if np.isfinite(ratio) else "none: a median is never"
         lines.append(
             f"- KukaReachPrecise, median env steps to {100 * TASKS['KukaReachPrecise']['threshold']:.0f} % test success"
-            f" (unreached seeds count as never), DDPG + ranked HER against stock DDPG + HER ({len(ranked)} and "
-            f"{len(stock)} seeds): {_steps(ranked)} against {_steps(stock)} (ratio "
+            f" (unreached seeds count as never), DDPG + ranked HER (`{form}`) against stock DDPG + HER ({len(ranked)} "
+            f"and {len(stock)} seeds): {_steps(ranked)} against {_steps(stock)} (ratio "
             f"{shown}{f', against the {budget:,}-step budget' if bound else ''}, goal ≤ {PRECISE_RATIO}×), "
             f"P(fewer steps) {fewer:.2f}, p = {p:.3f}: {_status(met, min(len(ranked), len(stock)))}."
         )

@@ -367,6 +367,7 @@ def test_issue_23s_goals_are_judged_from_the_records_and_stay_open_until_ten_see
     precise = runs("KukaReachPrecise", {"ddpg_her": [[0, 0, 0, 0.9]] * 10, "ddpg_her_ranked": [[0, 0.95, 1, 1]] * 10})
     # Pushing: ranked HER twice stock HER's final success on 10 seeds, but only 4 seeds so far of the stock arm.
     push = runs("PandaPush-v3", {"ddpg_her": [[0.2], [0.3], [0.2], [0.3]], "ddpg_her_ranked": [[0.5], [0.6]] * 5})
+    push["ddpg_her_ranked:fractions_of=transitions"] = push["ddpg_her"][:2]  # each ranked form: a line of its own
     reach = runs("FetchReach-v4", {"ddpg_her": [[1.0]] * 5, "ddpg_her_hybrid_tuned": [[0.99]] * 5})
     text = "\n".join(
         generalization.goal_section({"KukaReachPrecise": precise, "PandaPush-v3": push, "FetchReach-v4": reach})
@@ -374,6 +375,8 @@ def test_issue_23s_goals_are_judged_from_the_records_and_stay_open_until_ten_see
     assert "2,000 against 4,000 (ratio 0.50×, goal ≤ 0.7×), P(fewer steps) 1.00" in text  # noqa: RUF001
     assert "(ratio 0.50×, goal ≤ 0.7×), P(fewer steps) 1.00, p = 0.000: **met**." in text  # noqa: RUF001
     assert "median final success 55.0 % against 25.0 % (2.20×, goal ≥ 1.5×)" in text  # noqa: RUF001
+    assert "(`ddpg_her_ranked:fractions_of=transitions`) against stock DDPG + HER (2 and 4 seeds): median" in text
+    assert "25.0 % against 25.0 % (1.00×" in text  # noqa: RUF001
     assert "open (4 of 10 seeds so far)" in text
     assert (
         "`ddpg_her_hybrid_tuned` -1.0 points (5 seeds); goal (within 2 points, ≥ 5 seeds) for its best form: **met**"

@@ -68,14 +68,12 @@ python benchmarks/cross_task.py --tasks FetchReach-v4 --methods td3_her_hybrid_t
 
 # Why three of the eight ranked seeds on KukaReachPrecise collapsed (the priority-share lines of the page): counted in
 # episodes, the priority set holds 2-3 % of the transitions there, replayed ~20x as often as the rest. The same buffer
-# with its fractions counted in transitions (the paper's meaning: priority_weight / priority_fraction = 2.5x), and on
-# pushing, where the return ranks the episodes whose object started next to the goal first, the progress score too.
+# with its fractions counted in transitions (the paper's meaning: priority_weight / priority_fraction = 2.5x).
 python benchmarks/cross_task.py --tasks KukaReachPrecise --methods ddpg_her_ranked:fractions_of=transitions \
   --seeds 10 11 12 13 14 --workers 2
-python benchmarks/cross_task.py --tasks PandaPush-v3 --methods ddpg_her_ranked:fractions_of=transitions,score=progress \
-  --seeds 10 11 --workers 2
-python benchmarks/cross_task.py --tasks KukaReachPrecise --methods ddpg_her_ranked:fractions_of=transitions \
-  --seeds 10 11 12 13 14 15 16 17 18 19 --workers 2
+# On pushing the return ranks first the short successes of objects that started next to the goal: a pilot of the
+# progress score (how far an episode moved the object towards the goal), two seeds.
+python benchmarks/cross_task.py --tasks PandaPush-v3 --methods ddpg_her_ranked:score=progress --seeds 10 11 --workers 2
 
 # Costs: one add + sample(256) at 1e6 stored transitions against SB3's HerReplayBuffer, interleaved.
 python benchmarks/her_throughput.py

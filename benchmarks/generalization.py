@@ -222,7 +222,7 @@ def priority_lines(methods: dict[str, list[dict[str, Any]]]) -> list[str]:
             "",
             f"`{method}`: its priority set, {100 * weight:.0f} % of every batch, held {100 * median:.1f} % of the sampled "
             f"transitions at the end (median over {len(shares)} runs), so each of them was replayed "
-            f"{weight / median:.0f}× as often as a uniform one. Per seed, final {TASKS[records[0]['task']]['metric']}: "
+            f"{weight / median:.1f}× as often as a uniform one. Per seed, final {TASKS[records[0]['task']]['metric']}: "
             "share at the end: " + ", ".join(f"{100 * v:.0f} %: {100 * share:.1f} %" for v, share in shares) + ".",
         ]
     return lines

@@ -513,7 +513,7 @@ def test_the_priority_share_rebuilt_from_a_runs_episodes_is_what_the_buffer_repo
     record["curve"][-1]["priority_share"] = 0.3  # what a newer run's buffer reported is read back as it is
     assert generalization.priority_share(record) == 0.3
     lines = "\n".join(generalization.priority_lines({"ddpg_her_ranked": [record]}))
-    assert "held 30.0 % of the sampled transitions" in lines and "replayed 2× as often" in lines  # noqa: RUF001
+    assert "held 30.0 % of the sampled transitions" in lines and "replayed 1.7× as often" in lines  # noqa: RUF001
     record["buffer_kwargs"] = {"score": "progress"}  # not rebuilt where the record cannot say what the buffer did
     del record["curve"][-1]["priority_share"]
     assert generalization.priority_share(record) is None

@@ -24,7 +24,11 @@ from common import ALPHA, compare, iqm_ci, provenance, verdict
 
 #: EpisodeRankedHerReplayBuffer's defaults (an episode that succeeds within ``trivial_steps`` steps never enters the
 #: priority set).
-RANKED = {k: v.default for k, v in inspect.signature(EpisodeRankedHerReplayBuffer).parameters.items() if k != "args"}
+RANKED = {
+    k: v.default
+    for k, v in inspect.signature(EpisodeRankedHerReplayBuffer).parameters.items()
+    if v.default is not inspect.Parameter.empty
+}
 TRIVIAL_STEPS = RANKED["trivial_steps"]
 #: The part each comparison changes, as the summary names it.
 PARTS = {

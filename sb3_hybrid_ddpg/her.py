@@ -144,8 +144,8 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
     :class:`SuccessTerminalHerReplayBuffer`'s.
 
     :param priority_weight: the paper's w, share of each batch drawn from the priority set
-    :param priority_fraction: share of the kept episodes in the priority set
-    :param drop_fraction: share of the lowest-scoring episodes excluded from sampling
+    :param priority_fraction: share of the kept episodes (or of their transitions) in the priority set
+    :param drop_fraction: share of the lowest-scoring episodes (or of their transitions) excluded from sampling
     :param score: ``"return"``, ``"success"``, ``"final_distance"`` or ``"progress"``
     :param fractions_of: what ``drop_fraction`` and ``priority_fraction`` count: ``"episodes"`` or ``"transitions"``
     :param trivial_steps: an episode successful within this many first steps stays out of the priority set

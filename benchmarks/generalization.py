@@ -117,15 +117,15 @@ def to_threshold(record: dict[str, Any]) -> dict[str, Any] | None:
     return next((p for p in record["curve"] if p[spec["metric"]] >= spec["threshold"]), None)
 
 
-def priority_share(record: dict[str, Any]) -> float | None:
-    """Episode-ranked HER's priority set's share of the sampled transitions at the run's end: as the buffer reported
-    it, or, for a run recorded before it did, rebuilt from the stored training episodes where that is exact up to
-    ties (the default constants and score, no episode overwritten, trivial = successful within ``trivial_steps``
-    steps, exact in an env that ends at success)."""
+def priority_shares(record: dict[str, Any]) -> list[float] | None:
+    """Episode-ranked HER's priority set's share of the sampled transitions at each test of a run: as the buffer
+    reported it, or, for a run recorded before it did, rebuilt from the training episodes stored by then where that
+    is exact up to ties (the default constants and score, no episode overwritten, trivial = successful within
+    ``trivial_steps`` steps, exact in an env that ends at success)."""
     if record.get("buffer_class") != "EpisodeRankedHerReplayBuffer":
         return None
-    if "priority_share" in record["curve"][-1]:
-        return float(record["curve"][-1]["priority_share"])
+    if all("priority_share" in point for point in record["curve"]):
+        return [float(point["priority_share"]) for point in record["curve"]]
     kwargs = {**RANKED, **record["buffer_kwargs"]}
     episodes = record["episodes"]
     lengths = np.array([e["l"] for e in episodes])
@@ -134,10 +134,16 @@ def priority_share(record: dict[str, Any]) -> float | None:
     ):
         return None
     trivial = np.array([bool(e["success"]) and e["l"] <= TRIVIAL_STEPS for e in episodes])
-    kept = np.argsort([e["r"] for e in episodes], kind="stable")[int(kwargs["drop_fraction"] * len(episodes)) :]
-    candidates = kept[~trivial[kept]]
-    n_priority = min(round(kwargs["priority_fraction"] * len(kept)), len(candidates))
-    return float(lengths[candidates[len(candidates) - n_priority :]].sum() / lengths[kept].sum())
+    returns, ended = np.array([e["r"] for e in episodes]), np.array([e["t"] for e in episodes])
+    shares = []
+    for point in record["curve"]:
+        stored = np.flatnonzero(ended <= point["timesteps"])
+        ranked = stored[np.argsort(returns[stored], kind="stable")]
+        kept = ranked[int(kwargs["drop_fraction"] * len(ranked)) :]
+        candidates = kept[~trivial[kept]]
+        n_priority = min(round(kwargs["priority_fraction"] * len(kept)), len(candidates))
+        shares.append(float(lengths[candidates[len(candidates) - n_priority :]].sum() / max(lengths[kept].sum(), 1)))
+    return shares
 
 
 def _fmt(value: float, metric: str) -> str:
@@ -217,17 +223,20 @@ def priority_lines(methods: dict[str, list[dict[str, Any]]]) -> list[str]:
     """Per episode-ranked method: how much of what it samples its priority set is, against each seed's success."""
     lines = []
     for method, records in methods.items():
-        shares = [(final(r), share) for r in records if (share := priority_share(r)) is not None]
-        if not shares:
+        runs = [(r, shares) for r in records if (shares := priority_shares(r)) is not None]
+        if not runs:
             continue
         weight = {**RANKED, **records[0]["buffer_kwargs"]}["priority_weight"]
-        median = float(np.median([share for _, share in shares]))
+        median = float(np.median([shares[-1] for _, shares in runs]))
+        middle = len(runs[0][0]["curve"]) // 2 - 1
         lines += [
             "",
             f"`{method}`: its priority set, {100 * weight:.0f} % of every batch, held {100 * median:.1f} % of the sampled "
-            f"transitions at the end (median over {len(shares)} runs), so each of them was replayed "
+            f"transitions at the end (median over {len(runs)} runs), so each of them was replayed "
             f"{weight / median:.1f}× as often as a uniform one. Per seed, final {TASKS[records[0]['task']]['metric']}: "
-            "share at the end: " + ", ".join(f"{100 * v:.0f} %: {100 * share:.1f} %" for v, share in shares) + ".",
+            f"share at {runs[0][0]['curve'][middle]['timesteps']:,} steps → at the end: "
+            + ", ".join(f"{100 * final(r):.0f} %: {100 * sh[middle]:.1f} → {100 * sh[-1]:.1f} %" for r, sh in runs)
+            + ".",
         ]
     return lines
 

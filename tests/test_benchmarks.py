@@ -500,20 +500,25 @@ def test_the_priority_share_rebuilt_from_a_runs_episodes_is_what_the_buffer_repo
 
     import generalization
 
-    buffer, episodes = make(vec_env()), []
+    buffers, episodes = (make(vec_env()), make(vec_env())), []
     for e in range(40):  # lengths 2-11, the shorter the better; every one of 2 steps succeeds at once (trivial)
         length = 2 + e % 10
         successes = [False] * (length - 1) + [length < 8]
-        add_episode(buffer, e, [-1.0] * length, successes=successes)
-        episodes.append({"t": 0, "l": length, "success": float(length < 8), "r": -float(length)})
-    assert 0 < buffer.priority_share < 0.2 and buffer.trivial_episodes == 4
-    record = _task_record("PandaPush-v3", "ddpg_her_ranked", 0, [0.5], buffer_class="EpisodeRankedHerReplayBuffer")
+        for buffer in buffers[: 1 if e >= 25 else 2]:  # the second buffer: what the first test, at 1,000 steps, saw
+            add_episode(buffer, e, [-1.0] * length, successes=successes)
+        episodes.append({"t": 1000 if e < 25 else 2000, "l": length, "success": float(length < 8), "r": -float(length)})
+    shares = [buffers[1].priority_share, buffers[0].priority_share]
+    assert 0 < shares[1] < 0.2 and shares[0] != shares[1] and buffers[0].trivial_episodes == 4
+    record = _task_record("PandaPush-v3", "ddpg_her_ranked", 0, [0.2, 0.5], buffer_class="EpisodeRankedHerReplayBuffer")
     record |= {"episodes": episodes, "buffer_kwargs": {}, "hyperparams": {"buffer_size": 1000}}
-    assert generalization.priority_share(record) == pytest.approx(buffer.priority_share)
-    record["curve"][-1]["priority_share"] = 0.3  # what a newer run's buffer reported is read back as it is
-    assert generalization.priority_share(record) == 0.3
+    assert generalization.priority_shares(record) == pytest.approx(shares)
+    for point, share in zip(record["curve"], (0.1, 0.3), strict=True):  # what a newer run's buffer reported: as is
+        point["priority_share"] = share
+    assert generalization.priority_shares(record) == [0.1, 0.3]
     lines = "\n".join(generalization.priority_lines({"ddpg_her_ranked": [record]}))
     assert "held 30.0 % of the sampled transitions" in lines and "replayed 1.7× as often" in lines  # noqa: RUF001
+    assert "share at 1,000 steps → at the end: 50 %: 10.0 → 30.0 %." in lines
     record["buffer_kwargs"] = {"score": "progress"}  # not rebuilt where the record cannot say what the buffer did
-    del record["curve"][-1]["priority_share"]
-    assert generalization.priority_share(record) is None
+    for point in record["curve"]:
+        del point["priority_share"]
+    assert generalization.priority_shares(record) is None

@@ -129,9 +129,9 @@ def priority_shares(record: dict[str, Any]) -> list[float] | None:
     kwargs = {**RANKED, **record["buffer_kwargs"]}
     episodes = record["episodes"]
     lengths = np.array([e["l"] for e in episodes])
-    if any(kwargs[k] != RANKED[k] for k in ("priority_fraction", "drop_fraction", "score", "fractions_of")) or (
-        lengths.sum() > record["hyperparams"]["buffer_size"]
-    ):
+    if any(
+        kwargs[k] != RANKED[k] for k in ("priority_fraction", "drop_fraction", "score", "fractions_of", "trivial_steps")
+    ) or (lengths.sum() > record["hyperparams"]["buffer_size"]):
         return None
     trivial = np.array([bool(e["success"]) and e["l"] <= TRIVIAL_STEPS for e in episodes])
     returns, ended = np.array([e["r"] for e in episodes]), np.array([e["t"] for e in episodes])

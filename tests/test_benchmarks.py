@@ -259,6 +259,65 @@ def test_the_generalization_page_judges_each_part_against_the_method_without_it(
     assert (tmp_path / "img" / "generalization_PandaReach-v3.png").is_file()
 
 
+def test_the_distance_probe_replays_a_runs_model_on_the_test_starts_and_the_page_bins_them(tmp_path, monkeypatch):
+    import distance_probe
+    import gymnasium as gym
+    import panda_gym  # noqa: F401
+    import pytest
+    from stable_baselines3 import DDPG, HerReplayBuffer
+
+    import generalization
+
+    monkeypatch.setattr(distance_probe, "FOLDER", tmp_path)
+    run = tmp_path / "runs" / "PandaReach-v3" / "ddpg_her_seed0"
+    run.mkdir(parents=True)
+    env = gym.make("PandaReach-v3")
+    DDPG("MultiInputPolicy", env, buffer_size=100, replay_buffer_class=HerReplayBuffer).save(run / "model.zip")
+    record = _task_record("PandaReach-v3", "ddpg_her", 0, [0.0, 0.25])
+    record["config"]["checkpoint_episodes"] = 4
+    (tmp_path / "PandaReach-v3" / "ddpg_her_seed0.json").parent.mkdir()
+    (tmp_path / "PandaReach-v3" / "ddpg_her_seed0.json").write_text(json.dumps({**record, "finished": True}))
+    played = distance_probe.play("ddpg_her", 0, "PandaReach-v3", episodes=6)
+    assert played is not None and distance_probe.play("ddpg_her", 1, "PandaReach-v3", episodes=6) is None  # no run
+    starts = []
+    for i in range(6):  # the test starts: reset(seed=10_000 + i) of the native env
+        obs, _ = env.reset(seed=10_000 + i)
+        starts.append(float(((obs["achieved_goal"] - obs["desired_goal"]) ** 2).sum() ** 0.5))
+    assert played["start_distance"] == pytest.approx(starts, rel=1e-6) and set(played["success"]) <= {0.0, 1.0}
+    assert played["record_final"] == 0.25 and played["probe_final"] == sum(played["success"][:4]) / 4
+    # Two methods on four starts in two equal-count bins: the near starts solved by one, every start by the other.
+    runs = [
+        {
+            "method": m,
+            "seed": s,
+            "start_distance": [0.01, 0.02, 0.3, 0.4],
+            "success": ok,
+            "probe_final": 0.5,
+            "record_final": 0.5,
+        }
+        for m, ok in (("ddpg_her", [1, 1, 0, 0]), ("ddpg_her_ranked", [1, 1, 1, 1]))
+        for s in range(5)
+    ]
+    edges, rates = distance_probe.by_bin(runs, 2)
+    assert (
+        edges[0] == 0.01
+        and edges[-1] == 0.4
+        and rates == {"ddpg_her": [[1.0, 0.0]] * 5, "ddpg_her_ranked": [[1.0, 1.0]] * 5}
+    )
+    args = {"task": "PandaPush-v3", "methods": ["ddpg_her", "ddpg_her_ranked"], "seeds": [0], "episodes": 4, "bins": 2}
+    data = {"commit": "abc1234", "edges": edges, "rates": rates, "runs": runs, "args": args}
+    path = tmp_path / "distance_probe.json"
+    path.write_text(json.dumps(data))
+    path.with_suffix(".png").write_bytes(b"png")
+    text = "\n".join(generalization.distance_section(path, tmp_path))
+    assert "| `ddpg_her` | 5 | 100 % [100, 100] | 0 % [0, 0] | — |" in text
+    assert (
+        "| `ddpg_her_ranked` | 5 | 100 % [100, 100] | 100 % [100, 100] | `ddpg_her`: 0.50 (p = 1), 1.00 (p = 0.0"
+        in text
+    )
+    assert "--episodes 4 --bins 2` (commit `abc1234`)" in text and (tmp_path / "distance_probe.png").is_file()
+
+
 def test_the_speed_screens_and_the_critic_probe_pages_report_their_records(tmp_path: Path, monkeypatch) -> None:
     import matplotlib.pyplot as plt
     import report

@@ -78,3 +78,8 @@ python benchmarks/cross_task.py --tasks PandaPush-v3 --methods ddpg_her_ranked:s
 # Costs: one add + sample(256) at 1e6 stored transitions against SB3's HerReplayBuffer, interleaved.
 python benchmarks/her_throughput.py
 python benchmarks/cross_task.py --report
+
+# Which starts each pushing policy solves (the mechanism behind the pushing goal): every finished PandaPush-v3 run of
+# the two DDPG arms that kept its model, on the same 200 test starts, success by start distance.
+python benchmarks/distance_probe.py --task PandaPush-v3 --methods ddpg_her ddpg_her_ranked --episodes 200
+python benchmarks/cross_task.py --report

@@ -344,6 +344,21 @@ def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
             f"({100 * iqm['ddpg_her']:.1f} %): {'; '.join(cells)}; goal (within {HYBRID_POINTS:.0f} points, ≥ 5 seeds) for its"
             f" best form: **{'met' if met else 'not met'}**."
         )
+    for task in ("PandaReach-v3", "FetchReach-v4"):  # the standard reach tasks: ranked HER no worse than stock HER
+        methods = runs.get(task, {})
+        cells, worse = [], False
+        for ranked in (m for m in ("ddpg_her_ranked", "td3_her_ranked") if m in methods and BASELINES[m] in methods):
+            stock = BASELINES[ranked]
+            pi, p = compare([final(r) for r in methods[ranked]], [final(r) for r in methods[stock]])
+            worse |= pi < 0.5 and p < ALPHA
+            cells.append(
+                f"`{ranked}` against `{stock}` P(improvement) {pi:.2f}, p = {p:.3f} ({len(methods[ranked])} seeds)"
+            )
+        if cells:
+            lines.append(
+                f"- {task}, episode-ranked HER no worse than stock HER (p ≥ {ALPHA} or better): {'; '.join(cells)}: "
+                f"**{'not met' if worse else 'met'}**."
+            )
     return [*lines, ""] if len(lines) > 2 else []
 
 

@@ -447,6 +447,13 @@ def test_issue_23s_goals_are_judged_from_the_records_and_stay_open_until_ten_see
     assert "2,000 against never (half the seeds or more did not reach it) (ratio < 0.50×" in text  # noqa: RUF001
     assert "against the 4,000-step budget" in text
     assert text.rstrip().endswith("**met**.")
+    # The standard reach tasks: ranked HER below stock HER on every seed (p < 0.05) is worse; one seed apart is not.
+    worse = runs("PandaReach-v3", {"ddpg_her": [[1.0]] * 5, "ddpg_her_ranked": [[0.5]] * 5})
+    same = runs("FetchReach-v4", {"td3_her": [[1.0]] * 5, "td3_her_ranked": [[1.0]] * 4 + [[0.5]]})
+    lines = generalization.goal_section({"PandaReach-v3": worse, "FetchReach-v4": same})
+    assert lines[2].startswith("- PandaReach-v3, episode-ranked HER no worse than stock HER (p ≥ 0.05 or better): `dd")
+    assert lines[2].endswith("P(improvement) 0.00, p = 0.004 (5 seeds): **not met**.")
+    assert lines[3].endswith("`td3_her_ranked` against `td3_her` P(improvement) 0.40, p = 0.424 (5 seeds): **met**.")
 
 
 def test_the_task_section_reports_how_often_an_episode_succeeds_at_once(tmp_path: Path) -> None:

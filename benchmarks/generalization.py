@@ -344,7 +344,7 @@ def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
             f"({100 * iqm['ddpg_her']:.1f} %): {'; '.join(cells)}; goal (within {HYBRID_POINTS:.0f} points, ≥ 5 seeds) for its"
             f" best form: **{'met' if met else 'not met'}**."
         )
-    for task in ("PandaReach-v3", "FetchReach-v4"):  # the standard reach tasks: ranked HER no worse than stock HER
+    for task in ("PandaReach-v3", "FetchReach-v4", "KukaReachGoal-v0"):  # standard reach: ranked HER no worse
         methods = runs.get(task, {})
         cells, worse = [], False
         for ranked in (m for m in ("ddpg_her_ranked", "td3_her_ranked") if m in methods and BASELINES[m] in methods):

@@ -61,6 +61,22 @@ TASKS: dict[str, dict[str, Any]] = {
         # HER (this env never ends an episode at success), and the distance term alone.
         "probes": ["ddpg_her_r1_safe", "ddpg_her_hybrid_tuned", "td3_her_hybrid_tuned_safe"],
     },
+    # This project's own goal reach at its standard 5 cm radius, a non-regression row of issue #23 for episode-ranked
+    # HER (the precise reach below is the same env at 1.5 cm): 200-step episodes, the native dense -d reward, success
+    # ends an episode. Budget 20k: the ablation's DDPG + HER reached 95 % within 10k (docs/benchmarks.md).
+    "KukaReachGoal-v0": {
+        "env_kwargs": {"max_episode_steps": 200},
+        "packages": [],
+        "reward": "dense",
+        "goal": True,
+        "hybrid": False,
+        **_GOAL,
+        "timesteps": 20000,
+        "eval_every": 2000,
+        "eval_episodes": 50,
+        "threshold": 0.9,
+        "methods": ["ddpg_her", "ddpg_her_ranked", "td3_her", "td3_her_ranked"],
+    },
     # The hybrid reward replaces the env's reward, so on the dense twin it would repeat PandaReach-v3's runs.
     "PandaReachDense-v3": {
         "packages": ["panda_gym"],

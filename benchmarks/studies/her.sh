@@ -79,6 +79,10 @@ python benchmarks/cross_task.py --tasks PandaPush-v3 --methods ddpg_her_ranked:s
 python benchmarks/her_throughput.py
 python benchmarks/cross_task.py --report
 
+# The standard-radius Kuka goal reach, issue #23's third non-regression row (PandaReach-v3 and FetchReach-v4 above):
+# stock and episode-ranked HER, DDPG and TD3, 5 seeds (~40 min on 2 cores).
+python benchmarks/cross_task.py --tasks KukaReachGoal-v0 --workers 2
+
 # Which starts each pushing policy solves (the mechanism behind the pushing goal): every finished PandaPush-v3 run of
 # the two DDPG arms that kept its model, on the same 200 test starts, success by start distance.
 python benchmarks/distance_probe.py --task PandaPush-v3 --methods ddpg_her ddpg_her_ranked --episodes 200

@@ -88,7 +88,13 @@ def main() -> None:
     parser.add_argument("--name", default="distance_probe", help="results/<name>.json and .png")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    runs = [r for m in args.methods for s in args.seeds if (r := play(m, s, args.task, args.episodes))]
+    path = RESULTS / f"{args.name}.json"
+    before = json.loads(path.read_text()) if path.is_file() else {"args": {}, "runs": []}
+    same = all(before["args"].get(k) == getattr(args, k) for k in ("task", "episodes"))
+    done = {(r["method"], r["seed"]): r for r in before["runs"] if same}  # resumable: a played run is kept
+    runs = [
+        r for m in args.methods for s in args.seeds if (r := done.get((m, s)) or play(m, s, args.task, args.episodes))
+    ]
     if not runs:
         raise SystemExit(f"no finished run of {args.methods} on {args.task} kept its model under {FOLDER / 'runs'}")
     for run in runs:

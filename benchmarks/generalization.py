@@ -347,13 +347,11 @@ def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
     for task in ("PandaReach-v3", "FetchReach-v4", "KukaReachGoal-v0"):  # standard reach: ranked HER no worse
         methods = runs.get(task, {})
         cells, worse = [], False
-        for ranked in (m for m in ("ddpg_her_ranked", "td3_her_ranked") if m in methods and BASELINES[m] in methods):
-            stock = BASELINES[ranked]
-            pi, p = compare([final(r) for r in methods[ranked]], [final(r) for r in methods[stock]])
+        for form in (m for m in ("ddpg_her_ranked", "td3_her_ranked") if m in methods and BASELINES[m] in methods):
+            base = BASELINES[form]
+            pi, p = compare([final(r) for r in methods[form]], [final(r) for r in methods[base]])
             worse |= pi < 0.5 and p < ALPHA
-            cells.append(
-                f"`{ranked}` against `{stock}` P(improvement) {pi:.2f}, p = {p:.3f} ({len(methods[ranked])} seeds)"
-            )
+            cells.append(f"`{form}` against `{base}` P(improvement) {pi:.2f}, p = {p:.3f} ({len(methods[form])} seeds)")
         if cells:
             lines.append(
                 f"- {task}, episode-ranked HER no worse than stock HER (p ≥ {ALPHA} or better): {'; '.join(cells)}: "

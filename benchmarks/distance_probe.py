@@ -6,7 +6,9 @@ Issue #23's question on pushing: episode-ranked HER replays most the episodes of
 successes; which starts does it learn to solve, against stock HER? Every finished ``cross_task.py`` run of the methods
 that kept its model (``results/cross_task/runs/<task>/<run>/model.zip``) plays ``--episodes`` deterministic test
 episodes on the task's native env from ``reset(seed=10_000 + i)``: the run's own final test starts first (its
-success over them is stored beside the record's; they can differ by an episode or two, the cause not traced), and
+success over them is stored beside the record's; they can differ by a few episodes: SB3 takes one more gradient step
+after the last collected step, the one the record's final test followed, and the tests query the policy for eight
+episodes at once, whose rounding changes some pushing outcomes against one query per episode here), and
 the same starts for every model. Each episode's start distance is ``|achieved_goal - desired_goal|`` after the reset
 (on pushing: the object's); the starts are cut into ``--bins`` bins of equal count. Results: ``results/<name>.json``
 and ``.png``.

@@ -489,8 +489,9 @@ def distance_section(path: Path, image_dir: Path) -> list[str]:
         " deterministic test starts (the first ones its final test played), test success per bin of the start's"
         " distance from the goal (equal-count bins); median [IQR] over seeds, and per bin P(improvement) with the"
         " Mann-Whitney p against the method without the part. Final success over the record's final test starts,"
-        " replayed here against as recorded: "
-        + ", ".join(f"{r['probe_final']:.0%}/{r['record_final']:.0%}" for r in runs)
+        " replayed here / as recorded (the saved model is one gradient step past the recorded test, and the tests"
+        " query the policy for eight episodes at once): "
+        + ", ".join(f"`{r['method']}` seed {r['seed']} {r['probe_final']:.0%}/{r['record_final']:.0%}" for r in runs)
         + ".",
         "",
         f"| method | seeds | {' | '.join(bins)} | P(improvement) per bin |",

@@ -215,9 +215,24 @@ def task_section(
             f"set: {100 * np.median(share):.1f} % (median over its {len(trivial)} runs that count them; range "
             f"{100 * min(share):.1f}-{100 * max(share):.1f} %).",
         ]
+    if spec["goal"]:  # what training itself achieved, beside the deterministic tests
+        late = {m: np.nanmedian([late_success(r) for r in rs]) for m, rs in methods.items()}
+        lines += [
+            "",
+            "Training episodes that succeeded in the budget's last quarter (median over seeds): "
+            + ", ".join(f"{m} {100 * v:.0f} %" for m, v in late.items())
+            + ".",
+        ]
     lines += priority_lines(methods)
     lines += ["", f"![{task} learning curves](img/{image.name})", ""]
     return lines, verdicts
+
+
+def late_success(record: dict[str, Any]) -> float:
+    """The share of a run's training episodes ended in the last quarter of its budget that succeeded."""
+    start = 0.75 * record["config"]["timesteps"]
+    late = [bool(e["success"]) for e in record["episodes"] if e["t"] > start]
+    return float(np.mean(late)) if late else float("nan")
 
 
 def priority_lines(methods: dict[str, list[dict[str, Any]]]) -> list[str]:
@@ -235,8 +250,12 @@ def priority_lines(methods: dict[str, list[dict[str, Any]]]) -> list[str]:
             f"`{method}`: its priority set, {100 * weight:.0f} % of every batch, held {100 * median:.1f} % of the sampled "
             f"transitions at the end (median over {len(runs)} runs), so each of them was replayed "
             f"{weight / median:.1f}× as often as a uniform one. Per seed, final {TASKS[records[0]['task']]['metric']}: "
-            f"share at {runs[0][0]['curve'][middle]['timesteps']:,} steps → at the end: "
-            + ", ".join(f"{100 * final(r):.0f} %: {100 * sh[middle]:.1f} → {100 * sh[-1]:.1f} %" for r, sh in runs)
+            f"share at {runs[0][0]['curve'][middle]['timesteps']:,} steps → at the end (training episodes that "
+            "succeeded in the budget's last quarter): "
+            + ", ".join(
+                f"{100 * final(r):.0f} %: {100 * sh[middle]:.1f} → {100 * sh[-1]:.1f} % ({100 * late_success(r):.0f} %)"
+                for r, sh in runs
+            )
             + ".",
         ]
     return lines

@@ -457,13 +457,21 @@ def test_issue_23s_goals_are_judged_from_the_records_and_stay_open_until_ten_see
 
 
 def test_the_task_section_reports_how_often_an_episode_succeeds_at_once(tmp_path: Path) -> None:
+    import records as schema
+
     import generalization
 
     records = [
-        _task_record("PandaPush-v3", "ddpg_her_ranked", seed, [0.1, 0.2], episodes_trivial=[trivial, 100])
+        schema.migrate(
+            _task_record("PandaPush-v3", "ddpg_her_ranked", seed, [0.1, 0.2], episodes_trivial=[trivial, 100])
+        )
         for seed, trivial in enumerate((10, 30, 20))
     ]
+    # Training episodes ended after 1,500 of the 2,000 steps: one in two succeeded on seed 0, none on 1, all on 2.
+    for record, late in zip(records, ([1.0, 0.0], [0.0, 0.0], [1.0, 1.0]), strict=True):
+        record["episodes"] += [schema.episode(1600 + i, 50, success, -50.0) for i, success in enumerate(late)]
     lines, _ = generalization.task_section("PandaPush-v3", {"ddpg_her_ranked": records}, tmp_path / "curves.png")
+    assert "succeeded in the budget's last quarter (median over seeds): ddpg_her_ranked 50 %." in "\n".join(lines)
     assert "first 2 steps, kept out of episode-ranked HER's priority set: 20.0 % (median over its 3 runs" in "\n".join(
         lines
     )
@@ -583,7 +591,12 @@ def test_the_priority_share_rebuilt_from_a_runs_episodes_is_what_the_buffer_repo
     assert generalization.priority_shares(record) == [0.1, 0.3]
     lines = "\n".join(generalization.priority_lines({"ddpg_her_ranked": [record]}))
     assert "held 30.0 % of the sampled transitions" in lines and "replayed 1.7× as often" in lines  # noqa: RUF001
-    assert "share at 1,000 steps → at the end: 50 %: 10.0 → 30.0 %." in lines
+    # The 15 episodes ended at 2,000 steps (the last quarter): the 7 shorter than 8 steps succeeded.
+    assert (
+        "share at 1,000 steps → at the end (training episodes that succeeded in the budget's last quarter): 50 %:"
+        in lines
+    )
+    assert "50 %: 10.0 → 30.0 % (47 %)." in lines
     record["buffer_kwargs"] = {"score": "progress"}  # not rebuilt where the record cannot say what the buffer did
     for point in record["curve"]:
         del point["priority_share"]

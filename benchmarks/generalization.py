@@ -45,6 +45,7 @@ PARTS = {
     "td3_her_ranked": "episode-ranked HER (TD3)",
     "ddpg_her_ranked:fractions_of=transitions": "episode-ranked HER, its fractions counted in transitions (DDPG)",
     "ddpg_her_ranked:score=progress": "episode-ranked HER, episodes ranked by their progress (DDPG)",
+    "ddpg_her_ranked:score=movement": "episode-ranked HER, episodes ranked by how far the object moved (DDPG)",
     "ddpg_her_safe": "the HER-safe success, native reward",
     "ddpg_her_hybrid_safe": "the hybrid reward, paper shaping, with HER-safe success",
     "ddpg_her_hybrid_potential_safe": "the hybrid reward, potential shaping, with HER-safe success",

@@ -21,7 +21,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from .wrappers import goal_distance
 
-SCORES = ("return", "success", "final_distance", "progress")
+SCORES = ("return", "success", "final_distance", "progress", "movement")
 FRACTIONS_OF = ("episodes", "transitions")
 
 
@@ -124,7 +124,9 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
     as stored, not normalised), its ``success`` (``info["is_success"]`` of its last step), minus its
     ``final_distance`` (achieved to desired goal after its last step) or its ``progress`` (that distance before its
     first step minus the final one: how far the episode moved the achieved goal towards the desired one; an object
-    that starts at its goal makes none). Of the stored episodes, the lowest ``drop_fraction`` is never sampled; of
+    that starts at its goal makes none) or its ``movement`` (the path length of the achieved goal over the episode:
+    on pushing, how far the object was moved towards any goal, the quantity behind energy-based prioritization,
+    Zhao & Tresp 2018). Of the stored episodes, the lowest ``drop_fraction`` is never sampled; of
     the rest, the top ``priority_fraction`` forms the priority set, the remainder the uniform set; ties are broken
     at random. With ``fractions_of="transitions"`` the two fractions count the episodes' transitions instead, as in
     :class:`~sb3_hybrid_ddpg.buffers.RewardRankedReplayBuffer`: whole episodes from the top until their transitions
@@ -146,7 +148,7 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
     :param priority_weight: the paper's w, share of each batch drawn from the priority set
     :param priority_fraction: share of the kept episodes (or of their transitions) in the priority set
     :param drop_fraction: share of the lowest-scoring episodes (or of their transitions) excluded from sampling
-    :param score: ``"return"``, ``"success"``, ``"final_distance"`` or ``"progress"``
+    :param score: ``"return"``, ``"success"``, ``"final_distance"``, ``"progress"`` or ``"movement"``
     :param fractions_of: what ``drop_fraction`` and ``priority_fraction`` count: ``"episodes"`` or ``"transitions"``
     :param trivial_steps: an episode successful within this many first steps stays out of the priority set
     :param terminate_on_success: see :class:`SuccessTerminalHerReplayBuffer` (off by default here)
@@ -218,6 +220,12 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
             value = float(self.rewards[rows, env_idx].sum())
         elif self.score == "success":
             value = float(self.step_successes[last, env_idx])
+        elif self.score == "movement":
+            steps = (
+                self.next_observations["achieved_goal"][rows, env_idx]
+                - self.observations["achieved_goal"][rows, env_idx]
+            )
+            value = float(np.linalg.norm(steps, axis=-1).sum())
         else:
             goals = self.next_observations
             value = -float(goal_distance(goals["achieved_goal"][last, env_idx], goals["desired_goal"][last, env_idx]))

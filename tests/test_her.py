@@ -57,18 +57,19 @@ def make(env, size=1000, cls=EpisodeRankedHerReplayBuffer, **kwargs):
     return cls(size, env.observation_space, env.action_space, env, device="cpu", n_envs=env.num_envs, **kwargs)
 
 
-def add_episode(buffer, tag, rewards, successes=None, goal=1.0):
-    """One whole episode per env, as long as ``rewards``, its observations tagged ``tag`` (per env)."""
+def add_episode(buffer, tag, rewards, successes=None, goal=1.0, speed=0.1):
+    """One whole episode per env, as long as ``rewards``, its observations tagged ``tag`` (per env); the achieved
+    goal moves by ``speed`` per step and coordinate."""
     n_envs, length = buffer.n_envs, len(rewards)
     successes = successes if successes is not None else [False] * length
     tags = np.broadcast_to(np.asarray(tag, np.float32), (n_envs,))
     for t in range(length):
         obs = {
             "observation": np.stack([tags, np.full(n_envs, t, np.float32)], axis=1),
-            "achieved_goal": np.full((n_envs, 2), 0.1 * t, np.float32),
+            "achieved_goal": np.full((n_envs, 2), speed * t, np.float32),
             "desired_goal": np.full((n_envs, 2), goal, np.float32),
         }
-        next_obs = {**obs, "achieved_goal": np.full((n_envs, 2), 0.1 * (t + 1), np.float32)}
+        next_obs = {**obs, "achieved_goal": np.full((n_envs, 2), speed * (t + 1), np.float32)}
         done = np.full(n_envs, t == length - 1)
         infos = [{"is_success": successes[t], "TimeLimit.truncated": t == length - 1}] * n_envs
         buffer.add(obs, next_obs, np.zeros((n_envs, 2)), np.full(n_envs, rewards[t], np.float32), done, infos)
@@ -122,17 +123,21 @@ def test_trivial_episodes_never_fill_the_priority_set():
     assert set(np.unique(tags)) == set(range(10))
 
 
-@pytest.mark.parametrize("score", ["success", "final_distance", "return", "progress"])
+@pytest.mark.parametrize("score", ["success", "final_distance", "return", "progress", "movement"])
 def test_scores_rank_as_documented(score):
     set_random_seed(0)
     env = vec_env()
     buffer = make(env, score=score, priority_weight=1.0, priority_fraction=0.1, drop_fraction=0.0, trivial_steps=0)
     for episode in range(10):
         best = episode == 7
-        # Episode 7 alone ends successful, at its goal, with the highest return; the others move away from theirs.
+        # Episode 7 alone ends successful, nearest its goal, with the highest return, the most progress and the
+        # longest path of its achieved goal (twice the others'); the others move away from their goals.
         successes = [False] * (LENGTH - 1) + [best]
-        add_episode(buffer, episode, [0.0 if best else -1.0] * LENGTH, successes=successes, goal=0.5 if best else -1.0)
+        rewards, goal, speed = [0.0 if best else -1.0] * LENGTH, 0.5 if best else -1.0, 0.2 if best else 0.1
+        add_episode(buffer, episode, rewards, successes=successes, goal=goal, speed=speed)
     assert set(np.unique(tags_of(buffer.sample(200)))) == {7}
+    if score == "movement":  # the path length, at the episode's first row: 5 steps of 0.2 in each of 2 coordinates
+        assert buffer.episode_scores[7 * LENGTH, 0] == pytest.approx(5 * 0.2 * np.sqrt(2))
 
 
 @pytest.mark.parametrize("n_envs", [1, 2])

@@ -79,6 +79,10 @@ python benchmarks/cross_task.py --tasks PandaPush-v3 --methods ddpg_her_ranked:s
 python benchmarks/her_throughput.py
 python benchmarks/cross_task.py --report
 
+# Energy-based prioritization's quantity (Zhao & Tresp 2018) as the score: episodes ranked by how far the object moved,
+# towards any goal (HER relabels with where it went); a two-seed pilot as the progress score had (not run yet).
+python benchmarks/cross_task.py --tasks PandaPush-v3 --methods ddpg_her_ranked:score=movement --seeds 10 11 --workers 2
+
 # The standard-radius Kuka goal reach, issue #23's third non-regression row (PandaReach-v3 and FetchReach-v4 above):
 # stock and episode-ranked HER, DDPG and TD3, 5 seeds (~40 min on 2 cores).
 python benchmarks/cross_task.py --tasks KukaReachGoal-v0 --workers 2

@@ -80,7 +80,7 @@ python benchmarks/her_throughput.py
 python benchmarks/cross_task.py --report
 
 # Energy-based prioritization's quantity (Zhao & Tresp 2018) as the score: episodes ranked by how far the object moved,
-# towards any goal (HER relabels with where it went); a two-seed pilot as the progress score had (not run yet).
+# towards any goal (HER relabels with where it went); a two-seed pilot as the progress score had.
 python benchmarks/cross_task.py --tasks PandaPush-v3 --methods ddpg_her_ranked:score=movement --seeds 10 11 --workers 2
 
 # The standard-radius Kuka goal reach, issue #23's third non-regression row (PandaReach-v3 and FetchReach-v4 above):
@@ -88,6 +88,7 @@ python benchmarks/cross_task.py --tasks PandaPush-v3 --methods ddpg_her_ranked:s
 python benchmarks/cross_task.py --tasks KukaReachGoal-v0 --workers 2
 
 # Which starts each pushing policy solves (the mechanism behind the pushing goal): every finished PandaPush-v3 run of
-# the two DDPG arms that kept its model, on the same 200 test starts, success by start distance.
-python benchmarks/distance_probe.py --task PandaPush-v3 --methods ddpg_her ddpg_her_ranked --episodes 200
+# the two DDPG arms and the two score pilots that kept its model, on the same 200 test starts, success by start distance.
+python benchmarks/distance_probe.py --task PandaPush-v3 --episodes 200 \
+  --methods ddpg_her ddpg_her_ranked ddpg_her_ranked:score=progress ddpg_her_ranked:score=movement
 python benchmarks/cross_task.py --report

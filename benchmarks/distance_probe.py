@@ -7,7 +7,7 @@ successes; which starts does it learn to solve, against stock HER? Every finishe
 that kept its model (``results/cross_task/runs/<task>/<run>/model.zip``) plays ``--episodes`` deterministic test
 episodes on the task's native env from ``reset(seed=10_000 + i)``: the run's own final test starts first (its
 success over them is stored beside the record's; they can differ by a few episodes: SB3 takes one more gradient step
-after the last collected step, the one the record's final test followed, and the tests query the policy for eight
+after the last collected step, the one the record's final test followed, and the tests query the policy for several
 episodes at once, whose rounding changes some pushing outcomes against one query per episode here), and
 the same starts for every model. Each episode's start distance is ``|achieved_goal - desired_goal|`` after the reset
 (on pushing: the object's); the starts are cut into ``--bins`` bins of equal count. Results: ``results/<name>.json``
@@ -44,7 +44,8 @@ def play(method: str, seed: int, task: str, episodes: int) -> dict[str, Any] | N
     job = cross_task.job(task, method, seed)
     path = FOLDER / f"{job['name']}.json"
     model_path = FOLDER / "runs" / job["name"] / "model.zip"
-    if not (path.is_file() and load(path).get("finished") and model_path.is_file()):
+    record = load(path) if path.is_file() else {}
+    if not (record.get("finished") and model_path.is_file()):
         return None
     for package in job["gym_packages"]:
         importlib.import_module(package)
@@ -62,10 +63,9 @@ def play(method: str, seed: int, task: str, episodes: int) -> dict[str, Any] | N
             done = terminated or truncated
         successes.append(float(info["is_success"]))
     env.close()
-    record = load(path)
-    final = len(successes[: record["config"]["checkpoint_episodes"]])
+    final = successes[: record["config"]["checkpoint_episodes"]]
     return {"method": method, "seed": seed, "start_distance": starts, "success": successes,
-            "record_final": record["curve"][-1]["success_rate"], "probe_final": float(np.mean(successes[:final]))}  # fmt: skip
+            "record_final": record["curve"][-1]["success_rate"], "probe_final": float(np.mean(final))}  # fmt: skip
 
 
 def by_bin(runs: list[dict[str, Any]], bins: int) -> tuple[list[float], dict[str, list[list[float]]]]:

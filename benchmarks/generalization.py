@@ -510,7 +510,7 @@ def distance_section(path: Path, image_dir: Path) -> list[str]:
         " distance from the goal (equal-count bins); median [IQR] over seeds, and per bin P(improvement) with the"
         " Mann-Whitney p against the method without the part. Final success over the record's final test starts,"
         " replayed here / as recorded (the saved model is one gradient step past the recorded test, and the tests"
-        " query the policy for eight episodes at once): "
+        " query the policy for several episodes at once): "
         + ", ".join(f"`{r['method']}` seed {r['seed']} {r['probe_final']:.0%}/{r['record_final']:.0%}" for r in runs)
         + ".",
         "",

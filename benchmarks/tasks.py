@@ -63,7 +63,8 @@ TASKS: dict[str, dict[str, Any]] = {
     },
     # This project's own goal reach at its standard 5 cm radius, a non-regression row of issue #23 for episode-ranked
     # HER (the precise reach below is the same env at 1.5 cm): 200-step episodes, the native dense -d reward, success
-    # ends an episode. Budget 20k: the ablation's DDPG + HER reached 95 % within 10k (docs/benchmarks.md).
+    # ends an episode. Budget 20k, above what the ablation's DDPG + HER took to 95 % on this env (docs/benchmarks.md,
+    # "Ablation (ablation)").
     "KukaReachGoal-v0": {
         "env_kwargs": {"max_episode_steps": 200},
         "packages": [],

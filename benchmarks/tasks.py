@@ -89,7 +89,9 @@ TASKS: dict[str, dict[str, Any]] = {
     },
     # The paper's future work, a harder arm task (issue #23): sparse pushing, learned with HER. [256, 256] as in the
     # probe that filed the issue. The budget comes from the pilot (results/push_pilot: stock DDPG + HER, 200k steps,
-    # tested every 10k): 100k, where its median test success lies inside 10-70 % (docs/generalization.md).
+    # tested every 10k): 100k, where its median test success lies inside 10-70 % (docs/generalization.md). The hybrid
+    # reward's form is the one that met issue #23's HER-safe goal on PandaReach-v3, which also ends an episode at
+    # success (the paper's and the potential shaping's collapsed there).
     "PandaPush-v3": {
         "packages": ["panda_gym"],
         "reward": "sparse",
@@ -101,7 +103,7 @@ TASKS: dict[str, dict[str, Any]] = {
         "eval_episodes": 50,
         "threshold": 0.5,
         "hyperparams": {"buffer_size": 1_000_000, "policy_kwargs": {"net_arch": [256, 256]}},
-        "methods": ["ddpg_her", "ddpg_her_ranked", "td3_her", "td3_her_ranked", "ddpg_her_hybrid_potential_safe"],
+        "methods": ["ddpg_her", "ddpg_her_ranked", "td3_her", "td3_her_ranked", "ddpg_her_hybrid_tuned_safe"],
     },
     # A precise reach (issue #23): KukaReachGoal-v0 with a 1.5 cm success radius (its default: 5 cm) and 200-step
     # episodes; the native dense -d reward, success ends an episode. Budget 50k, from the pilot (results/precise_pilot,

@@ -25,8 +25,10 @@ python benchmarks/cross_task.py --tasks PandaPush-v3 --methods ddpg_her ddpg_her
 # The precise-reach pilot (KukaReachPrecise: KukaReachGoal-v0 at 1.5 cm): stock DDPG + HER, 50k steps, tested every
 # 2.5k on 50 episodes, 3 seeds; it picks the task's budget as the pushing pilot did.
 python benchmarks/cross_task.py --name precise_pilot --tasks KukaReachPrecise --methods ddpg_her --seeds 0 1 2 --workers 2
-# Next (not run yet): the other pushing arms.
-# python benchmarks/cross_task.py --tasks PandaPush-v3 --methods td3_her td3_her_ranked ddpg_her_hybrid_potential_safe --seeds 10 11 12 13 14 --workers 2
+# Next: the other pushing arms (sixteenth session on), the hybrid reward in the form that met the HER-safe goal on
+# PandaReach-v3.
+python benchmarks/cross_task.py --tasks PandaPush-v3 --methods td3_her td3_her_ranked ddpg_her_hybrid_tuned_safe \
+  --seeds 10 11 12 13 14 --workers 2
 
 # Why the kuka-tuned hybrid reward with HER-safe success reached 32 % on FetchReach-v4 (0/0/75/99/21) while HER-safe
 # alone reached 100 %: the critic against Monte-Carlo returns and its action gap, on a failed seed (0) and a

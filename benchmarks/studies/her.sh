@@ -94,3 +94,9 @@ python benchmarks/cross_task.py --tasks KukaReachGoal-v0 --workers 2
 python benchmarks/distance_probe.py --task PandaPush-v3 --episodes 200 \
   --methods ddpg_her ddpg_her_ranked ddpg_her_ranked:score=progress ddpg_her_ranked:score=movement
 python benchmarks/cross_task.py --report
+
+# Sixteenth session: the last ranked pushing seeds, the distance probe over them (the commands above), the Kuka goal
+# reach's non-regression row (above), then the precise reach's 5-seed arms (resumable; seed by seed).
+python benchmarks/cross_task.py --tasks KukaReachPrecise --methods td3_her td3_her_ranked ddpg_her_safe \
+  --seeds 10 11 12 13 14 --workers 2
+python benchmarks/cross_task.py --report

@@ -366,16 +366,17 @@ def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
         )
     for task in ("PandaReach-v3", "FetchReach-v4", "KukaReachGoal-v0"):  # standard reach: ranked HER no worse
         methods = runs.get(task, {})
-        cells, worse = [], False
+        cells, worse, seeds = [], False, []
         for form in (m for m in ("ddpg_her_ranked", "td3_her_ranked") if m in methods and BASELINES[m] in methods):
             base = BASELINES[form]
             pi, p = compare([final(r) for r in methods[form]], [final(r) for r in methods[base]])
             worse |= pi < 0.5 and p < ALPHA
+            seeds += [len(methods[form]), len(methods[base])]
             cells.append(f"`{form}` against `{base}` P(improvement) {pi:.2f}, p = {p:.3f} ({len(methods[form])} seeds)")
-        if cells:
+        if cells:  # the 5 seeds for these rows
             lines.append(
                 f"- {task}, episode-ranked HER no worse than stock HER (p ≥ {ALPHA} or better): {'; '.join(cells)}: "
-                f"**{'not met' if worse else 'met'}**."
+                f"{_status(not worse, min(seeds), 5)}."
             )
     return [*lines, ""] if len(lines) > 2 else []
 

@@ -454,6 +454,9 @@ def test_issue_23s_goals_are_judged_from_the_records_and_stay_open_until_ten_see
     assert lines[2].startswith("- PandaReach-v3, episode-ranked HER no worse than stock HER (p ≥ 0.05 or better): `dd")
     assert lines[2].endswith("P(improvement) 0.00, p = 0.004 (5 seeds): **not met**.")
     assert lines[3].endswith("`td3_her_ranked` against `td3_her` P(improvement) 0.40, p = 0.424 (5 seeds): **met**.")
+    # Fewer than the issue's 5 seeds on either side: no verdict yet.
+    partial = runs("KukaReachGoal-v0", {"ddpg_her": [[1.0]] * 5, "ddpg_her_ranked": [[1.0]] * 4})
+    assert generalization.goal_section({"KukaReachGoal-v0": partial})[2].endswith(": open (4 of 5 seeds so far).")
 
 
 def test_the_task_section_reports_how_often_an_episode_succeeds_at_once(tmp_path: Path) -> None:

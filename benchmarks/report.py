@@ -337,7 +337,9 @@ def critic_probe_section(name: str = "critic_probe") -> list[str]:
         medians = [float(np.median([r[k] for r in mine])) for k in keys]
         ratio = float(np.median([r["gap_over_spread"] for r in mine]))
         # Older probes did not measure saturation.
-        by_dim = np.median([r["saturation"] for r in mine], axis=0) if "saturation" in mine[0] else []
+        by_dim: list[float] = (
+            np.median([r["saturation"] for r in mine], axis=0).tolist() if "saturation" in mine[0] else []
+        )
         saturation = " / ".join(f"{share:.0%}" for share in by_dim) or "—"
         rows.append(
             f"| `{mine[0]['method']}` | {sorted(r['seed'] for r in mine)} | {medians[0]:.0%} | {medians[1]:.2f} | "

@@ -96,8 +96,8 @@ python benchmarks/distance_probe.py --task PandaPush-v3 --episodes 200 \
 python benchmarks/cross_task.py --report
 
 # Sixteenth session: the last ranked pushing seeds, the distance probe over them (the commands above), the Kuka goal
-# reach's non-regression row (above). DDPG + ranked HER collapsed there on two of five seeds, as on the precise
-# reach: the same buffer with its fractions counted in transitions, the setting that removed the precise collapses.
+# reach's non-regression row (above). DDPG + ranked HER collapsed there on some seeds (docs/generalization.md), as on
+# the precise reach: the same buffer with its fractions counted in transitions, which removed the precise collapses.
 python benchmarks/cross_task.py --tasks KukaReachGoal-v0 --methods ddpg_her_ranked:fractions_of=transitions --workers 2
 # Next: the precise reach's 5-seed arms (resumable; seed by seed).
 python benchmarks/cross_task.py --tasks KukaReachPrecise --methods td3_her td3_her_ranked ddpg_her_safe \

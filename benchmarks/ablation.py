@@ -26,6 +26,7 @@ from tasks import (
     REWARD_KEYS,
     REWARD_PROBES,
     SAFE,
+    buffer_overrides,
     file_stem,
     refuse_reward_keys,
     refuse_unknown,
@@ -110,7 +111,7 @@ def configure(method: str) -> tuple[str, str, str, dict[str, Any], dict[str, Any
 
     algo, variant, env_id, overrides = parse_method(method)
     hp = load_hyperparams(algo, env_id)
-    buffer_kwargs = {k: v for k, v in overrides.items() if k in BUFFER_KEYS}
+    buffer_kwargs = buffer_overrides(variant, env_id == "KukaReachGoal-v0", dict(overrides))
     if buffer_kwargs:
         hp["replay_buffer_kwargs"] = {**zoo_dict(hp.get("replay_buffer_kwargs")), **buffer_kwargs}
     # gamma is the algorithm's and the potential shaping's; the env's keys go to gym.make, the reward's to the wrapper

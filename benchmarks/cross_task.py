@@ -23,7 +23,6 @@ from typing import Any
 
 import yaml
 from tasks import (
-    BUFFER_KEYS,
     GOAL_HYPERPARAMS,
     METHODS,
     REWARD_KEYS,
@@ -33,6 +32,7 @@ from tasks import (
     SMOKE,
     TASKS,
     VARIANTS,
+    buffer_overrides,
     file_stem,
     methods_of,
     refuse_reward_keys,
@@ -68,7 +68,7 @@ def job(
     algo, variant, her = METHODS[name]
     spec = TASKS[task]
     hp = hyperparams(task, algo)
-    buffer_kwargs = {k: overrides.pop(k) for k in list(overrides) if k in BUFFER_KEYS}
+    buffer_kwargs = buffer_overrides(variant, her, overrides)
     refuse_reward_keys(method, variant, overrides)
     reward_overrides = {k: overrides.pop(k) for k in list(overrides) if k in REWARD_KEYS - {"gamma"}}
     if extra := {**({"terminate_on_success": True} if name in SAFE else {}), **buffer_kwargs}:

@@ -31,6 +31,9 @@ RANKED = {
     if v.default is not inspect.Parameter.empty
 }
 TRIVIAL_STEPS = RANKED["trivial_steps"]
+#: What a record that names no constant ran with: the defaults, but ``fractions_of``, which was ``"episodes"`` until
+#: the records stored every constant of the buffer they built (grid.RANKED_CONSTANTS).
+RECORDED_BEFORE = {**RANKED, "fractions_of": "episodes"}
 #: The part each comparison changes, as the summary names it.
 PARTS = {
     "ddpg_ranked": "the ranked buffer (DDPG)",
@@ -128,12 +131,11 @@ def priority_shares(record: dict[str, Any]) -> list[float] | None:
         return None
     if all("priority_share" in point for point in record["curve"]):
         return [float(point["priority_share"]) for point in record["curve"]]
-    kwargs = {**RANKED, **record["buffer_kwargs"]}
+    kwargs = {**RECORDED_BEFORE, **record["buffer_kwargs"]}
     episodes = record["episodes"]
     lengths = np.array([e["l"] for e in episodes])
-    if any(
-        kwargs[k] != RANKED[k] for k in ("priority_fraction", "drop_fraction", "score", "fractions_of", "trivial_steps")
-    ) or (lengths.sum() > record["hyperparams"]["buffer_size"]):
+    constants = ("priority_fraction", "drop_fraction", "score", "fractions_of", "trivial_steps")
+    if any(kwargs[k] != RECORDED_BEFORE[k] for k in constants) or lengths.sum() > record["hyperparams"]["buffer_size"]:
         return None
     trivial = np.array([bool(e["success"]) and e["l"] <= TRIVIAL_STEPS for e in episodes])
     returns, ended = np.array([e["r"] for e in episodes]), np.array([e["t"] for e in episodes])
@@ -243,7 +245,7 @@ def priority_lines(methods: dict[str, list[dict[str, Any]]]) -> list[str]:
         runs = [(r, shares) for r in records if (shares := priority_shares(r)) is not None]
         if not runs:
             continue
-        weight = {**RANKED, **records[0]["buffer_kwargs"]}["priority_weight"]
+        weight = {**RECORDED_BEFORE, **records[0]["buffer_kwargs"]}["priority_weight"]
         median = float(np.median([shares[-1] for _, shares in runs]))
         middle = len(runs[0][0]["curve"]) // 2 - 1
         lines += [

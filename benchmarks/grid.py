@@ -37,6 +37,9 @@ from sb3_hybrid_ddpg.training import save_json
 
 from common import STARTED, run_metadata
 
+#: The episode-ranked HER buffer's constants, each kept as its attribute: a record stores what the built buffer used.
+RANKED_CONSTANTS = ("priority_weight", "priority_fraction", "drop_fraction", "score", "fractions_of", "trivial_steps")
+
 BENCHMARKS = Path(__file__).resolve().parent
 #: Retries of a run whose worker died (killed, out of memory, machine lost); an exception raised by the run
 #: itself is not retried: it would fail again.
@@ -253,6 +256,8 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
             record["buffer_kwargs"] = {
                 k: v for k, v in (model.replay_buffer_kwargs or {}).items() if isinstance(v, (bool, int, float, str))
             }
+            if hasattr(model.replay_buffer, "fractions_of"):  # EpisodeRankedHerReplayBuffer: its defaults too
+                record["buffer_kwargs"].update({k: getattr(model.replay_buffer, k) for k in RANKED_CONSTANTS})
 
         def test(self) -> None:
             begin = time.perf_counter()

@@ -198,6 +198,10 @@ BUFFER_KEYS = {
     "trivial_steps",
 }
 BUFFER_KEYS |= {"n_sampled_goal", "goal_selection_strategy", "terminate_on_success"}
+#: The studies' episode-ranked HER methods count their fractions in episodes, as every record made before the
+#: buffer's default became ``"transitions"`` did (those records store no ``fractions_of``): a name keeps its meaning,
+#: and ``<method>:fractions_of=transitions`` names the buffer's default.
+RANKED_HER_PINNED = {"fractions_of": "episodes"}
 #: Overrides that go to the hybrid reward (``ddpg_her_hybrid_tuned_safe:sparse_reward=1``; ``gamma`` is the
 #: algorithm's and the potential shaping's); refused under the env's own reward, which has no constants.
 REWARD_KEYS = set(inspect.signature(HybridRewardWrapper).parameters) - {"env", "zone_shaping"}
@@ -216,6 +220,13 @@ def methods_of(task: str) -> list[str]:
         names += ["ddpg_hybrid", "ddpg_hybrid_potential", "ddpg_her_hybrid", "ddpg_her_hybrid_potential"]
         names += ["ddpg_her_hybrid_safe", "ddpg_her_hybrid_potential_safe", "ddpg_her_hybrid_tuned_safe"]
     return names + [name for name in REWARD_PROBES if name in spec.get("probes", ())]
+
+
+def buffer_overrides(variant: str, her: bool, overrides: dict[str, Any]) -> dict[str, Any]:
+    """Take a method's buffer overrides out of ``overrides``, over the studies' pinned constants where it is an
+    episode-ranked HER method."""
+    given = {k: overrides.pop(k) for k in list(overrides) if k in BUFFER_KEYS}
+    return {**(RANKED_HER_PINNED if her and VARIANTS[variant]["ranked_buffer"] else {}), **given}
 
 
 def refuse_unknown(methods: list[str], known: Any) -> None:

@@ -128,12 +128,13 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
     on pushing, how far the object was moved towards any goal, the quantity behind energy-based prioritization,
     Zhao & Tresp 2018). Of the stored episodes, the lowest ``drop_fraction`` is never sampled; of
     the rest, the top ``priority_fraction`` forms the priority set, the remainder the uniform set; ties are broken
-    at random. With ``fractions_of="transitions"`` the two fractions count the episodes' transitions instead, as in
+    at random. The two fractions count the episodes' transitions (``fractions_of="transitions"``, the default), as in
     :class:`~sb3_hybrid_ddpg.buffers.RewardRankedReplayBuffer`: whole episodes from the top until their transitions
-    reach ``priority_fraction`` of the kept ones. Where successful episodes are short (an env that ends at success),
-    counted in episodes the priority set holds a far smaller share of the transitions than ``priority_fraction``,
-    and each of its transitions is replayed ``priority_weight`` / that share times as often as a uniform one
-    (docs/generalization.md measures it per task). Each batch draws ``round(batch_size * priority_weight)``
+    reach ``priority_fraction`` of the kept ones. With ``fractions_of="episodes"`` they count episodes: where
+    successful episodes are short (an env that ends at success), the priority set then holds a far smaller share of
+    the transitions than ``priority_fraction``, each of its transitions replayed ``priority_weight`` / that share
+    times as often as a uniform one, which made DDPG collapse on some seeds (docs/buffer.md; docs/generalization.md
+    measures the share per task). Each batch draws ``round(batch_size * priority_weight)``
     transitions uniformly from the priority set's transitions and the rest uniformly from the uniform set's, then
     HER relabels them with its own strategy exactly as SB3 does (``n_sampled_goal``, ``goal_selection_strategy``).
 
@@ -149,7 +150,7 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
     :param priority_fraction: share of the kept episodes (or of their transitions) in the priority set
     :param drop_fraction: share of the lowest-scoring episodes (or of their transitions) excluded from sampling
     :param score: ``"return"``, ``"success"``, ``"final_distance"``, ``"progress"`` or ``"movement"``
-    :param fractions_of: what ``drop_fraction`` and ``priority_fraction`` count: ``"episodes"`` or ``"transitions"``
+    :param fractions_of: what ``drop_fraction`` and ``priority_fraction`` count: ``"transitions"`` or ``"episodes"``
     :param trivial_steps: an episode successful within this many first steps stays out of the priority set
     :param terminate_on_success: see :class:`SuccessTerminalHerReplayBuffer` (off by default here)
     """
@@ -161,7 +162,7 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
         priority_fraction: float = 0.2,
         drop_fraction: float = 0.1,
         score: str = "return",
-        fractions_of: str = "episodes",
+        fractions_of: str = "transitions",
         trivial_steps: int = 2,
         terminate_on_success: bool = False,
         **kwargs: Any,

@@ -69,6 +69,17 @@ def test_a_grid_run_stopped_mid_run_resumes_from_its_checkpoint(tmp_path: Path, 
     assert steps == sorted(steps) and len(steps) == len(set(steps))  # each episode once, across the two parts
 
 
+def test_a_grid_run_records_every_constant_of_the_ranked_her_buffer_it_built(tmp_path: Path) -> None:
+    import cross_task
+
+    job = cross_task.job("KukaReachGoal-v0", "ddpg_her_ranked:priority_weight=0.25", 0, smoke=True)
+    (tmp_path / "KukaReachGoal-v0").mkdir()
+    record = grid.train_curve({**job, "folder": str(tmp_path)})
+    assert record["buffer_class"] == "EpisodeRankedHerReplayBuffer"
+    kept = {k: record["buffer_kwargs"][k] for k in ("priority_weight", "fractions_of", "drop_fraction", "score")}
+    assert kept == {"priority_weight": 0.25, "fractions_of": "episodes", "drop_fraction": 0.1, "score": "return"}
+
+
 def _record(method: str, seed: int, successes: list[float], **extra) -> dict:
     steps = [1000 * (i + 1) for i in range(len(successes))]
     curve = [
@@ -531,6 +542,20 @@ def test_a_task_methods_overrides_reach_the_hyperparameters_the_buffer_and_the_b
     assert "timesteps" not in job["hyperparams"] and "n_sampled_goal" not in job["hyperparams"]
 
 
+def test_the_studies_episode_ranked_her_methods_keep_counting_episodes_unless_told() -> None:
+    import ablation
+    import cross_task
+
+    def fractions(job: dict) -> str | None:
+        return job["hyperparams"].get("replay_buffer_kwargs", {}).get("fractions_of")
+
+    assert fractions(cross_task.job("KukaReachPrecise", "td3_her_ranked", 10)) == "episodes"  # as its records ran
+    assert fractions(cross_task.job("PandaPush-v3", "ddpg_her_ranked:fractions_of=transitions", 10)) == "transitions"
+    assert fractions(cross_task.job("PandaPush-v3", "ddpg_her", 10)) is None  # the stock buffer takes no such key
+    assert fractions(ablation.job("her_ranked", 0, {})) == "episodes"
+    assert fractions(ablation.job("ranked", 0, {})) is None  # the transition-ranked buffer: not an HER method
+
+
 def test_the_runner_refuses_an_unknown_method_naming_it(monkeypatch) -> None:
     import pytest
     import run
@@ -577,7 +602,7 @@ def test_the_priority_share_rebuilt_from_a_runs_episodes_is_what_the_buffer_repo
 
     import generalization
 
-    buffers, episodes = (make(vec_env()), make(vec_env())), []
+    buffers, episodes = (make(vec_env(), fractions_of="episodes"), make(vec_env(), fractions_of="episodes")), []
     for e in range(40):  # lengths 2-11, the shorter the better; every one of 2 steps succeeds at once (trivial)
         length = 2 + e % 10
         successes = [False] * (length - 1) + [length < 8]

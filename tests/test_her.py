@@ -148,10 +148,12 @@ def test_fractions_of_transitions_give_the_priority_set_its_share_of_the_transit
     by_episodes, by_transitions = (
         make(env, 1000 * n_envs, **kwargs, fractions_of=of) for of in ("episodes", "transitions")
     )
+    by_default = make(env, 1000 * n_envs, **kwargs)
     for episode in range(60):  # lengths 2-21, three times: the shorter, the better (an env that ends at success)
         length = 2 + episode % 20
-        for buffer in (by_episodes, by_transitions):
+        for buffer in (by_episodes, by_transitions, by_default):
             add_episode(buffer, episode, [-float(length)] * length)
+    assert by_default.priority_share == by_transitions.priority_share  # the default counts transitions
     # Per env 690 transitions. In episodes: 6 dropped (the three of 21 and of 20 steps), the 11 shortest of the 54
     # kept are the priority set: 2 + 2 + 2 + 3 + 3 + 3 + 4 + 4 + 4 + 5 + 5 = 37 of the kept 567 transitions.
     assert by_episodes.priority_share == pytest.approx(37 / 567)

@@ -103,3 +103,14 @@ python benchmarks/cross_task.py --tasks KukaReachGoal-v0 --methods ddpg_her_rank
 python benchmarks/cross_task.py --tasks KukaReachPrecise --methods td3_her td3_her_ranked ddpg_her_safe \
   --seeds 10 11 12 13 14 --workers 2
 python benchmarks/cross_task.py --report
+
+# Seventeenth session: EpisodeRankedHerReplayBuffer counts its fractions in transitions by default now (the studies'
+# *_her_ranked methods stay pinned to episodes, benchmarks/tasks.py). The new default on the two public reach tasks'
+# non-regression rows, 5 seeds each, and its cost against SB3's buffer.
+python benchmarks/cross_task.py --tasks PandaReach-v3 FetchReach-v4 --methods ddpg_her_ranked:fractions_of=transitions \
+  --workers 2
+python benchmarks/her_throughput.py
+# Next: pushing's 5-seed arms (resumable; seed by seed).
+python benchmarks/cross_task.py --tasks PandaPush-v3 --methods td3_her td3_her_ranked ddpg_her_hybrid_tuned_safe \
+  --seeds 10 11 12 13 14 --workers 2
+python benchmarks/cross_task.py --report

@@ -44,9 +44,9 @@ PARTS = {
     "ddpg_hybrid_potential": "the hybrid reward, potential shaping",
     "ddpg_her_hybrid": "the hybrid reward, paper shaping, with HER",
     "ddpg_her_hybrid_potential": "the hybrid reward, potential shaping, with HER",
-    "ddpg_her_ranked": "episode-ranked HER (DDPG)",
-    "td3_her_ranked": "episode-ranked HER (TD3)",
-    "ddpg_her_ranked:fractions_of=transitions": "episode-ranked HER, its fractions counted in transitions (DDPG)",
+    "ddpg_her_ranked": "episode-ranked HER, its fractions counted in episodes (DDPG)",
+    "td3_her_ranked": "episode-ranked HER, its fractions counted in episodes (TD3)",
+    "ddpg_her_ranked:fractions_of=transitions": "episode-ranked HER, its fractions counted in transitions: the default (DDPG)",
     "ddpg_her_ranked:score=progress": "episode-ranked HER, episodes ranked by their progress (DDPG)",
     "ddpg_her_ranked:score=movement": "episode-ranked HER, episodes ranked by how far the object moved (DDPG)",
     "ddpg_her_safe": "the HER-safe success, native reward",
@@ -369,8 +369,8 @@ def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
     for task in ("PandaReach-v3", "FetchReach-v4", "KukaReachGoal-v0"):  # standard reach: ranked HER no worse
         methods = runs.get(task, {})
         cells, worse, seeds = [], False, []
-        for form in (m for m in ("ddpg_her_ranked", "td3_her_ranked") if m in methods and BASELINES[m] in methods):
-            base = BASELINES[form]
+        for form in (m for m in STANDARD_FORMS if m in methods and BASELINES[split_method(m)[0]] in methods):
+            base = BASELINES[split_method(form)[0]]
             pi, p = compare([final(r) for r in methods[form]], [final(r) for r in methods[base]])
             worse |= pi < 0.5 and p < ALPHA
             seeds += [len(methods[form]), len(methods[base])]
@@ -381,6 +381,10 @@ def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
                 f"{_status(not worse, min(seeds), 5)}."
             )
     return [*lines, ""] if len(lines) > 2 else []
+
+
+#: The episode-ranked forms judged on the standard reach tasks: the studies' two and the buffer's default.
+STANDARD_FORMS = ("ddpg_her_ranked", "ddpg_her_ranked:fractions_of=transitions", "td3_her_ranked")
 
 
 def _status(met: bool, seeds: int, wanted: int = 10) -> str:

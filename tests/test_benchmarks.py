@@ -468,6 +468,11 @@ def test_issue_23s_goals_are_judged_from_the_records_and_stay_open_until_ten_see
     # Fewer than the issue's 5 seeds on either side: no verdict yet.
     partial = runs("KukaReachGoal-v0", {"ddpg_her": [[1.0]] * 5, "ddpg_her_ranked": [[1.0]] * 4})
     assert generalization.goal_section({"KukaReachGoal-v0": partial})[2].endswith(": open (4 of 5 seeds so far).")
+    # The buffer's default form is judged beside the studies' pinned one.
+    default = runs("PandaReach-v3", {"ddpg_her": [[1.0]] * 5, "ddpg_her_ranked:fractions_of=transitions": [[0.5]] * 5})
+    line = generalization.goal_section({"PandaReach-v3": default})[2]
+    assert "`ddpg_her_ranked:fractions_of=transitions` against `ddpg_her` P(improvement) 0.00" in line
+    assert line.endswith("**not met**.")
 
 
 def test_the_task_section_reports_how_often_an_episode_succeeds_at_once(tmp_path: Path) -> None:

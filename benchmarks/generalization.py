@@ -47,6 +47,7 @@ PARTS = {
     "ddpg_her_ranked": "episode-ranked HER, its fractions counted in episodes (DDPG)",
     "td3_her_ranked": "episode-ranked HER, its fractions counted in episodes (TD3)",
     "ddpg_her_ranked:fractions_of=transitions": "episode-ranked HER, its fractions counted in transitions: the default (DDPG)",
+    "td3_her_ranked:fractions_of=transitions": "episode-ranked HER, its fractions counted in transitions: the default (TD3)",
     "ddpg_her_ranked:score=progress": "episode-ranked HER, episodes ranked by their progress (DDPG)",
     "ddpg_her_ranked:score=movement": "episode-ranked HER, episodes ranked by how far the object moved (DDPG)",
     "ddpg_her_safe": "the HER-safe success, native reward",

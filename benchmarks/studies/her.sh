@@ -110,6 +110,9 @@ python benchmarks/cross_task.py --report
 python benchmarks/cross_task.py --tasks PandaReach-v3 FetchReach-v4 --methods ddpg_her_ranked:fractions_of=transitions \
   --workers 2
 python benchmarks/her_throughput.py
+# TD3 + ranked HER (counted in episodes) helped on the precise reach (docs/generalization.md): the new default with TD3.
+python benchmarks/cross_task.py --tasks KukaReachPrecise --methods td3_her_ranked:fractions_of=transitions \
+  --seeds 10 11 12 13 14 --workers 2
 # Next: pushing's 5-seed arms (resumable; seed by seed).
 python benchmarks/cross_task.py --tasks PandaPush-v3 --methods td3_her td3_her_ranked ddpg_her_hybrid_tuned_safe \
   --seeds 10 11 12 13 14 --workers 2

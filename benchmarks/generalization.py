@@ -32,7 +32,7 @@ RANKED = {
 }
 TRIVIAL_STEPS = RANKED["trivial_steps"]
 #: What a record that names no constant ran with: the defaults, but ``fractions_of``, which was ``"episodes"`` until
-#: the records stored every constant of the buffer they built (grid.RANKED_CONSTANTS).
+#: the records stored every constant of the buffer they built (grid.train_curve).
 RECORDED_BEFORE = {**RANKED, "fractions_of": "episodes"}
 #: The part each comparison changes, as the summary names it.
 PARTS = {

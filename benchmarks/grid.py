@@ -21,6 +21,7 @@ this folder travels to the workers as Ray's ``working_dir``.
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import os
 import shlex
@@ -36,9 +37,6 @@ import records
 from sb3_hybrid_ddpg.training import save_json
 
 from common import STARTED, run_metadata
-
-#: The episode-ranked HER buffer's constants, each kept as its attribute: a record stores what the built buffer used.
-RANKED_CONSTANTS = ("priority_weight", "priority_fraction", "drop_fraction", "score", "fractions_of", "trivial_steps")
 
 BENCHMARKS = Path(__file__).resolve().parent
 #: Retries of a run whose worker died (killed, out of memory, machine lost); an exception raised by the run
@@ -256,8 +254,11 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
             record["buffer_kwargs"] = {
                 k: v for k, v in (model.replay_buffer_kwargs or {}).items() if isinstance(v, (bool, int, float, str))
             }
-            if hasattr(model.replay_buffer, "fractions_of"):  # EpisodeRankedHerReplayBuffer: its defaults too
-                record["buffer_kwargs"].update({k: getattr(model.replay_buffer, k) for k in RANKED_CONSTANTS})
+            if hasattr(model.replay_buffer, "fractions_of"):  # EpisodeRankedHerReplayBuffer: its own constants too
+                own = inspect.signature(type(model.replay_buffer)).parameters.values()
+                record["buffer_kwargs"].update(
+                    {p.name: getattr(model.replay_buffer, p.name) for p in own if p.default is not p.empty}
+                )
 
         def test(self) -> None:
             begin = time.perf_counter()

@@ -113,7 +113,8 @@ python benchmarks/her_throughput.py
 # TD3 + ranked HER (counted in episodes) helped on the precise reach (docs/generalization.md): the new default with TD3.
 python benchmarks/cross_task.py --tasks KukaReachPrecise --methods td3_her_ranked:fractions_of=transitions \
   --seeds 10 11 12 13 14 --workers 2
-# Next: pushing's 5-seed arms (resumable; seed by seed).
+# Pushing's 5-seed arms (resumable; seed by seed). The eighteenth session ran the TD3 pairs of seeds 10-12, then the
+# hybrid's seeds 10-11 (the same command with the arms and seeds narrowed, each stored with its runs); next: the rest.
 python benchmarks/cross_task.py --tasks PandaPush-v3 --methods td3_her td3_her_ranked ddpg_her_hybrid_tuned_safe \
   --seeds 10 11 12 13 14 --workers 2
 python benchmarks/cross_task.py --report

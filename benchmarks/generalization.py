@@ -420,8 +420,10 @@ def write(folder: Path, page: Path) -> Path:
                 "",
             ]
     counts = {task: sum(len(r) for r in methods.values()) for task, methods in runs.items()}
+    # Complete: every method of the task has its seeds; runs beyond them (pilots, more seeds) do not fill another's.
     expected = {task: len(methods_of(task)) * len(SEEDS) for task in TASKS}
-    pending = [f"{task} ({counts.get(task, 0)} of {n} runs)" for task, n in expected.items() if counts.get(task, 0) < n]
+    done = {task: sum(min(len(runs.get(task, {}).get(m, [])), len(SEEDS)) for m in methods_of(task)) for task in TASKS}
+    pending = [f"{task} ({done[task]} of {n} runs)" for task, n in expected.items() if done[task] < n]
     text = [
         "# Beyond the paper's task",
         "",

@@ -238,6 +238,8 @@ def _task_record(task: str, method: str, seed: int, successes: list[float], **ex
 
 
 def test_the_generalization_page_judges_each_part_against_the_method_without_it(tmp_path: Path) -> None:
+    import tasks
+
     import generalization
 
     folder = tmp_path / "cross_task"
@@ -263,6 +265,8 @@ def test_the_generalization_page_judges_each_part_against_the_method_without_it(
     row = next(line for line in text.splitlines() if line.startswith("| ddpg_her:learning_rate=0.01 | 5 |"))
     assert "| ddpg | -3.3 points | 0.30 | 0.177 | no clear difference |" in row
     assert "- `python benchmarks/cross_task.py --tasks PandaReach-v3` at commit `abc1234`: 15 runs" in text
+    # Complete only when each of the task's methods has its seeds: the override's runs fill no other method's.
+    assert f"PandaReach-v3 (10 of {len(tasks.methods_of('PandaReach-v3')) * 5} runs)" in text
     # The pilot: each seed's test success per step and the median over seeds.
     assert (
         "## The KukaReachPrecise pilot (precise_pilot)" in text and "| 2,000 | 30 % | 50 % | 40 % (2 seeds) |" in text

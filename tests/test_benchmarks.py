@@ -266,7 +266,7 @@ def test_the_generalization_page_judges_each_part_against_the_method_without_it(
     assert "| ddpg | -3.3 points | 0.30 | 0.177 | no clear difference |" in row
     assert "- `python benchmarks/cross_task.py --tasks PandaReach-v3` at commit `abc1234`: 15 runs" in text
     # Complete only when each of the task's methods has its seeds: the override's runs fill no other method's.
-    assert f"PandaReach-v3 (10 of {len(tasks.methods_of('PandaReach-v3')) * 5} runs)" in text
+    assert f"PandaReach-v3 (10 of {len(tasks.methods_of('PandaReach-v3')) * len(generalization.SEEDS)} runs)" in text
     # The pilot: each seed's test success per step and the median over seeds.
     assert (
         "## The KukaReachPrecise pilot (precise_pilot)" in text and "| 2,000 | 30 % | 50 % | 40 % (2 seeds) |" in text

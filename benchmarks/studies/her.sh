@@ -114,7 +114,12 @@ python benchmarks/her_throughput.py
 python benchmarks/cross_task.py --tasks KukaReachPrecise --methods td3_her_ranked:fractions_of=transitions \
   --seeds 10 11 12 13 14 --workers 2
 # Pushing's 5-seed arms (resumable; seed by seed). The eighteenth session ran the TD3 pairs of seeds 10-12, then the
-# hybrid's seeds 10-11 (the same command with the arms and seeds narrowed, each stored with its runs); next: the rest.
+# hybrid's seeds 10-11 (the same command with the arms and seeds narrowed, each stored with its runs); the nineteenth
+# the rest, with this command as it stands.
 python benchmarks/cross_task.py --tasks PandaPush-v3 --methods td3_her td3_her_ranked ddpg_her_hybrid_tuned_safe \
   --seeds 10 11 12 13 14 --workers 2
+# Which starts the TD3 and hybrid pushing policies solve, beside the DDPG arms' (resumable: the runs played before are
+# kept; it replaces the probe command above in the page).
+python benchmarks/distance_probe.py --task PandaPush-v3 --episodes 200 --methods ddpg_her ddpg_her_ranked \
+  ddpg_her_ranked:score=progress ddpg_her_ranked:score=movement td3_her td3_her_ranked ddpg_her_hybrid_tuned_safe
 python benchmarks/cross_task.py --report

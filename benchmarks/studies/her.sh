@@ -122,4 +122,6 @@ python benchmarks/cross_task.py --tasks PandaPush-v3 --methods td3_her td3_her_r
 # kept; it replaces the probe command above in the page).
 python benchmarks/distance_probe.py --task PandaPush-v3 --episodes 200 --methods ddpg_her ddpg_her_ranked \
   ddpg_her_ranked:score=progress ddpg_her_ranked:score=movement td3_her td3_her_ranked ddpg_her_hybrid_tuned_safe
+# The dense reach's HER rows never run there (episode-ranked HER, DDPG and TD3, and the HER-safe success), 5 seeds.
+python benchmarks/cross_task.py --tasks PandaReachDense-v3 --workers 2
 python benchmarks/cross_task.py --report

@@ -268,10 +268,9 @@ def priority_lines(methods: dict[str, list[dict[str, Any]]]) -> list[str]:
 def advice(by_verdict: dict[str, list[str]]) -> str:
     """A plain-language reading of one part's verdicts over the tasks."""
     helped, hurt = by_verdict.get("helped", []), by_verdict.get("hurt", [])
-    kinds = {TASKS[task]["reward"] for task in helped}
-    if helped and not hurt:
-        where = f"{kinds.pop()}-reward tasks like these" if len(kinds) == 1 else "tasks like these"
-        return f"use it on {where}"
+    if helped and not hurt:  # named, not generalised to a reward type: a like task elsewhere may show no difference
+        elsewhere = "; elsewhere here it made no clear difference" if "no clear difference" in by_verdict else ""
+        return f"use it on tasks like {', '.join(helped)}{elsewhere}"
     if hurt and not helped:
         return "leave it out: it only hurt where it made a difference"
     if helped and hurt:

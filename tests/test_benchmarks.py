@@ -262,6 +262,11 @@ def test_the_generalization_page_judges_each_part_against_the_method_without_it(
     row = next(line for line in text.splitlines() if line.startswith("| ddpg_her | 5 |"))
     assert "| 5/5 | 3,000 | 15 |" in row and "| ddpg | +" in row and "| 1.00 | 0.009 | helped |" in row
     assert "| HER (DDPG) | helped (+" in text  # the "which part, when" cell
+    said = "- **HER (DDPG)** against the same method without it: helped on PandaReach-v3 (sparse)"
+    assert f"{said} — use it on tasks like PandaReach-v3." in text  # the summary names the task, not a reward type
+    assert generalization.advice({"helped": ["A"], "no clear difference": ["B"]}) == (
+        "use it on tasks like A; elsewhere here it made no clear difference"
+    )
     row = next(line for line in text.splitlines() if line.startswith("| ddpg_her:learning_rate=0.01 | 5 |"))
     assert "| ddpg | -3.3 points | 0.30 | 0.177 | no clear difference |" in row
     assert "- `python benchmarks/cross_task.py --tasks PandaReach-v3` at commit `abc1234`: 15 runs" in text

@@ -150,7 +150,7 @@ class KukaReachEnv(gym.Env):
         noise = self.np_random.uniform(-self.home_noise, self.home_noise, size=N_JOINTS)
         self.robot.reset(np.clip(HOME_POSITION + noise, self.robot.lower_limits, self.robot.upper_limits))
         if "target_position" in options:
-            self.target = np.asarray(options["target_position"], dtype=np.float64).reshape(3)
+            self.target = _target_position(options["target_position"], self.robot)
         else:
             self.target = self.np_random.uniform(WORKSPACE_LOW, WORKSPACE_HIGH)
         client.resetBasePositionAndOrientation(self._marker, self.target.tolist(), (0, 0, 0, 1))
@@ -266,3 +266,20 @@ def _box(*bounds: np.ndarray) -> spaces.Box:
 def _check_choice(name: str, value: object, allowed: tuple) -> None:
     if value not in allowed:
         raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+
+
+def _target_position(value: Any, robot: KukaIiwa) -> np.ndarray:
+    """``reset(options={"target_position": xyz})``: three finite numbers within the arm's reach."""
+    try:
+        target = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        target = np.empty(0)
+    if target.shape != (3,) or not np.all(np.isfinite(target)):
+        raise ValueError(f"target_position must be three finite numbers x, y, z in metres, got {value!r}")
+    distance = float(np.linalg.norm(target - robot.shoulder))
+    if distance > robot.reach:
+        raise ValueError(
+            f"target_position {target.tolist()} is {distance:.2f} m from the arm's shoulder "
+            f"{robot.shoulder.round(3).tolist()}, beyond its reach of {robot.reach:.2f} m"
+        )
+    return target

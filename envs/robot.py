@@ -43,6 +43,10 @@ class KukaIiwa:
         self.lower_limits = np.array([info[8] for info in infos])
         self.upper_limits = np.array([info[9] for info in infos])
         self.max_velocities = np.array([info[11] for info in infos])
+        # As loaded, every joint is at 0 and the arm stands straight up: the flange's distance from the shoulder
+        # (joint 2) is the arm's reach; nothing farther from the shoulder can be reached.
+        self.shoulder = np.array(client.getLinkState(self.body, 1)[4])
+        self.reach = float(np.linalg.norm(np.array(client.getLinkState(self.body, EE_LINK)[4]) - self.shoulder))
         self._joints = list(range(N_JOINTS))
         self._gains = [position_gain] * N_JOINTS
         self._forces = [max_force] * N_JOINTS

@@ -8,6 +8,7 @@ from functools import partial
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
@@ -37,6 +38,27 @@ _REDRAW_ROUNDS = 3
 #: The band kept around each threshold, in ranks: twice the ranks a threshold can move between two re-rankings,
 #: plus this many.
 _BAND_SLACK = 16
+
+
+#: The constants' allowed ranges: (low, high, low included, high included).
+FRACTION_RANGES = {
+    "priority_weight": (0, 1, True, True),
+    "priority_fraction": (0, 1, True, False),
+    "drop_fraction": (0, 1, True, False),
+    "rerank_fraction": (0, 1, False, True),
+}
+
+
+def check_fractions(**values: Any) -> None:
+    """Refuse, naming it, a constant that is not a real number in its range of :data:`FRACTION_RANGES`."""
+    for name, value in values.items():
+        low, high, low_in, high_in = FRACTION_RANGES[name]
+        allowed = f"{'[' if low_in else '('}{low}, {high}{']' if high_in else ')'}"
+        number = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
+        if not number:
+            raise TypeError(f"{name} must be a number in {allowed}, got {value!r} ({type(value).__name__})")
+        if not ((low <= value if low_in else low < value) and (value <= high if high_in else value < high)):
+            raise ValueError(f"{name} must be in {allowed}, got {value!r}")
 
 
 class _BandedSelect:
@@ -146,14 +168,18 @@ class _RewardRanking:
         if n_steps != 1:
             # SB3 >= 2.7's n-step returns: this ranking is of single transitions' rewards, not of n-step returns.
             raise ValueError(f"n_steps must be 1 for the ranked buffers (they rank single rewards), got {n_steps!r}")
-        for name, value, allowed, ok in [
-            ("priority_weight", priority_weight, "[0, 1]", 0 <= priority_weight <= 1),
-            ("priority_fraction", priority_fraction, "[0, 1)", 0 <= priority_fraction < 1),
-            ("drop_fraction", drop_fraction, "[0, 1)", 0 <= drop_fraction < 1),
-            ("rerank_fraction", rerank_fraction, "(0, 1]", 0 < rerank_fraction <= 1),
-        ]:
-            if not ok:
-                raise ValueError(f"{name} must be in {allowed}, got {value!r}")
+        check_fractions(
+            priority_weight=priority_weight,
+            priority_fraction=priority_fraction,
+            drop_fraction=drop_fraction,
+            rerank_fraction=rerank_fraction,
+        )
+        space = kwargs.get("observation_space", args[1] if len(args) > 1 else None)
+        if isinstance(space, spaces.Dict) != isinstance(self, DictReplayBuffer):
+            flat, dict_ = "RewardRankedReplayBuffer", "RewardRankedDictReplayBuffer"
+            wanted, given = (dict_, flat) if isinstance(space, spaces.Dict) else (flat, dict_)
+            kind = "a Dict" if isinstance(space, spaces.Dict) else "a flat"
+            raise ValueError(f"{given} got {kind} observation space: use {wanted} (MultiInputPolicy takes Dict ones)")
         # The arguments of OffPolicyAlgorithm._setup_model go to SB3's buffer, as in its NStepReplayBuffer.
         super().__init__(*args, **kwargs)
         self.priority_weight = float(priority_weight)

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import importlib.util
 import json
+import os
 import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -15,8 +18,20 @@ import gymnasium as gym
 import yaml
 
 from . import __version__
+from .envs.quiet import quiet_output
 from .runs import DEFAULT_CHECKPOINT_EVERY, RunError, RunExistsError, has_checkpoint, is_finished, train_run
-from .training import ALGOS, BUFFER_KINDS, REWARDS, VARIANTS, evaluate, make_env, record_gif, variant_of
+from .training import (
+    ALGOS,
+    BUFFER_KINDS,
+    REWARDS,
+    VARIANTS,
+    evaluate,
+    load_hyperparams,
+    make_env,
+    record_gif,
+    resolve_env_id,
+    variant_of,
+)
 
 DEFAULT_ENV = "KukaReach-v0"
 DEFAULT_STORAGE = "sqlite:///runs/tune.db"
@@ -52,19 +67,37 @@ class DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action) or text
 
 
-def positive_int(text: str, low: int = 1) -> int:
+def positive_int(text: str, low: int = 1, high: int | None = None) -> int:
+    allowed = f">= {low}" if high is None else f"from {low} to {high}"
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}") from None
-    if value < low:
-        raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {value}")
+        raise argparse.ArgumentTypeError(f"must be an integer {allowed}, got {text!r}") from None
+    if value < low or (high is not None and value > high):
+        raise argparse.ArgumentTypeError(f"must be an integer {allowed}, got {value}")
     return value
 
 
-def seed_int(text: str) -> int:
-    """A seed: NumPy's and SB3's take integers >= 0."""
-    return positive_int(text, low=0)
+def bounded(high: int, low: int = 1) -> Callable[[str], int]:
+    """An argparse type: an integer from ``low`` to ``high``."""
+    return functools.partial(positive_int, low=low, high=high)
+
+
+#: NumPy's seeds (and so SB3's ``set_random_seed``) are 32-bit: 2**32 and above fail deep inside.
+seed_int = bounded(2**32 - 1, low=0)
+#: Far beyond any run on one machine (years of env steps), far below where counters overflow.
+MAX_TIMESTEPS = 10**10
+#: SB3's DummyVecEnv steps its envs one after the other in one process: more envs add memory (a PyBullet client
+#: each), not speed; past this a typo (1000) grows until the kernel kills it.
+MAX_ENVS = 64
+MAX_THREADS = os.cpu_count() or 1
+
+
+def non_empty(text: str) -> str:
+    """A path argument: an empty one would mean the default or nothing, never what was typed."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must not be empty")
+    return text
 
 
 def default_output_dir(algo: str, env_id: str, variant: str, seed: int) -> Path:
@@ -100,6 +133,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     torch.set_num_threads(args.threads)
     args.variant = variant_of(args.reward, args.buffer, args.variant)
     import_packages(args.gym_packages)
+    args.env = resolve_env_id(args.env)  # "KukaReach": KukaReach-v0, its folder and its YAML entry
     out = Path(args.output_dir or default_output_dir(args.algo, args.env, args.variant, args.seed))
     hyperparams = _json_argument("--hyperparams", args.hyperparams)
     try:
@@ -121,6 +155,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             progress_bar=args.progress_bar,
             gym_packages=args.gym_packages,
             entry=_conf_entry(args.conf_file, args.env),
+            conf_file=args.conf_file,
         )
     except RunExistsError as error:
         if is_finished(error.path):
@@ -130,14 +165,31 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         else:  # nothing to resume from: a run that never reached a checkpoint, or not a run of ours
             hint = "pass --overwrite (a run of this package only)"
         raise UsageError(f"{error.path} is not empty: {hint} to replace it, or another --output-dir") from None
-    except KeyboardInterrupt:
-        if has_checkpoint(out):
-            print(f"\ninterrupted: checkpoint saved; continue with --resume --output-dir {out}", file=sys.stderr)
+    except KeyboardInterrupt as stop:
+        if has_checkpoint(out) or is_finished(out):
+            print(
+                f"\n{_stopped_by(stop)}: checkpoint saved; continue with --resume --output-dir {out}", file=sys.stderr
+            )
         else:
-            print("\ninterrupted before training started: nothing was saved", file=sys.stderr)
-        raise SystemExit(130) from None
+            print(f"\n{_stopped_by(stop)} before training started: nothing was saved", file=sys.stderr)
+        raise SystemExit(_exit_status(stop)) from None
     print_result(result, out / "model.zip")
     return result
+
+
+def writable_folder(option: str, folder: Path) -> None:
+    """Refuse up front a folder the command could write into only after its work is done."""
+    existing = next(p for p in [folder, *folder.parents] if p.exists())
+    if not existing.is_dir():
+        raise UsageError(f"{option}: {existing} is a file, not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UsageError(f"{option}: cannot write into {existing} (permission denied)")
+
+
+def warn_learning_starts(timesteps: int, hyperparams: dict[str, Any]) -> None:
+    learning_starts = int(hyperparams.get("learning_starts", 100))
+    if timesteps <= learning_starts:
+        print(f"warning: timesteps {timesteps} <= learning_starts {learning_starts}: no gradient step", file=sys.stderr)
 
 
 def print_result(result: dict[str, Any], model_path: Path) -> None:
@@ -156,6 +208,11 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
     import_packages(args.gym_packages)
     model_path = Path(args.model)
     if model_path.is_dir():  # a run folder
+        if not (model_path / "model.zip").is_file():
+            state = (
+                f"its run is {_run_status(model_path)}" if (model_path / "run.json").is_file() else "no run of train"
+            )
+            raise UsageError(f"model: {args.model} holds no model.zip ({state}); give a run folder or a model.zip")
         model_path = model_path / "model.zip"
     if not model_path.is_file() and model_path.suffix != ".zip" and model_path.with_suffix(".zip").is_file():
         model_path = model_path.with_suffix(".zip")
@@ -164,18 +221,28 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
     gif = Path(args.gif) if args.gif else None
     if gif is not None:
         require_extra("evaluate --gif", "extra")
-    if gif is not None and not gif.parent.is_dir():
-        raise UsageError(f"--gif: folder {gif.parent} does not exist")
+        if gif.suffix.lower() != ".gif":
+            raise UsageError(f"--gif: {args.gif} must end in .gif (the file written is a GIF)")
+        if not gif.parent.is_dir():
+            raise UsageError(f"--gif: folder {gif.parent} does not exist")
+        writable_folder("--gif", gif.parent)
     run_file = model_path.parent / "run.json"
     run = json.loads(run_file.read_text()) if run_file.is_file() else {}
     if not args.gym_packages:
         import_packages(run.get("gym_packages", []))  # the modules that registered the run's env
     algo = args.algo or run.get("algo", "ddpg")
-    env_id = args.env or run.get("env_id", DEFAULT_ENV)
-    gym.spec(env_id)  # an unknown id is a bad argument (exit 2), as in train, not a model that cannot load
+    env_id = resolve_env_id(args.env or run.get("env_id", DEFAULT_ENV))  # unknown: a bad argument (exit 2)
+    if gif is not None:  # before the test episodes: a display that cannot render fails now, not after them
+        check_rendering(env_id)
+    saved = _saved_algorithm(model_path)
+    if args.algo and saved and args.algo not in saved:
+        raise UsageError(f"--algo {args.algo}: {model_path} holds a {' or '.join(a.upper() for a in saved)} model")
+    env = make_env(env_id, "original")
+    if not (args.env or run):
+        _check_spaces(model_path, env, env_id)
     try:
         # With an env: SB3 checks its spaces against the model's, and a HER model needs one to load.
-        model = ALGOS[algo].load(model_path, env=make_env(env_id, "original"), device="cpu")
+        model = ALGOS[algo].load(model_path, env=env, device="cpu")
     except Exception as error:
         raise RunError(f"cannot load {model_path} as an SB3 {algo.upper()} model: {error}") from error
     result = evaluate(model, env_id, n_episodes=args.episodes)
@@ -186,6 +253,60 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
         frames = record_gif(model, env_id, gif, episodes, args.gif_max_steps, env_kwargs=size)
         print(f"wrote {gif}: the first {episodes} test episodes, {frames} frames")
     return result
+
+
+def _run_status(folder: Path) -> str:
+    try:
+        return str(json.loads((folder / "run.json").read_text()).get("status", "of unknown status"))
+    except (OSError, ValueError, AttributeError):
+        return "unreadable"
+
+
+#: The SB3 policy module each algorithm saves (DDPG is TD3 with one critic and no target smoothing).
+_POLICY_MODULES = {"stable_baselines3.td3.policies": ("ddpg", "td3"), "stable_baselines3.sac.policies": ("sac",)}
+
+
+def _saved_algorithm(model_path: Path) -> tuple[str, ...]:
+    """The algorithms whose policy ``model.zip`` holds, read from its ``data`` (empty if it cannot tell)."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(model_path) as archive:
+            data = json.loads(archive.read("data"))
+        return _POLICY_MODULES.get(data["policy_class"]["__module__"], ())
+    except (OSError, KeyError, ValueError, TypeError, zipfile.BadZipFile):
+        return ()
+
+
+def _check_spaces(model_path: Path, env: Any, env_id: str) -> None:
+    """A model without its run.json, evaluated on the default env: say to pass --env when the spaces differ."""
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    try:
+        data, _, _ = load_from_zip_file(model_path, load_data=True, device="cpu")
+    except Exception:
+        return  # loading says what is wrong with the file
+    if data and data.get("observation_space") != env.observation_space:
+        raise UsageError(
+            f"{model_path} was not trained on {env_id} (its observations differ) and has no run.json beside it to "
+            "say which env: pass --env"
+        )
+
+
+def check_rendering(env_id: str) -> None:
+    """Render one frame of ``env_id`` or refuse: MuJoCo envs without a display need an off-screen GL backend."""
+    try:
+        with quiet_output(stderr=False):
+            env = gym.make(env_id, render_mode="rgb_array")
+        try:
+            env.reset(seed=0)
+            env.render()
+        finally:
+            env.close()
+    except Exception as error:
+        mujoco = "mujoco" in str(getattr(gym.spec(env_id), "entry_point", "")).lower() or "mujoco" in repr(error)
+        hint = " (MuJoCo without a display: set MUJOCO_GL=egl or MUJOCO_GL=osmesa)" if mujoco else ""
+        raise UsageError(f"--gif: {env_id} cannot render here{hint}: {_one_line(error)[:200]}") from None
 
 
 def tune_command(args: argparse.Namespace) -> None:
@@ -199,7 +320,7 @@ def tune_command(args: argparse.Namespace) -> None:
     hyperparams = _json_argument("--hyperparams", args.hyperparams)
     config = TuneConfig(
         algo=args.algo,
-        env_id=args.env,
+        env_id=resolve_env_id(args.env),
         variant=args.variant,
         timesteps=args.timesteps,
         eval_every=args.eval_every,
@@ -210,18 +331,35 @@ def tune_command(args: argparse.Namespace) -> None:
         seeds_per_trial=args.seeds_per_trial,
         hyperparams=hyperparams or {},
     )
+    if args.sweep and args.sampler is not None:
+        raise UsageError(
+            f"--sampler {args.sampler}: a --sweep runs every value of its grid (GridSampler); leave it out"
+        )
+    if args.grace_period <= args.heartbeat_interval:  # other workers would fail trials that are alive
+        raise UsageError(
+            f"--grace-period {args.grace_period} must be longer than --heartbeat-interval {args.heartbeat_interval}: "
+            "a live trial beats once per interval"
+        )
+    writable_folder("--output-dir", Path(args.output_dir))
     check_config(config)  # before the storage: a refused study leaves no database behind
+    warn_learning_starts(config.timesteps, {**load_hyperparams(config.algo, config.env_id), **config.hyperparams})
     if args.storage == DEFAULT_STORAGE:  # the default works from any folder: its runs/ is made here
         Path("runs").mkdir(exist_ok=True)
     storage = make_storage(args.storage, args.heartbeat_interval, args.grace_period)
     out = Path(args.output_dir)
     try:
         study = run_study(
-            config, args.n_trials, storage, args.study_name, args.sweep, args.sampler_seed, sampler_name=args.sampler
+            config,
+            args.n_trials,
+            storage,
+            args.study_name,
+            args.sweep,
+            args.sampler_seed,
+            sampler_name=args.sampler or "tpe",
         )
-    except KeyboardInterrupt:
-        print(f"\ninterrupted: run the same command to resume study {args.study_name!r}", file=sys.stderr)
-        raise SystemExit(130) from None
+    except KeyboardInterrupt as stop:
+        print(f"\n{_stopped_by(stop)}: run the same command to resume study {args.study_name!r}", file=sys.stderr)
+        raise SystemExit(_exit_status(stop)) from None
     out.mkdir(parents=True, exist_ok=True)
     if args.sweep:
         plot_sweep(study, out / "sweep.png")
@@ -257,9 +395,15 @@ def _conf_entry(conf_file: str | None, env_id: str) -> dict[str, Any] | None:
         entries = yaml.safe_load(path.read_text())
     except yaml.YAMLError as error:
         raise UsageError(f"--conf-file {conf_file}: not valid YAML ({str(error).splitlines()[0]})") from None
-    if not isinstance(entries, dict) or not isinstance(entries.get(env_id), dict):
-        named = sorted(entries) if isinstance(entries, dict) else []
-        raise UsageError(f"--conf-file {conf_file} has no entry for {env_id}; it has: {', '.join(map(str, named))}")
+    if not isinstance(entries, dict) or not entries:
+        kind = "is empty" if not entries else f"holds a {type(entries).__name__}, not entries keyed by env id"
+        raise UsageError(f"--conf-file {conf_file} {kind} (rl-zoo3's form: '{env_id}: {{n_timesteps: ...}}')")
+    if env_id not in entries:
+        raise UsageError(f"--conf-file {conf_file} has no entry for {env_id}; it has: {', '.join(map(str, entries))}")
+    if not isinstance(entries[env_id], dict):
+        raise UsageError(
+            f"--conf-file {conf_file}: the entry for {env_id} is {entries[env_id]!r}, not a mapping of keys"
+        )
     return dict(entries[env_id])
 
 
@@ -315,15 +459,21 @@ def parser() -> argparse.ArgumentParser:
         action="store_true",
         help="HER (goal-conditioned envs): SB3's HerReplayBuffer, or EpisodeRankedHerReplayBuffer for a ranked variant",
     )
-    train_p.add_argument("--timesteps", type=positive_int, help="env steps (default: n_timesteps of the YAML entry)")
+    train_p.add_argument(
+        "--timesteps", type=bounded(MAX_TIMESTEPS), help="env steps (default: n_timesteps of the YAML entry)"
+    )
     train_p.add_argument("--seed", type=seed_int, default=0, help="seed of the algorithm and the training envs")
-    train_p.add_argument("--n-envs", type=positive_int, default=1, help="training envs side by side")
+    train_p.add_argument(
+        "--n-envs", type=bounded(MAX_ENVS), default=1, help="training envs side by side (in one process)"
+    )
     train_p.add_argument(
         "--conf-file",
         help="an rl-zoo3 YAML file whose --env entry to train (default: the shipped hyperparams/<algo>.yml)",
     )
     train_p.add_argument("--hyperparams", help="JSON overrides of the YAML entry, e.g. '{\"batch_size\": 64}'")
-    train_p.add_argument("--output-dir", help="run folder (default: runs/<algo>/<env>_<variant>_seed<seed>)")
+    train_p.add_argument(
+        "--output-dir", type=non_empty, help="run folder (default: runs/<algo>/<env>_<variant>_seed<seed>)"
+    )
     train_p.add_argument("--resume", action="store_true", help="continue the run in --output-dir from its checkpoint")
     train_p.add_argument(
         "--overwrite",
@@ -335,7 +485,7 @@ def parser() -> argparse.ArgumentParser:
     )
     train_p.add_argument("--save-replay-buffer", action="store_true", help="keep replay_buffer.pkl beside model.zip")
     train_p.add_argument("--eval-episodes", type=positive_int, default=100, help="test episodes after training")
-    train_p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
+    train_p.add_argument("--threads", type=bounded(MAX_THREADS), default=1, help="torch threads (at most the cores)")
     train_p.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="no progress bar")
     eval_p = commands.add_parser(
         "evaluate",
@@ -348,7 +498,7 @@ def parser() -> argparse.ArgumentParser:
     eval_p.add_argument("--env", help="registered Gymnasium id (default: run.json's env beside the model)")
     eval_p.add_argument("--gym-packages", nargs="+", default=[], help="modules to import that register --env")
     eval_p.add_argument("--algo", choices=sorted(ALGOS), help="default: run.json's algo beside the model")
-    eval_p.add_argument("--gif", help="write a GIF of the first --record-episodes episodes here")
+    eval_p.add_argument("--gif", type=non_empty, help="write a GIF of the first --record-episodes episodes here (.gif)")
     eval_p.add_argument(
         "--record-episodes", type=positive_int, help="whole episodes in the GIF (default: 4, at most --episodes)"
     )
@@ -378,7 +528,7 @@ def parser() -> argparse.ArgumentParser:
         default="potential",
         help="the reward and buffer tuned (default: potential, the reward-constant study's)",
     )
-    tune_p.add_argument("--timesteps", type=positive_int, default=10_000, help="env steps per trial")
+    tune_p.add_argument("--timesteps", type=bounded(MAX_TIMESTEPS), default=10_000, help="env steps per trial")
     tune_p.add_argument("--eval-every", type=positive_int, default=2_500, help="env steps between evaluations")
     tune_p.add_argument("--eval-episodes", type=positive_int, default=20, help="test episodes per evaluation")
     tune_p.add_argument("--eval-max-episode-steps", type=positive_int, default=1000, help="test episode step limit")
@@ -390,9 +540,11 @@ def parser() -> argparse.ArgumentParser:
     tune_p.add_argument(
         "--seeds-per-trial", type=positive_int, default=1, help="seeds a trial trains; it scores their mean"
     )
-    tune_p.add_argument("--sampler", choices=["tpe", "random"], default="tpe", help="Optuna sampler (not for --sweep)")
-    tune_p.add_argument("--sampler-seed", type=int, help="seed of the Optuna sampler")
-    tune_p.add_argument("--output-dir", default="runs/tune", help="where the best trial and plots go")
+    tune_p.add_argument(
+        "--sampler", choices=["tpe", "random"], help="Optuna sampler (default: tpe; a --sweep runs its own grid)"
+    )
+    tune_p.add_argument("--sampler-seed", type=seed_int, help="seed of the Optuna sampler")
+    tune_p.add_argument("--output-dir", type=non_empty, default="runs/tune", help="where the best trial and plots go")
     tune_p.add_argument("--heartbeat-interval", type=positive_int, default=30, help="seconds (RDB storages)")
     tune_p.add_argument(
         "--grace-period",
@@ -400,7 +552,7 @@ def parser() -> argparse.ArgumentParser:
         default=120,
         help="seconds without heartbeat after which a worker's trial is failed and retried",
     )
-    tune_p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
+    tune_p.add_argument("--threads", type=bounded(MAX_THREADS), default=1, help="torch threads (at most the cores)")
     hyper_p = commands.add_parser(
         "hyperparams",
         help="print where the installed rl-zoo3 YAML files are (for rl_zoo3.train --conf-file)",
@@ -413,20 +565,55 @@ def parser() -> argparse.ArgumentParser:
     return main
 
 
+class Stopped(KeyboardInterrupt):
+    """A stop signal other than Ctrl-C (SIGTERM from ``timeout``, ``docker stop``, Slurm, systemd; SIGHUP), raised
+    where SIGINT raises :class:`KeyboardInterrupt`, so that a run saves its checkpoint whichever signal stops it."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _stop(signum: int, frame: Any) -> None:
+    # One stop: a second signal while the checkpoint is written (docker stop's grace period) must not cut it short.
+    for name in STOP_SIGNALS:
+        signal.signal(name, signal.SIG_IGN)
+    raise Stopped(signum) if signum != signal.SIGINT else KeyboardInterrupt
+
+
+#: The signals that stop a command cleanly: a run writes its checkpoint, a study queues its running trial again.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def _stopped_by(stop: KeyboardInterrupt) -> str:
+    return f"stopped by {stop.args[0]}" if isinstance(stop, Stopped) else "interrupted"
+
+
+def _exit_status(stop: KeyboardInterrupt) -> int:
+    """The shell's convention: 128 + the signal's number (130 for Ctrl-C, 143 for SIGTERM)."""
+    return 128 + (stop.signum if isinstance(stop, Stopped) else signal.SIGINT)
+
+
 def main(argv: list[str] | None = None) -> None:
     command_line = parser()
     args = command_line.parse_args(argv)
     # A process started in the background of a non-interactive shell inherits SIGINT ignored;
-    # Ctrl-C (and `kill -INT`) must still save the checkpoint or stop the study cleanly.
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    # Ctrl-C (and `kill -INT`) must still save the checkpoint or stop the study cleanly, and so must SIGTERM.
+    previous = {number: signal.signal(number, _stop) for number in STOP_SIGNALS}
     commands = {"train": train, "evaluate": evaluate_command, "tune": tune_command, "hyperparams": hyperparams_command}
     try:
         commands[args.command](args)
+    except KeyboardInterrupt as stop:  # evaluate, hyperparams: nothing to save
+        print(f"\n{_stopped_by(stop)}", file=sys.stderr)
+        raise SystemExit(_exit_status(stop)) from None
     except (UsageError, ValueError, TypeError, LookupError, gym.error.Error) as error:
         # Bad arguments, combinations the library refuses, unknown env ids (gymnasium's errors): exit status 2.
         command_line.exit(2, f"{command_line.prog} {args.command}: error: {_one_line(error)}\n")
     except (RunError, OSError) as error:
         command_line.exit(1, f"{command_line.prog} {args.command}: error: {_one_line(error)}\n")
+    finally:  # in-process callers (tests, notebooks) get their handlers back
+        for number, handler in previous.items():
+            signal.signal(number, handler)
 
 
 def _one_line(error: BaseException) -> str:

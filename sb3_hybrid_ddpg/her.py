@@ -19,7 +19,23 @@ from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
+from .buffers import check_fractions
 from .wrappers import goal_distance
+
+#: SB3's HER strategies by name (``GoalSelectionStrategy``'s members, lower case).
+GOAL_SELECTION_STRATEGIES = ("future", "final", "episode")
+
+
+def check_her_kwargs(kwargs: dict[str, Any]) -> None:
+    """Refuse, naming them, the HER values SB3 takes without a check (a negative ``n_sampled_goal`` ends in a
+    ZeroDivisionError while sampling, an unknown strategy name in a KeyError)."""
+    n = kwargs.get("n_sampled_goal", 4)
+    if not (isinstance(n, int) and not isinstance(n, bool) and n >= 0):
+        raise ValueError(f"n_sampled_goal must be an integer >= 0, got {n!r}")
+    strategy = kwargs.get("goal_selection_strategy", "future")
+    if isinstance(strategy, str) and strategy not in GOAL_SELECTION_STRATEGIES:
+        raise ValueError(f"goal_selection_strategy must be one of {GOAL_SELECTION_STRATEGIES}, got {strategy!r}")
+
 
 SCORES = ("return", "success", "final_distance", "progress", "movement")
 FRACTIONS_OF = ("episodes", "transitions")
@@ -62,6 +78,7 @@ class SuccessTerminalHerReplayBuffer(HerReplayBuffer):
     ) -> None:
         if success_threshold is not None and not success_threshold > 0:
             raise ValueError(f"success_threshold must be > 0, got {success_threshold!r}")
+        check_her_kwargs(kwargs)
         super().__init__(*args, **kwargs)
         self.terminate_on_success = bool(terminate_on_success)
         self.success_threshold = success_threshold
@@ -167,13 +184,9 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
         terminate_on_success: bool = False,
         **kwargs: Any,
     ) -> None:
-        for name, value, allowed, ok in [
-            ("priority_weight", priority_weight, "[0, 1]", 0 <= priority_weight <= 1),
-            ("priority_fraction", priority_fraction, "[0, 1)", 0 <= priority_fraction < 1),
-            ("drop_fraction", drop_fraction, "[0, 1)", 0 <= drop_fraction < 1),
-        ]:
-            if not ok:
-                raise ValueError(f"{name} must be in {allowed}, got {value!r}")
+        check_fractions(
+            priority_weight=priority_weight, priority_fraction=priority_fraction, drop_fraction=drop_fraction
+        )
         if score not in SCORES:
             raise ValueError(f"score must be one of {SCORES}, got {score!r}")
         if fractions_of not in FRACTIONS_OF:

@@ -25,13 +25,27 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch as th
+from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import CSVOutputFormat, Logger, TensorBoardOutputFormat
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
 from .callbacks import RewardTermsCallback
-from .training import ALGOS, VARIANTS, build_model, evaluate, load_hyperparams, make_env, reward_kwargs_of, save_json
+from .rundir import LOCK, REPLACED, RunError, RunLock, abandoned_start, foreign_files, remove, restore, set_aside
+from .training import (
+    ALGOS,
+    VARIANTS,
+    build_model,
+    evaluate,
+    load_hyperparams,
+    make_env,
+    policy_name,
+    resolve_env_id,
+    reward_kwargs_of,
+    save_json,
+)
 from .wrappers import HybridRewardWrapper
 
 #: Env steps between two checkpoints: about a minute of DDPG training on one core here, and a few seconds to write.
@@ -45,10 +59,6 @@ class RunExistsError(FileExistsError):
     def __init__(self, path: Path) -> None:
         super().__init__(f"{path} is not empty: resume its run, overwrite it, or choose another output folder")
         self.path = path
-
-
-class RunError(RuntimeError):
-    """A run that cannot start or go on (nothing to resume, a finished run, a damaged checkpoint)."""
 
 
 def train_run(
@@ -71,6 +81,7 @@ def train_run(
     gym_packages: tuple[str, ...] | list[str] = (),
     callbacks: list[BaseCallback] | None = None,
     entry: dict[str, Any] | None = None,
+    conf_file: str | Path | None = None,
 ) -> dict[str, Any]:
     """Train stock SB3 ``algo`` with the variant's parts, checkpointing as it goes, then evaluate it.
 
@@ -99,6 +110,7 @@ def train_run(
         the same step is written; on ``resume`` the caller restores their state to the checkpoint's step
     :param entry: the rl-zoo3 entry that ``hyperparams`` override (default: the shipped ``hyperparams/<algo>.yml``
         entry for ``env_id``), for configurations that live outside the shipped files
+    :param conf_file: the file ``entry`` was read from, recorded in ``run.json`` (``--conf-file``)
     :return: the evaluation, as written to ``eval.json``
     """
     out = Path(output_dir)
@@ -114,6 +126,62 @@ def train_run(
         raise ValueError(f"output_dir {out} is a file, not a run folder")
     if resume and overwrite:
         raise ValueError("resume and overwrite exclude each other: resume continues the run, overwrite replaces it")
+    # The outermost folder this call creates: removed again if the run cannot start.
+    created = None if out.exists() else next(p for p in [*reversed(out.parents), out] if not p.exists())
+    out.mkdir(parents=True, exist_ok=True)
+    lock = RunLock(out)
+    try:  # the claim comes first: two processes started into one folder at once cannot both pass the checks below
+        lock.acquire()
+        return _train_claimed(
+            out, created, lock, algo, env_id, variant, timesteps, seed, n_envs, her, hyperparams, checkpoint_every,
+            resume, overwrite, eval_episodes, save_replay_buffer, progress_bar, verbose, gym_packages, callbacks, entry,
+            conf_file,
+        )  # fmt: skip
+    finally:
+        lock.release()
+        if created is not None:  # a start refused before it wrote anything leaves no folder behind
+            for folder in [out, *out.parents]:
+                if not folder.is_dir() or any(folder.iterdir()):
+                    break
+                folder.rmdir()
+                if folder == created:
+                    break
+
+
+def _train_claimed(
+    out: Path,
+    created: Path | None,
+    lock: RunLock,
+    algo: str,
+    env_id: str,
+    variant: str,
+    timesteps: int | None,
+    seed: int,
+    n_envs: int,
+    her: bool,
+    hyperparams: dict[str, Any] | None,
+    checkpoint_every: int,
+    resume: bool,
+    overwrite: bool,
+    eval_episodes: int,
+    save_replay_buffer: bool,
+    progress_bar: bool,
+    verbose: int,
+    gym_packages: tuple[str, ...] | list[str],
+    callbacks: list[BaseCallback] | None,
+    entry: dict[str, Any] | None,
+    conf_file: str | Path | None,
+) -> dict[str, Any]:
+    """:func:`train_run`'s body, in a folder this process holds."""
+    leftovers = None if resume else abandoned_start(out, lock)
+    if leftovers is not None:  # a start killed before run.json (SIGKILL, OOM): what it wrote is ours to clear
+        for path in leftovers:
+            remove(path)
+        if (out / REPLACED).is_dir():  # it was an overwrite: the old run comes back
+            restore(out / REPLACED)
+        if verbose and leftovers:
+            names = ", ".join(p.name for p in leftovers)
+            print(f"removed what a start killed before it began left in {out}: {names}", file=sys.stderr)
     user_overrides: dict[str, Any] = {}
     extends = False  # resume a finished run: train it on to a larger timesteps
     if resume:
@@ -138,26 +206,26 @@ def train_run(
             importlib.import_module(package)
         hyperparams, timesteps = run["hyperparams"], timesteps or run["timesteps"]
     else:
-        if overwrite and out.exists() and any(out.iterdir()):
+        if overwrite and _entries(out):
             _check_ours(out)  # before anything else: a folder that is not a run of ours is never touched
-        elif out.exists() and any(out.iterdir()):
+        elif _entries(out):
             raise RunExistsError(out)
         if algo not in ALGOS:
             raise ValueError(f"algo must be one of {sorted(ALGOS)}, got {algo!r}")
+        if entry is None and conf_file is not None:
+            raise ValueError("conf_file names where entry was read from: pass entry too")
+        env_id = resolve_env_id(env_id)  # "KukaReach" trains KukaReach-v0, with KukaReach-v0's YAML entry
         user_overrides = dict(hyperparams or {})
         # A caller's entry is checked as overrides are: its rl-zoo3 keys are honoured or refused, never dropped.
-        _check_overrides({**(entry or {}), **user_overrides}, variant, n_envs)
+        check_overrides({**(entry or {}), **user_overrides}, variant, n_envs)
         hyperparams = {**(load_hyperparams(algo, env_id) if entry is None else entry), **user_overrides}
         timesteps = timesteps or int(hyperparams["n_timesteps"])
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {sorted(VARIANTS)}, got {variant!r}")
-    # The outermost folder this call creates: removed again if the run cannot start.
-    created = None if out.exists() else next(p for p in [*reversed(out.parents), out] if not p.exists())
-    out.mkdir(parents=True, exist_ok=True)
     # A finished run's folder holds what a checkpoint does (model.zip, episodes.json, maybe replay_buffer.pkl).
     checkpoint = (out if extends else _latest_checkpoint(out)) if resume else None
     # --overwrite: the old run is set aside, and deleted only once the new one is built; restored if it fails.
-    replaced = _set_aside(out) if not resume and any(out.iterdir()) else None
+    replaced = set_aside(out) if not resume and _entries(out) else None
     env = None
     try:
         if checkpoint is not None:
@@ -176,6 +244,8 @@ def train_run(
         )
         if checkpoint is not None:
             model = _load_checkpoint(algo, checkpoint, env)
+            if not extends and timesteps != run["timesteps"]:  # run.json says the total the run now trains to
+                save_json(out / "run.json", {**run, "timesteps": timesteps})
             if extends:  # running again until _finish: an interrupt from here on leaves checkpoints to resume from
                 history = sorted({*run.get("extended_from", []), run["trained_timesteps"]})
                 save_json(
@@ -198,16 +268,18 @@ def train_run(
                     "eval_episodes": eval_episodes,
                     "save_replay_buffer": save_replay_buffer,
                     "gym_packages": list(gym_packages),
+                    "conf_file": None if conf_file is None else str(Path(conf_file).resolve()),
                 },
             )
     except BaseException:
         if env is not None:
             env.close()
         if checkpoint is None:  # a run that never started leaves nothing behind, and the replaced run comes back
-            for path in [created] if created else [p for p in out.iterdir() if p != replaced]:
-                _remove(path)
+            for path in _entries(out):
+                if path != replaced:
+                    remove(path)
             if replaced is not None:
-                _restore(replaced)
+                restore(replaced)
         raise
     if replaced is not None:
         shutil.rmtree(replaced)
@@ -237,6 +309,16 @@ def train_run(
         except KeyboardInterrupt:
             write_checkpoint(out, model, episodes)
             raise
+        except Exception as error:
+            if not _diverged(model):
+                raise
+            run = json.loads((out / "run.json").read_text())
+            save_json(out / "run.json", {**run, "status": "diverged", "diverged_at": model.num_timesteps})
+            rate = hyperparams.get("learning_rate", "the algorithm's default")
+            raise RunError(
+                f"training diverged at step {model.num_timesteps}: the networks' weights are not finite (NaN or inf), "
+                f"which ended in: {error}; lower learning_rate ({rate})"
+            ) from error
         # The trained model as a checkpoint too: an interrupt in the final evaluation or plot leaves a run that
         # --resume finishes, whatever checkpoint_every was.
         write_checkpoint(out, model, episodes)
@@ -244,6 +326,11 @@ def train_run(
         env.close()
         logger.close()  # progress.csv and the TensorBoard writer: closed, not left to the garbage collector
     return _finish(out, model, env_id, hyperparams, episodes, eval_episodes, save_replay_buffer)
+
+
+def _diverged(model: OffPolicyAlgorithm) -> bool:
+    """Whether any weight of the policy (actor and critic) is NaN or infinite."""
+    return not all(bool(th.isfinite(p).all()) for p in model.policy.parameters())
 
 
 #: train_run's defaults: an argument left at its default with ``resume`` means "as the run was started".
@@ -275,7 +362,7 @@ def _check_resume(run: dict[str, Any], given: dict[str, Any], hyperparams: dict[
         raise ValueError(f"resume continues the run as it was started; these differ: {'; '.join(differ)}")
 
 
-def _check_overrides(overrides: dict[str, Any], variant: str, n_envs: int) -> None:
+def check_overrides(overrides: dict[str, Any], variant: str, n_envs: int) -> None:
     """Refuse the rl-zoo3 keys a run would not honour, in one line naming them (never a silent drop)."""
     refused = []
     if overrides.get("n_envs", n_envs) != n_envs:
@@ -355,8 +442,12 @@ def _resumable_run(out: Path, timesteps: int | None) -> dict[str, Any]:
         raise RunError(f"no checkpoint to resume from in {out}")
     run = json.loads((out / "run.json").read_text())
     # An extension stopped before its first checkpoint: the finished run's files are still there to start from.
-    if _latest_checkpoint(out) is None and not ("extended_from" in run and (out / "model.zip").is_file()):
+    checkpoint = _latest_checkpoint(out)
+    if checkpoint is None and not ("extended_from" in run and (out / "model.zip").is_file()):
         raise RunError(f"no checkpoint to resume from in {out}")
+    at = _steps_of(checkpoint) if checkpoint is not None else run["trained_timesteps"]
+    if timesteps is not None and timesteps < at:  # it would end short, marked finished, its buffer deleted
+        raise RunError(f"{out}: the run is at {at} steps, above --timesteps {timesteps}: resume with at least {at}")
     return run
 
 
@@ -370,12 +461,16 @@ def write_checkpoint(out: Path, model: OffPolicyAlgorithm, episodes: list[dict[s
     partial = folder / f".step_{model.num_timesteps}.partial"
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
-    model.save(partial / "model.zip")
-    model.save_replay_buffer(partial / "replay_buffer.pkl")
-    save_json(partial / "episodes.json", episodes)
-    for path in partial.iterdir():  # survive a lost machine, not only a killed process
-        with open(path, "rb") as file:
-            os.fsync(file.fileno())
+    try:
+        model.save(partial / "model.zip")
+        model.save_replay_buffer(partial / "replay_buffer.pkl")
+        save_json(partial / "episodes.json", episodes)
+        for path in partial.iterdir():  # survive a lost machine, not only a killed process
+            with open(path, "rb") as file:
+                os.fsync(file.fileno())
+    except BaseException:  # a full disk, an interrupt: the half-written copy does not hold on to the space
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
     shutil.rmtree(final, ignore_errors=True)
     os.replace(partial, final)
     for old in folder.iterdir():
@@ -482,6 +577,8 @@ class _EpisodeLog(BaseCallback):
         self.episodes = episodes
 
     def _on_step(self) -> bool:
+        if not np.isfinite(self.locals["actions"]).all():  # an env that takes NaN actions: stop at the first one
+            raise FloatingPointError(f"the policy's actions are not finite: {self.locals['actions']}")
         for rank, info in enumerate(self.locals["infos"]):
             if "episode" in info:
                 episode = {
@@ -515,23 +612,13 @@ class _Checkpoints(BaseCallback):
             self.last = self.num_timesteps
 
 
-#: What a run of ours writes into its folder (hidden partial files and the set-aside folder start with a dot).
-RUN_FILES = (
-    "run.json",
-    "episodes.json",
-    "eval.json",
-    "model.zip",
-    "replay_buffer.pkl",
-    "learning_curve.png",
-    "progress.csv",
-    "tb",
-    "checkpoints",
-)
-_REPLACED = ".replaced"
+def _entries(out: Path) -> list[Path]:
+    """What ``out`` holds besides this process's lock."""
+    return [p for p in out.iterdir() if p.name != LOCK]
 
 
 def _check_ours(out: Path) -> None:
-    """Refuse to overwrite ``out`` unless it holds a run of this package and nothing else."""
+    """Refuse to overwrite ``out`` unless it holds a run of this package and nothing else, at any depth."""
     try:
         run = json.loads((out / "run.json").read_text())
         ours = isinstance(run, dict) and {"algo", "env_id", "status"} <= set(run)
@@ -539,39 +626,10 @@ def _check_ours(out: Path) -> None:
         ours = False
     if not ours:
         raise RunError(f"{out} holds no run of sb3-hybrid-ddpg (no run.json of ours): overwrite refused")
-    foreign = sorted(
-        p.name
-        for p in out.iterdir()
-        if p.name not in RUN_FILES
-        and not p.name.endswith((".monitor.csv", ".partial", ".partial.zip"))
-        and p.name != _REPLACED
-    )
+    foreign = foreign_files(out)
     if foreign:
-        raise RunError(f"{out} holds files that are not the run's ({', '.join(foreign)}): overwrite refused")
-
-
-def _set_aside(out: Path) -> Path:
-    aside = out / _REPLACED
-    if aside.exists():  # left by an overwrite that was killed before it could finish: that old run is gone anyway
-        shutil.rmtree(aside)
-    entries = list(out.iterdir())
-    aside.mkdir()
-    for path in entries:
-        os.replace(path, aside / path.name)
-    return aside
-
-
-def _restore(aside: Path) -> None:
-    for path in aside.iterdir():
-        os.replace(path, aside.parent / path.name)
-    aside.rmdir()
-
-
-def _remove(path: Path) -> None:
-    if path.is_dir():
-        shutil.rmtree(path)
-    else:
-        path.unlink()
+        shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
+        raise RunError(f"{out} holds files that are not the run's ({shown}): overwrite refused")
 
 
 def _save_model(model: OffPolicyAlgorithm, path: Path) -> None:
@@ -604,6 +662,7 @@ def _describe(
             buffer_kwargs[name] = getattr(buffer, name)
     # What was trained: a native-reward run does not list the entry's HybridRewardWrapper.
     recorded = {k: v for k, v in hyperparams.items() if k != "env_wrapper" or wrapper is not None}
+    recorded["policy"] = policy_name(hyperparams, env)
     return {
         "status": "running",
         "algo": algo,
@@ -611,10 +670,12 @@ def _describe(
         "variant": variant,
         "seed": seed,
         "n_envs": n_envs,
-        "her": her,
+        # What was built: HER whether --her asked for it or the entry's buffer is HER's; the policy SB3 was given.
+        "her": isinstance(buffer, HerReplayBuffer),
         "timesteps": timesteps,
         "reward": {"wrapper": "HybridRewardWrapper", **wrapper.constants()} if wrapper else "native",
         "buffer": {"class": f"{type(buffer).__module__}.{type(buffer).__qualname__}", "kwargs": buffer_kwargs},
+        "policy_class": f"{type(model.policy).__module__}.{type(model.policy).__qualname__}",
         "hyperparams": json.loads(json.dumps(recorded, default=str)),
         "versions": {name: _version(name) for name in _PACKAGES},
         "commit": _commit(),

@@ -16,6 +16,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch as th
 import yaml
 from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
 from stable_baselines3.common.buffers import ReplayBuffer
@@ -29,7 +30,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from .buffers import RewardRankedDictReplayBuffer, RewardRankedReplayBuffer
 from .callbacks import RewardTermsCallback
 from .envs.quiet import quiet_output
-from .her import EpisodeRankedHerReplayBuffer, SuccessTerminalHerReplayBuffer
+from .her import EpisodeRankedHerReplayBuffer, SuccessTerminalHerReplayBuffer, check_her_kwargs
 from .wrappers import HybridRewardWrapper, goal_distance
 
 ALGOS: dict[str, type[OffPolicyAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
@@ -57,9 +58,13 @@ def variant_of(reward: str | None = None, buffer: str | None = None, variant: st
     }
     name = next(n for n, spec in VARIANTS.items() if spec == axes)
     if variant is not None and name != variant:
+        reward_name = next(k for k, v in REWARDS.items() if v == base["zone_shaping"])
+        buffer_name = next(k for k, v in BUFFER_KINDS.items() if v == base["ranked_buffer"])
+        own = f"reward {reward_name} with buffer {buffer_name}"
+        asked = ", ".join(f"{axis} {value}" for axis, value in (("reward", reward), ("buffer", buffer)) if value)
         raise ValueError(
-            f"variant {variant} is not reward {reward or 'as it'} with buffer {buffer or 'as it'} (that is {name}): "
-            "give the variant or the axes"
+            f"variant {variant} is {own}; {asked} with it would be variant {name}: give the variant or the axes, "
+            "not both"
         )
     return name
 
@@ -81,6 +86,21 @@ _ZOO_ONLY_KEYS = {
     "normalize",
     "callback",
 }
+
+
+def resolve_env_id(env_id: str) -> str:
+    """The id ``gym.make(env_id)`` makes: an unversioned id (``KukaReach``) is its latest version's, whose YAML
+    entry a run then trains with; an unknown id raises Gymnasium's own error naming it."""
+    from gymnasium.envs.registration import find_highest_version, get_env_id, parse_env_id
+
+    if env_id in gym.registry:
+        return env_id
+    namespace, name, version = parse_env_id(env_id)
+    latest = find_highest_version(namespace, name) if version is None else None
+    if latest is not None:
+        return get_env_id(namespace, name, latest)
+    gym.spec(env_id)  # raises gymnasium.error.Error, with its suggestions
+    return env_id
 
 
 def load_hyperparams(algo: str, env_id: str = "KukaReach-v0") -> dict[str, Any]:
@@ -181,16 +201,22 @@ def build_model(
         ones; an entry whose ``replay_buffer_class`` is ``HerReplayBuffer`` uses HER too
     """
     _check_values(hyperparams)
+    if not isinstance(env.action_space, gym.spaces.Box):
+        raise ValueError(
+            f"{ALGOS[algo].__name__} needs a continuous (Box) action space; this env's is {env.action_space}"
+        )
     # A deep copy: SB3 writes into policy_kwargs (DDPG sets n_critics), which must not reach the caller's entry.
     kwargs = copy.deepcopy({k: v for k, v in hyperparams.items() if k not in _ZOO_ONLY_KEYS})
     dict_obs = isinstance(env.observation_space, gym.spaces.Dict)
-    policy = hyperparams.get("policy", "MlpPolicy")
-    if dict_obs and policy == "MlpPolicy":
-        policy = "MultiInputPolicy"
+    policy = policy_name(hyperparams, env)
+    if "policy_kwargs" in kwargs:  # rl-zoo3's string form, "dict(net_arch=[64, 64], activation_fn=nn.Tanh)"
+        kwargs["policy_kwargs"] = policy_kwargs_of(kwargs["policy_kwargs"])
+    if isinstance(kwargs.get("train_freq"), list):  # YAML has no tuples; SB3 takes (n, "episode") as a tuple only
+        kwargs["train_freq"] = tuple(kwargs["train_freq"])
     if isinstance(kwargs.get("learning_rate"), str):
         kwargs["learning_rate"] = _schedule("learning_rate", kwargs["learning_rate"])
     if hyperparams.get("noise_type"):  # rl-zoo3's two kinds, with its default scale
-        n_actions = env.action_space.shape[-1]  # type: ignore[index]
+        n_actions = env.action_space.shape[-1]
         std = float(hyperparams.get("noise_std", 0.1))
         noise = NOISES[hyperparams["noise_type"]]
         kwargs["action_noise"] = noise(np.zeros(n_actions), std * np.ones(n_actions))
@@ -219,7 +245,9 @@ def build_model(
         buffer_class, buffer_kwargs = ReplayBuffer, entry_buffer_kwargs  # SB3 picks the Dict twin itself
     # The variant's buffer takes its own keys; an entry's keys of another buffer (HER's, the ranked buffer's) stay out.
     taken = {k: v for k, v in buffer_kwargs.items() if k in buffer_keywords(buffer_class)}
-    _check_values(taken, _HER_CHECKS)
+    if issubclass(buffer_class, HerReplayBuffer):
+        check_her_kwargs(taken)
+        _check_her_start(hyperparams, env)
     if buffer_class is not ReplayBuffer:
         kwargs["replay_buffer_class"] = buffer_class
     if taken or buffer_class is not ReplayBuffer:
@@ -300,6 +328,11 @@ def _is_number(value: Any, low: float, high: float, low_open: bool = False) -> b
 #: deep inside training (after the run folder was made). Keys left out are SB3's own to check.
 _VALUE_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
     "gamma": (lambda v: _is_number(v, 0, 1, low_open=True), "in (0, 1]"),
+    # 0 learns nothing; above 1 Adam diverges at once (1e10: NaN actions within a few steps).
+    "learning_rate": (
+        lambda v: isinstance(v, str) or _is_number(v, 0, 1, low_open=True),
+        "a number in (0, 1] or rl-zoo3's 'lin_<initial value>'",
+    ),
     "tau": (lambda v: _is_number(v, 0, 1, low_open=True), "in (0, 1]"),
     "batch_size": (lambda v: _is_int(v, 1), "an integer >= 1"),
     "buffer_size": (lambda v: _is_int(v, 1), "an integer >= 1"),
@@ -312,20 +345,80 @@ _VALUE_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
 }
 
 
-#: HER's keys, which SB3 takes without a check (a negative n_sampled_goal ends in a ZeroDivisionError).
-_HER_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
-    "n_sampled_goal": (lambda v: _is_int(v, 0), "an integer >= 0"),
-    "goal_selection_strategy": (lambda v: v in ("future", "final", "episode"), "'future', 'final' or 'episode'"),
-}
-
-
-def _check_values(
-    hyperparams: dict[str, Any], checks: dict[str, tuple[Callable[[Any], bool], str]] | None = None
-) -> None:
-    """Refuse, naming it, a value in ``checks`` (:data:`_VALUE_CHECKS`) that SB3 would not refuse itself up front."""
-    for key, (ok, allowed) in (checks or _VALUE_CHECKS).items():
+def _check_values(hyperparams: dict[str, Any]) -> None:
+    """Refuse, naming it, a value of :data:`_VALUE_CHECKS` that SB3 would not refuse itself up front, and any
+    non-finite number at any depth (JSON's ``Infinity``, YAML's ``.inf`` / ``.nan``)."""
+    _check_finite(hyperparams, "")
+    for key, (ok, allowed) in _VALUE_CHECKS.items():
         if key in hyperparams and not ok(hyperparams[key]):
             raise ValueError(f"{key} must be {allowed}, got {hyperparams[key]!r}")
+
+
+def _check_finite(value: Any, where: str) -> None:
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"{where or 'value'} must be a finite number, got {value!r}")
+    items = value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, list) else ()
+    for key, item in items:
+        _check_finite(
+            item, f"{where}.{key}" if where and isinstance(key, str) else f"{where}[{key}]" if where else str(key)
+        )
+
+
+def _check_her_start(hyperparams: dict[str, Any], env: VecEnv) -> None:
+    """HER samples goals only from finished episodes: SB3 fails mid-training if the first gradient step comes
+    before the first episode can end ("Unable to sample before the end of the first episode")."""
+    limit = _episode_limit(env.envs[0]) if hasattr(env, "envs") else None
+    learning_starts = hyperparams.get("learning_starts", 100)
+    # Each of the n envs has taken learning_starts / n + 1 steps when the first gradient step comes.
+    if limit is not None and learning_starts // env.num_envs + 1 < limit:
+        least = (limit - 1) * env.num_envs
+        raise ValueError(
+            f"learning_starts must be >= {least} with HER here (episodes of {limit} steps x {env.num_envs} envs: "
+            f"HER samples goals from finished episodes only), got {learning_starts}"
+        )
+
+
+def _episode_limit(env: gym.Env) -> int | None:
+    """The step limit of ``env``'s ``TimeLimit`` wrapper, or None if it has none."""
+    layer: Any = env
+    while layer is not None:
+        if isinstance(layer, gym.wrappers.TimeLimit):
+            return int(layer._max_episode_steps)
+        layer = getattr(layer, "env", None)
+    return None
+
+
+def policy_name(hyperparams: dict[str, Any], env: VecEnv) -> str:
+    """The policy the entry asks for, as SB3 builds it on ``env``: ``MultiInputPolicy`` for a ``Dict``
+    observation whatever the entry says (rl-zoo3's ``MlpPolicy`` entries), refused on a flat one."""
+    policy = hyperparams.get("policy", "MlpPolicy")
+    dict_obs = isinstance(env.observation_space, gym.spaces.Dict)
+    if dict_obs and policy == "MlpPolicy":
+        return "MultiInputPolicy"
+    if policy == "MultiInputPolicy" and not dict_obs:
+        raise ValueError(f"policy MultiInputPolicy needs a Dict observation; this env's is {env.observation_space}")
+    return str(policy)
+
+
+#: What rl-zoo3's string forms of ``policy_kwargs`` may name (its YAML files write ``activation_fn=nn.Tanh``).
+_ZOO_NAMES = {"dict": dict, "nn": th.nn, "th": th, "torch": th}
+
+
+def policy_kwargs_of(value: Any) -> dict[str, Any]:
+    """``policy_kwargs`` as SB3 takes them: rl-zoo3's string form evaluated, ``activation_fn: "nn.Tanh"`` resolved."""
+    kwargs = zoo_dict(value)
+    activation = kwargs.get("activation_fn")
+    if isinstance(activation, str):
+        try:
+            resolved = eval(activation, {"__builtins__": {}, **_ZOO_NAMES})  # "nn.Tanh", "th.nn.ReLU"
+        except Exception:
+            resolved = getattr(th.nn, activation, None)  # "Tanh"
+        if not (isinstance(resolved, type) and issubclass(resolved, th.nn.Module)):
+            raise ValueError(
+                f"policy_kwargs.activation_fn must name a torch.nn module such as nn.Tanh, got {activation!r}"
+            )
+        kwargs["activation_fn"] = resolved
+    return kwargs
 
 
 def default_callbacks() -> list[BaseCallback]:
@@ -472,17 +565,24 @@ def _schedule(name: str, value: str) -> LinearSchedule:
     """rl-zoo3's schedule strings: ``lin_<x>`` decays linearly from x to 0 over the call to ``learn``."""
     kind, _, start = value.partition("_")
     try:
-        if kind != "lin":
+        if kind != "lin" or not 0 < float(start) <= 1:
             raise ValueError(kind)
         return LinearSchedule(float(start), 0.0, 1.0)
     except ValueError:
-        raise ValueError(f"{name} must be a number or rl-zoo3's 'lin_<initial value>', got {value!r}") from None
+        raise ValueError(
+            f"{name} must be a number or rl-zoo3's 'lin_<initial value>' in (0, 1], got {value!r}"
+        ) from None
 
 
 def zoo_dict(value: dict[str, Any] | str | None) -> dict[str, Any]:
-    """An rl-zoo3 kwargs entry: a dict, or a string such as "dict(n_sampled_goal=4)"."""
+    """An rl-zoo3 kwargs entry: a dict, or a string such as "dict(n_sampled_goal=4)" (which may name ``nn``)."""
     if isinstance(value, str):
-        return dict(eval(value, {"__builtins__": {}, "dict": dict}))
+        try:
+            value = eval(value, {"__builtins__": {}, **_ZOO_NAMES})
+        except Exception as error:
+            raise ValueError(f"{value!r} is not rl-zoo3's dict(...) form ({type(error).__name__}: {error})") from None
+    if not isinstance(value, dict | None):
+        raise ValueError(f'expected a dict or rl-zoo3\'s "dict(...)" string, got {value!r}')
     return dict(value or {})
 
 

@@ -154,7 +154,32 @@ def score(result: dict[str, float], config: TuneConfig) -> float:
     return result["success_rate"] - 1e-3 * result["mean_episode_length"] / config.eval_max_episode_steps
 
 
-def check_config(config: TuneConfig) -> None:
+def searched_names(config: TuneConfig, sweep: bool = False) -> set[str]:
+    """The names a trial sets: the sampled search space's (or the sweep's constants)."""
+    if sweep:
+        return set(SWEEP_VALUES)
+    verbosity = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)  # an in-memory study, only to read the sampled names
+    try:
+        trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0)).ask()
+    finally:
+        optuna.logging.set_verbosity(verbosity)
+    return set(sample_params(trial, config.tune_learning_rates))
+
+
+def check_config(config: TuneConfig, sweep: bool = False) -> None:
+    """Refuse, before any trial or storage, what ``train`` refuses and any override of a searched value."""
+    given = {
+        *config.hyperparams,
+        *zoo_dict(config.hyperparams.get("replay_buffer_kwargs")),
+        *reward_kwargs_of(config.hyperparams),
+    }
+    overridden = sorted(given & searched_names(config, sweep))
+    if overridden:
+        raise ValueError(
+            f"hyperparams {', '.join(overridden)}: the study samples {'it' if len(overridden) == 1 else 'them'}, and "
+            "each trial's value would replace yours; leave them out (or tune them in a study of your own)"
+        )
     if VARIANTS.get(config.variant, {}).get("zone_shaping") is None:
         tunable = sorted(v for v, spec in VARIANTS.items() if spec["zone_shaping"])
         raise ValueError(f"variant must use the hybrid reward to tune it, one of {tunable}; got {config.variant!r}")
@@ -162,8 +187,15 @@ def check_config(config: TuneConfig) -> None:
         raise ValueError(f"seeds_per_trial must be an integer >= 1, got {config.seeds_per_trial!r}")
     # The env and the reward on it, built once before any trial: a bad id or a flat env without a distance is one
     # error here, not a traceback per trial written into the study.
+    from .runs import check_overrides
+
     entry = {**load_hyperparams(config.algo, config.env_id), **config.hyperparams}
-    make_env(config.env_id, config.variant, env_kwargs=entry.get("env_kwargs")).close()
+    check_overrides(entry, config.variant, 1)
+    env = make_env(config.env_id, config.variant, env_kwargs=entry.get("env_kwargs"))
+    try:  # every value train refuses up front, refused here before three failed trials say it
+        build_model(config.algo, env, config.variant, entry)
+    finally:
+        env.close()
 
 
 def objective(trial: optuna.Trial, config: TuneConfig, sweep: bool = False) -> float:
@@ -270,7 +302,14 @@ def make_storage(url: str, heartbeat_interval: int = 30, grace_period: int = 120
             f"storage {url!r} is not a database URL (sqlite:///file.db, postgresql://user:password@host/db) "
             "nor journal:<file>"
         ) from None
-    if parsed.drivername == "sqlite" and parsed.database not in (None, "", ":memory:"):
+    if parsed.drivername.startswith("sqlite") and parsed.database in (None, "", ":memory:"):
+        # Its heartbeat thread opens a connection of its own, to another, empty database; and the study is gone
+        # at exit, shared with no other worker.
+        raise ValueError(
+            f"storage {url}: an in-memory database is lost when the command ends; name a file, "
+            "e.g. sqlite:///runs/tune.db"
+        )
+    if parsed.drivername == "sqlite" and parsed.database:
         folder = Path(parsed.database).parent
         if not folder.is_dir():
             raise ValueError(f"storage {url}: folder {folder} does not exist")
@@ -324,7 +363,7 @@ def run_study(
     A failing trial is recorded as failed and the study goes on. ``Ctrl-C`` marks the running trial
     failed and queues its parameters again, so that running the same command resumes the study.
     """
-    check_config(config)
+    check_config(config, sweep)
     if sampler_name not in SAMPLERS:
         raise ValueError(f"sampler_name must be one of {sorted(SAMPLERS)}, got {sampler_name!r}")
     if sweep:
@@ -358,9 +397,10 @@ def run_study(
 
     def run_trial(trial: optuna.Trial) -> float:
         running[:] = [trial]
+        _wait_for_room(study, trial, n_trials, finished, heartbeat_interval)
         try:
             return objective(trial, config, sweep)
-        except optuna.TrialPruned:
+        except (optuna.TrialPruned, _StudyFull):
             raise
         except Exception as error:
             trial.set_user_attr("fail_reason", f"{type(error).__name__}: {error}")
@@ -369,6 +409,9 @@ def run_study(
     failures: list[optuna.trial.FrozenTrial] = []
 
     def stop_after_repeated_failures(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+        if SURPLUS in trial.user_attrs:  # not run: the study was full
+            study.stop()
+            return
         # A trial that fails is retried by the next one; the same failure three times in a row is a set-up error.
         failures[:] = [*failures, trial] if trial.state == TrialState.FAIL else []
         if len(failures) >= MAX_FAILURES_IN_A_ROW:
@@ -401,11 +444,44 @@ def run_study(
     return study
 
 
+#: The user attribute of a trial that was not run because the study already held its finished trials.
+SURPLUS = "surplus"
+
+
+class _StudyFull(Exception):
+    """Raised in a trial asked for by a worker while others finished the study's last trials."""
+
+
+def _wait_for_room(
+    study: optuna.Study, trial: optuna.Trial, n_trials: int, finished: tuple[TrialState, ...], poll: float
+) -> None:
+    """Run ``trial`` only if the trials before it, finished or still running, leave room for it.
+
+    Workers each ask Optuna for a trial before the others' end: with ``n_trials`` 3, two workers would otherwise
+    finish a fourth. Optuna cannot take a trial back, so the one not needed ends failed, marked :data:`SURPLUS`,
+    and counts for nothing; while a trial before it still runs (and may yet fail), it waits.
+    """
+    while True:
+        before = [t for t in study.get_trials(deepcopy=False) if t.number < trial.number]
+        done = sum(t.state in finished for t in before)
+        alive = sum(t.state == TrialState.RUNNING for t in before)
+        if done + alive < n_trials:
+            return
+        if done >= n_trials:
+            trial.set_user_attr(SURPLUS, f"not run: the study already held {n_trials} finished trials")
+            study.stop()
+            raise _StudyFull
+        time.sleep(min(poll, 5.0))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            optuna.storages.fail_stale_trials(study)  # a killed worker's trial frees its place (heartbeat storages)
+
+
 class _NoInterruptTraceback(logging.Filter):
     """Optuna logs a Ctrl-C as a failed trial with its whole traceback; the command says it in one line instead."""
 
     def filter(self, record: logging.LogRecord) -> bool:
-        return not (record.exc_info and record.exc_info[0] is KeyboardInterrupt)
+        return not (record.exc_info and record.exc_info[0] in (KeyboardInterrupt, _StudyFull))
 
 
 def write_best(study: optuna.Study, config: TuneConfig, out: Path) -> tuple[Path, Path]:

@@ -143,6 +143,19 @@ class HybridRewardWrapper(gym.Wrapper):
             "gamma": gamma,
         }
         constants = {**PRESETS[preset], **{k: v for k, v in given.items() if v is not None}}
+        numbers = {
+            **constants,
+            "distance_scale": distance_scale,
+            "distance_decay": distance_decay,
+            "direction_tolerance": direction_tolerance,
+            "action_cost": action_cost,
+            **({} if success_threshold is None else {"success_threshold": success_threshold}),
+        }
+        for name, value in numbers.items():  # NaN passes every comparison below, and inf makes the reward inf
+            if not (isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)):
+                raise TypeError(f"{name} must be a number, got {value!r} ({type(value).__name__})")
+            if not np.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
         gamma = constants["gamma"]
         zone1_radius, zone2_radius = constants["zone1_radius"], constants["zone2_radius"]
         if zone_shaping not in ZONE_SHAPINGS:

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
+import yaml
 from stable_baselines3 import DDPG
 from stable_baselines3.common.monitor import load_results
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -182,7 +184,7 @@ def test_a_finished_run_is_never_overwritten(tmp_path):
         (["train", "--hyperparams", '{"gradient_steps": 0}'], 2, "gradient_steps"),
         (["train", "--hyperparams", '{"noise_type": "bogus"}'], 2, "noise_type"),
         (["train", "--hyperparams", '{"noise_std": -1}'], 2, "noise_std"),
-        (["train", "--hyperparams", '{"learning_rate": -1}'], 2, "learning rate"),
+        (["train", "--hyperparams", '{"learning_rate": -1}'], 2, "learning_rate"),
         (["train", "--hyperparams", '{"learning_rate": "lin_abc"}'], 2, "lin_abc"),
         (["train", "--hyperparams", '{"unknown_key": 1}'], 2, "unknown_key"),
         (["train", "--hyperparams", '{"policy": "CnnPolicy"}'], 2, "CnnPolicy"),
@@ -226,12 +228,63 @@ def test_a_finished_run_is_never_overwritten(tmp_path):
         ),
         (["train", "--conf-file", str(TUNED)], 2, "which trains on the native reward"),  # its reward needs a variant
         (["train", "--resume", "--conf-file", str(TUNED), "--variant", "potential"], 2, "resume continues"),
+        # Issue #41's sweep: values dropped without a word, tracebacks, messages that did not say what is wrong.
+        (["train", "--output-dir", ""], 2, "--output-dir"),
+        (["evaluate", "run/model.zip", "--gif", ""], 2, "--gif"),
+        (["evaluate", "run/model.zip", "--gif", "g.txt"], 2, "must end in .gif"),
+        (["evaluate", "emptydir"], 2, "holds no model.zip"),
+        (["train", "--timesteps", "99999999999999999999"], 2, "--timesteps"),
+        (["train", "--n-envs", "1000"], 2, "--n-envs"),
+        (["train", "--threads", "1000"], 2, "--threads"),
+        (["train", "--seed", "99999999999"], 2, "--seed"),
+        (["tune", "--timesteps", "99999999999999999999"], 2, "--timesteps"),
+        (["tune", "--sampler-seed", "-1"], 2, "--sampler-seed"),
+        (["tune", "--grace-period", "10", "--heartbeat-interval", "30"], 2, "--grace-period"),
+        (["tune", "--sweep", "--sampler", "random"], 2, "--sampler random"),
+        (["tune", "--storage", "sqlite://"], 2, "in-memory"),
+        (["tune", "--storage", "sqlite:///:memory:"], 2, "in-memory"),
+        (["tune", "--hyperparams", '{"gamma": 0.5}'], 2, "gamma: the study samples it"),
+        (["tune", "--hyperparams", '{"replay_buffer_kwargs": {"drop_fraction": 0.2}}'], 2, "drop_fraction"),
+        (["tune", "--sweep", "--hyperparams", HYBRID.format('"sparse_reward": 5')], 2, "sparse_reward"),
+        (["tune", "--hyperparams", '{"batch_size": 0}'], 2, "batch_size"),
+        (["tune", "--hyperparams", '{"n_envs": 4}'], 2, "n_envs"),
+        (["train", "--hyperparams", '{"learning_rate": 0}'], 2, "learning_rate"),
+        (["train", "--hyperparams", '{"learning_rate": 1e10}'], 2, "learning_rate"),
+        (["train", "--hyperparams", '{"learning_rate": "lin_50"}'], 2, "lin_50"),
+        (["train", "--hyperparams", '{"learning_rate": Infinity}'], 2, "learning_rate must be a finite number"),
+        (["train", "--hyperparams", '{"noise_std": NaN}'], 2, "noise_std must be a finite number"),
+        (["train", "--conf-file", "inf.yml"], 2, "gamma must be a finite number"),
+        (
+            ["train", "--variant", "hybrid", "--hyperparams", HYBRID.format('"sparse_reward": NaN')],
+            2,
+            "sparse_reward must be a finite number",
+        ),
+        (["train", "--hyperparams", '{"policy_kwargs": "dict(net_arch=[16], activation_fn=nn.Bogus)"}'], 2, "Bogus"),
+        (["train", "--hyperparams", '{"policy_kwargs": {"activation_fn": "nn.Linear2"}}'], 2, "activation_fn"),
+        (["train", "--hyperparams", '{"policy_kwargs": "dict(net_arch=[16]"}'], 2, "dict(...)"),
+        (["train", "--hyperparams", '{"policy": "MultiInputPolicy"}'], 2, "MultiInputPolicy needs a Dict"),
+        (["train", "--env", "CartPole-v1"], 2, "continuous (Box) action space"),
+        (["train", "--variant", "ranked", "--buffer", "sb3"], 2, "would be variant original"),
+        (["train", "--conf-file", "scalar.yml"], 2, "not a mapping"),
+        (["train", "--conf-file", "empty.yml"], 2, "is empty"),
+        (["train", "--conf-file", "list.yml"], 2, "holds a list"),
+        (
+            ["train", "--env", "KukaReachGoal-v0", "--her", "--hyperparams", '{"learning_starts": 10}'],
+            2,
+            "learning_starts must be >=",
+        ),
+        (["train", "--env", "KukaReachGoal-v0", "--hyperparams", '{"learning_starts": 10}'], 2, "learning_starts"),
     ],
 )
 def test_bad_arguments_end_in_one_line_and_leave_nothing_behind(tmp_path, monkeypatch, capsys, args, status, names):
     (tmp_path / "broken.zip").write_bytes(b"PK\x03\x04 not a model")
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "model.zip").write_bytes((tmp_path / "broken.zip").read_bytes())
+    (tmp_path / "emptydir").mkdir()
+    (tmp_path / "scalar.yml").write_text("KukaReach-v0: 3\n")
+    (tmp_path / "empty.yml").write_text("")
+    (tmp_path / "list.yml").write_text("- KukaReach-v0\n")
+    (tmp_path / "inf.yml").write_text("KukaReach-v0: {n_timesteps: 100, gamma: .inf}\n")
     before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
     monkeypatch.chdir(tmp_path)  # in-process: the command's own code, without a Python start per case
     try:
@@ -469,6 +522,9 @@ def test_overwrite_never_touches_a_folder_that_is_not_a_run_of_ours(tmp_path):
     (precious / "t.txt").write_text("x")
     # The repro of issue #22: the env is checked after the folder was deleted.
     code, _, err = cli("train", "--overwrite", "--output-dir", str(precious), "--env", "NoSuchEnv-v0", *FAST)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "NoSuchEnv" in err  # the id first, now
+    assert (precious / "t.txt").read_text() == "x" and sorted(precious.iterdir()) == [precious / "t.txt"]
+    code, _, err = cli("train", "--overwrite", "--output-dir", str(precious), *FAST)
     assert code == 1 and len(err.strip().splitlines()) == 1 and "overwrite refused" in err
     assert (precious / "t.txt").read_text() == "x" and sorted(precious.iterdir()) == [precious / "t.txt"]
     # A run folder with a file of the user's in it is refused too, and the file named.
@@ -657,3 +713,127 @@ def test_a_run_closes_its_log_files(tmp_path):
         train_run(tmp_path / "run", timesteps=60, hyperparams=TINY, eval_episodes=1, verbose=0)
         gc.collect()  # an unclosed progress.csv would warn here, when its logger is collected
     assert not [w for w in caught if issubclass(w.category, ResourceWarning)], [str(w.message) for w in caught]
+
+
+def test_an_unversioned_env_id_trains_its_latest_version_with_that_versions_entry(tmp_path):
+    """Issue #41: `--env KukaReach` made KukaReach-v0 but trained with the `default:` entry."""
+    code, _, err = cli("train", "--env", "KukaReach", *FAST, cwd=tmp_path)
+    assert code == 0, err
+    run = strict_json(tmp_path / "runs" / "ddpg" / "KukaReach-v0_ranked_seed0" / "run.json")
+    shipped = load_hyperparams("ddpg", "KukaReach-v0")
+    assert run["env_id"] == "KukaReach-v0" and run["hyperparams"]["gamma"] == shipped["gamma"]
+
+
+def test_run_json_records_what_was_built(tmp_path):
+    """Issue #41: the goal env's entry trains with HER without --her; a Dict env gets MultiInputPolicy."""
+    out = tmp_path / "run"
+    conf = tmp_path / "mine.yml"
+    conf.write_text(
+        yaml.safe_dump({"KukaReachGoal-v0": {**load_hyperparams("ddpg", "KukaReachGoal-v0"), "policy": "MlpPolicy"}})
+    )
+    main(["train", "--env", "KukaReachGoal-v0", "--output-dir", str(out), "--conf-file", str(conf), *FAST])
+    run = strict_json(out / "run.json")
+    assert run["her"] is True and run["buffer"]["class"].endswith("EpisodeRankedHerReplayBuffer")
+    assert run["hyperparams"]["policy"] == "MultiInputPolicy"
+    assert run["policy_class"] == "stable_baselines3.td3.policies.MultiInputPolicy"
+    assert run["conf_file"] == str(conf.resolve())
+    code, _, err = cli("train", "--output-dir", str(tmp_path / "flat"), *FAST)
+    assert code == 0 and strict_json(tmp_path / "flat" / "run.json")["her"] is False, err
+
+
+def test_rl_zoo3_string_policy_kwargs_and_list_train_freq_build_what_they_say():
+    env = make_env("KukaReach-v0", "original")
+    entry = {**TINY, "policy_kwargs": "dict(net_arch=[8, 8], activation_fn=nn.Tanh)", "train_freq": [1, "episode"]}
+    model = build_model("ddpg", env, "original", entry)
+    assert model.policy_kwargs["activation_fn"] is torch.nn.Tanh
+    assert any(isinstance(m, torch.nn.Tanh) for m in model.actor.modules())
+    assert model.train_freq.unit.value == "episode" and model.train_freq.frequency == 1
+    model = build_model(
+        "ddpg", env, "original", {**TINY, "policy_kwargs": {"net_arch": [8], "activation_fn": "nn.ReLU"}}
+    )
+    assert model.policy_kwargs["activation_fn"] is torch.nn.ReLU
+    env.close()
+
+
+def test_evaluate_names_the_wrong_algo_and_a_missing_env(tmp_path):
+    out = tmp_path / "run"
+    main(["train", "--output-dir", str(out), *FAST])
+    code, _, err = cli("evaluate", str(out), "--algo", "sac", "--episodes", "1")
+    assert code == 2 and "holds a DDPG or TD3 model" in err and len(err.strip().splitlines()) == 1, err
+    # A goal-env model without its run.json: "pass --env", not SB3's dump of both observation spaces.
+    goal = tmp_path / "goal"
+    main(["train", "--env", "KukaReachGoal-v0", "--output-dir", str(goal), *FAST, "--variant", "original"])
+    alone = tmp_path / "alone.zip"
+    alone.write_bytes((goal / "model.zip").read_bytes())
+    code, _, err = cli("evaluate", str(alone), "--episodes", "1")
+    assert code == 2 and "pass --env" in err and len(err) < 300, err
+    code, stdout, err = cli("evaluate", str(alone), "--episodes", "1", "--env", "KukaReachGoal-v0")
+    assert code == 0 and "success rate" in stdout, err
+
+
+def test_tune_warns_when_no_gradient_step_would_come(tmp_path, capsys):
+    storage = f"sqlite:///{tmp_path / 't.db'}"
+    hp = json.dumps({**TINY, "learning_starts": 500})
+    main(["tune", "--storage", storage, "--n-trials", "1", "--timesteps", "300", "--eval-every", "300",
+          "--eval-episodes", "1", "--eval-max-episode-steps", "20", "--hyperparams", hp,
+          "--output-dir", str(tmp_path / "out")])  # fmt: skip
+    assert "timesteps 300 <= learning_starts 500" in capsys.readouterr().err
+
+
+def test_evaluate_gif_refuses_an_env_that_cannot_render_before_the_episodes(tmp_path, monkeypatch):
+    from sb3_hybrid_ddpg import cli as cli_module
+
+    def no_gl(*args, **kwargs):
+        raise RuntimeError("mujoco: could not initialize OpenGL context (no display)")
+
+    monkeypatch.setattr(cli_module.gym, "make", no_gl)
+    with pytest.raises(cli_module.UsageError, match="MUJOCO_GL=egl"):
+        cli_module.check_rendering("KukaReach-v0")
+
+
+@pytest.mark.parametrize(
+    "args",
+    [["evaluate", "run/model.zip", "--gif", "out/x.gif"], ["tune", "--output-dir", "out/tune", "--storage", "x"]],
+)
+def test_a_folder_that_cannot_be_written_is_refused_before_the_work(tmp_path, monkeypatch, capsys, args):
+    """Issue #41: a read-only --gif or tune --output-dir failed only after the episodes or the study had run. (Root
+    writes anywhere, so the denial is simulated.)"""
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "model.zip").write_bytes(b"PK\x03\x04 not a model")
+    (tmp_path / "out").mkdir()
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(os, "access", lambda path, mode: Path(path).name != "out")
+    with pytest.raises(SystemExit) as stopped:
+        main(args)
+    err = capsys.readouterr().err
+    assert stopped.value.code == 2 and "cannot write into out" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_evaluation_memory_is_that_of_at_most_batch_envs_whatever_the_episode_count(monkeypatch):
+    """Issue #41 (30): docs/training.md says evaluate's memory grows with its side-by-side envs, not its episodes."""
+    import gymnasium as gym
+
+    made = []
+    real_make = gym.make
+    monkeypatch.setattr(gym, "make", lambda *args, **kwargs: made.append(1) or real_make(*args, **kwargs))
+    model = DDPG("MlpPolicy", "Pendulum-v1", seed=0)
+    made.clear()
+    evaluate(model, "Pendulum-v1", n_episodes=30, env_kwargs={"max_episode_steps": 5})
+    assert len(made) == 8
+    made.clear()
+    evaluate(model, "Pendulum-v1", n_episodes=30, env_kwargs={"max_episode_steps": 5}, batch=1)
+    assert len(made) == 1
+
+
+def test_a_mujoco_env_without_a_display_is_refused_naming_mujoco_gl():
+    """Issue #41 (17): MuJoCo's OpenGL error came after every test episode had run."""
+    pytest.importorskip("gymnasium_robotics")
+    code = (
+        "import gymnasium as gym, gymnasium_robotics; gym.register_envs(gymnasium_robotics)\n"
+        "from sb3_hybrid_ddpg.cli import UsageError, check_rendering\n"
+        "try:\n    check_rendering('FetchReach-v4')\nexcept UsageError as error:\n    print(error)\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout == "" or "MUJOCO_GL=egl" in done.stdout, done.stdout  # it renders here, or says how to

@@ -136,7 +136,7 @@ def test_ee_control_moves_the_end_effector():
 
 def test_arm_cannot_go_through_the_table():
     env = gym.make("KukaReach-v0", control_mode="ee", max_episode_steps=None)
-    env.reset(seed=0, options={"target_position": [0.5, 0.0, -0.5]})
+    env.reset(seed=0, options={"target_position": [0.5, 0.0, -0.2]})  # under the table
     for _ in range(150):
         _, _, _, _, info = env.step(np.array([0.0, 0.0, -1.0]))
     env.close()

@@ -43,3 +43,52 @@ def test_no_measured_figure_is_typed_by_hand(path):
     which drift when the study is rerun (issue #24)."""
     typed = [line for line in path.read_text().splitlines() if TYPED_FIGURE.search(line)]
     assert not typed, f"{path.name}: measured figures typed by hand, link to the generated section: {typed}"
+
+
+# --- issue #41: docs that disagreed with the code ---------------------------------------------------------------
+
+
+def test_the_env_image_is_what_render_env_draws_today(tmp_path):
+    """docs/img/kuka_reach.png showed the old green target; the page's caption and the env show the red sphere."""
+    import subprocess
+    import sys
+
+    import numpy as np
+    from PIL import Image
+
+    fresh = tmp_path / "kuka_reach.png"
+    subprocess.run([sys.executable, str(ROOT / "docs" / "render_env.py"), str(fresh)], check=True)
+    shipped = np.asarray(Image.open(ROOT / "docs" / "img" / "kuka_reach.png"))
+    assert np.array_equal(shipped, np.asarray(Image.open(fresh)))
+
+
+def test_the_api_page_titles_every_object_by_the_name_it_imports_under():
+    """docs/api.md titled the env classes `envs.kuka_reach.…`, which does not import after install."""
+    import importlib
+
+    page = (ROOT / "docs" / "api.md").read_text()
+    objects = re.findall(r"^::: (\S+)\n((?:    .*\n)*)", page, flags=re.MULTILINE)
+    assert objects
+    for path, options in objects:
+        heading = re.search(r'heading: "([^"]+)"', options)
+        name = heading.group(1) if heading else path
+        module, _, attribute = name.rpartition(".")
+        assert name.startswith("sb3_hybrid_ddpg."), name
+        assert hasattr(importlib.import_module(module), attribute), name
+
+
+def test_the_messages_docs_buffer_quotes_are_the_ones_printed(tmp_path, capsys):
+    """docs/buffer.md quoted an n_steps message the command line does not print."""
+    from stable_baselines3 import DDPG
+
+    from sb3_hybrid_ddpg import RewardRankedReplayBuffer
+    from sb3_hybrid_ddpg.cli import main
+
+    page = " ".join((ROOT / "docs" / "buffer.md").read_text().split())
+    with pytest.raises(ValueError) as library:
+        DDPG("MlpPolicy", "Pendulum-v1", replay_buffer_class=RewardRankedReplayBuffer,
+             replay_buffer_kwargs={"n_steps": 3}, buffer_size=100)  # fmt: skip
+    assert f"`ValueError: {library.value}`" in page
+    with pytest.raises(SystemExit):
+        main(["train", "--hyperparams", '{"n_steps": 3}', "--output-dir", str(tmp_path / "run")])
+    assert f"`{capsys.readouterr().err.strip()}`" in page

@@ -107,7 +107,7 @@ def test_two_workers_share_one_storage(tmp_path):
     storage = f"sqlite:///{tmp_path / 'tune.db'}"
     workers = [
         subprocess.Popen(
-            tune_command(storage, 4, "--output-dir", str(tmp_path / f"w{i}")),
+            tune_command(storage, 3, "--output-dir", str(tmp_path / f"w{i}")),
             cwd=tmp_path,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
@@ -119,11 +119,12 @@ def test_two_workers_share_one_storage(tmp_path):
         _, err = worker.communicate(timeout=300)
         assert worker.returncode == 0, err[-2000:]
     study = optuna.load_study(study_name="kuka-reach", storage=storage)
-    numbers = [t.number for t in study.trials]
-    assert len(numbers) == len(set(numbers))
-    assert len({t.user_attrs["seed"] for t in study.trials}) == len(numbers)
-    assert len({t.user_attrs["worker"] for t in study.trials}) == 2  # both did trials, each is named
-    assert 4 <= len(finished(study)) <= 5  # both workers may start the last trial at once
+    ran = [t for t in study.trials if tuning.SURPLUS not in t.user_attrs]
+    assert len({t.number for t in ran}) == len({t.user_attrs["seed"] for t in ran}) == len(ran)
+    assert len({t.user_attrs["worker"] for t in ran}) == 2  # both did trials, each is named
+    # Issue #41: both workers asked for a trial while the last ones ran; the one not needed is not run.
+    assert len(finished(study)) == 3
+    assert all(t.state == TrialState.FAIL for t in study.trials if tuning.SURPLUS in t.user_attrs)
 
 
 def test_interrupted_study_resumes_where_it_stopped(tmp_path):
@@ -270,10 +271,23 @@ def test_tune_on_another_env_from_the_command_line(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
 
 
-def test_a_study_whose_trials_keep_failing_stops_with_the_reason(tmp_path):
+def test_a_study_whose_trials_keep_failing_stops_with_the_reason(tmp_path, monkeypatch):
+    from sb3_hybrid_ddpg import runs
+
+    def broken(*args, **kwargs):  # what the checks up front cannot see: a failure inside every trial
+        raise RuntimeError("the GPU fell off")
+
+    monkeypatch.setattr(runs, "build_model", broken)
+    with pytest.raises(tuning.RunError, match="3 trials in a row failed, the last with: RuntimeError: the GPU fell"):
+        run_study(CONFIG, 5, f"sqlite:///{tmp_path / 'broken.db'}", "broken")
+
+
+def test_values_train_refuses_are_refused_before_any_trial(tmp_path):
+    """Issue #41: they were written into the study as three failed trials first."""
     broken = TuneConfig(**{**vars(CONFIG), "hyperparams": {**TINY, "batch_size": "sixteen"}})
-    with pytest.raises(tuning.RunError, match="3 trials in a row failed"):
+    with pytest.raises(ValueError, match="batch_size must be an integer"):
         run_study(broken, 5, f"sqlite:///{tmp_path / 'broken.db'}", "broken")
+    assert not (tmp_path / "broken.db").exists()
 
 
 def test_a_trial_scores_the_mean_over_its_seeds_and_the_random_sampler_runs(tmp_path):
@@ -300,11 +314,11 @@ def test_bad_tune_arguments_end_in_one_line(tmp_path, flag, value):
     assert len(result.stderr.strip().splitlines()) == 1 and flag in result.stderr, result.stderr
 
 
-def test_pruning_waits_for_the_first_seed():
+def test_pruning_waits_for_the_first_seed(tmp_path):
     # Early tests score ~0 for every trial: pruning there is pruning on noise.
     assert prune_after(TuneConfig(timesteps=15000, seeds_per_trial=3)) == 15000
     assert prune_after(TuneConfig(timesteps=15000)) == 7500
-    study = run_study(TuneConfig(timesteps=400, eval_every=200, eval_episodes=1), 0, "sqlite:///:memory:", "p")
+    study = run_study(TuneConfig(timesteps=400, eval_every=200, eval_episodes=1), 0, f"sqlite:///{tmp_path}/t.db", "p")
     assert study.pruner._n_warmup_steps == 200  # type: ignore[attr-defined]
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 from typing import Any
 
@@ -15,6 +16,7 @@ with quiet_output():
     import pybullet
     from pybullet_utils.bullet_client import BulletClient
 
+from .realism import DYNAMICS, ArmModel
 from .robot import HOME_POSITION, N_JOINTS, KukaIiwa
 
 #: Targets are drawn uniformly from this box (metres, robot base frame, table top at z = 0):
@@ -33,8 +35,13 @@ class KukaReachEnv(gym.Env):
     """Move the Kuka iiwa's end effector to a target drawn in the workspace in front of it.
 
     Observation: joint positions (7), joint velocities (7), end-effector position (3), target
-    position (3) and target minus end effector (3), all float32. The episode terminates when the
-    end effector is within ``distance_threshold`` of the target.
+    position (3) and target minus end effector (3), all float32, then the last ``observe_actions`` actions. The
+    episode terminates when the end effector is within ``distance_threshold`` of the target (unless
+    ``end_on_success=False``: reach and hold, to the step limit).
+
+    The observation is what the arm's sensors report (:mod:`~sb3_hybrid_ddpg.envs.realism`, exact by default);
+    ``info`` holds the true state (``distance``, ``ee_position``, ``target_position``, ``joint_position``,
+    ``joint_velocity``), on which success and the reward are judged.
 
     :param control_mode: ``"joints"``: 7 joint-position deltas in [-1, 1], scaled by
         ``max_joint_step``; ``"ee"``: 3 Cartesian end-effector deltas in [-1, 1], scaled by
@@ -48,6 +55,24 @@ class KukaReachEnv(gym.Env):
     :param render_mode: ``"rgb_array"`` (headless, TinyRenderer) or ``"human"`` (PyBullet GUI)
     :param render_width: image width of ``"rgb_array"`` renders
     :param render_height: image height of ``"rgb_array"`` renders
+    :param end_on_success: end the episode when the target is reached; ``False``: the episode runs to its step
+        limit, so that a policy learns to stop and stay at the target (reach and hold)
+    :param target_low: the lower corner of the box targets are drawn from (default :data:`WORKSPACE_LOW`)
+    :param target_high: its upper corner (default :data:`WORKSPACE_HIGH`); every corner must be within reach
+    :param joint_position_noise: standard deviation in radians of the joint encoders' noise, per step
+    :param joint_velocity_noise: standard deviation in rad/s of the measured joint velocities' noise, per step
+    :param target_noise: standard deviation in metres of the target estimate's noise per axis, per step
+    :param target_bias: standard deviation in metres of the target estimate's bias per axis, drawn per episode
+        (a camera's calibration error)
+    :param action_latency: control steps between choosing an action and its reaching the motors
+    :param actuator_noise: standard deviation of the noise added to each applied action, in action units
+        (a fraction of ``max_joint_step`` / ``max_ee_step``)
+    :param observe_actions: the last actions chosen that the observation holds (with ``action_latency`` k, the
+        k pending ones: what a delayed observation lacks)
+    :param link_mass_scale: range (low, high) of the factor on every link's mass, drawn per episode
+    :param joint_damping_scale: range of the factor on the URDF's joint damping, drawn per episode
+    :param position_gain_scale: range of the factor on the position controller's gain, drawn per episode
+    :param max_force_scale: range of the factor on the motors' force limit, drawn per episode
     """
 
     metadata: dict[str, Any] = {
@@ -69,6 +94,20 @@ class KukaReachEnv(gym.Env):
         render_mode: str | None = None,
         render_width: int = 320,
         render_height: int = 240,
+        end_on_success: bool = True,
+        target_low: Any = None,
+        target_high: Any = None,
+        joint_position_noise: float = 0.0,
+        joint_velocity_noise: float = 0.0,
+        target_noise: float = 0.0,
+        target_bias: float = 0.0,
+        action_latency: int = 0,
+        actuator_noise: float = 0.0,
+        observe_actions: int = 0,
+        link_mass_scale: tuple[float, float] = DYNAMICS["link_mass_scale"],
+        joint_damping_scale: tuple[float, float] = DYNAMICS["joint_damping_scale"],
+        position_gain_scale: tuple[float, float] = DYNAMICS["position_gain_scale"],
+        max_force_scale: tuple[float, float] = DYNAMICS["max_force_scale"],
     ) -> None:
         _check_choice("control_mode", control_mode, CONTROL_MODES)
         _check_choice("reward_type", reward_type, REWARD_TYPES)
@@ -84,6 +123,22 @@ class KukaReachEnv(gym.Env):
             raise ValueError(f"n_substeps must be an integer >= 1, got {n_substeps!r}")
         if not home_noise >= 0:
             raise ValueError(f"home_noise must be >= 0, got {home_noise!r}")
+        if not isinstance(end_on_success, bool):
+            raise ValueError(f"end_on_success must be True or False, got {end_on_success!r}")
+        self.arm = ArmModel(
+            joint_position_noise=joint_position_noise,
+            joint_velocity_noise=joint_velocity_noise,
+            target_noise=target_noise,
+            target_bias=target_bias,
+            action_latency=action_latency,
+            actuator_noise=actuator_noise,
+            observe_actions=observe_actions,
+            link_mass_scale=link_mass_scale,
+            joint_damping_scale=joint_damping_scale,
+            position_gain_scale=position_gain_scale,
+            max_force_scale=max_force_scale,
+        )
+        self.end_on_success = end_on_success
         self.control_mode = control_mode
         self.reward_type = reward_type
         self.distance_threshold = float(distance_threshold)
@@ -103,6 +158,7 @@ class KukaReachEnv(gym.Env):
         self._client.setTimeStep(PHYSICS_TIMESTEP)
         self._client.setGravity(0, 0, -9.81)
         self.robot = KukaIiwa(self._client)
+        self.target_low, self.target_high = _target_box(target_low, target_high, self.robot)
         # The marker is the success region itself: a sphere of radius distance_threshold around the target.
         marker = self._client.createVisualShape(
             pybullet.GEOM_SPHERE, radius=distance_threshold, rgbaColor=(0.9, 0.15, 0.1, 0.55)
@@ -113,18 +169,28 @@ class KukaReachEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n_actions,), dtype=np.float32)
         self.observation_space = self._make_observation_space()
         self.target = np.zeros(3)
+        self.dynamics: dict[str, float] = {}  # this episode's drawn dynamics factors (none: the nominal arm)
+
+    @property
+    def control_period(self) -> float:
+        """Seconds between two actions: ``n_substeps`` physics steps of 1/60 s."""
+        return self.n_substeps * PHYSICS_TIMESTEP
+
+    def _action_bounds(self) -> np.ndarray:
+        return np.ones(self.arm.observe_actions * (N_JOINTS if self.control_mode == "joints" else 3))
 
     def _make_observation_space(self) -> spaces.Space:
-        return _box(self._joint_bounds(), _position_bounds(3))
+        return _box(self._joint_bounds(), _position_bounds(3), self._action_bounds())
 
     def _joint_bounds(self) -> np.ndarray:
         # Velocities are clipped to the URDF's limit in the observation (collisions can exceed it).
         limits = np.maximum(np.abs(self.robot.lower_limits), np.abs(self.robot.upper_limits))
         return np.concatenate([limits, self.robot.max_velocities])
 
-    def _make_obs(self, joint_pos: np.ndarray, joint_vel: np.ndarray, ee: np.ndarray) -> Any:
+    def _make_obs(self, joint_pos: np.ndarray, joint_vel: np.ndarray, ee: np.ndarray, target: np.ndarray) -> Any:
         joint_vel = np.clip(joint_vel, -self.robot.max_velocities, self.robot.max_velocities)
-        return np.concatenate([joint_pos, joint_vel, ee, self.target, self.target - ee]).astype(np.float32)
+        parts = [joint_pos, joint_vel, ee, target, target - ee, self.arm.observed_actions()]
+        return np.concatenate(parts).astype(np.float32)
 
     def _observe(self) -> tuple[Any, dict[str, Any]]:
         joint_pos, joint_vel = self.robot.joint_state()
@@ -136,8 +202,16 @@ class KukaReachEnv(gym.Env):
             "distance": float(distance),
             "ee_position": ee,
             "target_position": self.target.copy(),
+            "joint_position": joint_pos,
+            "joint_velocity": joint_vel,
         }
-        return self._make_obs(joint_pos, joint_vel, ee), info
+        # What the sensors report: the encoders, the end effector through them (first-order forward kinematics of
+        # the measured joints), the camera's target.
+        seen_pos, seen_vel = self.arm.measure_joints(joint_pos, joint_vel, self.np_random)
+        seen_ee = ee if seen_pos is joint_pos else ee + self.robot.jacobian(joint_pos) @ (seen_pos - joint_pos)
+        self._seen = (seen_pos, seen_ee)
+        seen_target = self.arm.measure_target(self.target, self.np_random)
+        return self._make_obs(seen_pos, seen_vel, seen_ee, seen_target), info
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
         """Start from the noisy home posture with a new target.
@@ -152,7 +226,11 @@ class KukaReachEnv(gym.Env):
         if "target_position" in options:
             self.target = _target_position(options["target_position"], self.robot)
         else:
-            self.target = self.np_random.uniform(WORKSPACE_LOW, WORKSPACE_HIGH)
+            self.target = self.np_random.uniform(self.target_low, self.target_high)
+        # After the target: one seed starts every episode alike, whatever the sensors and dynamics draw.
+        self.dynamics = self.arm.reset(self.np_random, self.action_space.shape[0])  # type: ignore[index]
+        if self.arm.randomises_dynamics:
+            self.robot.set_dynamics(**self.dynamics)
         client.resetBasePositionAndOrientation(self._marker, self.target.tolist(), (0, 0, 0, 1))
         return self._observe()
 
@@ -164,12 +242,14 @@ class KukaReachEnv(gym.Env):
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action must be finite, got {action}")
         action = np.clip(action, -1.0, 1.0)
+        applied = self.arm.actuate(action, self.np_random)
+        # Relative to what the controller measured (exactly the state, with exact sensors).
+        seen_joints, seen_ee = self._seen
         if self.control_mode == "joints":
-            joint_pos, _ = self.robot.joint_state()
-            self.robot.command(joint_pos + action * self.max_joint_step)
+            self.robot.command(seen_joints + applied * self.max_joint_step)
         else:
             ee_target = np.clip(
-                self.robot.ee_position() + action * self.max_ee_step,
+                seen_ee + applied * self.max_ee_step,
                 WORKSPACE_LOW - EE_MARGIN,
                 WORKSPACE_HIGH + EE_MARGIN,
             )
@@ -178,7 +258,7 @@ class KukaReachEnv(gym.Env):
             client.stepSimulation()
         obs, info = self._observe()
         reward = float(self._reward(np.float32(info["distance"])))
-        return obs, reward, bool(info["is_success"]), False, info
+        return obs, reward, bool(info["is_success"]) and self.end_on_success, False, info
 
     def _reward(self, distance: np.ndarray) -> np.ndarray:
         if self.reward_type == "sparse":
@@ -229,18 +309,21 @@ class KukaReachGoalEnv(KukaReachEnv):
         goal = _box(_position_bounds(1))
         return spaces.Dict(
             {
-                "observation": _box(self._joint_bounds(), _position_bounds(1)),
+                "observation": _box(self._joint_bounds(), _position_bounds(1), self._action_bounds()),
                 "achieved_goal": goal,
                 "desired_goal": goal,
             }
         )
 
-    def _make_obs(self, joint_pos: np.ndarray, joint_vel: np.ndarray, ee: np.ndarray) -> dict[str, np.ndarray]:
+    def _make_obs(
+        self, joint_pos: np.ndarray, joint_vel: np.ndarray, ee: np.ndarray, target: np.ndarray
+    ) -> dict[str, np.ndarray]:
         joint_vel = np.clip(joint_vel, -self.robot.max_velocities, self.robot.max_velocities)
+        # achieved_goal is where the robot measures its end effector: what HER relabels with is what it knows.
         return {
-            "observation": np.concatenate([joint_pos, joint_vel, ee]).astype(np.float32),
+            "observation": np.concatenate([joint_pos, joint_vel, ee, self.arm.observed_actions()]).astype(np.float32),
             "achieved_goal": ee.astype(np.float32),
-            "desired_goal": self.target.astype(np.float32),
+            "desired_goal": target.astype(np.float32),
         }
 
     def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray:
@@ -268,18 +351,36 @@ def _check_choice(name: str, value: object, allowed: tuple) -> None:
         raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
 
 
-def _target_position(value: Any, robot: KukaIiwa) -> np.ndarray:
+def _target_box(low: Any, high: Any, robot: KukaIiwa) -> tuple[np.ndarray, np.ndarray]:
+    """``target_low`` / ``target_high``: a box of three-number corners, every corner within the arm's reach."""
+    box = []
+    for name, value, default in (("target_low", low, WORKSPACE_LOW), ("target_high", high, WORKSPACE_HIGH)):
+        try:
+            corner = default.copy() if value is None else np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            corner = np.empty(0)
+        if corner.shape != (3,) or not np.all(np.isfinite(corner)):
+            raise ValueError(f"{name} must be three finite numbers x, y, z in metres, got {value!r}")
+        box.append(corner)
+    if np.any(box[0] > box[1]):
+        raise ValueError(f"target_low {box[0].tolist()} must be <= target_high {box[1].tolist()} on every axis")
+    for corner in itertools.product(*zip(*box, strict=True)):
+        _target_position(np.array(corner), robot, name="a corner of the target box")
+    return box[0], box[1]
+
+
+def _target_position(value: Any, robot: KukaIiwa, name: str = "target_position") -> np.ndarray:
     """``reset(options={"target_position": xyz})``: three finite numbers within the arm's reach."""
     try:
         target = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         target = np.empty(0)
     if target.shape != (3,) or not np.all(np.isfinite(target)):
-        raise ValueError(f"target_position must be three finite numbers x, y, z in metres, got {value!r}")
+        raise ValueError(f"{name} must be three finite numbers x, y, z in metres, got {value!r}")
     distance = float(np.linalg.norm(target - robot.shoulder))
     if distance > robot.reach:
         raise ValueError(
-            f"target_position {target.tolist()} is {distance:.2f} m from the arm's shoulder "
+            f"{name} {target.tolist()} is {distance:.2f} m from the arm's shoulder "
             f"{robot.shoulder.round(3).tolist()}, beyond its reach of {robot.reach:.2f} m"
         )
     return target

@@ -50,6 +50,36 @@ class KukaIiwa:
         self._joints = list(range(N_JOINTS))
         self._gains = [position_gain] * N_JOINTS
         self._forces = [max_force] * N_JOINTS
+        # The nominal dynamics, which set_dynamics scales: the URDF's link masses and joint damping.
+        self.position_gain, self.max_force = position_gain, max_force
+        self.masses = np.array([client.getDynamicsInfo(self.body, j)[0] for j in range(N_JOINTS)])
+        self.damping = np.array([info[6] for info in infos])
+
+    def set_dynamics(
+        self,
+        link_mass_scale: float = 1.0,
+        joint_damping_scale: float = 1.0,
+        position_gain_scale: float = 1.0,
+        max_force_scale: float = 1.0,
+    ) -> None:
+        """Scale the nominal link masses, joint damping, position gain and motor force limit (one factor each)."""
+        for joint in self._joints:
+            self._p.changeDynamics(
+                self.body,
+                joint,
+                mass=float(self.masses[joint] * link_mass_scale),
+                jointDamping=float(self.damping[joint] * joint_damping_scale),
+            )
+        self._gains = [self.position_gain * position_gain_scale] * N_JOINTS
+        self._forces = [self.max_force * max_force_scale] * N_JOINTS
+
+    def jacobian(self, joint_positions: np.ndarray) -> np.ndarray:
+        """The end-effector point's 3 x 7 position Jacobian at ``joint_positions``."""
+        zeros = [0.0] * N_JOINTS
+        linear, _ = self._p.calculateJacobian(
+            self.body, EE_LINK, [0.0, 0.0, 0.0], [float(q) for q in joint_positions], zeros, zeros
+        )
+        return np.array(linear)
 
     def reset(self, joint_positions: np.ndarray) -> None:
         """Teleport the joints to ``joint_positions`` at rest and hold them there."""

@@ -7,6 +7,7 @@ import functools
 import importlib
 import importlib.util
 import json
+import math
 import os
 import signal
 import sys
@@ -75,6 +76,16 @@ def positive_int(text: str, low: int = 1, high: int | None = None) -> int:
         raise argparse.ArgumentTypeError(f"must be an integer {allowed}, got {text!r}") from None
     if value < low or (high is not None and value > high):
         raise argparse.ArgumentTypeError(f"must be an integer {allowed}, got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
     return value
 
 
@@ -201,6 +212,14 @@ def print_result(result: dict[str, Any], model_path: Path) -> None:
     parts.append(f"mean episode length {result['mean_episode_length']:.1f} steps")
     if "mean_final_distance" in result:
         parts.append(f"mean final distance {result['mean_final_distance'] * 100:.1f} cm")
+    if "final_error_mm_median" in result:
+        parts.append(
+            f"final error {result['final_error_mm_median']:.0f} mm (95th percentile {result['final_error_mm_p95']:.0f})"
+        )
+    if "hold_rate" in result:
+        parts.append(
+            f"held {result['hold_time_s']:g} s within {result['radius_mm']:.0f} mm in {result['hold_rate']:.1%}"
+        )
     print(f"{model_path}: {', '.join(parts)}")
 
 
@@ -245,7 +264,19 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
         model = ALGOS[algo].load(model_path, env=env, device="cpu")
     except Exception as error:
         raise RunError(f"cannot load {model_path} as an SB3 {algo.upper()} model: {error}") from error
-    result = evaluate(model, env_id, n_episodes=args.episodes)
+    test_kwargs = dict(_json_argument("--env-kwargs", args.env_kwargs) or {})
+    if args.max_episode_steps is not None:
+        test_kwargs["max_episode_steps"] = args.max_episode_steps
+    if args.hold is not None:  # reach and hold: reaching the target does not end a test episode
+        test_kwargs.setdefault("end_on_success", False)
+    result = evaluate(
+        model,
+        env_id,
+        n_episodes=args.episodes,
+        env_kwargs=test_kwargs,
+        hold_time=args.hold,
+        hold_radius=args.hold_radius,
+    )
     print_result(result, model_path)
     if gif is not None:
         size = {"render_width": 480, "render_height": 360} if env_id.startswith("KukaReach") else {}
@@ -503,6 +534,21 @@ def parser() -> argparse.ArgumentParser:
         "--record-episodes", type=positive_int, help="whole episodes in the GIF (default: 4, at most --episodes)"
     )
     eval_p.add_argument("--gif-max-steps", type=positive_int, default=200, help="step limit of a GIF episode")
+    eval_p.add_argument(
+        "--env-kwargs",
+        help='JSON keywords of the test env, e.g. the sensor model: \'{"target_noise": 0.005, "action_latency": 1}\'',
+    )
+    eval_p.add_argument("--max-episode-steps", type=positive_int, help="test episode step limit (default: the env's)")
+    eval_p.add_argument(
+        "--hold",
+        type=positive_float,
+        metavar="SECONDS",
+        help="reach and hold: test episodes run on after the target is reached (end_on_success=false), and each "
+        "counts as held if it ends with SECONDS within --hold-radius",
+    )
+    eval_p.add_argument(
+        "--hold-radius", type=positive_float, metavar="METRES", help="radius of --hold (default: the success radius)"
+    )
     tune_p = commands.add_parser(
         "tune",
         help="Optuna study of the reward and buffer constants (paper 4.1)",

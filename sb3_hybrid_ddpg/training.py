@@ -432,6 +432,8 @@ def evaluate(
     seed: int = 10_000,
     env_kwargs: dict[str, Any] | None = None,
     batch: int = 8,
+    hold_time: float | None = None,
+    hold_radius: float | None = None,
 ) -> dict[str, Any]:
     """Deterministic test episodes (the paper's "test rounds") on the native env.
 
@@ -439,14 +441,27 @@ def evaluate(
     the policy is queried once per step for all of them.
 
     :param model: anything with SB3's ``predict(observation, deterministic=True)``
+    :param hold_time: also report whether each episode ends with the end effector within ``hold_radius`` for this
+        many seconds (meaningful on an env that runs on after the target is reached: ``end_on_success=False``)
+    :param hold_radius: the radius of ``hold_time`` and of the time to reach, in metres (default: the env's
+        success radius)
     :return: mean and std of the native return and the mean episode length; where the env reports them, the
         success rate with a Wilson 95 % interval (``info["is_success"]``) and the mean final distance
-        (``info["distance"]`` or the goals of a ``Dict`` observation)
+        (``info["distance"]`` or the goals of a ``Dict`` observation); on this package's reach envs, the figures of
+        :func:`sb3_hybrid_ddpg.evaluation.summarise` (error in mm, time to reach, hold rate, path, smoothness, limits)
     """
+    from .evaluation import Arm, Trace, episode_figures, summarise
+
     if not (isinstance(n_episodes, int) and n_episodes >= 1):
         raise ValueError(f"n_episodes must be an integer >= 1, got {n_episodes!r}")
+    for name, value in (("hold_time", hold_time), ("hold_radius", hold_radius)):
+        if value is not None and not (_is_number(value, 0, float("inf"), low_open=True) and math.isfinite(value)):
+            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
     with quiet_output(stderr=False):
         envs = [gym.make(env_id, **(env_kwargs or {})) for _ in range(max(1, min(batch, n_episodes)))]
+    arm = Arm.of(envs[0], hold_radius)
+    traces: dict[int, tuple[Trace, np.ndarray]] = {}
+    figures: list[dict[str, Any]] = []
     successes: list[bool] = []
     returns, lengths, distances = [], [], []
     # slot -> (episode index, observation, length so far, return so far); episodes go to slots as they free up.
@@ -456,7 +471,10 @@ def evaluate(
         while slots or next_episode < n_episodes:
             for slot, env in enumerate(envs):
                 if slot not in slots and next_episode < n_episodes:
-                    slots[slot] = (next_episode, env.reset(seed=seed + next_episode)[0], 0, 0.0)
+                    first, start = env.reset(seed=seed + next_episode)
+                    slots[slot] = (next_episode, first, 0, 0.0)
+                    if arm is not None:
+                        traces[slot] = (Trace(), np.asarray(start["ee_position"], dtype=float))
                     next_episode += 1
             order = sorted(slots)
             actions, _ = model.predict(_stack([slots[slot][1] for slot in order]), deterministic=True)
@@ -464,8 +482,13 @@ def evaluate(
                 episode, _, length, total = slots[slot]
                 obs, reward, terminated, truncated, info = envs[slot].step(action)
                 slots[slot] = (episode, obs, length + 1, total + float(reward))
+                if arm is not None:
+                    traces[slot][0].add(info, action)
                 if terminated or truncated:
                     del slots[slot]
+                    if arm is not None:
+                        trace, start_ee = traces.pop(slot)
+                        figures.append(episode_figures(trace, arm, start_ee, hold_time))
                     returns.append(total + float(reward))
                     lengths.append(length + 1)
                     if "is_success" in info:
@@ -487,6 +510,10 @@ def evaluate(
         result.update(success_rate=float(np.mean(successes)), success_ci_low=low, success_ci_high=high)
     if len(distances) == n_episodes:
         result["mean_final_distance"] = float(np.mean(distances))
+    if arm is not None:
+        result.update(summarise(figures, hold_time, arm.radius))
+    elif hold_time is not None:
+        raise ValueError(f"hold_time needs one of this package's reach envs (their true state), not {env_id}")
     return result
 
 

@@ -34,6 +34,8 @@ from tasks import (
 )
 from tasks import METHODS as TASK_METHODS
 
+from sb3_hybrid_ddpg.envs.realism import ArmModel
+
 import grid
 from common import RESULTS
 
@@ -63,7 +65,8 @@ PEERS = ["her", "td3", "sac"]
 EXTENSIONS = ["td3_ranked"]
 #: Overrides that go to the env (``original:reward_type=sparse``: the sparse baseline) and to the hybrid reward
 #: (``hybrid:use_sparse=false``: the term-by-term study).
-ENV_KEYS = {"reward_type"}
+#: ``ranked:end_on_success=false,arm_preset=randomized``: reach and hold, trained under the sensor model's preset.
+ENV_KEYS = {"reward_type", "end_on_success", "arm_preset", *ArmModel.options()}
 #: ``her:timesteps=15000``: this method's own budget (a wall-clock reference that need not run the whole study).
 RUN_KEYS = {"timesteps"}
 _TEST = {"test_max_steps": 200, "checkpoint_episodes": 1000}

@@ -16,7 +16,7 @@ with quiet_output():
     import pybullet
     from pybullet_utils.bullet_client import BulletClient
 
-from .realism import DYNAMICS, ArmModel
+from .realism import DYNAMICS, ArmModel, preset_options
 from .robot import HOME_POSITION, N_JOINTS, KukaIiwa
 
 #: Targets are drawn uniformly from this box (metres, robot base frame, table top at z = 0):
@@ -73,6 +73,8 @@ class KukaReachEnv(gym.Env):
     :param joint_damping_scale: range of the factor on the URDF's joint damping, drawn per episode
     :param position_gain_scale: range of the factor on the position controller's gain, drawn per episode
     :param max_force_scale: range of the factor on the motors' force limit, drawn per episode
+    :param arm_preset: a named setting of all of the above (``realistic``, ``randomized``:
+        :data:`~sb3_hybrid_ddpg.envs.realism.PRESETS`); the keywords given override its values
     """
 
     metadata: dict[str, Any] = {
@@ -108,6 +110,7 @@ class KukaReachEnv(gym.Env):
         joint_damping_scale: tuple[float, float] = DYNAMICS["joint_damping_scale"],
         position_gain_scale: tuple[float, float] = DYNAMICS["position_gain_scale"],
         max_force_scale: tuple[float, float] = DYNAMICS["max_force_scale"],
+        arm_preset: str | None = None,
     ) -> None:
         _check_choice("control_mode", control_mode, CONTROL_MODES)
         _check_choice("reward_type", reward_type, REWARD_TYPES)
@@ -125,19 +128,20 @@ class KukaReachEnv(gym.Env):
             raise ValueError(f"home_noise must be >= 0, got {home_noise!r}")
         if not isinstance(end_on_success, bool):
             raise ValueError(f"end_on_success must be True or False, got {end_on_success!r}")
-        self.arm = ArmModel(
-            joint_position_noise=joint_position_noise,
-            joint_velocity_noise=joint_velocity_noise,
-            target_noise=target_noise,
-            target_bias=target_bias,
-            action_latency=action_latency,
-            actuator_noise=actuator_noise,
-            observe_actions=observe_actions,
-            link_mass_scale=link_mass_scale,
-            joint_damping_scale=joint_damping_scale,
-            position_gain_scale=position_gain_scale,
-            max_force_scale=max_force_scale,
-        )
+        given = {
+            "joint_position_noise": joint_position_noise,
+            "joint_velocity_noise": joint_velocity_noise,
+            "target_noise": target_noise,
+            "target_bias": target_bias,
+            "action_latency": action_latency,
+            "actuator_noise": actuator_noise,
+            "observe_actions": observe_actions,
+            "link_mass_scale": link_mass_scale,
+            "joint_damping_scale": joint_damping_scale,
+            "position_gain_scale": position_gain_scale,
+            "max_force_scale": max_force_scale,
+        }
+        self.arm = ArmModel(**preset_options(arm_preset, given))
         self.end_on_success = end_on_success
         self.control_mode = control_mode
         self.reward_type = reward_type

@@ -27,6 +27,51 @@ DYNAMICS = {
 }
 
 
+#: Named settings of the model (``arm_preset=`` of the envs; explicit keywords override a preset's values).
+#: ``realistic``: a real KUKA iiwa with a depth camera and a 30 Hz policy loop, each value's source in docs/env.md.
+#: ``randomized``: wider ranges to train under (domain randomisation), with the pending action observed.
+PRESETS: dict[str, dict[str, Any]] = {
+    "realistic": {
+        "joint_position_noise": 0.0002,
+        "joint_velocity_noise": 0.005,
+        "target_noise": 0.003,
+        "target_bias": 0.005,
+        "action_latency": 1,
+        "actuator_noise": 0.02,
+        "link_mass_scale": (1.0, 1.2),
+        "joint_damping_scale": (0.8, 1.5),
+        "position_gain_scale": (0.8, 1.0),
+        "max_force_scale": (0.8, 1.0),
+    },
+    "randomized": {
+        "joint_position_noise": 0.0005,
+        "joint_velocity_noise": 0.01,
+        "target_noise": 0.005,
+        "target_bias": 0.008,
+        "action_latency": 1,
+        "observe_actions": 1,
+        "actuator_noise": 0.05,
+        "link_mass_scale": (0.9, 1.4),
+        "joint_damping_scale": (0.5, 2.0),
+        "position_gain_scale": (0.6, 1.0),
+        "max_force_scale": (0.6, 1.0),
+    },
+}
+
+
+def preset_options(preset: str | None, given: dict[str, Any]) -> dict[str, Any]:
+    """The model's keywords: ``preset``'s values, then the ``given`` ones that differ from the defaults."""
+    if preset is not None and preset not in PRESETS:
+        raise ValueError(f"arm_preset must be one of {sorted(PRESETS)} or None, got {preset!r}")
+    defaults = {f.name: f.default for f in fields(ArmModel) if f.repr}
+    changed = {k: v for k, v in given.items() if not _same(v, defaults[k])}
+    return {**(PRESETS[preset] if preset else {}), **changed}
+
+
+def _same(a: Any, b: Any) -> bool:
+    return (tuple(a) == tuple(b)) if isinstance(a, tuple | list) and isinstance(b, tuple | list) else a == b
+
+
 @dataclass
 class ArmModel:
     """The sensor, actuator and dynamics options of a reach env (its constructor keywords, documented there)."""

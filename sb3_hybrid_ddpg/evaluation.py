@@ -70,9 +70,10 @@ def episode_figures(trace: Trace, arm: Arm, start_ee: np.ndarray, hold_time: flo
         "joint_limit_margin": float(np.minimum(joints - arm.lower, arm.upper - joints).min()),
         "peak_velocity_ratio": float((np.abs(np.array(trace.velocities)) / arm.max_velocity).max()),
     }
-    if hold_time is not None:
+    if hold_time is not None:  # the farthest the end effector strays over the episode's last hold_time seconds
         window = max(1, round(hold_time / arm.control_period))
-        figures["held"] = bool(len(within) >= window and within[-window:].all())
+        strayed = float(distance[-window:].max()) if len(distance) >= window else None  # too short to have held
+        figures.update(hold_distance=strayed, held=strayed is not None and strayed < arm.radius)
     return figures
 
 

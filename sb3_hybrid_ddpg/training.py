@@ -434,6 +434,7 @@ def evaluate(
     batch: int = 8,
     hold_time: float | None = None,
     hold_radius: float | None = None,
+    keep_episodes: bool = False,
 ) -> dict[str, Any]:
     """Deterministic test episodes (the paper's "test rounds") on the native env.
 
@@ -445,6 +446,8 @@ def evaluate(
         many seconds (meaningful on an env that runs on after the target is reached: ``end_on_success=False``)
     :param hold_radius: the radius of ``hold_time`` and of the time to reach, in metres (default: the env's
         success radius)
+    :param keep_episodes: also return each episode's arm figures, in episode order, under ``"per_episode"``
+        (``hold_distance``: the farthest the end effector strayed over the last ``hold_time``)
     :return: mean and std of the native return and the mean episode length; where the env reports them, the
         success rate with a Wilson 95 % interval (``info["is_success"]``) and the mean final distance
         (``info["distance"]`` or the goals of a ``Dict`` observation); on this package's reach envs, the figures of
@@ -488,7 +491,7 @@ def evaluate(
                     del slots[slot]
                     if arm is not None:
                         trace, start_ee = traces.pop(slot)
-                        figures.append(episode_figures(trace, arm, start_ee, hold_time))
+                        figures.append({"episode": episode, **episode_figures(trace, arm, start_ee, hold_time)})
                     returns.append(total + float(reward))
                     lengths.append(length + 1)
                     if "is_success" in info:
@@ -512,6 +515,8 @@ def evaluate(
         result["mean_final_distance"] = float(np.mean(distances))
     if arm is not None:
         result.update(summarise(figures, hold_time, arm.radius))
+        if keep_episodes:
+            result["per_episode"] = sorted(figures, key=lambda e: e["episode"])
     elif hold_time is not None:
         raise ValueError(f"hold_time needs one of this package's reach envs (their true state), not {env_id}")
     return result

@@ -1,0 +1,153 @@
+"""docs/generated/robustness.md and docs/img/robustness.png from the robustness grid's records (robustness.py).
+
+Per model and cell the record holds each test episode's final error, whether it entered the 5 cm ball and the
+farthest it strayed over the last second; per seed this page takes the success rate, the median final error and the
+hold rates at 5 cm and 2 cm, and over seeds the IQM with a bootstrap interval, P(improvement) and the Mann-Whitney
+p-value against the original DDPG (``original``: -d with SB3's buffer).
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from robustness import CELLS, FACTORS, RADII
+
+from common import RESULTS, compare, iqm_ci, provenance, verdict
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+BASELINE = "original"
+#: The study's methods in the page's order, with a short label each.
+LABELS = {
+    "original": "−d, SB3 buffer (original DDPG)",
+    "ranked": "−d + ranked (shipped entry)",
+    "hybrid": "hybrid, SB3 buffer",
+    "paper": "hybrid + ranked (the paper)",
+    "her": "DDPG + HER (goal env)",
+}
+METRICS = {"success": "success", "error": "final error (mm)", "hold 5 cm": "held 1 s within 5 cm",
+           "hold 2 cm": "held 1 s within 2 cm"}  # fmt: skip
+
+
+def per_seed(cell: dict[str, Any]) -> dict[str, float]:
+    """One model's figures in one cell."""
+    strayed = [np.inf if d is None else d for d in cell["hold_distance"]]
+    return {
+        "success": float(np.mean(cell["reached"])),
+        "error": 1000 * float(np.median(cell["final_error"])),
+        **{f"hold {name}": float(np.mean([d < radius for d in strayed])) for name, radius in RADII.items()},
+    }
+
+
+def load(study: str) -> tuple[dict[str, dict[str, dict[str, list[float]]]], list[dict[str, Any]]]:
+    """method -> cell -> metric -> per-seed values (seed order), and the records."""
+    records = [json.loads(p.read_text()) for p in sorted((RESULTS / f"{study}_grid").glob("*.json"))]
+    table: dict[str, dict[str, dict[str, list[float]]]] = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    for record in sorted(records, key=lambda r: (r["method"], r["seed"])):
+        for cell, figures in record["cells"].items():
+            for metric, value in per_seed(figures).items():
+                table[record["method"]][cell][metric].append(value)
+    return table, records
+
+
+def _pct(value: float) -> str:
+    return f"{100 * value:.0f} %"
+
+
+def _iqm(values: list[float], percent: bool) -> str:
+    iqm, low, high = iqm_ci(values)
+    show = _pct if percent else (lambda v: f"{v:.0f}")
+    return f"{show(iqm)} [{show(low)}, {show(high)}]"
+
+
+def claim_table(table: dict[str, Any], methods: list[str]) -> list[str]:
+    """Decision first: per cell, each method's hold rate at 5 cm (IQM) and its verdict against the original."""
+    lines = [
+        "| cell | " + " | ".join(LABELS.get(m, m) for m in methods) + " |",
+        "|---|" + "---|" * len(methods),
+    ]
+    for cell in CELLS:
+        cells = []
+        for method in methods:
+            values = table[method][cell]["hold 5 cm"]
+            text = _pct(iqm_ci(values)[0])
+            if method != BASELINE:
+                probability, p_value = compare(values, table[BASELINE][cell]["hold 5 cm"])
+                text += (
+                    ""
+                    if verdict(probability, p_value) == "no clear difference"
+                    else f" ({verdict(probability, p_value)})"
+                )
+            cells.append(text)
+        lines.append(f"| {cell} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def detail_table(table: dict[str, Any], method: str) -> list[str]:
+    lines = [
+        "| cell | seeds | " + " | ".join(METRICS.values()) + " | P(improvement) held 5 cm | p |",
+        "|---|---|" + "---|" * (len(METRICS) + 2),
+    ]
+    for cell in CELLS:
+        row = table[method][cell]
+        texts = [_iqm(row[metric], metric != "error") for metric in METRICS]
+        if method == BASELINE:
+            versus = ["—", "—"]
+        else:
+            probability, p_value = compare(row["hold 5 cm"], table[BASELINE][cell]["hold 5 cm"])
+            versus = [f"{probability:.2f}", f"{p_value:.3f}"]
+        lines.append(f"| {cell} | {len(row['success'])} | " + " | ".join([*texts, *versus]) + " |")
+    return lines
+
+
+def plot(table: dict[str, Any], methods: list[str], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(2, (len(FACTORS) + 1) // 2, figsize=(15, 6), sharey=True)
+    for axis, factor in zip(axes.flat, FACTORS, strict=False):
+        cells = ["nominal", *(c for c in CELLS if c.startswith(f"{factor}="))]
+        for method in methods:
+            stats = [iqm_ci(table[method][c]["hold 5 cm"]) for c in cells]
+            x = np.arange(len(cells))
+            axis.plot(x, [s[0] for s in stats], marker="o", label=LABELS.get(method, method))
+            axis.fill_between(x, [s[1] for s in stats], [s[2] for s in stats], alpha=0.15)
+        axis.set_title(factor, fontsize=9)
+        axis.set_xticks(range(len(cells)), ["0", *(c.split("=", 1)[1] for c in cells[1:])], fontsize=7)
+    for axis in axes.flat[len(FACTORS) :]:
+        axis.axis("off")
+    axes.flat[0].set_ylabel("held 1 s within 5 cm (IQM, 95 % CI)")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="lower right", fontsize=8, frameon=False)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def write(study: str = "robustness") -> Path:
+    table, records = load(study)
+    methods = [m for m in LABELS if m in table] + sorted(set(table) - set(LABELS))
+    seeds = ", ".join(f"{m} {len(table[m]['nominal']['success'])}" for m in methods)
+    lines = [
+        f"Models: {len(records)} (seeds per method: {seeds}); "
+        f"{records[0]['episodes'] if records else 0} test episodes per model and cell.",
+        "",
+        "### Held 1 s within 5 cm, per cell (IQM over seeds; the verdict against the original DDPG where p < 0.05)",
+        "",
+        *claim_table(table, methods),
+        "",
+        "![hold rate per factor and level](../img/robustness.png)",
+        "",
+    ]
+    for method in methods:
+        lines += [f"### {LABELS.get(method, method)}", "", *detail_table(table, method), ""]
+    lines += ["### Commands", "", *provenance(records), ""]
+    out = DOCS / "generated" / "robustness.md"
+    out.write_text("\n".join(lines))
+    plot(table, methods, DOCS / "img" / "robustness.png")
+    return out

@@ -15,6 +15,8 @@ nav:
   - The reward-constant study: tuning_study.md
   - Benchmarks: benchmarks.md
   - Beyond the paper's task: generalization.md
+  - Robustness: robustness.md
+  - Export and control loop: export.md
   - Packaging: packaging.md
   - API reference: api.md
 markdown_extensions:

@@ -1,4 +1,5 @@
-"""docs/generated/robustness.md and docs/img/robustness.png from the robustness grid's records (robustness.py).
+"""docs/generated/robustness.md, docs/img/robustness.png and docs/generated/actor_latency.md from their records
+(robustness.py, actor_latency.py): the pages of the arm in the world.
 
 Per model and cell the record holds each test episode's final error, whether it entered the 5 cm ball and the
 farthest it strayed over the last second; per seed this page takes the success rate, the median final error and the
@@ -129,6 +130,31 @@ def plot(table: dict[str, Any], methods: list[str], path: Path) -> None:
     plt.close(figure)
 
 
+def latency_lines(name: str = "actor_latency") -> list[str]:
+    """The actor-latency table: p50 / p99 of one call per network and way, and onnxruntime's p99 over torch's."""
+    path = RESULTS / f"{name}.json"
+    if not path.is_file():
+        return ["Not measured yet: `python benchmarks/actor_latency.py`."]
+    data = json.loads(path.read_text())
+    ways = {"sb3_predict": "SB3 predict", "torch_forward": "torch actor forward", "onnxruntime": "onnxruntime"}
+    lines = [
+        "| network | "
+        + " | ".join(f"{label} p50 / p99 (µs)" for label in ways.values())
+        + " | onnxruntime / torch p99 |",
+        "|---|" + "---|" * (len(ways) + 1),
+    ]
+    for network, row in data["results"].items():
+        cells = [f"{row[k]['p50_us']:.0f} / {row[k]['p99_us']:.0f}" for k in ways]
+        lines.append(f"| {network} | " + " | ".join(cells) + f" | {row['onnx_over_torch_p99']:.2f} |")
+    machine = data["machine"]
+    lines += [
+        "",
+        f"{data['calls']} calls x {data['repeats']} repeats each, interleaved; commit `{data['commit']}`, "
+        f"versions in the record; {machine['cpus']} CPUs ({machine['processor'] or machine['platform']}).",
+    ]
+    return lines
+
+
 def write(study: str = "robustness") -> Path:
     table, records = load(study)
     methods = [m for m in LABELS if m in table] + sorted(set(table) - set(LABELS))
@@ -141,13 +167,14 @@ def write(study: str = "robustness") -> Path:
         "",
         *claim_table(table, methods),
         "",
-        "![hold rate per factor and level](../img/robustness.png)",
-        "",
+        *(["![hold rate per factor and level](../img/robustness.png)", ""] if records else []),
     ]
     for method in methods:
         lines += [f"### {LABELS.get(method, method)}", "", *detail_table(table, method), ""]
     lines += ["### Commands", "", *provenance(records), ""]
     out = DOCS / "generated" / "robustness.md"
     out.write_text("\n".join(lines))
-    plot(table, methods, DOCS / "img" / "robustness.png")
+    (DOCS / "generated" / "actor_latency.md").write_text("\n".join([*latency_lines(), ""]))
+    if records:
+        plot(table, methods, DOCS / "img" / "robustness.png")
     return out

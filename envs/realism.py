@@ -111,7 +111,7 @@ class ArmModel:
                 floor = "0 < low" if positive else "0 <= low"
                 raise ValueError(f"{name} must be a range (low, high) with {floor} <= high, got {value!r}")
             if name == "position_gain_scale" and high * 0.8 > 1:  # the env's gain 0.8: PyBullet takes at most 1
-                raise ValueError(f"position_gain_scale must keep the gain <= 1 (0.8 x high <= 1), got {value!r}")
+                raise ValueError(f"position_gain_scale must keep the gain <= 1 (high <= 1.25), got {value!r}")
             setattr(self, name, (low, high))
 
     @classmethod

@@ -126,7 +126,11 @@ def import_packages(names: list[str]) -> None:
 
 
 #: The modules each extra brings (pyproject.toml), checked before a command that needs them starts.
-EXTRAS = {"extra": ("tensorboard", "matplotlib", "tqdm", "rich"), "tune": ("optuna", "matplotlib")}
+EXTRAS = {
+    "extra": ("tensorboard", "matplotlib", "tqdm", "rich"),
+    "tune": ("optuna", "matplotlib"),
+    "export": ("onnx", "onnxruntime"),
+}
 
 
 def require_extra(what: str, extra: str) -> None:
@@ -400,6 +404,48 @@ def tune_command(args: argparse.Namespace) -> None:
         print(f"best trial {study.best_trial.number}: score {study.best_value:.4f}; wrote {json_path} and {yaml_path}")
 
 
+def export_command(args: argparse.Namespace) -> None:
+    """``export RUN_OR_MODEL --format onnx``: the deterministic actor as ONNX, checked against ``predict``."""
+    require_extra("export", "export")
+    from .export import check_parity, export_onnx, normalization_of
+
+    model_path = _model_path(args.model)
+    run_file = model_path.parent / "run.json"
+    run = json.loads(run_file.read_text()) if run_file.is_file() else {}
+    import_packages(run.get("gym_packages", []))
+    algo = args.algo or run.get("algo", "ddpg")
+    out = Path(args.output) if args.output else model_path.with_name("actor.onnx")
+    if out.suffix != ".onnx":
+        raise UsageError(f"--output: {args.output} must end in .onnx")
+    writable_folder("--output", out.parent)
+    if out.exists() and not args.overwrite:
+        raise UsageError(f"--output: {out} exists: pass --overwrite to replace it, or another --output")
+    env = make_env(resolve_env_id(args.env or run.get("env_id", DEFAULT_ENV)), "original")
+    try:
+        model = ALGOS[algo].load(model_path, env=env, device="cpu")
+    except Exception as error:
+        raise RunError(f"cannot load {model_path} as an SB3 {algo.upper()} model: {error}") from error
+    finally:
+        env.close()
+    vecnormalize = model_path.with_name("vecnormalize.pkl")  # rl-zoo3's layout: the statistics beside the model
+    normalization = normalization_of(vecnormalize) if vecnormalize.is_file() else None
+    export_onnx(model, out, normalization)
+    difference = check_parity(model, out) if normalization is None else None
+    checked = "not checked: predict does not normalise" if difference is None else f"{difference:.1e}"
+    print(f"wrote {out}: {algo.upper()} actor, largest difference from predict on 1000 observations {checked}")
+
+
+def _model_path(given: str) -> Path:
+    path = Path(given)
+    if path.is_dir():
+        path = path / "model.zip"
+    if not path.is_file() and path.suffix != ".zip" and path.with_suffix(".zip").is_file():
+        path = path.with_suffix(".zip")
+    if not path.is_file():
+        raise UsageError(f"model: no such file: {given}")
+    return path
+
+
 def hyperparams_command(args: argparse.Namespace) -> None:
     """Print the folder of the installed rl-zoo3 YAML files (or one file's path), for ``--conf-file``."""
     from importlib import resources
@@ -455,7 +501,7 @@ def parser() -> argparse.ArgumentParser:
     main = OneLineParser(prog="sb3-hybrid-ddpg", description=DESCRIPTION, formatter_class=formatter)
     main.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     commands = main.add_subparsers(
-        dest="command", required=True, metavar="{train,evaluate,tune,hyperparams}", parser_class=OneLineParser
+        dest="command", required=True, metavar="{train,evaluate,tune,export,hyperparams}", parser_class=OneLineParser
     )
     train_p = commands.add_parser(
         "train",
@@ -599,6 +645,19 @@ def parser() -> argparse.ArgumentParser:
         help="seconds without heartbeat after which a worker's trial is failed and retried",
     )
     tune_p.add_argument("--threads", type=bounded(MAX_THREADS), default=1, help="torch threads (at most the cores)")
+    export_p = commands.add_parser(
+        "export",
+        help="the trained actor as ONNX (pip install 'sb3-hybrid-ddpg[export]')",
+        description="Write a model's deterministic actor as an ONNX graph (observation in, env action out, as "
+        "predict(obs, deterministic=True) gives it) and check it against predict on 1000 observations.",
+        formatter_class=formatter,
+    )
+    export_p.add_argument("model", help="model.zip of a run, or its run folder")
+    export_p.add_argument("--format", choices=["onnx"], default="onnx", help="the file format")
+    export_p.add_argument("--output", type=non_empty, help="the .onnx file (default: actor.onnx beside the model)")
+    export_p.add_argument("--overwrite", action="store_true", help="replace --output if it exists")
+    export_p.add_argument("--algo", choices=sorted(ALGOS), help="default: run.json's algo beside the model")
+    export_p.add_argument("--env", help="registered Gymnasium id (default: run.json's env beside the model)")
     hyper_p = commands.add_parser(
         "hyperparams",
         help="print where the installed rl-zoo3 YAML files are (for rl_zoo3.train --conf-file)",
@@ -646,7 +705,13 @@ def main(argv: list[str] | None = None) -> None:
     # A process started in the background of a non-interactive shell inherits SIGINT ignored;
     # Ctrl-C (and `kill -INT`) must still save the checkpoint or stop the study cleanly, and so must SIGTERM.
     previous = {number: signal.signal(number, _stop) for number in STOP_SIGNALS}
-    commands = {"train": train, "evaluate": evaluate_command, "tune": tune_command, "hyperparams": hyperparams_command}
+    commands = {
+        "train": train,
+        "evaluate": evaluate_command,
+        "tune": tune_command,
+        "export": export_command,
+        "hyperparams": hyperparams_command,
+    }
     try:
         commands[args.command](args)
     except KeyboardInterrupt as stop:  # evaluate, hyperparams: nothing to save

@@ -215,3 +215,30 @@ def test_the_arm_figures_of_a_policy_that_reaches_and_holds():
     assert still["final_error_mm_median"] > 50 and "hold_ci_high" in still
     with pytest.raises(ValueError, match="hold_time"):
         evaluate(_Still(), "KukaReach-v0", n_episodes=1, hold_time=-1.0)
+
+
+@pytest.mark.parametrize(
+    "reward",
+    [
+        None,
+        {"zone_shaping": "paper"},
+        {"zone_shaping": "potential"},
+        {"zone_shaping": "potential", "preset": "kuka-tuned"},
+    ],
+    ids=["native", "hybrid-paper", "hybrid-potential", "kuka-tuned"],
+)
+def test_every_shipped_reward_pays_more_for_holding_than_for_leaving(reward):
+    """Issue #44: with end_on_success=False, staying at the target must be worth more than reaching it and moving
+    on; the hybrid reward pays its sparse bonus on every step inside the radius, not once."""
+    from sb3_hybrid_ddpg import HybridRewardWrapper
+
+    returns = {}
+    for name, action in (("hold", np.zeros(7)), ("leave", np.full(7, 0.5))):
+        env = gym.make("KukaReach-v0", end_on_success=False, max_episode_steps=40)
+        if reward is not None:
+            env = HybridRewardWrapper(env, **reward)
+        _, info = env.reset(seed=0)
+        env.reset(seed=0, options={"target_position": info["ee_position"]})  # reached at the start
+        returns[name] = sum(env.step(action)[1] for _ in range(40))
+        env.close()
+    assert returns["hold"] > returns["leave"], returns

@@ -87,4 +87,10 @@ def test_the_wheel_works_outside_the_checkout(tmp_path):
         "max_episode_steps:25", "-params", "learning_starts:50", "batch_size:16", cwd=empty,
     )  # fmt: skip
     assert (empty / "logs" / "ddpg" / "KukaReach-v0_1" / "KukaReach-v0.zip").is_file(), zoo.stderr[-2000:]
+    # The exported actor: refused without its extra, naming it; with it, checked against predict.
+    refused = run(python, "-m", "sb3_hybrid_ddpg", "export", "run", cwd=empty, check=False)
+    assert refused.returncode == 2 and "pip install 'sb3-hybrid-ddpg[export]'" in refused.stderr
+    run(*pip, f"{wheel}[export]", cwd=empty)
+    exported = run(python, "-m", "sb3_hybrid_ddpg", "export", "run", cwd=empty).stdout
+    assert (empty / "run" / "actor.onnx").is_file() and "largest difference from predict" in exported
     assert not any(empty.glob("*.egg-info"))  # nothing was built in the user's folder

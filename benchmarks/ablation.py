@@ -120,9 +120,12 @@ def configure(method: str) -> tuple[str, str, str, dict[str, Any], dict[str, Any
     # gamma is the algorithm's and the potential shaping's; the env's keys go to gym.make, the reward's to the wrapper
     # (none under the native reward, where a wrapper's kwargs are refused).
     hybrid = VARIANTS[variant]["zone_shaping"] is not None
-    refuse_reward_keys(method, variant, overrides)
+    # The env's keys are the env's, end_on_success too (the hybrid reward has a key of that name; here it is the task's).
+    refuse_reward_keys(method, variant, {k: v for k, v in overrides.items() if k not in ENV_KEYS})
     reward_kwargs = (
-        {**reward_kwargs_of(hp), **{k: v for k, v in overrides.items() if k in REWARD_KEYS}} if hybrid else {}
+        {**reward_kwargs_of(hp), **{k: v for k, v in overrides.items() if k in REWARD_KEYS - ENV_KEYS}}
+        if hybrid
+        else {}
     )
     env_kwargs = {**(hp.get("env_kwargs") or {}), **{k: v for k, v in overrides.items() if k in ENV_KEYS}}
     hp.update(

@@ -65,7 +65,8 @@ def _iqm(values: list[float], percent: bool) -> str:
 
 
 def claim_table(table: dict[str, Any], methods: list[str]) -> list[str]:
-    """Decision first: per cell, each method's hold rate at 5 cm (IQM) and its verdict against the original."""
+    """Decision first: per cell, each method's success and hold rate at 5 cm (IQM over seeds), and the verdicts
+    against the original DDPG where p < 0.05."""
     lines = [
         "| cell | " + " | ".join(LABELS.get(m, m) for m in methods) + " |",
         "|---|" + "---|" * len(methods),
@@ -73,15 +74,15 @@ def claim_table(table: dict[str, Any], methods: list[str]) -> list[str]:
     for cell in CELLS:
         cells = []
         for method in methods:
-            values = table[method][cell]["hold 5 cm"]
-            text = _pct(iqm_ci(values)[0])
+            row = table[method][cell]
+            text = f"{_pct(iqm_ci(row['success'])[0])} / {_pct(iqm_ci(row['hold 5 cm'])[0])}"
             if method != BASELINE:
-                probability, p_value = compare(values, table[BASELINE][cell]["hold 5 cm"])
-                text += (
-                    ""
-                    if verdict(probability, p_value) == "no clear difference"
-                    else f" ({verdict(probability, p_value)})"
-                )
+                said = [
+                    f"{name}: {word}"
+                    for name, metric in (("success", "success"), ("held", "hold 5 cm"))
+                    if (word := verdict(*compare(row[metric], table[BASELINE][cell][metric]))) != "no clear difference"
+                ]
+                text += f" ({'; '.join(said)})" if said else ""
             cells.append(text)
         lines.append(f"| {cell} | " + " | ".join(cells) + " |")
     return lines
@@ -89,7 +90,7 @@ def claim_table(table: dict[str, Any], methods: list[str]) -> list[str]:
 
 def detail_table(table: dict[str, Any], method: str) -> list[str]:
     lines = [
-        "| cell | seeds | " + " | ".join(METRICS.values()) + " | P(improvement) held 5 cm | p |",
+        "| cell | seeds | " + " | ".join(METRICS.values()) + " | P(improvement) success, held 5 cm | p |",
         "|---|---|" + "---|" * (len(METRICS) + 2),
     ]
     for cell in CELLS:
@@ -98,8 +99,8 @@ def detail_table(table: dict[str, Any], method: str) -> list[str]:
         if method == BASELINE:
             versus = ["—", "—"]
         else:
-            probability, p_value = compare(row["hold 5 cm"], table[BASELINE][cell]["hold 5 cm"])
-            versus = [f"{probability:.2f}", f"{p_value:.3f}"]
+            pairs = [compare(row[m], table[BASELINE][cell][m]) for m in ("success", "hold 5 cm")]
+            versus = [", ".join(f"{pr:.2f}" for pr, _ in pairs), ", ".join(f"{pv:.3f}" for _, pv in pairs)]
         lines.append(f"| {cell} | {len(row['success'])} | " + " | ".join([*texts, *versus]) + " |")
     return lines
 
@@ -163,7 +164,7 @@ def write(study: str = "robustness") -> Path:
         f"Models: {len(records)} (seeds per method: {seeds}); "
         f"{records[0]['episodes'] if records else 0} test episodes per model and cell.",
         "",
-        "### Held 1 s within 5 cm, per cell (IQM over seeds; the verdict against the original DDPG where p < 0.05)",
+        "### Success / held 1 s within 5 cm, per cell (IQM over seeds; verdicts against the original DDPG at p < 0.05)",
         "",
         *claim_table(table, methods),
         "",

@@ -682,7 +682,7 @@ class Stopped(KeyboardInterrupt):
 def _stop(signum: int, frame: Any) -> None:
     # One stop: a second signal while the checkpoint is written (docker stop's grace period) must not cut it short.
     for name in STOP_SIGNALS:
-        signal.signal(name, signal.SIG_IGN)
+        signal.signal(name, signal.SIG_IGN)  # (restored when main returns)
     raise Stopped(signum) if signum != signal.SIGINT else KeyboardInterrupt
 
 
@@ -704,7 +704,9 @@ def main(argv: list[str] | None = None) -> None:
     args = command_line.parse_args(argv)
     # A process started in the background of a non-interactive shell inherits SIGINT ignored;
     # Ctrl-C (and `kill -INT`) must still save the checkpoint or stop the study cleanly, and so must SIGTERM.
-    previous = {number: signal.signal(number, _stop) for number in STOP_SIGNALS}
+    # SIGHUP ignored stays ignored: that is what nohup asked for.
+    stops = [n for n in STOP_SIGNALS if n != signal.SIGHUP or signal.getsignal(n) is not signal.SIG_IGN]
+    previous = {number: signal.signal(number, _stop) for number in stops}
     commands = {
         "train": train,
         "evaluate": evaluate_command,

@@ -643,3 +643,52 @@ def test_the_priority_share_rebuilt_from_a_runs_episodes_is_what_the_buffer_repo
     for point in record["curve"]:
         del point["priority_share"]
     assert generalization.priority_shares(record) is None
+
+
+def _robustness_record(method: str, seed: int, held: float) -> dict:
+    """A grid record whose every cell holds 10 episodes: all reached, ``held`` of them stayed within 1 cm."""
+    import robustness
+
+    n_held = round(10 * held)
+    cell = {
+        "final_error": [0.004] * 10,
+        "hold_distance": [0.01] * n_held + [0.08] * (10 - n_held),
+        "reached": [True] * 10,
+    }
+    return {"method": method, "seed": seed, "episodes": 10, "cells": {c: cell for c in robustness.CELLS},
+            "command": "python benchmarks/robustness.py evaluate", "commit": "abc1234"}  # fmt: skip
+
+
+def test_the_robustness_page_judges_each_cell_against_the_original(tmp_path: Path, monkeypatch) -> None:
+    import robustness_page
+
+    grid_folder = tmp_path / "results" / "study_grid"
+    grid_folder.mkdir(parents=True)
+    for seed in range(5):
+        for method, held in (("original", 0.0), ("ranked", 1.0), ("hybrid", 0.0 if seed % 2 else 0.1)):
+            (grid_folder / f"{method}_seed{seed}.json").write_text(json.dumps(_robustness_record(method, seed, held)))
+    monkeypatch.setattr(robustness_page, "RESULTS", tmp_path / "results")
+    monkeypatch.setattr(robustness_page, "DOCS", tmp_path / "docs")
+    (tmp_path / "docs" / "generated").mkdir(parents=True)
+    (tmp_path / "docs" / "img").mkdir()
+    page = robustness_page.write("study").read_text()
+    # The ranked arm held every episode (p < 0.05); the hybrid arm's 10 % on 3 of 5 seeds is no clear difference.
+    assert "| nominal | 100 % / 0 % | 100 % / 100 % (held: helped) | 100 % / 7 % |" in page
+    assert "| realistic | 100 % / 0 % | 100 % / 100 % (held: helped) | 100 % / 7 % |" in page
+    # Held within 2 cm: every seed's hold distance of 1 cm counts, at 5 cm too; the final error in mm.
+    full = "100 % [100 %, 100 %]"
+    assert f"| nominal | 5 | {full} | 4 [4, 4] | {full} | {full} | 0.50, 1.00 |" in page  # success tied, hold not
+    assert (tmp_path / "docs" / "img" / "robustness.png").is_file()
+
+
+def test_the_arm_pages_reproduce_from_their_records(tmp_path: Path, monkeypatch) -> None:
+    """docs/generated/robustness.md and actor_latency.md are what robustness_page makes of the committed records."""
+    import robustness_page
+
+    docs = BENCHMARKS.parent / "docs"
+    monkeypatch.setattr(robustness_page, "DOCS", tmp_path)
+    (tmp_path / "generated").mkdir()
+    (tmp_path / "img").mkdir()
+    robustness_page.write()
+    for name in ("robustness.md", "actor_latency.md"):
+        assert (tmp_path / "generated" / name).read_text() == (docs / "generated" / name).read_text(), name

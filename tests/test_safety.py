@@ -237,3 +237,22 @@ def test_divergence_is_named_and_recorded(tmp_path, env_id):
     with pytest.raises(RunError, match=r"training diverged at step 8[01].*lower learning_rate"):
         train_run(out, env_id=env_id, timesteps=300, hyperparams=TINY, eval_episodes=0, callbacks=[_Poison()])
     assert read(out / "run.json")["status"] == "diverged"
+
+
+def test_sighup_under_nohup_is_still_ignored(tmp_path):
+    """A terminal closing on `nohup python -m sb3_hybrid_ddpg train &` must not stop the run; SIGTERM still does."""
+    out = tmp_path / "run"
+    process = subprocess.Popen(
+        command(out, "--timesteps", "100000"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN),  # what nohup does
+    )
+    wait_for(lambda: (out / "progress.csv").is_file() and (out / "progress.csv").stat().st_size > 0, process)
+    process.send_signal(signal.SIGHUP)
+    time.sleep(2)
+    assert process.poll() is None
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 143 and "checkpoint saved" in err, err

@@ -6,7 +6,14 @@
 # steps (make train's budget), on the nominal env, 10 held-out seeds; models kept in results/robustness/runs/.
 set -euo pipefail
 PROTOCOL="--timesteps 25000 --eval-every 5000 --eval-episodes 20 --checkpoint-episodes 100"
-SEEDS="10 11 12 13 14 15 16 17 18 19"
+METHODS="original ranked hybrid paper her"
 
-python benchmarks/run.py --study robustness $PROTOCOL --seeds $SEEDS --workers 2 \
-  --methods original ranked hybrid paper her
+# Twentieth session: seeds 10-14 (a first invocation with all ten seeds was stopped after seed 11 to fit the session;
+# its finished runs are kept, its unfinished ones resumed by this command).
+python benchmarks/run.py --study robustness $PROTOCOL --seeds 10 11 12 13 14 --workers 2 --methods $METHODS
+# Next: the other five held-out seeds, then the grid again (it skips the models it has played).
+# python benchmarks/run.py --study robustness $PROTOCOL --seeds 15 16 17 18 19 --workers 2 --methods $METHODS
+
+# Every kept model on the perturbation grid (one record per model), then the page.
+python benchmarks/robustness.py evaluate --workers 2
+python benchmarks/robustness.py report

@@ -28,6 +28,8 @@ LABELS = {
     "hybrid": "hybrid, SB3 buffer",
     "paper": "hybrid + ranked (the paper)",
     "her": "DDPG + HER (goal env)",
+    "ranked:arm_preset=randomized": "−d + ranked, trained randomized",
+    "ranked:arm_preset=randomized,end_on_success=false": "−d + ranked, randomized, reach and hold",
 }
 METRICS = {"success": "success", "error": "final error (mm)", "hold 5 cm": "held 1 s within 5 cm",
            "hold 2 cm": "held 1 s within 2 cm"}  # fmt: skip

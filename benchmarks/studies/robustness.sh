@@ -14,6 +14,11 @@ python benchmarks/run.py --study robustness $PROTOCOL --seeds 10 11 12 13 14 --w
 # Next: the other five held-out seeds, then the grid again (it skips the models it has played).
 # python benchmarks/run.py --study robustness $PROTOCOL --seeds 15 16 17 18 19 --workers 2 --methods $METHODS
 
+# Trained under the sensor model: the shipped entry on the randomized preset (episodes end at success, as above: its
+# robustness gain and its nominal cost), and the same as reach and hold (reaching does not end the episode).
+python benchmarks/run.py --study robustness $PROTOCOL --seeds 10 11 12 13 14 --workers 2 \
+  --methods ranked:arm_preset=randomized ranked:arm_preset=randomized,end_on_success=false
+
 # Every kept model on the perturbation grid (one record per model), then the page.
 python benchmarks/robustness.py evaluate --workers 2
 python benchmarks/robustness.py report

@@ -146,9 +146,20 @@ def job(method: str, seed: int, config: dict[str, Any]) -> dict[str, Any]:
         "seed": seed,
         "hyperparams": hp,
         "env_kwargs": env_kwargs,
+        # Tested on the nominal env, observed as the policy trained: the pending actions of observe_actions.
+        "test_env_kwargs": observation_kwargs(env_kwargs),
         "reward_kwargs": reward_kwargs,
         "config": {**config, **{k: v for k, v in parse_method(method)[3].items() if k in RUN_KEYS}},
     }
+
+
+def observation_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The env keywords that shape what the policy observes (``observe_actions``, itself or from ``arm_preset``)."""
+    from sb3_hybrid_ddpg.envs.realism import PRESETS
+
+    preset = PRESETS.get(env_kwargs.get("arm_preset") or "", {})
+    observe = env_kwargs.get("observe_actions", preset.get("observe_actions", 0))
+    return {"observe_actions": observe} if observe else {}
 
 
 def run(args: argparse.Namespace) -> None:

@@ -87,15 +87,9 @@ def evaluate_model(job: dict[str, Any]) -> dict[str, Any]:
 
 def observation_of(method: str) -> dict[str, Any]:
     """The keywords that shape what a method's policy observes (``observe_actions``, from its env's settings)."""
-    import gymnasium as gym
-
     import ablation
 
-    _, _, env_id, _, env_kwargs, _ = ablation.configure(method)
-    env = gym.make(env_id, **{k: v for k, v in env_kwargs.items() if k != "max_episode_steps"})
-    observe = getattr(env.unwrapped, "arm").observe_actions  # noqa: B009  (the reach envs' sensor model)
-    env.close()
-    return {"observe_actions": observe} if observe else {}
+    return ablation.observation_kwargs(ablation.configure(method)[4])
 
 
 def jobs(study: str, episodes: int) -> list[dict[str, Any]]:

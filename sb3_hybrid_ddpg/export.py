@@ -100,6 +100,7 @@ def export_onnx(model: OffPolicyAlgorithm, path: str | Path, normalization: dict
             # forward(*observations): one tuple of inputs, the batch dimension of each free.
             dynamic_shapes=(tuple({0: th.export.Dim("batch")} for _ in names),),
             dynamo=True,  # torch.export (the TorchScript exporter is deprecated since PyTorch 2.9)
+            verbose=False,
         )
     return path
 

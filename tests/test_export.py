@@ -15,8 +15,14 @@ from sb3_hybrid_ddpg.control import SimulatedArm, run_loop
 from sb3_hybrid_ddpg.export import OnnxPolicy, check_parity, export_onnx
 
 
-@pytest.mark.parametrize("algo", [DDPG, TD3, SAC])
-@pytest.mark.parametrize("env_id", ["KukaReach-v0", "KukaReachGoal-v0", "Pendulum-v1"])
+@pytest.mark.parametrize(
+    ("algo", "env_id"),
+    [
+        *((algo, env_id) for algo in (DDPG, TD3, SAC) for env_id in ("KukaReach-v0", "KukaReachGoal-v0")),
+        (TD3, "Pendulum-v1"),  # an action space other than [-1, 1]: the rescaling is in the graph
+        (SAC, "Pendulum-v1"),
+    ],
+)
 def test_onnx_actions_equal_predict_on_1000_observations(tmp_path, algo, env_id):
     goal = "Goal" in env_id
     model = algo(

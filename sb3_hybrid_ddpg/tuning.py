@@ -214,8 +214,11 @@ def objective(trial: optuna.Trial, config: TuneConfig, sweep: bool = False) -> f
         scores.append(score(result, config))
         successes += sum(s for _, s in episodes)
         convergence.append(convergence_episode([length for length, _ in episodes]))
-    for key in results[0]:  # the mean over seeds; per seed in seed_scores
-        trial.set_user_attr(key, float(np.mean([r[key] for r in results])))
+    for key in results[
+        0
+    ]:  # the mean over the seeds that have it (a time to reach needs a reach); per seed: seed_scores
+        values = [r[key] for r in results if isinstance(r.get(key), int | float) and not isinstance(r[key], bool)]
+        trial.set_user_attr(key, float(np.mean(values)) if values else None)
     trial.set_user_attr("seed_scores", scores)
     trial.set_user_attr("training_successes", successes / len(seeds))
     known = [c for c in convergence if c is not None]

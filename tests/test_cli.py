@@ -478,7 +478,11 @@ def test_batched_evaluation_runs_the_same_episodes_as_one_by_one(env_id, policy)
     limit = {"max_episode_steps": 15}
     one_by_one = evaluate(model, env_id, n_episodes=5, env_kwargs=limit, batch=1)
     batched = evaluate(model, env_id, n_episodes=5, env_kwargs=limit, batch=3)
-    assert batched == pytest.approx(one_by_one, rel=1e-5)
+    assert batched.keys() == one_by_one.keys()
+    unknown = [k for k, v in one_by_one.items() if v is None]  # no time to reach where nothing reached
+    assert all(batched[k] is None for k in unknown)
+    numbers = {k: v for k, v in one_by_one.items() if v is not None}
+    assert {k: batched[k] for k in numbers} == pytest.approx(numbers, rel=1e-5)
     other_seeds = evaluate(model, env_id, n_episodes=5, env_kwargs=limit, seed=0)
     assert other_seeds["mean_final_distance"] != pytest.approx(one_by_one["mean_final_distance"], rel=1e-5)
 

@@ -66,7 +66,11 @@ EXTENSIONS = ["td3_ranked"]
 #: Overrides that go to the env (``original:reward_type=sparse``: the sparse baseline) and to the hybrid reward
 #: (``hybrid:use_sparse=false``: the term-by-term study).
 #: ``ranked:end_on_success=false,arm_preset=randomized``: reach and hold, trained under the sensor model's preset.
-ENV_KEYS = {"reward_type", "end_on_success", "arm_preset", *ArmModel.options()}
+#: ``ranked:control_mode=ee,max_ee_step=0.01``: Cartesian control, its step.
+ENV_KEYS = {"reward_type", "end_on_success", "arm_preset", "control_mode", "max_ee_step", "max_joint_step"}
+ENV_KEYS |= set(ArmModel.options())
+#: The env keys that shape the policy's spaces and what its action means: kept in every test env of the method.
+POLICY_ENV_KEYS = ("control_mode", "max_ee_step", "max_joint_step")
 #: ``her:timesteps=15000``: this method's own budget (a wall-clock reference that need not run the whole study).
 RUN_KEYS = {"timesteps"}
 _TEST = {"test_max_steps": 200, "checkpoint_episodes": 1000}
@@ -154,12 +158,16 @@ def job(method: str, seed: int, config: dict[str, Any]) -> dict[str, Any]:
 
 
 def observation_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
-    """The env keywords that shape what the policy observes (``observe_actions``, itself or from ``arm_preset``)."""
+    """The env keywords that shape what the policy observes and what its action means (``observe_actions``, itself or
+    from ``arm_preset``; :data:`POLICY_ENV_KEYS`)."""
     from sb3_hybrid_ddpg.envs.realism import PRESETS
 
     preset = PRESETS.get(env_kwargs.get("arm_preset") or "", {})
     observe = env_kwargs.get("observe_actions", preset.get("observe_actions", 0))
-    return {"observe_actions": observe} if observe else {}
+    return {
+        **({"observe_actions": observe} if observe else {}),
+        **{k: env_kwargs[k] for k in POLICY_ENV_KEYS if k in env_kwargs},
+    }
 
 
 def run(args: argparse.Namespace) -> None:

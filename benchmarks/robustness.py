@@ -56,12 +56,12 @@ def evaluate_model(job: dict[str, Any]) -> dict[str, Any]:
     the farthest it strayed over the last second."""
     import torch
 
-    from sb3_hybrid_ddpg.training import ALGOS, evaluate, make_env
+    from sb3_hybrid_ddpg.training import evaluate, load_model, make_env
 
     torch.set_num_threads(1)
     env = make_env(job["env_id"], "original", env_kwargs=job["observation"])  # a HER model loads with its env
-    model = ALGOS[job["algo"]].load(job["model"], env=env, device="cpu")
-    env.close()
+    model = load_model(job["model"], job["algo"], env)  # with its observation statistics, where it normalised
+    env.close()  # the model keeps what it acts with: its spaces and the statistics
     cells = {}
     for cell, options in CELLS.items():
         # What the policy observes stays as it trained (the pending actions it was shown), whatever the cell.

@@ -21,6 +21,14 @@ from common import RESULTS, compare, iqm_ci, provenance, verdict
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 BASELINE = "original"
+#: The shipped reach-and-hold entry (hyperparams/ddpg_kuka_hold.yml, as the study's method) and issue #44's goal for
+#: it, over every held-out test episode of every seed: held 1 s within 2 cm under the realistic setting, the median
+#: final error there, the success rate on the nominal env.
+HOLD_METHOD = (
+    "paper:use_sparse=false,use_direction=false,use_zone=false,action_cost=0.02,"
+    "control_mode=ee,max_ee_step=0.005,end_on_success=false,normalize=obs"
+)
+GOAL = {"held_2cm_realistic": 0.95, "median_error_mm_realistic": 10.0, "success_nominal": 0.99}
 #: The study's methods in the page's order, with a short label each.
 LABELS = {
     "original": "−d, SB3 buffer (original DDPG)",
@@ -30,6 +38,7 @@ LABELS = {
     "her": "DDPG + HER (goal env)",
     "ranked:arm_preset=randomized": "−d + ranked, trained randomized",
     "ranked:arm_preset=randomized,end_on_success=false": "−d + ranked, randomized, reach and hold",
+    HOLD_METHOD: "reach and hold entry (Cartesian, normalised)",
 }
 METRICS = {"success": "success", "error": "final error (mm)", "hold 5 cm": "held 1 s within 5 cm",
            "hold 2 cm": "held 1 s within 2 cm"}  # fmt: skip
@@ -87,6 +96,46 @@ def claim_table(table: dict[str, Any], methods: list[str]) -> list[str]:
                 text += f" ({'; '.join(said)})" if said else ""
             cells.append(text)
         lines.append(f"| {cell} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def goal_lines(records: list[dict[str, Any]], method: str = HOLD_METHOD) -> list[str]:
+    """The hold goal, pooled over every test episode of every seed of ``method``: measured, with a Wilson 95 %
+    interval for the rates, against the goal."""
+    from sb3_hybrid_ddpg.training import wilson_interval
+
+    cells = [r["cells"] for r in records if r["method"] == method]
+    if not cells:
+        return [f"Not measured yet: no grid record of `{method}`."]
+
+    def pooled(cell: str, key: str) -> list[Any]:
+        return [value for model in cells for value in model[cell][key]]
+
+    held = [d is not None and d < RADII["2 cm"] for d in pooled("realistic", "hold_distance")]
+    reached = pooled("nominal", "reached")
+    measured = {
+        "held_2cm_realistic": (float(np.mean(held)), wilson_interval(sum(held), len(held))),
+        "median_error_mm_realistic": (1000 * float(np.median(pooled("realistic", "final_error"))), None),
+        "success_nominal": (float(np.mean(reached)), wilson_interval(sum(reached), len(reached))),
+    }
+    names = {
+        "held_2cm_realistic": "held 1 s within 2 cm, realistic",
+        "median_error_mm_realistic": "median final error (mm), realistic",
+        "success_nominal": "success, nominal",
+    }
+    lines = [
+        f"`{method}` ({len(cells)} seeds, {len(held)} test episodes per cell):",
+        "",
+        "| figure | measured | 95 % interval | goal | met |",
+        "|---|---|---|---|---|",
+    ]
+    for key, (value, interval) in measured.items():
+        low_is_good = key.startswith("median")
+        met = value <= GOAL[key] if low_is_good else value >= GOAL[key]
+        show = (lambda v: f"{v:.1f}") if low_is_good else _pct
+        span = "—" if interval is None else f"[{_pct(interval[0])}, {_pct(interval[1])}]"
+        bound = f"{'≤' if low_is_good else '≥'} {show(GOAL[key])}"
+        lines.append(f"| {names[key]} | {show(value)} | {span} | {bound} | {'yes' if met else 'no'} |")
     return lines
 
 
@@ -171,6 +220,10 @@ def write(study: str = "robustness") -> Path:
         *claim_table(table, methods),
         "",
         *(["![hold rate per factor and level](../img/robustness.png)", ""] if records else []),
+        "### The reach-and-hold goal (issue #44), pooled over seeds",
+        "",
+        *goal_lines(records),
+        "",
     ]
     for method in methods:
         lines += [f"### {LABELS.get(method, method)}", "", *detail_table(table, method), ""]

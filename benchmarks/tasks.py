@@ -245,11 +245,14 @@ def refuse_reward_keys(method: str, variant: str, overrides: dict[str, Any]) -> 
 def split_method(method: str) -> tuple[str, dict[str, Any]]:
     """``<method>`` or ``<method>:<key>=<value>,...``: the name and its overrides (buffer kwargs, hyperparameters,
     ``timesteps``), values read as YAML (``ranked:priority_weight=0.25``, ``ddpg_her:learning_rate=0.0003``);
-    ``net_arch=64x64`` sets the policy's hidden layers."""
+    ``net_arch=64x64`` sets the policy's hidden layers; ``normalize=obs`` normalises the observations only (rl-zoo3's
+    ``normalize: "{'norm_obs': True, 'norm_reward': False}"``)."""
     name, _, text = method.partition(":")
     overrides = {k: yaml.safe_load(v) for k, v in (item.split("=") for item in text.split(","))} if text else {}
     if "net_arch" in overrides:
         overrides["policy_kwargs"] = {"net_arch": [int(width) for width in str(overrides.pop("net_arch")).split("x")]}
+    if overrides.get("normalize") == "obs":
+        overrides["normalize"] = "{'norm_obs': True, 'norm_reward': False}"
     return name, overrides
 
 

@@ -20,17 +20,21 @@ import yaml
 
 from . import __version__
 from .envs.quiet import quiet_output
+from .evaluation import Arm, plot
 from .runs import DEFAULT_CHECKPOINT_EVERY, RunError, RunExistsError, has_checkpoint, is_finished, train_run
 from .training import (
     ALGOS,
     BUFFER_KINDS,
+    NORMALIZATION,
     REWARDS,
     VARIANTS,
     evaluate,
     load_hyperparams,
+    load_model,
     make_env,
     record_gif,
     resolve_env_id,
+    save_json,
     variant_of,
 )
 
@@ -227,6 +231,25 @@ def print_result(result: dict[str, Any], model_path: Path) -> None:
     print(f"{model_path}: {', '.join(parts)}")
 
 
+def _outputs(args: argparse.Namespace) -> list[tuple[str, str | None, str]]:
+    return [("--plot", args.plot, ".png"), ("--json", args.json, ".json")]
+
+
+def _new_output(option: str, value: str | None, suffix: str) -> Path | None:
+    """A file that evaluate writes: a new one (a file already there is the user's), in a folder that exists."""
+    if value is None:
+        return None
+    path = Path(value)
+    if path.suffix.lower() != suffix:
+        raise UsageError(f"{option}: {value} must end in {suffix}")
+    if path.exists():
+        raise UsageError(f"{option}: {value} exists; name a new file (evaluate does not overwrite one)")
+    if not path.parent.is_dir():
+        raise UsageError(f"{option}: folder {path.parent} does not exist")
+    writable_folder(option, path.parent)
+    return path
+
+
 def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
     import_packages(args.gym_packages)
     model_path = Path(args.model)
@@ -249,6 +272,9 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
         if not gif.parent.is_dir():
             raise UsageError(f"--gif: folder {gif.parent} does not exist")
         writable_folder("--gif", gif.parent)
+    outputs = {name: path for name, value, suffix in _outputs(args) if (path := _new_output(name, value, suffix))}
+    if "--plot" in outputs:
+        require_extra("evaluate --plot", "extra")
     run_file = model_path.parent / "run.json"
     run = json.loads(run_file.read_text()) if run_file.is_file() else {}
     if not args.gym_packages:
@@ -260,15 +286,15 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
     saved = _saved_algorithm(model_path)
     if args.algo and saved and args.algo not in saved:
         raise UsageError(f"--algo {args.algo}: {model_path} holds a {' or '.join(a.upper() for a in saved)} model")
-    env = make_env(env_id, "original")
+    # The run's own env (control mode, sensors: what the policy acts in and observes) but its training episode
+    # limit, as train's eval.json; --env-kwargs on top.
+    test_kwargs = {**_trained(run), **(_json_argument("--env-kwargs", args.env_kwargs) or {})}
+    env = make_env(env_id, "original", env_kwargs=test_kwargs)
+    if outputs and Arm.of(env.envs[0]) is None:  # type: ignore[attr-defined]
+        raise UsageError(f"{' / '.join(outputs)}: the arm figures need one of this package's reach envs, not {env_id}")
     if not (args.env or run):
         _check_spaces(model_path, env, env_id)
-    try:
-        # With an env: SB3 checks its spaces against the model's, and a HER model needs one to load.
-        model = ALGOS[algo].load(model_path, env=env, device="cpu")
-    except Exception as error:
-        raise RunError(f"cannot load {model_path} as an SB3 {algo.upper()} model: {error}") from error
-    test_kwargs = dict(_json_argument("--env-kwargs", args.env_kwargs) or {})
+    model = load_model(model_path, algo, env)
     if args.max_episode_steps is not None:
         test_kwargs["max_episode_steps"] = args.max_episode_steps
     if args.hold is not None:  # reach and hold: reaching the target does not end a test episode
@@ -280,8 +306,26 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
         env_kwargs=test_kwargs,
         hold_time=args.hold,
         hold_radius=args.hold_radius,
+        keep_episodes=bool(outputs),
     )
+    episodes = result.pop("per_episode", None)
     print_result(result, model_path)
+    if "--plot" in outputs:
+        plot(episodes, result, outputs["--plot"], f"{algo.upper()} on {env_id}")
+        print(f"wrote {outputs['--plot']}")
+    if "--json" in outputs:  # the figures, each test episode's without its step-by-step trace
+        per_episode = [{k: v for k, v in e.items() if k != "distance"} for e in episodes]
+        save_json(
+            outputs["--json"],
+            {
+                **result,
+                "model": str(model_path),
+                "env_id": env_id,
+                "env_kwargs": test_kwargs,
+                "per_episode": per_episode,
+            },
+        )
+        print(f"wrote {outputs['--json']}")
     if gif is not None:
         size = {"render_width": 480, "render_height": 360} if env_id.startswith("KukaReach") else {}
         episodes = args.record_episodes or min(4, args.episodes)
@@ -311,6 +355,11 @@ def _saved_algorithm(model_path: Path) -> tuple[str, ...]:
         return _POLICY_MODULES.get(data["policy_class"]["__module__"], ())
     except (OSError, KeyError, ValueError, TypeError, zipfile.BadZipFile):
         return ()
+
+
+def _trained(run: dict[str, Any]) -> dict[str, Any]:
+    """The env keywords a run trained with (``run.json``), less its training episode limit."""
+    return {k: v for k, v in (run.get("hyperparams", {}).get("env_kwargs") or {}).items() if k != "max_episode_steps"}
 
 
 def _check_spaces(model_path: Path, env: Any, env_id: str) -> None:
@@ -420,19 +469,15 @@ def export_command(args: argparse.Namespace) -> None:
     writable_folder("--output", out.parent)
     if out.exists() and not args.overwrite:
         raise UsageError(f"--output: {out} exists: pass --overwrite to replace it, or another --output")
-    env = make_env(resolve_env_id(args.env or run.get("env_id", DEFAULT_ENV)), "original")
+    env = make_env(resolve_env_id(args.env or run.get("env_id", DEFAULT_ENV)), "original", env_kwargs=_trained(run))
     try:
-        model = ALGOS[algo].load(model_path, env=env, device="cpu")
-    except Exception as error:
-        raise RunError(f"cannot load {model_path} as an SB3 {algo.upper()} model: {error}") from error
+        model = load_model(model_path, algo, env)
     finally:
         env.close()
-    vecnormalize = model_path.with_name("vecnormalize.pkl")  # rl-zoo3's layout: the statistics beside the model
-    normalization = normalization_of(vecnormalize) if vecnormalize.is_file() else None
-    export_onnx(model, out, normalization)
-    difference = check_parity(model, out) if normalization is None else None
-    checked = "not checked: predict does not normalise" if difference is None else f"{difference:.1e}"
-    print(f"wrote {out}: {algo.upper()} actor, largest difference from predict on 1000 observations {checked}")
+    vecnormalize = model_path.with_name(NORMALIZATION)  # rl-zoo3's layout: the statistics beside the model
+    export_onnx(model, out, normalization_of(vecnormalize) if vecnormalize.is_file() else None)
+    difference = check_parity(model, out)
+    print(f"wrote {out}: {algo.upper()} actor, largest difference from predict on 1000 observations {difference:.1e}")
 
 
 def _model_path(given: str) -> Path:
@@ -582,7 +627,8 @@ def parser() -> argparse.ArgumentParser:
     eval_p.add_argument("--gif-max-steps", type=positive_int, default=200, help="step limit of a GIF episode")
     eval_p.add_argument(
         "--env-kwargs",
-        help='JSON keywords of the test env, e.g. the sensor model: \'{"target_noise": 0.005, "action_latency": 1}\'',
+        help="JSON keywords of the test env, over those the run trained with (run.json's env_kwargs but its episode "
+        'limit), e.g. the sensor model: \'{"target_noise": 0.005, "action_latency": 1}\'',
     )
     eval_p.add_argument("--max-episode-steps", type=positive_int, help="test episode step limit (default: the env's)")
     eval_p.add_argument(
@@ -594,6 +640,12 @@ def parser() -> argparse.ArgumentParser:
     )
     eval_p.add_argument(
         "--hold-radius", type=positive_float, metavar="METRES", help="radius of --hold (default: the success radius)"
+    )
+    eval_p.add_argument(
+        "--plot", type=non_empty, help="write the error over time and the final-error distribution here (.png)"
+    )
+    eval_p.add_argument(
+        "--json", type=non_empty, help="write the figures and each test episode's here (.json, as eval.json)"
     )
     tune_p = commands.add_parser(
         "tune",

@@ -2,7 +2,7 @@
 
 :func:`~sb3_hybrid_ddpg.training.evaluate` keeps each test episode's true states (the env's ``info``: the
 end-effector-to-target ``distance``, ``ee_position``, ``joint_position``, ``joint_velocity``) and the actions chosen,
-and :func:`summarise` turns the episodes into the figures ``eval.json`` holds.
+and :func:`summarise` turns the episodes into the figures ``eval.json`` holds; :func:`plot` draws them.
 """
 
 from __future__ import annotations
@@ -69,6 +69,7 @@ def episode_figures(trace: Trace, arm: Arm, start_ee: np.ndarray, hold_time: flo
         "action_change": float(np.linalg.norm(np.diff(actions, axis=0), axis=1).mean()) if len(actions) > 1 else 0.0,
         "joint_limit_margin": float(np.minimum(joints - arm.lower, arm.upper - joints).min()),
         "peak_velocity_ratio": float((np.abs(np.array(trace.velocities)) / arm.max_velocity).max()),
+        "distance": trace.distance,
     }
     if hold_time is not None:  # the farthest the end effector strays over the episode's last hold_time seconds
         window = max(1, round(hold_time / arm.control_period))
@@ -104,3 +105,39 @@ def summarise(episodes: list[dict[str, Any]], hold_time: float | None, radius: f
         low, high = wilson_interval(held, len(episodes))
         result.update(hold_time_s=hold_time, hold_rate=held / len(episodes), hold_ci_low=low, hold_ci_high=high)
     return result
+
+
+def plot(episodes: list[dict[str, Any]], result: dict[str, Any], path: Any, title: str) -> None:
+    """The error over time of every test episode (median and 5-95 % band across them, the radius) and the
+    final-error distribution in millimetres (median and 95th percentile marked): ``evaluate --plot``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    radius = result["radius_mm"]
+    figure, (over_time, finals) = plt.subplots(1, 2, figsize=(10, 3.8))
+    longest = max(len(e["distance"]) for e in episodes)
+    # An episode that ended early (reached, with end_on_success) keeps its last error to the end of the plot.
+    padded = np.array([np.pad(e["distance"], (0, longest - len(e["distance"])), mode="edge") for e in episodes])
+    seconds = result["control_period_s"] * np.arange(1, longest + 1)
+    low, median, high = 1000 * np.percentile(padded, [5, 50, 95], axis=0)
+    over_time.fill_between(seconds, low, high, alpha=0.3, label="5-95 % of episodes")
+    over_time.plot(seconds, median, label="median")
+    over_time.axhline(radius, color="k", linestyle="--", linewidth=1, label=f"radius {radius:g} mm")
+    over_time.set(xlabel="time (s)", ylabel="distance to target (mm)", yscale="log")
+    over_time.legend(fontsize=8)
+    errors = 1000 * np.array([e["final_error"] for e in episodes])
+    finals.hist(errors, bins=min(30, max(5, len(errors) // 3)))
+    for value, style, name in [
+        (result["final_error_mm_median"], "-", "median"),
+        (result["final_error_mm_p95"], ":", "95th percentile"),
+        (radius, "--", "radius"),
+    ]:
+        finals.axvline(value, color="k", linestyle=style, linewidth=1, label=f"{name} {value:.0f} mm")
+    finals.set(xlabel="final error (mm)", ylabel="test episodes")
+    finals.legend(fontsize=8)
+    held = f", held {result['hold_time_s']:g} s in {result['hold_rate']:.0%}" if "hold_rate" in result else ""
+    figure.suptitle(f"{title}, {len(episodes)} test episodes: within {radius:g} mm in {result['reach_rate']:.0%}{held}")
+    figure.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(figure)

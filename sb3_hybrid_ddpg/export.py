@@ -6,7 +6,8 @@ input per key, named after it) and returns the action exactly as ``model.predict
 the env's action units (SB3's squashing to [-1, 1] and its rescaling to the action space's bounds are in the graph).
 Where the run normalised its observations (rl-zoo3's ``vecnormalize.pkl`` beside the model), the normalisation is
 folded in too. SB3's documentation shows the export; this module adds the check: :func:`check_parity` runs
-onnxruntime and ``predict`` on the same observations and reports the largest difference.
+onnxruntime and ``predict`` on the same observations (normalised first where the model holds the run's
+``VecNormalize``, as ``evaluate`` loads it) and reports the largest difference.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+from .training import act
 
 
 class OnnxActor(th.nn.Module):
@@ -143,6 +146,6 @@ def check_parity(model: OffPolicyAlgorithm, path: str | Path, n: int = 1000, see
         obs: Any = {k: np.stack([o[k] for o in batch]).astype(np.float32) for k in space.spaces}
     else:
         obs = np.stack(batch).astype(np.float32)
-    expected, _ = model.predict(obs, deterministic=True)
+    expected = act(model, obs)  # normalised as the model trained, where it did: what the exported actor folds in
     actual, _ = OnnxPolicy(path).predict(obs)
     return float(np.abs(np.asarray(actual) - np.asarray(expected)).max())

@@ -23,7 +23,13 @@ LOCK = ".lock"
 #: Where an overwrite sets the old run aside until the new one is built.
 REPLACED = ".replaced"
 #: What a checkpoint folder holds (save_json's hidden partial file while it writes).
-_CHECKPOINT: dict[str, Any] = {"model.zip": None, "replay_buffer.pkl": None, "episodes.json": None, ".*.partial": None}
+_CHECKPOINT: dict[str, Any] = {
+    "model.zip": None,
+    "replay_buffer.pkl": None,
+    "vecnormalize.pkl": None,
+    "episodes.json": None,
+    ".*.partial": None,
+}
 #: What a run of ours writes: a glob per entry, None for a file, a layout for a folder.
 LAYOUT: dict[str, Any] = {
     "run.json": None,
@@ -31,6 +37,7 @@ LAYOUT: dict[str, Any] = {
     "eval.json": None,
     "model.zip": None,
     "replay_buffer.pkl": None,
+    "vecnormalize.pkl": None,
     "learning_curve.png": None,
     "progress.csv": None,
     "*.monitor.csv": None,

@@ -30,17 +30,19 @@ from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import CSVOutputFormat, Logger, TensorBoardOutputFormat
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from .callbacks import RewardTermsCallback
 from .rundir import LOCK, REPLACED, RunError, RunLock, abandoned_start, foreign_files, remove, restore, set_aside
 from .training import (
     ALGOS,
+    NORMALIZATION,
     VARIANTS,
     build_model,
     evaluate,
     load_hyperparams,
     make_env,
+    normalize_kwargs,
     policy_name,
     resolve_env_id,
     reward_kwargs_of,
@@ -242,6 +244,7 @@ def _train_claimed(
             monitor_dir=out,
             append_monitor=checkpoint is not None,
         )
+        env = _normalized(env, hyperparams, checkpoint)
         if checkpoint is not None:
             model = _load_checkpoint(algo, checkpoint, env)
             if not extends and timesteps != run["timesteps"]:  # run.json says the total the run now trains to
@@ -328,6 +331,30 @@ def _train_claimed(
     return _finish(out, model, env_id, hyperparams, episodes, eval_episodes, save_replay_buffer)
 
 
+def _normalized(env: VecEnv, hyperparams: dict[str, Any], checkpoint: Path | None) -> VecEnv:
+    """``env`` in rl-zoo3's ``VecNormalize`` where the entry asks for it (``normalize``), with the statistics of the
+    checkpoint a resumed run continues from."""
+    kwargs = normalize_kwargs(hyperparams)
+    if kwargs is None:
+        return env
+    saved = None if checkpoint is None else checkpoint / NORMALIZATION
+    return VecNormalize.load(str(saved), env) if saved is not None and saved.is_file() else VecNormalize(env, **kwargs)
+
+
+def _save_normalization(model: OffPolicyAlgorithm, folder: Path) -> None:
+    normalizer = model.get_vec_normalize_env()
+    if normalizer is not None:  # beside model.zip, where rl-zoo3 and this package's export read it
+        normalizer.save(str(folder / NORMALIZATION))
+
+
+def _normalization(env: VecEnv) -> dict[str, Any] | None:
+    """What ``VecNormalize`` was built with (None: no normalisation)."""
+    if not isinstance(env, VecNormalize):
+        return None
+    names = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon")
+    return {name: getattr(env, name) for name in names}
+
+
 def _diverged(model: OffPolicyAlgorithm) -> bool:
     """Whether any weight of the policy (actor and critic) is NaN or infinite."""
     return not all(bool(th.isfinite(p).all()) for p in model.policy.parameters())
@@ -367,8 +394,7 @@ def check_overrides(overrides: dict[str, Any], variant: str, n_envs: int) -> Non
     refused = []
     if overrides.get("n_envs", n_envs) != n_envs:
         refused.append(f"n_envs={overrides['n_envs']!r} (pass n_envs, --n-envs on the command line)")
-    if overrides.get("normalize"):
-        refused.append("normalize (VecNormalize is not applied here: train with rl-zoo3's train.py for it)")
+    normalize_kwargs(overrides)  # its value: one line naming what is wrong
     if overrides.get("callback"):
         refused.append("callback (pass callbacks in Python, or train with rl-zoo3's train.py)")
     wrappers = overrides.get("env_wrapper") or []
@@ -407,6 +433,7 @@ def _finish(
 ) -> dict[str, Any]:
     """The final files, each written whole; the checkpoints go last, so a crash in here can still be resumed."""
     _save_model(model, out / "model.zip")
+    _save_normalization(model, out)
     save_json(out / "episodes.json", episodes)
     if save_replay_buffer:
         model.save_replay_buffer(out / "replay_buffer.pkl")
@@ -464,6 +491,7 @@ def write_checkpoint(out: Path, model: OffPolicyAlgorithm, episodes: list[dict[s
     try:
         model.save(partial / "model.zip")
         model.save_replay_buffer(partial / "replay_buffer.pkl")
+        _save_normalization(model, partial)
         save_json(partial / "episodes.json", episodes)
         for path in partial.iterdir():  # survive a lost machine, not only a killed process
             with open(path, "rb") as file:
@@ -676,6 +704,8 @@ def _describe(
         "reward": {"wrapper": "HybridRewardWrapper", **wrapper.constants()} if wrapper else "native",
         "buffer": {"class": f"{type(buffer).__module__}.{type(buffer).__qualname__}", "kwargs": buffer_kwargs},
         "policy_class": f"{type(model.policy).__module__}.{type(model.policy).__qualname__}",
+        # What was built: the observation (and reward) normalisation, as VecNormalize holds it.
+        "normalization": _normalization(env),
         "hyperparams": json.loads(json.dumps(recorded, default=str)),
         "versions": {name: _version(name) for name in _PACKAGES},
         "commit": _commit(),

@@ -25,12 +25,13 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.utils import LinearSchedule
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
 
 from .buffers import RewardRankedDictReplayBuffer, RewardRankedReplayBuffer
 from .callbacks import RewardTermsCallback
 from .envs.quiet import quiet_output
 from .her import EpisodeRankedHerReplayBuffer, SuccessTerminalHerReplayBuffer, check_her_kwargs
+from .rundir import RunError
 from .wrappers import HybridRewardWrapper, goal_distance
 
 ALGOS: dict[str, type[OffPolicyAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
@@ -124,6 +125,57 @@ def reward_kwargs_of(hyperparams: dict[str, Any]) -> dict[str, Any]:
         if isinstance(wrapper, dict) and "sb3_hybrid_ddpg.wrappers.HybridRewardWrapper" in wrapper:
             return dict(wrapper["sb3_hybrid_ddpg.wrappers.HybridRewardWrapper"] or {})
     return {}
+
+
+#: The file of a run's observation statistics (``VecNormalize.save``), beside ``model.zip``: rl-zoo3's name.
+NORMALIZATION = "vecnormalize.pkl"
+
+
+def normalize_kwargs(hyperparams: dict[str, Any]) -> dict[str, Any] | None:
+    """The ``VecNormalize`` keywords of an rl-zoo3 entry's ``normalize`` (None: the observations go in as they are).
+
+    As rl-zoo3 reads it: ``true`` (SB3's defaults: observations and rewards), or a dict or rl-zoo3's string form
+    (``"{'norm_obs': True, 'norm_reward': False}"``) of ``VecNormalize``'s keywords; its ``gamma`` is the entry's.
+    """
+    value = hyperparams.get("normalize", False)
+    if value is False or value is None:
+        return None
+    try:
+        kwargs = {} if value is True else zoo_dict(value)
+    except ValueError as error:
+        raise ValueError(f"normalize must be true, false or VecNormalize's keywords: {error}") from None
+    taken = set(inspect.signature(VecNormalize.__init__).parameters) - {"self", "venv"}
+    unknown = sorted(set(kwargs) - taken)
+    if unknown:
+        raise ValueError(
+            f"normalize: {', '.join(unknown)} not taken by VecNormalize (it takes {', '.join(sorted(taken))})"
+        )
+    if "gamma" in hyperparams:
+        kwargs["gamma"] = hyperparams["gamma"]
+    return kwargs
+
+
+def act(model: Any, observation: Any) -> np.ndarray:
+    """``model``'s deterministic action, the observation normalised first where it trained on ``VecNormalize``'s
+    (:meth:`~stable_baselines3.common.base_class.BaseAlgorithm.get_vec_normalize_env`)."""
+    normalizer = model.get_vec_normalize_env() if hasattr(model, "get_vec_normalize_env") else None
+    if normalizer is not None:
+        observation = normalizer.normalize_obs(observation)
+    return model.predict(observation, deterministic=True)[0]
+
+
+def load_model(model_path: str | Path, algo: str, env: Any) -> Any:
+    """A saved model on ``env`` (SB3 checks the spaces; a HER model needs an env to load), with the observation
+    statistics of ``vecnormalize.pkl`` beside it where the run normalised (frozen: testing does not update them)."""
+    model_path = Path(model_path)
+    statistics = model_path.with_name(NORMALIZATION)
+    if statistics.is_file():
+        env = VecNormalize.load(str(statistics), env)
+        env.training, env.norm_reward = False, False
+    try:
+        return ALGOS[algo].load(model_path, env=env, device="cpu")
+    except Exception as error:
+        raise RunError(f"cannot load {model_path} as an SB3 {algo.upper()} model: {error}") from error
 
 
 def make_env(
@@ -441,17 +493,20 @@ def evaluate(
     Episode ``i`` starts from ``reset(seed=seed + i)``; up to ``batch`` episodes run side by side so that
     the policy is queried once per step for all of them.
 
-    :param model: anything with SB3's ``predict(observation, deterministic=True)``
+    :param model: anything with SB3's ``predict(observation, deterministic=True)`` (a model that trained on
+        normalised observations gets them normalised: :func:`act`)
     :param hold_time: also report whether each episode ends with the end effector within ``hold_radius`` for this
         many seconds (meaningful on an env that runs on after the target is reached: ``end_on_success=False``)
     :param hold_radius: the radius of ``hold_time`` and of the time to reach, in metres (default: the env's
         success radius)
     :param keep_episodes: also return each episode's arm figures, in episode order, under ``"per_episode"``
-        (``hold_distance``: the farthest the end effector strayed over the last ``hold_time``)
+        (``hold_distance``: the farthest the end effector strayed over the last ``hold_time``; ``distance``: the true
+        distance to the target after each step, in metres)
     :return: mean and std of the native return and the mean episode length; where the env reports them, the
         success rate with a Wilson 95 % interval (``info["is_success"]``) and the mean final distance
-        (``info["distance"]`` or the goals of a ``Dict`` observation); on this package's reach envs, the figures of
-        :func:`sb3_hybrid_ddpg.evaluation.summarise` (error in mm, time to reach, hold rate, path, smoothness, limits)
+        (``info["distance"]`` or the goals of a ``Dict`` observation); on this package's reach envs, the control
+        period in s and the figures of :func:`sb3_hybrid_ddpg.evaluation.summarise` (error in mm, time to reach, hold
+        rate, path, smoothness, limits)
     """
     from .evaluation import Arm, Trace, episode_figures, summarise
 
@@ -480,7 +535,7 @@ def evaluate(
                         traces[slot] = (Trace(), np.asarray(start["ee_position"], dtype=float))
                     next_episode += 1
             order = sorted(slots)
-            actions, _ = model.predict(_stack([slots[slot][1] for slot in order]), deterministic=True)
+            actions = act(model, _stack([slots[slot][1] for slot in order]))
             for slot, action in zip(order, actions, strict=True):
                 episode, _, length, total = slots[slot]
                 obs, reward, terminated, truncated, info = envs[slot].step(action)
@@ -514,7 +569,7 @@ def evaluate(
     if len(distances) == n_episodes:
         result["mean_final_distance"] = float(np.mean(distances))
     if arm is not None:
-        result.update(summarise(figures, hold_time, arm.radius))
+        result.update(control_period_s=arm.control_period, **summarise(figures, hold_time, arm.radius))
         if keep_episodes:
             result["per_episode"] = sorted(figures, key=lambda e: e["episode"])
     elif hold_time is not None:
@@ -546,7 +601,7 @@ def record_gif(
         obs, _ = env.reset(seed=seed + episode)
         frames.append(env.render())
         for step in itertools.count(1):
-            obs, _, terminated, truncated, _ = env.step(model.predict(obs, deterministic=True)[0])
+            obs, _, terminated, truncated, _ = env.step(act(model, obs))
             if terminated or truncated or step % frame_every == 0:
                 frames.append(env.render())
             if terminated or truncated:

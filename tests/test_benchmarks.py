@@ -681,6 +681,19 @@ def test_the_robustness_page_judges_each_cell_against_the_original(tmp_path: Pat
     assert (tmp_path / "docs" / "img" / "robustness.png").is_file()
 
 
+def test_the_hold_goal_pools_every_test_episode_of_every_seed() -> None:
+    import robustness_page
+
+    records = [_robustness_record(robustness_page.HOLD_METHOD, seed, held) for seed, held in enumerate([1.0, 0.9])]
+    lines = "\n".join(robustness_page.goal_lines(records))
+    # 19 of 20 episodes held within 2 cm (95 %: met), a median error of 4 mm (met), every episode reached (met).
+    assert "| held 1 s within 2 cm, realistic | 95 % | [76 %, 99 %] | ≥ 95 % | yes |" in lines
+    assert "| median final error (mm), realistic | 4.0 | — | ≤ 10.0 | yes |" in lines
+    records[1]["cells"]["nominal"] = {**records[1]["cells"]["nominal"], "reached": [False] + [True] * 9}
+    assert "| success, nominal | 95 % | [76 %, 99 %] | ≥ 99 % | no |" in "\n".join(robustness_page.goal_lines(records))
+    assert "Not measured yet" in robustness_page.goal_lines(records, "another")[0]
+
+
 def test_the_arm_pages_reproduce_from_their_records(tmp_path: Path, monkeypatch) -> None:
     """docs/generated/robustness.md and actor_latency.md are what robustness_page makes of the committed records."""
     import robustness_page

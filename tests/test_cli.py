@@ -99,6 +99,35 @@ def test_train_writes_what_the_docs_list_and_evaluate_reads_it(tmp_path, capsys)
     with Image.open(gif) as written:
         assert f"the first 1 test episodes, {written.n_frames} frames" in printed
     assert "mean final distance" in printed
+    # Issue #44: the figures a roboticist reads, as a plot and a JSON file, each a new file the command writes.
+    figure, figures = tmp_path / "eval.png", tmp_path / "eval.json"
+    hold = ["--episodes", "3", "--hold", "0.2", "--max-episode-steps", "20"]
+    main(["evaluate", str(out), *hold, "--plot", str(figure), "--json", str(figures)])
+    with Image.open(figure) as written:
+        assert written.size[0] > 600
+    result = strict_json(figures)
+    assert len(result["per_episode"]) == 3 and result["env_kwargs"]["end_on_success"] is False
+    assert result["control_period_s"] == pytest.approx(1 / 30) and "distance" not in result["per_episode"][0]
+    assert result["final_error_mm_median"] == pytest.approx(
+        1000 * np.median([e["final_error"] for e in result["per_episode"]])
+    )
+    written = figures.read_bytes()
+    code, _, err = cli("evaluate", str(out), *hold, "--json", str(figures))
+    assert code == 2 and "exists" in err and figures.read_bytes() == written
+
+
+def test_evaluate_tests_in_the_env_the_run_trained_in(tmp_path, capsys):
+    """Issue #44: a run in Cartesian control (3 actions) with the pending action observed did not load in evaluate,
+    which built the registered env (7 actions); the test env is the run's, less its training episode limit."""
+    out = tmp_path / "run"
+    env_kwargs = {"max_episode_steps": 50, "control_mode": "ee", "action_latency": 1, "observe_actions": 1}
+    main(["train", "--output-dir", str(out), *FAST[:-1], json.dumps({**TINY, "env_kwargs": env_kwargs})])
+    figures = tmp_path / "eval.json"
+    main(["evaluate", str(out), "--episodes", "2", "--max-episode-steps", "30", "--json", str(figures)])
+    written = strict_json(figures)["env_kwargs"]
+    assert written == {"control_mode": "ee", "action_latency": 1, "observe_actions": 1, "max_episode_steps": 30}
+    code, _, err = cli("evaluate", str(out), "--episodes", "1", "--env-kwargs", '{"observe_actions": 0}')
+    assert code == 1 and "Observation spaces do not match" in err
 
 
 def test_a_hybrid_run_records_its_reward_and_logs_its_terms(tmp_path):
@@ -164,7 +193,6 @@ def test_a_finished_run_is_never_overwritten(tmp_path):
         (["train", "--hyperparams", '{"batch_size": 0}'], 2, "batch_size"),
         (["train", "--hyperparams", '{"policy_kwargs": {"net_arch": "x"}}'], 2, "net_arch"),
         (["train", "--hyperparams", '{"n_envs": 4}'], 2, "--n-envs"),
-        (["train", "--hyperparams", '{"normalize": true}'], 2, "normalize"),
         (
             ["train", "--hyperparams", '{"env_wrapper": [{"sb3_hybrid_ddpg.wrappers.HybridRewardWrapper": {}}]}'],
             2,
@@ -233,6 +261,12 @@ def test_a_finished_run_is_never_overwritten(tmp_path):
         (["evaluate", "run/model.zip", "--gif", ""], 2, "--gif"),
         (["evaluate", "run/model.zip", "--gif", "g.txt"], 2, "must end in .gif"),
         (["evaluate", "emptydir"], 2, "holds no model.zip"),
+        (["train", "--hyperparams", '{"normalize": {"norm_ob": true}}'], 2, "norm_ob not taken by VecNormalize"),
+        (["train", "--hyperparams", '{"normalize": 3}'], 2, "normalize must be true, false or VecNormalize's"),
+        (["evaluate", "run/model.zip", "--plot", "p.txt"], 2, "--plot: p.txt must end in .png"),
+        (["evaluate", "run/model.zip", "--json", "missing/e.json"], 2, "--json: folder missing does not exist"),
+        (["evaluate", "run/model.zip", "--json", "empty.yml"], 2, "--json: empty.yml must end in .json"),
+        (["evaluate", "run/model.zip", "--plot", "run/model.zip"], 2, "must end in .png"),
         (["train", "--timesteps", "99999999999999999999"], 2, "--timesteps"),
         (["train", "--n-envs", "1000"], 2, "--n-envs"),
         (["train", "--threads", "1000"], 2, "--threads"),

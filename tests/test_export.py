@@ -111,3 +111,40 @@ def test_the_loop_runs_at_its_rate_and_reports_its_timing():
     summary = report.summary()
     assert summary["cycles"] == 25 and summary["policy_ms_p99"] < 20 and summary["stopped_by_watchdog_at"] is None
     arm.close()
+
+
+def test_a_run_that_normalises_its_observations_keeps_tests_resumes_and_exports_them(tmp_path, capsys):
+    """rl-zoo3's ``normalize`` key: honoured by train (it was refused), its statistics beside model.zip and in each
+    checkpoint, continued on resume, applied by evaluate and folded into the exported actor (parity checked)."""
+    import pickle
+
+    from sb3_hybrid_ddpg.training import act, load_model, make_env
+
+    out = tmp_path / "run"
+    hp = {
+        "policy_kwargs": {"net_arch": [16]},
+        "learning_starts": 50,
+        "env_kwargs": {"max_episode_steps": 50},
+        "normalize": "{'norm_obs': True, 'norm_reward': False}",
+    }
+    train = ["train", "--output-dir", str(out), "--eval-episodes", "1", "--no-progress-bar"]
+    main([*train, "--timesteps", "200", "--hyperparams", json.dumps(hp)])
+    run = json.loads((out / "run.json").read_text())
+    assert run["normalization"]["norm_obs"] is True and run["normalization"]["norm_reward"] is False
+    assert run["normalization"]["gamma"] == run["hyperparams"]["gamma"]
+    with open(out / "vecnormalize.pkl", "rb") as file:
+        first = pickle.load(file).obs_rms.count
+    assert first >= 200
+    main([*train, "--resume", "--timesteps", "300"])  # a finished run trained on: its statistics go on
+    with open(out / "vecnormalize.pkl", "rb") as file:
+        assert pickle.load(file).obs_rms.count >= first + 100
+    env = make_env("KukaReach-v0", "original")
+    model = load_model(out / "model.zip", "ddpg", env)
+    normalizer = model.get_vec_normalize_env()
+    assert normalizer is not None and not normalizer.training
+    obs = env.reset()
+    assert np.array_equal(act(model, obs), model.predict(normalizer.normalize_obs(obs), deterministic=True)[0])
+    assert not np.allclose(act(model, obs), model.predict(obs, deterministic=True)[0])
+    capsys.readouterr()
+    main(["export", str(out)])
+    assert float(capsys.readouterr().out.rsplit(" ", 1)[-1]) <= 1e-5

@@ -188,3 +188,28 @@ def test_tune_reward_shapes_with_the_gamma_the_trial_trains_with(monkeypatch):
     manager.objective(optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0)).ask())
     assert seen["shaping"] == seen["sampled"]["gamma"] != 0.5
     assert exp_manager.HYPERPARAMS_SAMPLER["ddpg"] is sampler  # rl-zoo3's sampler back in place
+
+
+def test_the_hold_entry_is_the_robustness_studys_method_and_trains(tmp_path):
+    """hyperparams/ddpg_kuka_hold.yml is what the robustness study trains as HOLD_METHOD (issue #44), and rl-zoo3
+    trains it with its normalisation (vecnormalize.pkl beside the model, as export reads it)."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import ablation
+    import robustness_page
+
+    from sb3_hybrid_ddpg.training import reward_kwargs_of, zoo_dict
+
+    shipped = ROOT / "hyperparams" / "ddpg_kuka_hold.yml"
+    entry = yaml.safe_load(shipped.read_text())["KukaReach-v0"]
+    algo, variant, env_id, hp, env_kwargs, reward_kwargs = ablation.configure(robustness_page.HOLD_METHOD)
+    assert (algo, variant, env_id) == ("ddpg", "paper", "KukaReach-v0")
+    assert entry["env_kwargs"] == env_kwargs and reward_kwargs_of(entry) == reward_kwargs
+    assert zoo_dict(entry["normalize"]) == zoo_dict(hp["normalize"]) == {"norm_obs": True, "norm_reward": False}
+    assert zoo_dict(entry["replay_buffer_kwargs"]) == zoo_dict(hp["replay_buffer_kwargs"])
+    rest = {"env_kwargs", "env_wrapper", "normalize", "replay_buffer_kwargs"}
+    assert {k: v for k, v in entry.items() if k not in rest} == {k: v for k, v in hp.items() if k not in rest}
+    result = train("ddpg", "KukaReach-v0", tmp_path, n=200, conf_file=shipped)
+    assert result.returncode == 0, result.stderr[-3000:]
+    run = tmp_path / "logs" / "ddpg" / "KukaReach-v0_1"
+    assert (run / "KukaReach-v0" / "vecnormalize.pkl").is_file()
+    assert "HybridRewardWrapper" in (run / "KukaReach-v0" / "config.yml").read_text()

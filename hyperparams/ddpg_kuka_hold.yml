@@ -1,7 +1,6 @@
 # Reach and hold (issue #44): the shipped KukaReach-v0 entry (hyperparams/ddpg.yml) made to stop at the target and
-# stay there, for an arm in the world. What it changes, each from the pilots listed in docs/robustness.md ("Reach and
-# hold"), and measured on 10 held-out seeds on the robustness grid (docs/generated/robustness.md, "The reach-and-hold
-# goal"):
+# stay there, for an arm in the world. What it changes, each chosen by one-seed pilots (issue #44's closing note), the
+# entry then measured on 10 held-out seeds on the robustness grid (docs/robustness.md, "The reach-and-hold goal"):
 # - episodes that reaching the target does not end (end_on_success: false): holding is rewarded on every step;
 # - Cartesian control in 5 mm steps (control_mode: ee, max_ee_step: 0.005) instead of joint steps of 0.05 rad;
 # - observations normalised (normalize: VecNormalize's running mean and variance, frozen at test and folded into the

@@ -37,9 +37,20 @@ class Arm(Protocol):
     def stop(self) -> None: ...
 
 
+class CartesianArm(Arm, Protocol):
+    """An arm for a policy whose actions are end-effector steps (``control_mode="ee"``): also the measured
+    end-effector position (m, the base frame) and the controller's inverse kinematics (joint positions that put the end
+    effector at a position)."""
+
+    def end_effector(self) -> np.ndarray: ...
+
+    def inverse_kinematics(self, position: np.ndarray) -> np.ndarray: ...
+
+
 class SimulatedArm:
-    """The simulated Kuka (``KukaReach-v0`` or ``KukaReachGoal-v0``, joint control) as an :class:`Arm`: a command
-    sets the position controller's targets and runs the simulation for one control period.
+    """The simulated Kuka (``KukaReach-v0`` or ``KukaReachGoal-v0``) as an :class:`Arm` (and a
+    :class:`CartesianArm`): a command sets the position controller's targets and runs the simulation for one control
+    period.
 
     :param env_id: the env whose arm and target to use
     :param seed: the reset seed (its target and start posture)
@@ -53,14 +64,18 @@ class SimulatedArm:
 
         made: Any = gym.make(env_id, **{"end_on_success": False, **(env_kwargs or {})})
         self.env: Any = made.unwrapped
-        if getattr(self.env, "control_mode", "joints") != "joints":
-            raise ValueError("SimulatedArm takes joint control (control_mode='joints')")
         self.obs, self.info = self.env.reset(seed=seed)
         self.lower, self.upper = self.env.robot.lower_limits, self.env.robot.upper_limits
         self.stopped = False
 
     def read(self) -> tuple[Any, np.ndarray]:
         return self.obs, self.env._seen[0]  # the encoders' reading, as the observation holds it
+
+    def end_effector(self) -> np.ndarray:
+        return self.env._seen[1]  # through the measured joints, as the observation holds it
+
+    def inverse_kinematics(self, position: np.ndarray) -> np.ndarray:
+        return self.env.robot.inverse_kinematics(np.asarray(position, dtype=float))
 
     def command(self, joint_targets: np.ndarray) -> None:
         self.env.robot.command(joint_targets)
@@ -107,6 +122,7 @@ def run_loop(
     limit_margin: float = 0.02,
     watchdog_s: float | None = None,
     realtime: bool = True,
+    max_ee_step: float | None = None,
 ) -> LoopReport:
     """Run ``policy`` on ``arm`` for ``cycles`` cycles at ``rate_hz``.
 
@@ -118,7 +134,14 @@ def run_loop(
     :param watchdog_s: the deadline from the start of a cycle to its command (default: one period); a cycle past it
         stops the arm and ends the loop
     :param realtime: wait for each period to end (False: as fast as the arm steps, for tests and benchmarks)
+    :param max_ee_step: a policy of end-effector steps (``control_mode="ee"``, the env's ``max_ee_step`` in m): an
+        action of 1 per axis is this step from the measured end effector, turned into joint targets by the arm's
+        inverse kinematics (a :class:`CartesianArm`), then clamped as above; None: joint actions
     """
+    if max_ee_step is not None and not (np.isfinite(max_ee_step) and max_ee_step > 0):
+        raise ValueError(f"max_ee_step must be a finite number > 0 or None, got {max_ee_step!r}")
+    if max_ee_step is not None and not all(hasattr(arm, n) for n in ("end_effector", "inverse_kinematics")):
+        raise ValueError("max_ee_step (end-effector actions) needs an arm with end_effector and inverse_kinematics")
     for name, value in (("rate_hz", rate_hz), ("max_joint_step", max_joint_step)):
         if not (np.isfinite(value) and value > 0):
             raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
@@ -136,7 +159,11 @@ def run_loop(
         action, _ = policy.predict(obs, deterministic=True)
         computed = time.perf_counter()
         report.policy_s.append(computed - begin)
-        asked = joints + np.asarray(action, dtype=float).reshape(-1) * max_joint_step
+        action = np.asarray(action, dtype=float).reshape(-1)
+        if max_ee_step is None:
+            asked = joints + action * max_joint_step
+        else:  # the Cartesian step from where the arm measures its end effector, in joint targets
+            asked = arm.inverse_kinematics(arm.end_effector() + np.clip(action, -1, 1) * max_ee_step)  # type: ignore[attr-defined]
         step = np.clip(asked - joints, -max_joint_step, max_joint_step)
         target = np.clip(joints + step, arm.lower + limit_margin, arm.upper - limit_margin)
         report.clamped += int(not np.array_equal(target, asked))
@@ -158,12 +185,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--rate", type=float, default=30.0, help="control rate in Hz (the env's is 30)")
     parser.add_argument("--seconds", type=float, default=5.0, help="how long to run")
     parser.add_argument("--seed", type=int, default=0, help="the target and start posture")
+    parser.add_argument(
+        "--env-kwargs", default="{}", help='the env\'s keywords as the run trained, e.g. \'{"control_mode": "ee"}\''
+    )
     args = parser.parse_args(argv)
+    import json
+
     from .export import OnnxPolicy
 
-    arm = SimulatedArm(args.env, args.seed)
+    arm = SimulatedArm(args.env, args.seed, json.loads(args.env_kwargs))
+    cartesian = arm.env.max_ee_step if arm.env.control_mode == "ee" else None
     try:
-        report = run_loop(OnnxPolicy(args.onnx), arm, args.rate, max(1, round(args.seconds * args.rate)))
+        cycles = max(1, round(args.seconds * args.rate))
+        report = run_loop(OnnxPolicy(args.onnx), arm, args.rate, cycles, max_ee_step=cartesian)
         summary = report.summary()
         error = 1000 * arm.info["distance"]
         print(

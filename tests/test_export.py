@@ -113,6 +113,26 @@ def test_the_loop_runs_at_its_rate_and_reports_its_timing():
     arm.close()
 
 
+class _TowardTarget:
+    """A Cartesian policy: a step of at most ``max_ee_step`` per axis toward the observed target."""
+
+    def __init__(self, max_ee_step):
+        self.max_ee_step = max_ee_step
+
+    def predict(self, obs, deterministic=True):
+        return np.clip(obs[20:23] / self.max_ee_step, -1, 1).astype(np.float32), None
+
+
+def test_the_loop_runs_an_end_effector_policy_through_the_arms_inverse_kinematics():
+    arm = SimulatedArm(seed=0, env_kwargs={"control_mode": "ee", "max_ee_step": 0.01})
+    start = arm.info["distance"]
+    report = run_loop(_TowardTarget(0.01), arm, cycles=120, realtime=False, max_ee_step=0.01)
+    assert report.stopped_at is None and start > 0.1 and arm.info["distance"] < 0.01
+    arm.close()
+    with pytest.raises(ValueError, match="end_effector and inverse_kinematics"):
+        run_loop(_TowardTarget(0.01), object(), cycles=1, max_ee_step=0.01)
+
+
 def test_a_run_that_normalises_its_observations_keeps_tests_resumes_and_exports_them(tmp_path, capsys):
     """rl-zoo3's ``normalize`` key: honoured by train (it was refused), its statistics beside model.zip and in each
     checkpoint, continued on resume, applied by evaluate and folded into the exported actor (parity checked)."""

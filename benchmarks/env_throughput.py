@@ -1,9 +1,10 @@
-"""Single-process env steps/s with random actions: KukaReach-v0 vs panda-gym PandaReach-v3, interleaved.
+"""Single-process env steps/s with random actions: KukaReach-v0 and the other arms (FrankaReach-v0, XArm6Reach-v0)
+vs panda-gym PandaReach-v3, interleaved.
 
     python benchmarks/env_throughput.py [--steps 3000] [--repeats 7]
 
-Each repeat times both envs back to back (the order alternates), so machine noise hits both alike;
-the figure is the median over repeats of the per-repeat ratio. The raw ``stepSimulation`` rate of the
+Each repeat times every env back to back (the order turns each repeat), so machine noise hits them alike;
+the figure is the median over repeats of each arm's per-repeat ratio to PandaReach-v3. The raw ``stepSimulation`` rate of the
 Kuka scene (physics only, per env step of ``n_substeps`` calls) is the physical limit.
 """
 
@@ -21,6 +22,10 @@ import panda_gym  # noqa: F401
 import sb3_hybrid_ddpg  # noqa: F401
 
 from common import save
+
+#: The envs timed: the Kuka, the other arms of issue #39 and panda-gym's reach (the bar: each arm >= 5x its rate).
+ENVS = {"kuka": "KukaReach-v0", "franka": "FrankaReach-v0", "xarm6": "XArm6Reach-v0", "panda": "PandaReach-v3"}
+ARMS = ("franka", "xarm6")
 
 
 def steps_per_second(env: gym.Env, n_steps: int, seed: int) -> float:
@@ -49,29 +54,33 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args()
-    kuka, panda = gym.make("KukaReach-v0"), gym.make("PandaReach-v3")
+    envs = {name: gym.make(env_id) for name, env_id in ENVS.items()}
     rows = []
     for repeat in range(args.repeats):
-        first, second = (kuka, panda) if repeat % 2 == 0 else (panda, kuka)
-        rates = {
-            id(first): steps_per_second(first, args.steps, repeat),
-            id(second): steps_per_second(second, args.steps, repeat),
-        }
-        row = {"kuka": rates[id(kuka)], "panda": rates[id(panda)], "kuka_physics_only": physics_limit(kuka, args.steps)}
+        names = list(envs)
+        order = names[repeat % len(names) :] + names[: repeat % len(names)]
+        row = {name: steps_per_second(envs[name], args.steps, repeat) for name in order}
+        row = {name: row[name] for name in names}
+        row["kuka_physics_only"] = physics_limit(envs["kuka"], args.steps)
         row["ratio"] = row["kuka"] / row["panda"]
+        for arm in ARMS:
+            row[f"{arm}_ratio"] = row[arm] / row["panda"]
         rows.append(row)
         print(f"repeat {repeat}: " + ", ".join(f"{k} {v:.1f}" for k, v in row.items()), flush=True)
-    kuka.close()
-    panda.close()
+    for env in envs.values():
+        env.close()
     median = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
     print(
         f"median steps/s: KukaReach-v0 {median['kuka']:.0f}, PandaReach-v3 {median['panda']:.0f}, "
-        f"ratio {median['ratio']:.2f}x (target >= 5x); Kuka physics only {median['kuka_physics_only']:.0f}"
+        f"ratio {median['ratio']:.2f}x (target >= 5x); Kuka physics only {median['kuka_physics_only']:.0f}; "
+        + ", ".join(f"{ENVS[arm]} {median[f'{arm}_ratio']:.2f}x" for arm in ARMS)
     )
     figure, axis = plt.subplots(figsize=(6, 3.5))
-    labels = ["KukaReach-v0", "PandaReach-v3", "Kuka stepSimulation only"]
-    keys = ["kuka", "panda", "kuka_physics_only"]
-    axis.bar(labels, [median[k] for k in keys], color=["tab:blue", "tab:gray", "tab:green"])
+    keys = ["kuka", *ARMS, "panda", "kuka_physics_only"]
+    labels = [*(ENVS[k] for k in keys[:-1]), "Kuka stepSimulation only"]
+    colors = ["tab:blue", *(["tab:cyan"] * len(ARMS)), "tab:gray", "tab:green"]
+    axis.bar(labels, [median[k] for k in keys], color=colors)
+    axis.tick_params(axis="x", labelsize=7)
     for x, key in enumerate(keys):
         axis.scatter([x] * len(rows), [r[key] for r in rows], color="black", s=8, zorder=3)
     axis.set_ylabel("env steps / s (single process)")

@@ -78,6 +78,11 @@ def env_section(answers: Summary) -> list[str]:
         f"| `KukaReach-v0` (2 × 1/60 s physics substeps per step) | {m['kuka']:.0f} |",
         f"| panda-gym `PandaReach-v3` (20 × 1/500 s substeps) | {m['panda']:.0f} |",
         f"| Kuka `stepSimulation` only (the physical limit) | {m['kuka_physics_only']:.0f} |",
+        *(
+            f"| `{env_id}` ({m[f'{arm}_ratio']:.1f}x PandaReach-v3) | {m[arm]:.0f} |"
+            for arm, env_id in (("franka", "FrankaReach-v0"), ("xarm6", "XArm6Reach-v0"))
+            if arm in m
+        ),
         "",
         f"Median per-repeat ratio KukaReach-v0 / PandaReach-v3: **{m['ratio']:.1f}x** (target ≥ 5x). "
         "The commanded joint motion is simulated by PyBullet's position controller, not teleported.",

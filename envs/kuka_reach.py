@@ -17,12 +17,12 @@ with quiet_output():
     from pybullet_utils.bullet_client import BulletClient
 
 from .realism import DYNAMICS, ArmModel, preset_options
-from .robot import HOME_POSITION, N_JOINTS, KukaIiwa
+from .robot import KUKA_IIWA, Arm, RobotDescription
 
-#: Targets are drawn uniformly from this box (metres, robot base frame, table top at z = 0):
+#: The Kuka's targets are drawn uniformly from this box (metres, robot base frame, table top at z = 0):
 #: in front of the robot, on and above the table, and reachable within the joint limits.
-WORKSPACE_LOW = np.array([0.35, -0.3, 0.1])
-WORKSPACE_HIGH = np.array([0.7, 0.3, 0.35])
+WORKSPACE_LOW = np.array(KUKA_IIWA.workspace[0])  # type: ignore[index]
+WORKSPACE_HIGH = np.array(KUKA_IIWA.workspace[1])  # type: ignore[index]
 #: End-effector targets of ``control_mode="ee"`` are kept inside the workspace grown by this margin.
 EE_MARGIN = 0.1
 CONTROL_MODES = ("joints", "ee")
@@ -32,9 +32,9 @@ PHYSICS_TIMESTEP = 1 / 60
 
 
 class KukaReachEnv(gym.Env):
-    """Move the Kuka iiwa's end effector to a target drawn in the workspace in front of it.
+    """Move an arm's end effector (the Kuka iiwa's by default) to a target drawn in the workspace in front of it.
 
-    Observation: joint positions (7), joint velocities (7), end-effector position (3), target
+    Observation: joint positions (n, 7 for the Kuka), joint velocities (n), end-effector position (3), target
     position (3) and target minus end effector (3), all float32, then the last ``observe_actions`` actions. The
     episode terminates when the end effector is within ``distance_threshold`` of the target (unless
     ``end_on_success=False``: reach and hold, to the step limit).
@@ -43,7 +43,10 @@ class KukaReachEnv(gym.Env):
     ``info`` holds the true state (``distance``, ``ee_position``, ``target_position``, ``joint_position``,
     ``joint_velocity``), on which success and the reward are judged.
 
-    :param control_mode: ``"joints"``: 7 joint-position deltas in [-1, 1], scaled by
+    :param robot: the arm: a :class:`~sb3_hybrid_ddpg.envs.robot.RobotDescription`, a shipped arm's name
+        (``"kuka_iiwa"``, ``"franka_panda"``, ``"xarm6"``) or a URDF path (every movable joint controlled, the last link
+        the end effector); its description says where targets are drawn
+    :param control_mode: ``"joints"``: n joint-position deltas in [-1, 1], scaled by
         ``max_joint_step``; ``"ee"``: 3 Cartesian end-effector deltas in [-1, 1], scaled by
         ``max_ee_step`` and turned into joint targets by inverse kinematics
     :param reward_type: ``"dense"``: minus the distance d in metres; ``"sparse"``: -1 until success, 0 on success
@@ -111,6 +114,7 @@ class KukaReachEnv(gym.Env):
         position_gain_scale: tuple[float, float] = DYNAMICS["position_gain_scale"],
         max_force_scale: tuple[float, float] = DYNAMICS["max_force_scale"],
         arm_preset: str | None = None,
+        robot: RobotDescription | str | os.PathLike = "kuka_iiwa",
     ) -> None:
         _check_choice("control_mode", control_mode, CONTROL_MODES)
         _check_choice("reward_type", reward_type, REWARD_TYPES)
@@ -161,15 +165,26 @@ class KukaReachEnv(gym.Env):
             self._client: BulletClient | None = BulletClient(connection_mode=mode)
         self._client.setTimeStep(PHYSICS_TIMESTEP)
         self._client.setGravity(0, 0, -9.81)
-        self.robot = KukaIiwa(self._client)
-        self.target_low, self.target_high = _target_box(target_low, target_high, self.robot)
+        try:
+            self.robot = Arm(self._client, robot)  # type: ignore[arg-type]
+        except ValueError:
+            self.close()
+            raise
+        workspace = self.robot.description.workspace
+        self._sample_targets = workspace is None and target_low is None and target_high is None
+        if self._sample_targets:  # where the end effector is at postures around home: a box that bounds them
+            self.target_low = self.robot.shoulder - self.robot.reach
+            self.target_high = self.robot.shoulder + self.robot.reach
+            self.target_low[2] = self.robot.description.min_target_height
+        else:
+            self.target_low, self.target_high = _target_box(target_low, target_high, self.robot, workspace)
         # The marker is the success region itself: a sphere of radius distance_threshold around the target.
         marker = self._client.createVisualShape(
             pybullet.GEOM_SPHERE, radius=distance_threshold, rgbaColor=(0.9, 0.15, 0.1, 0.55)
         )
         self._marker = self._client.createMultiBody(0, baseVisualShapeIndex=marker)
 
-        n_actions = N_JOINTS if control_mode == "joints" else 3
+        n_actions = self.robot.n_joints if control_mode == "joints" else 3
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n_actions,), dtype=np.float32)
         self.observation_space = self._make_observation_space()
         self.target = np.zeros(3)
@@ -181,7 +196,7 @@ class KukaReachEnv(gym.Env):
         return self.n_substeps * PHYSICS_TIMESTEP
 
     def _action_bounds(self) -> np.ndarray:
-        return np.ones(self.arm.observe_actions * (N_JOINTS if self.control_mode == "joints" else 3))
+        return np.ones(self.arm.observe_actions * (self.robot.n_joints if self.control_mode == "joints" else 3))
 
     def _make_observation_space(self) -> spaces.Space:
         return _box(self._joint_bounds(), _position_bounds(3), self._action_bounds())
@@ -225,12 +240,15 @@ class KukaReachEnv(gym.Env):
         client = self._require_client()
         super().reset(seed=seed)
         options = options or {}
-        noise = self.np_random.uniform(-self.home_noise, self.home_noise, size=N_JOINTS)
-        self.robot.reset(np.clip(HOME_POSITION + noise, self.robot.lower_limits, self.robot.upper_limits))
+        noise = self.np_random.uniform(-self.home_noise, self.home_noise, size=self.robot.n_joints)
+        start = np.clip(self.robot.home + noise, self.robot.lower_limits, self.robot.upper_limits)
         if "target_position" in options:
             self.target = _target_position(options["target_position"], self.robot)
+        elif self._sample_targets:
+            self.target = self._sampled_target()
         else:
             self.target = self.np_random.uniform(self.target_low, self.target_high)
+        self.robot.reset(start)
         # After the target: one seed starts every episode alike, whatever the sensors and dynamics draw.
         self.dynamics = self.arm.reset(self.np_random, self.action_space.shape[0])  # type: ignore[index]
         if self.arm.randomises_dynamics:
@@ -253,9 +271,7 @@ class KukaReachEnv(gym.Env):
             self.robot.command(seen_joints + applied * self.max_joint_step)
         else:
             ee_target = np.clip(
-                seen_ee + applied * self.max_ee_step,
-                WORKSPACE_LOW - EE_MARGIN,
-                WORKSPACE_HIGH + EE_MARGIN,
+                seen_ee + applied * self.max_ee_step, self.target_low - EE_MARGIN, self.target_high + EE_MARGIN
             )
             self.robot.command(self.robot.inverse_kinematics(ee_target))
         for _ in range(self.n_substeps):
@@ -263,6 +279,17 @@ class KukaReachEnv(gym.Env):
         obs, info = self._observe()
         reward = float(self._reward(np.float32(info["distance"])))
         return obs, reward, bool(info["is_success"]) and self.end_on_success, False, info
+
+    def _sampled_target(self) -> np.ndarray:
+        """Where the end effector is at a posture drawn around home (``target_spread``), at least
+        ``min_target_height`` above the table: a target the arm can reach (drawn again until one is)."""
+        description = self.robot.description
+        while True:
+            spread = self.np_random.uniform(-description.target_spread, description.target_spread, self.robot.n_joints)
+            posture = np.clip(self.robot.home + spread, self.robot.lower_limits, self.robot.upper_limits)
+            target = self.robot.forward_kinematics(posture)
+            if target[2] >= description.min_target_height:
+                return target
 
     def _reward(self, distance: np.ndarray) -> np.ndarray:
         if self.reward_type == "sparse":
@@ -355,12 +382,17 @@ def _check_choice(name: str, value: object, allowed: tuple) -> None:
         raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
 
 
-def _target_box(low: Any, high: Any, robot: KukaIiwa) -> tuple[np.ndarray, np.ndarray]:
-    """``target_low`` / ``target_high``: a box of three-number corners, every corner within the arm's reach."""
+def _target_box(low: Any, high: Any, robot: Arm, workspace: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``target_low`` / ``target_high`` (default: the robot's workspace): a box of three-number corners, every corner
+    within the arm's reach."""
     box = []
-    for name, value, default in (("target_low", low, WORKSPACE_LOW), ("target_high", high, WORKSPACE_HIGH)):
+    for name, value, index in (("target_low", low, 0), ("target_high", high, 1)):
+        if value is None and workspace is None:
+            raise ValueError(f"{name}: give target_low and target_high both (the robot has no workspace box)")
         try:
-            corner = default.copy() if value is None else np.asarray(value, dtype=np.float64)
+            corner = (
+                np.array(workspace[index], dtype=np.float64) if value is None else np.asarray(value, dtype=np.float64)
+            )
         except (TypeError, ValueError):
             corner = np.empty(0)
         if corner.shape != (3,) or not np.all(np.isfinite(corner)):
@@ -368,12 +400,12 @@ def _target_box(low: Any, high: Any, robot: KukaIiwa) -> tuple[np.ndarray, np.nd
         box.append(corner)
     if np.any(box[0] > box[1]):
         raise ValueError(f"target_low {box[0].tolist()} must be <= target_high {box[1].tolist()} on every axis")
-    for corner in itertools.product(*zip(*box, strict=True)):
-        _target_position(np.array(corner), robot, name="a corner of the target box")
+    for point in itertools.product(*zip(*box, strict=True)):
+        _target_position(np.array(point), robot, name="a corner of the target box")
     return box[0], box[1]
 
 
-def _target_position(value: Any, robot: KukaIiwa, name: str = "target_position") -> np.ndarray:
+def _target_position(value: Any, robot: Arm, name: str = "target_position") -> np.ndarray:
     """``reset(options={"target_position": xyz})``: three finite numbers within the arm's reach."""
     try:
         target = np.asarray(value, dtype=np.float64)

@@ -17,6 +17,11 @@ __version__ = "0.2.0"
 ENV_IDS: dict[str, tuple[str, dict[str, Any]]] = {
     "KukaReach-v0": ("sb3_hybrid_ddpg.envs.kuka_reach:KukaReachEnv", {}),
     "KukaReachGoal-v0": ("sb3_hybrid_ddpg.envs.kuka_reach:KukaReachGoalEnv", {}),
+    # The same task on other arms of pybullet_data (issue #39); panda-gym has PandaReach-v3, hence Franka.
+    "FrankaReach-v0": ("sb3_hybrid_ddpg.envs.kuka_reach:KukaReachEnv", {"robot": "franka_panda"}),
+    "FrankaReachGoal-v0": ("sb3_hybrid_ddpg.envs.kuka_reach:KukaReachGoalEnv", {"robot": "franka_panda"}),
+    "XArm6Reach-v0": ("sb3_hybrid_ddpg.envs.kuka_reach:KukaReachEnv", {"robot": "xarm6"}),
+    "XArm6ReachGoal-v0": ("sb3_hybrid_ddpg.envs.kuka_reach:KukaReachGoalEnv", {"robot": "xarm6"}),
 }
 
 for _env_id, (_entry_point, _kwargs) in ENV_IDS.items():

@@ -66,11 +66,11 @@ EXTENSIONS = ["td3_ranked"]
 #: Overrides that go to the env (``original:reward_type=sparse``: the sparse baseline) and to the hybrid reward
 #: (``hybrid:use_sparse=false``: the term-by-term study).
 #: ``ranked:end_on_success=false,arm_preset=randomized``: reach and hold, trained under the sensor model's preset.
-#: ``ranked:control_mode=ee,max_ee_step=0.01``: Cartesian control, its step.
-ENV_KEYS = {"reward_type", "end_on_success", "arm_preset", "control_mode", "max_ee_step", "max_joint_step"}
+#: ``ranked:control_mode=ee,max_ee_step=0.01``: Cartesian control, its step; ``her:robot=xarm6``: another arm.
+ENV_KEYS = {"reward_type", "end_on_success", "arm_preset", "control_mode", "max_ee_step", "max_joint_step", "robot"}
 ENV_KEYS |= set(ArmModel.options())
 #: The env keys that shape the policy's spaces and what its action means: kept in every test env of the method.
-POLICY_ENV_KEYS = ("control_mode", "max_ee_step", "max_joint_step")
+POLICY_ENV_KEYS = ("control_mode", "max_ee_step", "max_joint_step", "robot")
 #: ``her:timesteps=15000``: this method's own budget (a wall-clock reference that need not run the whole study).
 RUN_KEYS = {"timesteps"}
 _TEST = {"test_max_steps": 200, "checkpoint_episodes": 1000}

@@ -252,18 +252,7 @@ def _new_output(option: str, value: str | None, suffix: str) -> Path | None:
 
 def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
     import_packages(args.gym_packages)
-    model_path = Path(args.model)
-    if model_path.is_dir():  # a run folder
-        if not (model_path / "model.zip").is_file():
-            state = (
-                f"its run is {_run_status(model_path)}" if (model_path / "run.json").is_file() else "no run of train"
-            )
-            raise UsageError(f"model: {args.model} holds no model.zip ({state}); give a run folder or a model.zip")
-        model_path = model_path / "model.zip"
-    if not model_path.is_file() and model_path.suffix != ".zip" and model_path.with_suffix(".zip").is_file():
-        model_path = model_path.with_suffix(".zip")
-    if not model_path.is_file():
-        raise UsageError(f"model: no such file: {args.model}")
+    model_path = _model_path(args.model)
     gif = Path(args.gif) if args.gif else None
     if gif is not None:
         require_extra("evaluate --gif", "extra")
@@ -481,8 +470,12 @@ def export_command(args: argparse.Namespace) -> None:
 
 
 def _model_path(given: str) -> Path:
+    """The model.zip of a run folder, or a model file (with or without .zip, as SB3's load takes it)."""
     path = Path(given)
-    if path.is_dir():
+    if path.is_dir():  # a run folder
+        if not (path / "model.zip").is_file():
+            state = f"its run is {_run_status(path)}" if (path / "run.json").is_file() else "no run of train"
+            raise UsageError(f"model: {given} holds no model.zip ({state}); give a run folder or a model.zip")
         path = path / "model.zip"
     if not path.is_file() and path.suffix != ".zip" and path.with_suffix(".zip").is_file():
         path = path.with_suffix(".zip")

@@ -194,10 +194,11 @@ def test_the_hold_entry_is_the_robustness_studys_method_and_trains(tmp_path):
     """hyperparams/ddpg_kuka_hold.yml is what the robustness study trains as HOLD_METHOD (issue #44), and rl-zoo3
     trains it with its normalisation (vecnormalize.pkl beside the model, as export reads it)."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
-    import ablation
     import robustness_page
 
     from sb3_hybrid_ddpg.training import reward_kwargs_of, zoo_dict
+
+    import ablation
 
     shipped = ROOT / "hyperparams" / "ddpg_kuka_hold.yml"
     entry = yaml.safe_load(shipped.read_text())["KukaReach-v0"]

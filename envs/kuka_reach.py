@@ -172,10 +172,9 @@ class KukaReachEnv(gym.Env):
             raise
         workspace = self.robot.description.workspace
         self._sample_targets = workspace is None and target_low is None and target_high is None
-        if self._sample_targets:  # where the end effector is at postures around home: a box that bounds them
-            self.target_low = self.robot.shoulder - self.robot.reach
-            self.target_high = self.robot.shoulder + self.robot.reach
-            self.target_low[2] = self.robot.description.min_target_height
+        if self._sample_targets:  # where the end effector is at postures around home: the box of 500 of them
+            drawn = np.array([self._sampled_target(np.random.default_rng(i)) for i in range(500)])
+            self.target_low, self.target_high = drawn.min(axis=0), drawn.max(axis=0)
         else:
             self.target_low, self.target_high = _target_box(target_low, target_high, self.robot, workspace)
         # The marker is the success region itself: a sphere of radius distance_threshold around the target.
@@ -245,7 +244,7 @@ class KukaReachEnv(gym.Env):
         if "target_position" in options:
             self.target = _target_position(options["target_position"], self.robot)
         elif self._sample_targets:
-            self.target = self._sampled_target()
+            self.target = self._sampled_target(self.np_random)
         else:
             self.target = self.np_random.uniform(self.target_low, self.target_high)
         self.robot.reset(start)
@@ -280,12 +279,12 @@ class KukaReachEnv(gym.Env):
         reward = float(self._reward(np.float32(info["distance"])))
         return obs, reward, bool(info["is_success"]) and self.end_on_success, False, info
 
-    def _sampled_target(self) -> np.ndarray:
+    def _sampled_target(self, rng: np.random.Generator) -> np.ndarray:
         """Where the end effector is at a posture drawn around home (``target_spread``), at least
         ``min_target_height`` above the table: a target the arm can reach (drawn again until one is)."""
         description = self.robot.description
         while True:
-            spread = self.np_random.uniform(-description.target_spread, description.target_spread, self.robot.n_joints)
+            spread = rng.uniform(-description.target_spread, description.target_spread, self.robot.n_joints)
             posture = np.clip(self.robot.home + spread, self.robot.lower_limits, self.robot.upper_limits)
             target = self.robot.forward_kinematics(posture)
             if target[2] >= description.min_target_height:

@@ -88,9 +88,7 @@ XARM6 = RobotDescription(
 )
 ROBOTS = {robot.name: robot for robot in (KUKA_IIWA, FRANKA_PANDA, XARM6)}
 
-# The Kuka's constants, as before the descriptions (the env's defaults and tests read them).
-N_JOINTS = 7
-EE_LINK = 6
+#: The Kuka's home posture (the tests read it).
 HOME_POSITION = np.array(KUKA_IIWA.home)
 
 

@@ -9,6 +9,7 @@ import pybullet_data
 import pytest
 
 import sb3_hybrid_ddpg  # noqa: F401  (registers the envs)
+from sb3_hybrid_ddpg.envs.kuka_reach import EE_MARGIN
 from sb3_hybrid_ddpg.envs.robot import ROBOTS, RobotDescription
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -27,6 +28,8 @@ def test_inverse_kinematics_reaches_every_target_of_1000_resets_within_1_cm(env_
         if np.linalg.norm(reached - target) >= 0.01:
             missed.append(seed)
         assert target[2] >= env.robot.description.min_target_height
+        # Cartesian control keeps its end-effector targets in the box of 500 drawn targets grown by EE_MARGIN.
+        assert np.all(target >= env.target_low - EE_MARGIN) and np.all(target <= env.target_high + EE_MARGIN)
     assert not missed, f"inverse kinematics missed the targets of seeds {missed[:10]}"
     env.close()
 

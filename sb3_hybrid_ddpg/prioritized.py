@@ -1,0 +1,397 @@
+"""Prioritized experience replay by TD error (Schaul et al., ICLR 2016) and its loss-adjusted form LAP (Fujimoto,
+Meger & Precup, NeurIPS 2020) for SB3's off-policy algorithms: the peer of the paper's reward-ranked replay.
+
+Two halves. The buffers (:class:`PrioritizedReplayBuffer`, :class:`PrioritizedDictReplayBuffer`) keep one priority
+per stored transition of every env in one tree, sample in proportion to it and hand each batch's importance weights
+and indices to ``train()`` the way SB3's ``NStepReplayBuffer`` hands its ``discounts``. The algorithms
+(:func:`prioritized`, e.g. ``prioritized(TD3)``) weight the critic loss per sample and write each sample's new |TD
+error| back after every gradient step. They do so without a copy of SB3's ``train()``: while a prioritized batch is
+out, the loss the algorithm's module calls (``F.mse_loss`` for DDPG, TD3, SAC and CrossQ, ``F.smooth_l1_loss`` for
+DQN, ``quantile_huber_loss`` for TQC) is the per-sample weighted one, and every batch is checked to have met it, so a
+release that computes its loss otherwise raises instead of training on uniform replay. Compared with the designs of
+SB3 issue #1242: PR #1622 copies DQN's ``train()`` (one per algorithm, drifting from SB3), sb3-contrib PR #127 needs
+each algorithm edited to call the buffer; this needs neither and follows SB3 releases as long as the check passes.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import sys
+import threading
+from collections.abc import Callable
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
+from stable_baselines3.common.vec_env import VecNormalize
+from torch.nn import functional
+
+from .buffers import gather_samples
+
+#: Children per node of the priority tree: 4 levels for a million transitions, so that an update or a batch's
+#: descent is a handful of NumPy calls per level (a binary tree takes 20 levels, i.e. ~5x the calls).
+BRANCHING = 32
+
+
+class PrioritizedReplayBufferSamples(ReplayBufferSamples):
+    """SB3's ``ReplayBufferSamples`` (so that code which checks for them takes these) with each sample's importance
+    weight, ``weights`` of shape ``(batch, 1)``, and flat index ``row * n_envs + env``, ``indices``."""
+
+    weights: th.Tensor
+    indices: np.ndarray
+
+
+class PrioritizedDictReplayBufferSamples(DictReplayBufferSamples):
+    """SB3's ``DictReplayBufferSamples`` with ``weights`` and ``indices`` (:class:`PrioritizedReplayBufferSamples`)."""
+
+    weights: th.Tensor
+    indices: np.ndarray
+
+
+Samples = PrioritizedReplayBufferSamples | PrioritizedDictReplayBufferSamples
+
+
+class PriorityTree:
+    """Sums and minima of ``capacity`` non-negative leaves in a tree of :data:`BRANCHING` children per node.
+
+    ``update`` writes leaves (the last of repeated ones wins, as if written one by one) and recomputes their
+    ancestors from their children, so the sums never drift; ``find`` descends for a batch of prefix sums at once.
+    """
+
+    def __init__(self, capacity: int) -> None:
+        depth = max(1, int(np.ceil(np.log(max(capacity, 2)) / np.log(BRANCHING) - 1e-9)))
+        self.capacity = capacity
+        # Level d holds BRANCHING ** (d + 1) nodes; the last level is the leaves, the root is the sum of level 0.
+        self.sums = [np.zeros(BRANCHING ** (d + 1)) for d in range(depth)]
+        self.mins = [np.full(BRANCHING ** (d + 1), np.inf) for d in range(depth)]
+
+    @property
+    def total(self) -> float:
+        return float(self.sums[0].sum())
+
+    @property
+    def minimum(self) -> float:
+        return float(self.mins[0].min())
+
+    def leaves(self, indices: np.ndarray) -> np.ndarray:
+        return self.sums[-1][indices]
+
+    def update(self, indices: np.ndarray, values: np.ndarray) -> None:
+        # The last occurrence of each index: a stable sort keeps their order, the last of each run is kept.
+        order = np.argsort(indices, kind="stable")
+        indices, values = indices[order], values[order]
+        last = np.append(indices[1:] != indices[:-1], True)
+        nodes, values = indices[last], values[last]
+        self.sums[-1][nodes] = values
+        self.mins[-1][nodes] = values
+        for level in range(len(self.sums) - 1, 0, -1):
+            nodes = np.unique(nodes // BRANCHING)
+            self.sums[level - 1][nodes] = self.sums[level].reshape(-1, BRANCHING)[nodes].sum(axis=1)
+            self.mins[level - 1][nodes] = self.mins[level].reshape(-1, BRANCHING)[nodes].min(axis=1)
+
+    def find(self, prefixes: np.ndarray) -> np.ndarray:
+        """The leaf where each prefix sum in ``[0, total)`` falls: leaf i for prefixes in [sum of leaves < i,
+        sum of leaves <= i); a leaf of zero is never returned but at the far end of the tree."""
+        nodes = np.zeros(len(prefixes), dtype=np.intp)
+        prefixes = np.asarray(prefixes, dtype=np.float64)
+        rows = np.arange(len(prefixes))
+        for level in self.sums:
+            cumulative = np.cumsum(level.reshape(-1, BRANCHING)[nodes], axis=1)
+            child = np.minimum((cumulative <= prefixes[:, None]).sum(axis=1), BRANCHING - 1)
+            prefixes = prefixes - np.where(child > 0, cumulative[rows, child - 1], 0.0)
+            nodes = nodes * BRANCHING + child
+        return nodes
+
+
+def _check_positive(name: str, value: Any, upper: float | None = None) -> None:
+    number = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
+    if not number or not np.isfinite(value) or value < 0 or (upper is not None and value > upper):
+        allowed = f"a number in [0, {upper}]" if upper is not None else "a finite number >= 0"
+        raise ValueError(f"{name} must be {allowed}, got {value!r}")
+
+
+class _Prioritized:
+    """The priorities of a flat or Dict replay buffer (the mixin of the two classes below)."""
+
+    buffer_size: int
+    n_envs: int
+    pos: int
+    full: bool
+    optimize_memory_usage: bool
+    device: th.device
+
+    def __init__(
+        self,
+        *args: Any,
+        alpha: float = 0.6,
+        beta: float = 0.4,
+        epsilon: float = 1e-6,
+        loss_adjusted: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(*args, **kwargs)
+        _check_positive("alpha", alpha)
+        _check_positive("beta", beta, upper=1)
+        _check_positive("epsilon", epsilon)
+        if not isinstance(loss_adjusted, bool):
+            raise TypeError(f"loss_adjusted must be True or False, got {loss_adjusted!r}")
+        if self.optimize_memory_usage:
+            raise ValueError(f"{type(self).__name__} does not support optimize_memory_usage=True")
+        self.alpha, self.beta, self.epsilon, self.loss_adjusted = (
+            float(alpha),
+            float(beta),
+            float(epsilon),
+            loss_adjusted,
+        )
+        self.tree = PriorityTree(self.buffer_size * self.n_envs)
+        #: New transitions enter at the largest priority given so far (1 before any).
+        self.max_priority = 1.0
+        #: The share of the run done (``1 - progress_remaining``), set by the algorithm before each ``train()``:
+        #: beta anneals from ``beta`` to 1 with it.
+        self.progress = 0.0
+        # Writes not yet in the tree, in order (new transitions, then priorities): one tree update per batch.
+        self._pending: list[tuple[np.ndarray, np.ndarray]] = []
+
+    @property
+    def current_beta(self) -> float:
+        return self.beta + (1.0 - self.beta) * min(max(self.progress, 0.0), 1.0)
+
+    def add(self, *args: Any, **kwargs: Any) -> None:
+        flat = self.pos * self.n_envs + np.arange(self.n_envs)
+        super().add(*args, **kwargs)  # type: ignore[misc]
+        self._pending.append((flat, np.full(self.n_envs, self.max_priority)))
+
+    def priorities_of(self, td_errors: np.ndarray) -> np.ndarray:
+        """PER's ``(|td| + epsilon) ** alpha``, or LAP's ``max(|td| ** alpha, 1)``."""
+        magnitude = np.abs(np.asarray(td_errors, dtype=np.float64)).reshape(-1)
+        return (
+            np.maximum(magnitude**self.alpha, 1.0) if self.loss_adjusted else (magnitude + self.epsilon) ** self.alpha
+        )
+
+    def update_priorities(self, indices: np.ndarray, td_errors: np.ndarray | th.Tensor) -> None:
+        """Give the transitions at flat ``indices`` (a batch's ``indices``) the priorities of their new TD errors;
+        of repeated indices the last wins."""
+        if isinstance(td_errors, th.Tensor):
+            td_errors = td_errors.detach().cpu().numpy()
+        priorities = self.priorities_of(td_errors)
+        if len(priorities) != len(indices):
+            raise ValueError(f"update_priorities got {len(indices)} indices and {len(priorities)} TD errors")
+        self.max_priority = max(self.max_priority, float(priorities.max(initial=0.0)))
+        self._pending.append((np.asarray(indices, dtype=np.intp), priorities))
+
+    def _flush(self) -> None:
+        if self._pending:
+            indices, values = (np.concatenate(parts) for parts in zip(*self._pending, strict=True))
+            self.tree.update(indices, values)
+            self._pending = []
+
+    def sample_indices(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
+        """Flat indices drawn in proportion to priority (one per equal slice of the total, as Schaul et al.) and
+        their importance weights ``(N P(i)) ** -beta`` over the largest of all stored transitions (LAP: ones)."""
+        self._flush()
+        stored = (self.buffer_size if self.full else self.pos) * self.n_envs
+        if stored == 0:
+            raise ValueError(f"{type(self).__name__} is empty: nothing to sample")
+        total = self.tree.total
+        if total <= 0:  # rows marked stored but never added (SB3's dtype test sets `full` by hand): uniform
+            return np.random.randint(0, stored, size=batch_size), np.ones(batch_size, dtype=np.float32)
+        # One draw in each of batch_size equal slices of the total; the global generator SB3's set_random_seed seeds.
+        prefixes = (np.arange(batch_size) + np.random.random(batch_size)) * (total / batch_size)
+        # Rounding can push a prefix past the last stored leaf (onto an empty one): it is the last stored then.
+        indices = np.minimum(self.tree.find(prefixes), stored - 1)
+        if self.loss_adjusted:  # LAP samples without weights: its Huber loss is the correction (Fujimoto et al. §4)
+            return indices, np.ones(batch_size, dtype=np.float32)
+        # w_i / max_j w_j = (p_i / p_min) ** -beta: N and the total cancel.
+        weights = (self.tree.leaves(indices) / self.tree.minimum) ** -self.current_beta
+        return indices, weights.astype(np.float32)
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> Any:
+        caller = sys._getframe(1).f_locals.get("self")
+        if isinstance(caller, BaseAlgorithm) and not getattr(caller, "updates_priorities", False):
+            # A train() that would ignore the weights and never update a priority: uniform replay in disguise.
+            raise TypeError(
+                f"{type(caller).__name__} ignores {type(self).__name__}'s importance weights and priorities: "
+                f"train with sb3_hybrid_ddpg.prioritized.prioritized({type(caller).__name__})"
+            )
+        indices, weights = self.sample_indices(batch_size)
+        samples = gather_samples(self, indices, env)
+        kind = PrioritizedDictReplayBufferSamples if isinstance(samples, DictReplayBufferSamples) else None
+        batch: Samples = (kind or PrioritizedReplayBufferSamples)(*samples)
+        batch.weights = self.to_torch(weights.reshape(-1, 1))  # type: ignore[attr-defined]
+        batch.indices = indices
+        _batch_out(self, batch)
+        return batch
+
+
+class PrioritizedReplayBuffer(_Prioritized, ReplayBuffer):
+    """SB3's ``ReplayBuffer`` sampled by prioritized experience replay (Schaul et al., 2016, proportional form).
+
+    Every stored transition of every env has a priority ``p_i``; a batch draws transition i with probability
+    ``P(i) = p_i / sum_j p_j`` and carries its importance weight ``w_i = (N P(i)) ** -beta / max_j w_j`` and its
+    flat index; after the gradient step the algorithm sets ``p_i = (|delta_i| + epsilon) ** alpha`` from the new TD
+    error. New transitions enter at the largest priority so far. Train with an algorithm of :func:`prioritized`,
+    which weights the loss and writes the priorities back; a stock algorithm is refused at its first batch.
+
+    Use: ``prioritized(TD3)("MlpPolicy", env, replay_buffer_class=PrioritizedReplayBuffer,
+    replay_buffer_kwargs=dict(alpha=0.6, beta=0.4))``. The positional arguments are those of SB3's ``ReplayBuffer``.
+
+    :param alpha: how much the priority shapes sampling (0: uniform)
+    :param beta: the importance-weight exponent at the start; annealed to 1 by the end of the run
+    :param epsilon: added to |TD error| so that no transition has priority 0
+    :param loss_adjusted: LAP (Fujimoto et al., 2020): priority ``max(|delta| ** alpha, 1)``, no importance
+        weights, and the algorithm's critic loss becomes the Huber loss (kappa 1)
+    """
+
+
+class PrioritizedDictReplayBuffer(_Prioritized, DictReplayBuffer):
+    """:class:`PrioritizedReplayBuffer` for ``Dict`` observations (``MultiInputPolicy``), on SB3's
+    ``DictReplayBuffer``; it takes the same keyword arguments."""
+
+
+# --- the algorithms' side -------------------------------------------------------------------------------------------
+
+_STATE = threading.local()  # the buffer of the prioritized train() running on this thread, and its batch out
+
+
+class _Batch:
+    """A batch out of a prioritized buffer: its weights, and the largest |TD error| of each sample over the loss
+    calls (the critics) it met."""
+
+    def __init__(self, samples: Samples) -> None:
+        self.weights, self.indices = samples.weights, samples.indices
+        self.td_errors: th.Tensor | None = None
+
+    def record(self, td_errors: th.Tensor) -> None:
+        td_errors = td_errors.detach().reshape(len(self.indices), -1).abs().amax(dim=1)
+        self.td_errors = td_errors if self.td_errors is None else th.maximum(self.td_errors, td_errors)
+
+
+def _batch_out(buffer: _Prioritized, samples: Samples) -> None:
+    if getattr(_STATE, "buffer", None) is buffer:
+        _write_back()
+        _STATE.batch = _Batch(samples)
+
+
+def _write_back() -> None:
+    """The new priorities of the batch out (its TD errors), or the refusal of a train() that never met the loss."""
+    batch = getattr(_STATE, "batch", None)
+    if batch is None:
+        return
+    _STATE.batch = None
+    if batch.td_errors is None:
+        raise RuntimeError(
+            "prioritized replay: the algorithm's train() sampled a batch but computed no loss through the function "
+            f"this package weights ({', '.join(sorted(set(_LOSSES.values())))}): this release of it is not supported"
+        )
+    _STATE.buffer.update_priorities(batch.indices, batch.td_errors.cpu().numpy())
+
+
+def _weighted(elementwise: Callable[..., th.Tensor], huber: Callable[..., th.Tensor] | None = None) -> Callable:
+    """``elementwise(input, target, reduction=...)``'s mean weighted per sample by the batch out's importance weights,
+    recording each sample's TD error (``huber`` replaces it under LAP); the function itself with no batch out."""
+
+    @functools.wraps(elementwise)
+    def loss(input: th.Tensor, target: th.Tensor, *args: Any, **kwargs: Any) -> th.Tensor:
+        batch = getattr(_STATE, "batch", None)
+        if batch is None or args or kwargs or len(input) != len(batch.indices):
+            return elementwise(input, target, *args, **kwargs)
+        batch.record(target - input)
+        if _STATE.buffer.loss_adjusted:
+            return (huber or elementwise)(input, target)
+        per_sample = elementwise(input, target, reduction="none").reshape(len(input), -1).mean(dim=1, keepdim=True)
+        return (batch.weights * per_sample).mean()
+
+    return loss
+
+
+class _WeightedFunctional(ModuleType):
+    """``torch.nn.functional`` with the two critic losses SB3 uses weighted: installed as ``F`` in the algorithms'
+    modules; every other name is torch's own."""
+
+    def __init__(self) -> None:
+        super().__init__("torch.nn.functional")
+        self.mse_loss = _weighted(functional.mse_loss, huber=functional.smooth_l1_loss)
+        self.smooth_l1_loss = _weighted(functional.smooth_l1_loss)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(functional, name)
+
+
+def _quantile_huber_per_sample(current: th.Tensor, target: th.Tensor) -> th.Tensor:
+    """sb3-contrib's ``quantile_huber_loss`` in TQC's form (critics x quantiles against target quantiles), kept per
+    sample: the mean over all but the batch dimension."""
+    n_quantiles = current.shape[-1]
+    cum_prob = ((th.arange(n_quantiles, device=current.device, dtype=th.float) + 0.5) / n_quantiles).view(1, 1, -1, 1)
+    delta = target.unsqueeze(-2) - current.unsqueeze(-1)
+    huber = th.where(delta.abs() > 1, delta.abs() - 0.5, delta**2 * 0.5)
+    return (th.abs(cum_prob - (delta.detach() < 0).float()) * huber).reshape(len(current), -1).mean(dim=1)
+
+
+def _tqc_loss(current: th.Tensor, target: th.Tensor, sum_over_quantiles: bool = True, **kwargs: Any) -> th.Tensor:
+    """TQC's ``quantile_huber_loss``, weighted per sample while a prioritized batch is out."""
+    from sb3_contrib.common.utils import quantile_huber_loss
+
+    batch = getattr(_STATE, "batch", None)
+    if batch is None or sum_over_quantiles or kwargs or current.ndim != 3 or len(current) != len(batch.indices):
+        return quantile_huber_loss(current, target, sum_over_quantiles=sum_over_quantiles, **kwargs)
+    # The TD error of the mean: the target's mean quantile against the mean of the critics' quantiles.
+    batch.record(target.mean(dim=-1) - current.mean(dim=(-2, -1)))
+    if _STATE.buffer.loss_adjusted:  # the quantile loss is already a Huber loss: LAP leaves it unweighted
+        return quantile_huber_loss(current, target, sum_over_quantiles=False)
+    return (batch.weights.reshape(-1) * _quantile_huber_per_sample(current, target)).mean()
+
+
+#: The module of each supported algorithm's ``train()`` and the name of the loss it calls there.
+_LOSSES = {
+    "stable_baselines3.td3.td3": "F.mse_loss",  # DDPG and TD3
+    "stable_baselines3.sac.sac": "F.mse_loss",
+    "stable_baselines3.dqn.dqn": "F.smooth_l1_loss",
+    "sb3_contrib.crossq.crossq": "F.mse_loss",
+    "sb3_contrib.tqc.tqc": "quantile_huber_loss",
+}
+
+
+def _install(module_name: str) -> None:
+    """Put the weighted loss into ``module_name`` once (it is the stock loss whenever no prioritized batch is out)."""
+    module = importlib.import_module(module_name)
+    if _LOSSES[module_name] == "quantile_huber_loss":
+        module.quantile_huber_loss = _tqc_loss  # type: ignore[attr-defined]
+    elif not isinstance(module.F, _WeightedFunctional):
+        module.F = _WeightedFunctional()  # type: ignore[attr-defined]
+
+
+@functools.cache
+def prioritized(algo_class: type[OffPolicyAlgorithm]) -> type[OffPolicyAlgorithm]:
+    """``algo_class`` (SB3's DDPG, TD3, SAC or DQN, sb3-contrib's TQC or CrossQ, or a subclass whose ``train()`` is
+    theirs) training on a prioritized buffer: the critic loss weighted by the batch's importance weights and the new
+    |TD error| of each sample written back after every gradient step (the largest over twin critics, as LAP's TD3).
+    With any other buffer it trains as ``algo_class``. ``save`` / ``load`` as ``algo_class``.
+    """
+    if not (isinstance(algo_class, type) and issubclass(algo_class, OffPolicyAlgorithm)):
+        raise TypeError(f"prioritized() takes an SB3 off-policy algorithm class, got {algo_class!r}")
+    module_name = algo_class.train.__module__
+    if module_name not in _LOSSES:
+        supported = "DDPG, TD3, SAC, DQN, TQC, CrossQ"
+        raise TypeError(f"prioritized replay supports {supported}; {algo_class.__name__}.train() is not theirs")
+    _install(module_name)
+
+    def train(self: OffPolicyAlgorithm, gradient_steps: int, batch_size: int = 100) -> None:
+        buffer = self.replay_buffer
+        if not isinstance(buffer, _Prioritized):
+            return algo_class.train(self, gradient_steps, batch_size)
+        buffer.progress = 1.0 - self._current_progress_remaining
+        _STATE.buffer, _STATE.batch = buffer, None
+        try:
+            algo_class.train(self, gradient_steps, batch_size)
+            _write_back()
+        finally:
+            _STATE.buffer = _STATE.batch = None
+
+    name = f"Prioritized{algo_class.__name__}"
+    return type(name, (algo_class,), {"train": train, "updates_priorities": True, "__qualname__": name})

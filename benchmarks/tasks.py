@@ -226,7 +226,7 @@ def buffer_overrides(variant: str, her: bool, overrides: dict[str, Any]) -> dict
     """Take a method's buffer overrides out of ``overrides``, over the studies' pinned constants where it is an
     episode-ranked HER method."""
     given = {k: overrides.pop(k) for k in list(overrides) if k in BUFFER_KEYS}
-    return {**(RANKED_HER_PINNED if her and VARIANTS[variant]["ranked_buffer"] else {}), **given}
+    return {**(RANKED_HER_PINNED if her and VARIANTS[variant]["buffer"] == "ranked" else {}), **given}
 
 
 def refuse_unknown(methods: list[str], known: Any) -> None:

@@ -268,7 +268,7 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
         worse = p_value < ALPHA and probability < 0.5
         met = len(values) == len(HELD_OUT_SEEDS) and np.mean(values) >= GOAL and not worse
         variant = VARIANTS[ablation.METHODS[method.partition(":")[0]][1]]
-        if variant["zone_shaping"] and variant["ranked_buffer"]:  # the goal is about hybrid reward + ranked buffer
+        if variant["zone_shaping"] and variant["buffer"] == "ranked":  # the goal is about hybrid reward + ranked buffer
             goal_rows.append(
                 f"| {methods[method]} | {_pct(np.mean(values))} | {'yes' if np.mean(values) >= GOAL else 'no'} |"
                 f" {'yes' if worse else 'no'} | **{'met' if met else 'not met'}** |"

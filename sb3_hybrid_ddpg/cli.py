@@ -567,7 +567,8 @@ def parser() -> argparse.ArgumentParser:
         "--buffer",
         choices=list(BUFFER_KINDS),
         help="sb3: SB3's buffer; ranked: the paper's two pools (with --her: SB3's HER buffer or the episode-ranked "
-        "one) (default: the variant's)",
+        "one); per: prioritized replay by TD error, the algorithm made prioritized (not with --her yet) "
+        "(default: the variant's)",
     )
     train_p.add_argument(
         "--her",

@@ -34,9 +34,15 @@ from torch.nn import functional
 
 from .buffers import gather_samples
 
-#: Children per node of the priority tree: 4 levels for a million transitions, so that an update or a batch's
-#: descent is a handful of NumPy calls per level (a binary tree takes 20 levels, i.e. ~5x the calls).
+#: Children per node of the priority tree below its top level.
 BRANCHING = 32
+#: The top level has at most this many nodes and is scanned whole (one cumsum per batch): a million leaves are then
+#: a top of 977 nodes over two levels of 32 children, a handful of NumPy calls per batch where a binary tree makes
+#: twenty levels of them (the calls, not the arithmetic, cost most at a batch of 256). Chosen by CPU time per update
+#: and per batch against tops of 1,024 and 32,768 at 1e5 and 1e6 leaves (issue #40's note).
+TOP = 4096
+_ONES = np.ones(BRANCHING)
+_UPPER = np.triu(np.ones((BRANCHING, BRANCHING)))  # rows @ _UPPER: the running sums along each row
 
 
 class PrioritizedReplayBufferSamples(ReplayBufferSamples):
@@ -58,53 +64,75 @@ Samples = PrioritizedReplayBufferSamples | PrioritizedDictReplayBufferSamples
 
 
 class PriorityTree:
-    """Sums and minima of ``capacity`` non-negative leaves in a tree of :data:`BRANCHING` children per node.
+    """Sums and minima of ``capacity`` non-negative leaves: a top level of at most :data:`TOP` nodes over levels of
+    :data:`BRANCHING` children per node.
 
     ``update`` writes leaves (the last of repeated ones wins, as if written one by one) and recomputes their
     ancestors from their children, so the sums never drift; ``find`` descends for a batch of prefix sums at once.
+    The leaves are one float32 array, both sums' and minima's (a leaf of 0, never written or of priority 0, is
+    left out of the minima); the levels above are float64. At a million leaves the cost of a batch is the cache
+    misses of its random leaves, hence one leaf array of half the bytes.
     """
 
     def __init__(self, capacity: int) -> None:
-        depth = max(1, int(np.ceil(np.log(max(capacity, 2)) / np.log(BRANCHING) - 1e-9)))
+        levels = 0  # levels of BRANCHING children below the top
+        while TOP * BRANCHING**levels < capacity:
+            levels += 1
+        top = -(-capacity // BRANCHING**levels)
         self.capacity = capacity
-        # Level d holds BRANCHING ** (d + 1) nodes; the last level is the leaves, the root is the sum of level 0.
-        self.sums = [np.zeros(BRANCHING ** (d + 1)) for d in range(depth)]
-        self.mins = [np.full(BRANCHING ** (d + 1), np.inf) for d in range(depth)]
+        self.leaf = np.zeros(top * BRANCHING**levels, dtype=np.float32)
+        #: The levels above the leaves, the top first (none when the leaves are the top).
+        self.sums = [np.zeros(top * BRANCHING**level) for level in range(levels)]
+        self.mins = [np.full(top * BRANCHING**level, np.inf) for level in range(levels)]
 
     @property
     def total(self) -> float:
-        return float(self.sums[0].sum())
+        return float(self.sums[0].sum() if self.sums else self.leaf.sum(dtype=np.float64))
 
     @property
     def minimum(self) -> float:
-        return float(self.mins[0].min())
+        if self.mins:
+            return float(self.mins[0].min())
+        positive = self.leaf[self.leaf > 0]
+        return float(positive.min()) if len(positive) else np.inf
 
     def leaves(self, indices: np.ndarray) -> np.ndarray:
-        return self.sums[-1][indices]
+        return self.leaf[indices].astype(np.float64)
 
     def update(self, indices: np.ndarray, values: np.ndarray) -> None:
         # The last occurrence of each index: a stable sort keeps their order, the last of each run is kept.
         order = np.argsort(indices, kind="stable")
         indices, values = indices[order], values[order]
         last = np.append(indices[1:] != indices[:-1], True)
-        nodes, values = indices[last], values[last]
-        self.sums[-1][nodes] = values
-        self.mins[-1][nodes] = values
+        nodes = indices[last]
+        self.leaf[nodes] = values[last]
+        if not self.sums:
+            return
+        # Siblings share a parent: it is recomputed once per child, to the same value (cheaper than np.unique).
+        nodes = nodes // BRANCHING
+        rows = self.leaf.reshape(-1, BRANCHING)[nodes]
+        self.sums[-1][nodes] = rows @ _ONES
+        self.mins[-1][nodes] = np.where(rows > 0, rows, np.inf).min(axis=1)
         for level in range(len(self.sums) - 1, 0, -1):
-            nodes = np.unique(nodes // BRANCHING)
-            self.sums[level - 1][nodes] = self.sums[level].reshape(-1, BRANCHING)[nodes].sum(axis=1)
+            nodes = nodes // BRANCHING
+            self.sums[level - 1][nodes] = self.sums[level].reshape(-1, BRANCHING)[nodes] @ _ONES
             self.mins[level - 1][nodes] = self.mins[level].reshape(-1, BRANCHING)[nodes].min(axis=1)
 
     def find(self, prefixes: np.ndarray) -> np.ndarray:
         """The leaf where each prefix sum in ``[0, total)`` falls: leaf i for prefixes in [sum of leaves < i,
         sum of leaves <= i); a leaf of zero is never returned but at the far end of the tree."""
-        nodes = np.zeros(len(prefixes), dtype=np.intp)
         prefixes = np.asarray(prefixes, dtype=np.float64)
+        top, *below = [*self.sums, self.leaf]
+        cumulative = np.cumsum(top, dtype=np.float64)
+        nodes = np.minimum(np.searchsorted(cumulative, prefixes, side="right"), len(top) - 1)
+        prefixes = prefixes - (cumulative[nodes] - top[nodes])
         rows = np.arange(len(prefixes))
-        for level in self.sums:
-            cumulative = np.cumsum(level.reshape(-1, BRANCHING)[nodes], axis=1)
-            child = np.minimum((cumulative <= prefixes[:, None]).sum(axis=1), BRANCHING - 1)
-            prefixes = prefixes - np.where(child > 0, cumulative[rows, child - 1], 0.0)
+        for level in below:
+            children = level.reshape(-1, BRANCHING)[nodes]
+            cumulative = children @ _UPPER  # NumPy's cumsum along short rows is several times slower
+            passed = ((cumulative <= prefixes[:, None]) @ _ONES).astype(np.intp)
+            child = np.minimum(passed, BRANCHING - 1)
+            prefixes = prefixes - (cumulative[rows, child] - children[rows, child])
             nodes = nodes * BRANCHING + child
         return nodes
 

@@ -38,6 +38,7 @@ from .training import (
     ALGOS,
     NORMALIZATION,
     VARIANTS,
+    algo_class,
     build_model,
     evaluate,
     load_hyperparams,
@@ -246,7 +247,7 @@ def _train_claimed(
         )
         env = _normalized(env, hyperparams, checkpoint)
         if checkpoint is not None:
-            model = _load_checkpoint(algo, checkpoint, env)
+            model = _load_checkpoint(algo_class(algo, variant), checkpoint, env)
             if not extends and timesteps != run["timesteps"]:  # run.json says the total the run now trains to
                 save_json(out / "run.json", {**run, "timesteps": timesteps})
             if extends:  # running again until _finish: an interrupt from here on leaves checkpoints to resume from
@@ -522,9 +523,9 @@ def _steps_of(checkpoint: Path) -> int:
     return int(checkpoint.name.removeprefix("step_"))
 
 
-def _load_checkpoint(algo: str, checkpoint: Path, env: VecEnv) -> OffPolicyAlgorithm:
+def _load_checkpoint(cls: type[OffPolicyAlgorithm], checkpoint: Path, env: VecEnv) -> OffPolicyAlgorithm:
     try:
-        model = ALGOS[algo].load(checkpoint / "model.zip", env=env)
+        model = cls.load(checkpoint / "model.zip", env=env)
         if (checkpoint / "replay_buffer.pkl").is_file():  # always in a checkpoint; in a finished run if it kept one
             model.load_replay_buffer(checkpoint / "replay_buffer.pkl")
     except Exception as error:

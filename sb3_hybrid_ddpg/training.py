@@ -31,23 +31,28 @@ from .buffers import RewardRankedDictReplayBuffer, RewardRankedReplayBuffer
 from .callbacks import RewardTermsCallback
 from .envs.quiet import quiet_output
 from .her import EpisodeRankedHerReplayBuffer, SuccessTerminalHerReplayBuffer, check_her_kwargs
+from .prioritized import PrioritizedDictReplayBuffer, PrioritizedReplayBuffer, prioritized
 from .rundir import RunError
 from .wrappers import HybridRewardWrapper, goal_distance
 
 ALGOS: dict[str, type[OffPolicyAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
-#: The ablation variants: which reward (None = the env's native dense -d) and whether the buffer is ranked.
+#: The ablation variants: which reward (None = the env's native dense -d) and which buffer (SB3's, the paper's ranked
+#: one, or prioritized replay by TD error, PER: :mod:`sb3_hybrid_ddpg.prioritized`).
 VARIANTS: dict[str, dict[str, Any]] = {
-    "original": {"zone_shaping": None, "ranked_buffer": False},
-    "hybrid": {"zone_shaping": "paper", "ranked_buffer": False},
-    "ranked": {"zone_shaping": None, "ranked_buffer": True},
-    "paper": {"zone_shaping": "paper", "ranked_buffer": True},
-    "potential": {"zone_shaping": "potential", "ranked_buffer": True},
-    "hybrid_potential": {"zone_shaping": "potential", "ranked_buffer": False},
+    "original": {"zone_shaping": None, "buffer": "sb3"},
+    "hybrid": {"zone_shaping": "paper", "buffer": "sb3"},
+    "ranked": {"zone_shaping": None, "buffer": "ranked"},
+    "paper": {"zone_shaping": "paper", "buffer": "ranked"},
+    "potential": {"zone_shaping": "potential", "buffer": "ranked"},
+    "hybrid_potential": {"zone_shaping": "potential", "buffer": "sb3"},
+    "per": {"zone_shaping": None, "buffer": "per"},
+    "hybrid_per": {"zone_shaping": "paper", "buffer": "per"},
+    "hybrid_potential_per": {"zone_shaping": "potential", "buffer": "per"},
 }
 #: The variants' two axes by name (``--reward`` / ``--buffer``): the zone shaping of the hybrid reward (None: the env's
-#: own reward) and whether the buffer is the ranked one; each (reward, buffer) pair is one variant.
+#: own reward) and the buffer; each (reward, buffer) pair is one variant.
 REWARDS: dict[str, str | None] = {"native": None, "hybrid": "paper", "hybrid-potential": "potential"}
-BUFFER_KINDS: dict[str, bool] = {"sb3": False, "ranked": True}
+BUFFER_KINDS = ("sb3", "ranked", "per")
 
 
 def variant_of(reward: str | None = None, buffer: str | None = None, variant: str | None = None) -> str:
@@ -55,13 +60,12 @@ def variant_of(reward: str | None = None, buffer: str | None = None, variant: st
     base = _variant(variant or "ranked")
     axes = {
         "zone_shaping": base["zone_shaping"] if reward is None else REWARDS[reward],
-        "ranked_buffer": base["ranked_buffer"] if buffer is None else BUFFER_KINDS[buffer],
+        "buffer": base["buffer"] if buffer is None else buffer,
     }
     name = next(n for n, spec in VARIANTS.items() if spec == axes)
     if variant is not None and name != variant:
         reward_name = next(k for k, v in REWARDS.items() if v == base["zone_shaping"])
-        buffer_name = next(k for k, v in BUFFER_KINDS.items() if v == base["ranked_buffer"])
-        own = f"reward {reward_name} with buffer {buffer_name}"
+        own = f"reward {reward_name} with buffer {base['buffer']}"
         asked = ", ".join(f"{axis} {value}" for axis, value in (("reward", reward), ("buffer", buffer)) if value)
         raise ValueError(
             f"variant {variant} is {own}; {asked} with it would be variant {name}: give the variant or the axes, "
@@ -274,9 +278,11 @@ def build_model(
         kwargs["action_noise"] = noise(np.zeros(n_actions), std * np.ones(n_actions))
     entry_her = hyperparams.get("replay_buffer_class") == "HerReplayBuffer"
     entry_buffer_kwargs = zoo_dict(hyperparams.get("replay_buffer_kwargs"))
-    ranked = _variant(variant)["ranked_buffer"]
+    ranked, per = (_variant(variant)["buffer"] == kind for kind in ("ranked", "per"))
     if her and not (dict_obs and "desired_goal" in env.observation_space.spaces):  # type: ignore[attr-defined]
         raise ValueError("her needs a goal-conditioned env (a Dict observation with 'desired_goal')")
+    if per and (her or entry_her):
+        raise ValueError(f"variant {variant}: prioritized replay with HER is not built yet (issue #40)")
     if her or entry_her:
         # HER's kwargs (the entry's, or rl-zoo3's defaults), with the ranked buffer's constants where ranked.
         buffer_kwargs = dict(entry_buffer_kwargs) if entry_her else {**DEFAULT_HER_KWARGS, **entry_buffer_kwargs}
@@ -293,6 +299,9 @@ def build_model(
             (RewardRankedDictReplayBuffer if dict_obs else RewardRankedReplayBuffer),
             entry_buffer_kwargs,
         )
+    elif per:
+        buffer_class = PrioritizedDictReplayBuffer if dict_obs else PrioritizedReplayBuffer
+        buffer_kwargs = entry_buffer_kwargs
     else:
         buffer_class, buffer_kwargs = ReplayBuffer, entry_buffer_kwargs  # SB3 picks the Dict twin itself
     # The variant's buffer takes its own keys; an entry's keys of another buffer (HER's, the ranked buffer's) stay out.
@@ -313,7 +322,9 @@ def build_model(
         name = kwargs["replay_buffer_class"].__name__
         raise ValueError(f"n_steps must be 1 with {name} (SB3 would ignore it), got {n_steps!r}")
     try:
-        return ALGOS[algo](policy, env, seed=seed, tensorboard_log=tensorboard_log, verbose=verbose, **kwargs)
+        return algo_class(algo, variant)(
+            policy, env, seed=seed, tensorboard_log=tensorboard_log, verbose=verbose, **kwargs
+        )
     except AssertionError as error:  # SB3 checks a policy against the spaces by assert (CnnPolicy on a vector, say)
         first = str(error).strip().splitlines()[0] if str(error).strip() else "an assertion failed"
         raise ValueError(
@@ -321,11 +332,19 @@ def build_model(
         ) from error
 
 
+def algo_class(algo: str, variant: str) -> type[OffPolicyAlgorithm]:
+    """The class that trains ``algo`` in ``variant``: SB3's, made :func:`~sb3_hybrid_ddpg.prioritized.prioritized`
+    where the variant's buffer is PER (its loss weighted, its priorities written back)."""
+    return prioritized(ALGOS[algo]) if _variant(variant)["buffer"] == "per" else ALGOS[algo]
+
+
 #: The replay buffers build_model chooses from, whose keyword arguments it knows.
 BUFFERS = (
     ReplayBuffer,
     RewardRankedReplayBuffer,
     RewardRankedDictReplayBuffer,
+    PrioritizedReplayBuffer,
+    PrioritizedDictReplayBuffer,
     HerReplayBuffer,
     SuccessTerminalHerReplayBuffer,
     EpisodeRankedHerReplayBuffer,

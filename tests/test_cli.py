@@ -493,8 +493,8 @@ def test_every_variant_and_algo_builds_and_learns(variant, algo):
     env = make_env("KukaReach-v0", variant, n_envs=2, seed=0, env_kwargs={"max_episode_steps": 20})
     model = build_model(algo, env, variant, hp, seed=0)
     model.learn(40)
-    ranked = type(model.replay_buffer).__name__ == "RewardRankedReplayBuffer"
-    assert ranked == VARIANTS[variant]["ranked_buffer"]
+    kind = {"RewardRankedReplayBuffer": "ranked", "PrioritizedReplayBuffer": "per"}
+    assert kind.get(type(model.replay_buffer).__name__, "sb3") == VARIANTS[variant]["buffer"]
     assert hp["policy_kwargs"] == {"net_arch": [16]}  # SB3 writes into policy_kwargs: the entry stays as given
     env.close()
 
@@ -718,8 +718,7 @@ def test_an_extension_stopped_before_its_first_checkpoint_resumes_from_the_finis
 def test_the_reward_and_buffer_axes_name_each_variant(tmp_path):
     for name, spec in VARIANTS.items():
         reward = next(r for r, shaping in REWARDS.items() if shaping == spec["zone_shaping"])
-        buffer = "ranked" if spec["ranked_buffer"] else "sb3"
-        assert variant_of(reward, buffer) == name == variant_of(reward, buffer, name)
+        assert variant_of(reward, spec["buffer"]) == name == variant_of(reward, spec["buffer"], name)
     assert variant_of(reward="hybrid") == "paper"  # the other axis as in the default variant (ranked)
     out = tmp_path / "run"
     main(["train", "--output-dir", str(out), "--reward", "hybrid-potential", "--buffer", "sb3", *FAST])
@@ -875,3 +874,34 @@ def test_a_mujoco_env_without_a_display_is_refused_naming_mujoco_gl():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout == "" or "MUJOCO_GL=egl" in done.stdout, done.stdout  # it renders here, or says how to
+
+
+def test_the_per_buffer_trains_records_and_resumes_prioritized(tmp_path, capsys):
+    out = tmp_path / "run"
+    main(["train", "--output-dir", str(out), "--buffer", "per", *FAST, "--save-replay-buffer"])
+    run = strict_json(out / "run.json")
+    assert run["variant"] == "per"
+    assert run["buffer"]["class"] == "sb3_hybrid_ddpg.prioritized.PrioritizedReplayBuffer"
+    main(["train", "--output-dir", str(out), "--buffer", "per", *FAST, "--save-replay-buffer", "--resume",
+          "--timesteps", "450"])  # fmt: skip
+    assert "at 300 steps, 150 to go" in capsys.readouterr().out  # a stock DDPG would be refused at its first batch
+    model = DDPG.load(out / "model.zip")
+    model.load_replay_buffer(out / "replay_buffer.pkl")
+    buffer = model.replay_buffer
+    buffer._flush()
+    assert buffer.size() == 450 and len(np.unique(buffer.tree.leaves(np.arange(450)))) > 100
+    with pytest.raises(SystemExit) as exit_info:
+        main(
+            [
+                "train",
+                "--output-dir",
+                str(tmp_path / "her"),
+                "--env",
+                "KukaReachGoal-v0",
+                "--buffer",
+                "per",
+                "--her",
+                *FAST,
+            ]
+        )
+    assert exit_info.value.code == 2 and "prioritized replay with HER" in capsys.readouterr().err

@@ -46,7 +46,7 @@ def first_entry(observations):
     return (observations["observation"] if isinstance(observations, dict) else observations)[:, 0].numpy()
 
 
-@pytest.mark.parametrize("capacity", [1, 5, 32, 33, 1500])
+@pytest.mark.parametrize("capacity", [1, 5, 4096, 4097, 140000])
 def test_the_tree_matches_a_naive_array_with_repeated_indices_last_winning(capacity):
     rng = np.random.default_rng(capacity)
     tree, naive = PriorityTree(capacity), np.zeros(capacity)

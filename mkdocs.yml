@@ -10,6 +10,7 @@ nav:
   - KukaReach env: env.md
   - Hybrid reward: reward.md
   - Ranked replay buffer: buffer.md
+  - Prioritized replay: prioritized.md
   - Training and rl-zoo3: training.md
   - Tuning with Optuna: tuning.md
   - The reward-constant study: tuning_study.md

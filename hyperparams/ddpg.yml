@@ -23,7 +23,7 @@ default: &default
   # A string, since Monitor needs a tuple: rl-zoo3 eval()s it.
   monitor_kwargs: dict(info_keywords=('is_success',))
 
-KukaReach-v0:
+KukaReach-v0: &kuka_reach
   <<: *default
   # [64, 64] at learning rate 1e-3 with a gradient step every 2nd env step, chosen by the screens of
   # docs/benchmarks.md, "Training speed (screens)"; against DDPG + HER, TD3 + HER and SAC + HER at matched and tuned
@@ -47,10 +47,17 @@ KukaReach-v0:
   replay_buffer_class: importlib.import_module('sb3_hybrid_ddpg.buffers').RewardRankedReplayBuffer
   replay_buffer_kwargs: {priority_weight: 0.71298898, priority_fraction: 0.30187264, drop_fraction: 0.00627799}
 
-KukaReachGoal-v0:
+KukaReachGoal-v0: &kuka_reach_goal
   <<: *default
   policy: MultiInputPolicy
   # DDPG + HER on the native -d reward, the peer measured in docs/benchmarks.md. With the hybrid reward
   # (env_wrapper as above), HER relabels with the wrapper's compute_reward: add copy_info_dict=True.
   replay_buffer_class: HerReplayBuffer
   replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4)"
+
+# The other arms of issue #39 take the Kuka's entries unchanged: untuned, the KukaReach-v0 entry reached 95 % test
+# success on them in the study of docs/env.md, "Do the shipped entries transfer?" (benchmarks/studies/arms.sh).
+FrankaReach-v0: *kuka_reach
+XArm6Reach-v0: *kuka_reach
+FrankaReachGoal-v0: *kuka_reach_goal
+XArm6ReachGoal-v0: *kuka_reach_goal

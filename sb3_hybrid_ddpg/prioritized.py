@@ -27,6 +27,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
@@ -245,7 +246,8 @@ class _Prioritized:
             # A train() that would ignore the weights and never update a priority: uniform replay in disguise.
             raise TypeError(
                 f"{type(caller).__name__} ignores {type(self).__name__}'s importance weights and priorities: "
-                f"train with sb3_hybrid_ddpg.prioritized.prioritized({type(caller).__name__})"
+                f"train with sb3_hybrid_ddpg.prioritized.prioritized({type(caller).__name__}) (rl-zoo3: the callback "
+                "sb3_hybrid_ddpg.prioritized.PrioritizedReplay)"
             )
         indices, weights = self.sample_indices(batch_size)
         samples = gather_samples(self, indices, env)
@@ -422,4 +424,21 @@ def prioritized(algo_class: type[OffPolicyAlgorithm]) -> type[OffPolicyAlgorithm
             _STATE.buffer = _STATE.batch = None
 
     name = f"Prioritized{algo_class.__name__}"
-    return type(name, (algo_class,), {"train": train, "updates_priorities": True, "__qualname__": name})
+    return type(
+        name, (algo_class,), {"train": train, "updates_priorities": True, "__qualname__": name, "__module__": __name__}
+    )
+
+
+class PrioritizedReplay(BaseCallback):
+    """Makes the model it is given to :func:`prioritized` when ``learn`` starts: the route for rl-zoo3, whose
+    ``--algo ddpg`` builds SB3's own class. In the entry: ``callback: sb3_hybrid_ddpg.prioritized.PrioritizedReplay``
+    beside ``replay_buffer_class: importlib.import_module('sb3_hybrid_ddpg.prioritized').PrioritizedReplayBuffer``.
+    The model's class becomes ``prioritized(type(model))``; what it saves is unchanged.
+    """
+
+    def _init_callback(self) -> None:
+        if not getattr(self.model, "updates_priorities", False):
+            self.model.__class__ = prioritized(type(self.model))
+
+    def _on_step(self) -> bool:
+        return True

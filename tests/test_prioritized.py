@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import copy
 import pickle
+import re
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -303,3 +305,15 @@ def test_an_empty_buffer_and_mismatched_updates_are_refused():
         PrioritizedReplayBuffer(10, BOX, ACTION).sample(4)
     with pytest.raises(ValueError, match="3 indices and 2 TD errors"):
         filled(5).update_priorities(np.arange(3), np.ones(2))
+
+
+def test_the_documented_example_runs_as_written():
+    text = (Path(__file__).resolve().parents[1] / "docs" / "prioritized.md").read_text()
+    example = re.search(r"<!-- per-example -->\s*```python\n(.*?)```", text, re.S)
+    assert example, "docs/prioritized.md lost its example"
+    namespace: dict = {}
+    exec(example.group(1), namespace)  # our own documentation
+    model = namespace["model"]
+    assert type(model).__name__ == "PrioritizedTD3" and model.num_timesteps == 300
+    model.replay_buffer._flush()
+    assert len(np.unique(model.replay_buffer.tree.leaves(np.arange(300)))) > 100  # the TD errors came back

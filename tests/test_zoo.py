@@ -7,14 +7,19 @@ from pathlib import Path
 import pytest
 import yaml
 
+from sb3_hybrid_ddpg.training import load_hyperparams
+
 pytest.importorskip("rl_zoo3")
 
 ROOT = Path(__file__).resolve().parents[1]
+YAML = {
+    algo: yaml.safe_load((ROOT / "hyperparams" / f"{algo}.yml").read_text()) for algo in ("ddpg", "td3", "sac", "tqc")
+}
+#: The Kuka's entries given to the other arms (YAML aliases), trained once by the last test here.
+ALIASES = {"FrankaReach-v0": "KukaReach-v0", "XArm6Reach-v0": "KukaReach-v0"}
+ALIASES |= {"FrankaReachGoal-v0": "KukaReachGoal-v0", "XArm6ReachGoal-v0": "KukaReachGoal-v0"}
 ENTRIES = [
-    (algo, env_id)
-    for algo in ("ddpg", "td3", "sac", "tqc")
-    for env_id in yaml.safe_load((ROOT / "hyperparams" / f"{algo}.yml").read_text())
-    if env_id != "default"
+    (algo, env_id) for algo, entries in YAML.items() for env_id in entries if env_id not in {"default", *ALIASES}
 ]
 SMALL = ["-params", "learning_starts:50", "batch_size:32", "buffer_size:1000", "policy_kwargs:dict(net_arch=[32])"]
 
@@ -214,3 +219,31 @@ def test_the_hold_entry_is_the_robustness_studys_method_and_trains(tmp_path):
     run = tmp_path / "logs" / "ddpg" / "KukaReach-v0_1"
     assert (run / "KukaReach-v0" / "vecnormalize.pkl").is_file()
     assert "HybridRewardWrapper" in (run / "KukaReach-v0" / "config.yml").read_text()
+
+
+def test_other_arms_take_the_kukas_entries_and_rl_zoo3_trains_one(tmp_path):
+    for env_id, kuka in ALIASES.items():
+        assert YAML["ddpg"][env_id] == YAML["ddpg"][kuka]
+        assert load_hyperparams("ddpg", env_id) == load_hyperparams("ddpg", kuka)
+    result = train("ddpg", "XArm6Reach-v0", tmp_path)  # six joints: the action space follows the arm
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "RewardRankedReplayBuffer" in (tmp_path / "logs/ddpg/XArm6Reach-v0_1/XArm6Reach-v0/config.yml").read_text()
+
+
+def test_rl_zoo3_trains_prioritized_replay_through_the_callback(tmp_path):
+    entry = {
+        **YAML["ddpg"]["KukaReach-v0"],
+        "replay_buffer_class": "importlib.import_module('sb3_hybrid_ddpg.prioritized').PrioritizedReplayBuffer",
+        "replay_buffer_kwargs": "dict(alpha=0.6)",
+        "callback": "sb3_hybrid_ddpg.prioritized.PrioritizedReplay",
+    }
+    conf = tmp_path / "per.yml"
+    conf.write_text(yaml.safe_dump({"KukaReach-v0": entry}))
+    result = train("ddpg", "KukaReach-v0", tmp_path, conf_file=conf)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "PrioritizedReplayBuffer" in (tmp_path / "logs/ddpg/KukaReach-v0_1/KukaReach-v0/config.yml").read_text()
+    without = {k: v for k, v in entry.items() if k != "callback"}  # stock DDPG: refused at its first batch
+    conf.write_text(yaml.safe_dump({"KukaReach-v0": without}))
+    (tmp_path / "stock").mkdir()
+    refused = train("ddpg", "KukaReach-v0", tmp_path / "stock", conf_file=conf)
+    assert refused.returncode != 0 and "DDPG ignores PrioritizedReplayBuffer" in refused.stderr

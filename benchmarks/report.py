@@ -100,6 +100,40 @@ def _ratio(row: dict[str, Any], key: str) -> str:
     return f"{row[key]:.3f}x" + (f" ({low:.2f}–{high:.2f})" if low is not None and low != high else "")
 
 
+def per_section(answers: Summary) -> list[str]:
+    """PER's buffer work per training step against SB3's and the ranked buffer's (issue #40's cost bar)."""
+    path = RESULTS / "per_throughput.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    shutil.copy(RESULTS / "per_throughput.png", IMG / "per_throughput.png")
+    lines = [
+        "## Prioritized replay's cost (per_throughput)",
+        "",
+        f"`python benchmarks/per_throughput.py --steps {data['steps']} --repeats {data['repeats']}` (commit "
+        f"`{data['commit']}`): per step one `add`, one `sample({data['batch_size']})` and, for PER, the batch's "
+        "priority update; CPU time of the process, medians over blocks, ratios medians over the repeats (range).",
+        "",
+        "| size | n_envs | SB3 (µs) | PER (µs) | PER / SB3 | ranked / SB3 |",
+        "| --- | --- | --- | --- | --- | --- |",
+        *(
+            f"| {r['size']:.0e} | {int(r['n_envs'])} | {r['stock_step_us']:.0f} | {r['per_step_us']:.0f} | "
+            f"{_ratio(r, 'per_ratio')} | {_ratio(r, 'ranked_ratio')} |"
+            for r in data["results"]
+        ),
+    ]
+    at_million = [r["per_ratio"] for r in data["results"] if r["size"] == 1_000_000]
+    met = all(ratio <= data["target"] for ratio in at_million)
+    answers.append(
+        (
+            f"Does PER's add + sample + update cost ≤ {data['target']}× SB3's add + sample at 1e6?",
+            f"{'yes' if met else 'no'}: {min(at_million):.2f}–{max(at_million):.2f}× (medians)",
+            "Prioritized replay's cost (per_throughput)",
+        )
+    )
+    return [*lines, "", "![PER throughput](img/per_throughput.png)", ""]
+
+
 def buffer_section(answers: Summary) -> list[str]:
     path = RESULTS / "buffer_throughput.json"
     if not path.exists():
@@ -450,6 +484,77 @@ def _median_to95(values: list[float], unit: str = "") -> str:
 def shipped_entry(method: str) -> dict[str, Any]:
     """The hyperparameters a method trains with today (its YAML entry), as a record stores them."""
     return stored_hyperparams(ablation_job(method, 0, {})["hyperparams"])
+
+
+#: Issue #39's goal: every seed of each arm's shipped entry at >= 95 % test success within the study's budget.
+ARMS = "arms"
+
+
+def arms_section(answers: Summary, name: str = ARMS) -> list[str]:
+    """The shipped KukaReach-v0 entry (ranked) and DDPG + HER on every other arm, no retuning: env steps to 95 %, final
+    success, the goal, and the curves (median and interquartile band over seeds)."""
+    runs = load_runs(name)
+    if not runs:
+        return []
+    arms = sorted({method.partition("robot=")[2] for method in runs})
+    rows, goal = [], []
+    figure, axes = plt.subplots(1, len(arms), figsize=(4.5 * len(arms), 3.2), sharey=True, squeeze=False)
+    for axis, arm in zip(axes[0], arms, strict=True):
+        for method in sorted(m for m in runs if m.endswith(f"robot={arm}")):
+            records = runs[method]
+            steps = [to95(r, "timesteps") for r in records]
+            final = [r["curve"][-1]["success_rate"] for r in records]
+            reached = [v for v in steps if np.isfinite(v)]
+            steps_ci = "{:,.0f} [{:,.0f}, {:,.0f}]".format(*iqm_ci(reached)) if len(reached) == len(steps) else "—"
+            budget = records[0]["curve"][-1]["timesteps"]
+            base = method.partition(":")[0]
+            rows.append(
+                f"| {arm} | `{base}` | {len(records)} | {len(reached)}/{len(records)} | {_median_to95(steps)} | "
+                f"{steps_ci} | {'{:.1%} [{:.1%}, {:.1%}]'.format(*iqm_ci(final))} |"
+            )
+            if base == "ranked":
+                met = len(reached) == len(steps) == 10
+                goal.append(
+                    f"{arm}: {'met' if met else 'not met'} ({len(reached)} of {len(steps)} seeds within "
+                    f"{budget:,}, IQM {steps_ci} env steps)"
+                )
+            grid = sorted({c["timesteps"] for r in records for c in r["curve"]})
+            curves = np.array(
+                [
+                    [next((c["success_rate"] for c in r["curve"] if c["timesteps"] == t), np.nan) for t in grid]
+                    for r in records
+                ]
+            )
+            low, median, high = np.nanpercentile(curves, [25, 50, 75], axis=0)
+            axis.plot(grid, median, label=base)
+            axis.fill_between(grid, low, high, alpha=0.25)
+        axis.set_title(arm)
+        axis.set_xlabel("env steps")
+    axes[0][0].set_ylabel("test success (median, IQR band)")
+    axes[0][-1].legend(loc="lower right", fontsize=8)
+    figure.savefig(IMG / f"{name}.png", dpi=120, bbox_inches="tight")
+    plt.close(figure)
+    answers.append(
+        ("Does the shipped entry transfer to other arms, untuned?", "; ".join(goal) or "—", f"Other arms ({name})")
+    )
+    return [
+        f"## Other arms ({name})",
+        "",
+        "The shipped `KukaReach-v0` entry (`ranked`: −d reward, ranked buffer) and DDPG + HER with the shipped "
+        "`KukaReachGoal-v0` entry (`her`) on each arm, no retuning; env steps to the first test at ≥ 95 % success "
+        "(IQM [95 % bootstrap CI], when every seed got there) and the final test's success.",
+        "",
+        "Goal (issue #39): " + ("; ".join(goal) if goal else "no runs of the shipped entry yet") + ".",
+        "",
+        "| arm | method | seeds | reached 95 % | env steps to 95 % (median) | IQM [CI] | final success IQM [CI] |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+        *rows,
+        "",
+        f"![arms](img/{name}.png)",
+        "",
+        *provenance([r for records in runs.values() for r in records]),
+        "",
+    ]
 
 
 def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
@@ -846,6 +951,7 @@ def main() -> None:
     sections = [
         *env_section(answers),
         *buffer_section(answers),
+        *per_section(answers),
         *tune_section(),
         *ablation_section(answers, "ablation"),
         *ablation_section(answers, "ablation_50k"),
@@ -863,6 +969,7 @@ def main() -> None:
         *speed_section(),
         *matched_section(answers),
         *ablation_section(answers, "speed_final"),
+        *arms_section(answers),
     ]
     lines = [
         "# Benchmarks",

@@ -312,22 +312,7 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
     def sample(  # type: ignore[override]
         self, batch_size: int, env: VecNormalize | None = None
     ) -> DictReplayBufferSamples:
-        batch_indices, env_indices = np.unravel_index(self._sample_flat(batch_size), self.ep_length.shape)
-        # As in SB3's HerReplayBuffer.sample, from here on.
-        n_virtual = int(self.her_ratio * batch_size)
-        virtual_batch, real_batch = np.split(batch_indices, [n_virtual])
-        virtual_env, real_env = np.split(env_indices, [n_virtual])
-        real = self._get_real_samples(real_batch, real_env, env)
-        virtual = self._get_virtual_samples(virtual_batch, virtual_env, env)
-        return DictReplayBufferSamples(
-            observations={k: th.cat((real.observations[k], virtual.observations[k])) for k in virtual.observations},
-            actions=th.cat((real.actions, virtual.actions)),
-            next_observations={
-                k: th.cat((real.next_observations[k], virtual.next_observations[k])) for k in virtual.next_observations
-            },
-            dones=th.cat((real.dones, virtual.dones)),
-            rewards=th.cat((real.rewards, virtual.rewards)),
-        )
+        return her_samples(self, self._sample_flat(batch_size), env)
 
     @property
     def priority_share(self) -> float:
@@ -347,3 +332,24 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
             if index < len(members) and members[index] == flat:
                 return tier
         return Tier.DROPPED
+
+
+def her_samples(buffer: HerReplayBuffer, flat: np.ndarray, env: VecNormalize | None = None) -> DictReplayBufferSamples:
+    """The batch of ``buffer``'s transitions at flat indices ``row * n_envs + env``, the first ``her_ratio`` of them
+    relabelled, as SB3's ``HerReplayBuffer.sample`` builds it from its indices: the real ones first, then the
+    relabelled ones (``np.roll(flat, -int(her_ratio * len(flat)))`` is the batch's order)."""
+    batch_indices, env_indices = np.unravel_index(flat, buffer.ep_length.shape)
+    n_virtual = int(buffer.her_ratio * len(flat))
+    virtual_batch, real_batch = np.split(batch_indices, [n_virtual])
+    virtual_env, real_env = np.split(env_indices, [n_virtual])
+    real = buffer._get_real_samples(real_batch, real_env, env)
+    virtual = buffer._get_virtual_samples(virtual_batch, virtual_env, env)
+    return DictReplayBufferSamples(
+        observations={k: th.cat((real.observations[k], virtual.observations[k])) for k in virtual.observations},
+        actions=th.cat((real.actions, virtual.actions)),
+        next_observations={
+            k: th.cat((real.next_observations[k], virtual.next_observations[k])) for k in virtual.next_observations
+        },
+        dones=th.cat((real.dones, virtual.dones)),
+        rewards=th.cat((real.rewards, virtual.rewards)),
+    )

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
@@ -34,6 +35,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from torch.nn import functional
 
 from .buffers import gather_samples
+from .her import her_samples
 
 #: Children per node of the priority tree below its top level.
 BRANCHING = 32
@@ -220,25 +222,40 @@ class _Prioritized:
             self.tree.update(indices, values)
             self._pending = []
 
-    def sample_indices(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
-        """Flat indices drawn in proportion to priority (one per equal slice of the total, as Schaul et al.) and
-        their importance weights ``(N P(i)) ** -beta`` over the largest of all stored transitions (LAP: ones)."""
+    def _stored(self) -> int:
+        return (self.buffer_size if self.full else self.pos) * self.n_envs
+
+    def sample_indices(self, batch_size: int) -> np.ndarray:
+        """Flat indices drawn in proportion to priority, one in each of ``batch_size`` equal slices of the total (as
+        Schaul et al.), in a random order."""
         self._flush()
-        stored = (self.buffer_size if self.full else self.pos) * self.n_envs
+        stored, total = self._stored(), self.tree.total
         if stored == 0:
             raise ValueError(f"{type(self).__name__} is empty: nothing to sample")
-        total = self.tree.total
         if total <= 0:  # rows marked stored but never added (SB3's dtype test sets `full` by hand): uniform
-            return np.random.randint(0, stored, size=batch_size), np.ones(batch_size, dtype=np.float32)
-        # One draw in each of batch_size equal slices of the total; the global generator SB3's set_random_seed seeds.
-        prefixes = (np.arange(batch_size) + np.random.random(batch_size)) * (total / batch_size)
-        # Rounding can push a prefix past the last stored leaf (onto an empty one): it is the last stored then.
-        indices = np.minimum(self.tree.find(prefixes), stored - 1)
-        if self.loss_adjusted:  # LAP samples without weights: its Huber loss is the correction (Fujimoto et al. §4)
-            return indices, np.ones(batch_size, dtype=np.float32)
+            return np.random.randint(0, stored, size=batch_size)
+        # The global generator, which SB3's set_random_seed seeds, as SB3's buffers draw.
+        indices = self.tree.find((np.arange(batch_size) + np.random.random(batch_size)) * (total / batch_size))
+        # Rounding can put a prefix on a leaf of priority 0 (past the last stored one, or, with HER, a transition of
+        # an unfinished episode): drawn again, anywhere.
+        for _ in range(8):
+            zero = np.flatnonzero(self.tree.leaves(indices) <= 0)
+            if not len(zero):
+                break
+            indices[zero] = self.tree.find(np.random.random(len(zero)) * total)
+        # The slices are in tree order; HER relabels the first part of a batch: no order may carry meaning.
+        return indices[np.random.permutation(batch_size)]
+
+    def importance_weights(self, indices: np.ndarray) -> np.ndarray:
+        """``(N P(i)) ** -beta`` over its largest value among all stored transitions (LAP: ones), float32."""
+        if self.loss_adjusted or self.tree.total <= 0:  # LAP's Huber loss is the correction (Fujimoto et al. §4)
+            return np.ones(len(indices), dtype=np.float32)
         # w_i / max_j w_j = (p_i / p_min) ** -beta: N and the total cancel.
-        weights = (self.tree.leaves(indices) / self.tree.minimum) ** -self.current_beta
-        return indices, weights.astype(np.float32)
+        return ((self.tree.leaves(indices) / self.tree.minimum) ** -self.current_beta).astype(np.float32)
+
+    def _gather(self, indices: np.ndarray, env: VecNormalize | None) -> tuple[Any, np.ndarray]:
+        """The batch at ``indices`` and its indices in the batch's order."""
+        return gather_samples(self, indices, env), indices
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> Any:
         caller = sys._getframe(1).f_locals.get("self")
@@ -249,11 +266,10 @@ class _Prioritized:
                 f"train with sb3_hybrid_ddpg.prioritized.prioritized({type(caller).__name__}) (rl-zoo3: the callback "
                 "sb3_hybrid_ddpg.prioritized.PrioritizedReplay)"
             )
-        indices, weights = self.sample_indices(batch_size)
-        samples = gather_samples(self, indices, env)
+        samples, indices = self._gather(self.sample_indices(batch_size), env)
         kind = PrioritizedDictReplayBufferSamples if isinstance(samples, DictReplayBufferSamples) else None
         batch: Samples = (kind or PrioritizedReplayBufferSamples)(*samples)
-        batch.weights = self.to_torch(weights.reshape(-1, 1))  # type: ignore[attr-defined]
+        batch.weights = self.to_torch(self.importance_weights(indices).reshape(-1, 1))  # type: ignore[attr-defined]
         batch.indices = indices
         _batch_out(self, batch)
         return batch
@@ -282,6 +298,47 @@ class PrioritizedReplayBuffer(_Prioritized, ReplayBuffer):
 class PrioritizedDictReplayBuffer(_Prioritized, DictReplayBuffer):
     """:class:`PrioritizedReplayBuffer` for ``Dict`` observations (``MultiInputPolicy``), on SB3's
     ``DictReplayBuffer``; it takes the same keyword arguments."""
+
+
+class PrioritizedHerReplayBuffer(_Prioritized, HerReplayBuffer):
+    """SB3's ``HerReplayBuffer`` sampled by prioritized replay: one priority per stored transition, and a relabelled
+    sample's new |TD error| written back to the transition it was drawn as (per transition, not per episode: the
+    write-back is then the flat buffer's, and a transition's goal is redrawn at every sample anyway).
+
+    As SB3's HER samples only finished episodes, a transition enters at priority 0 (never drawn) and its episode at
+    the largest priority so far when it ends; an episode being overwritten leaves at once. The positional arguments
+    and HER's keyword arguments are SB3's; the prioritized ones are :class:`PrioritizedReplayBuffer`'s.
+    """
+
+    def add(self, *args: Any, **kwargs: Any) -> None:
+        flat = [self.pos * self.n_envs + np.arange(self.n_envs)]
+        for env_idx in range(self.n_envs):  # the episode SB3's add is about to drop (HerReplayBuffer.add's rule)
+            length = self.ep_length[self.pos, env_idx]
+            if length > 0:
+                rows = np.arange(self.pos, self.ep_start[self.pos, env_idx] + length) % self.buffer_size
+                flat.append(rows * self.n_envs + env_idx)
+        indices = np.concatenate(flat)
+        self._pending.append((indices, np.zeros(len(indices))))  # before the episode end that add may write
+        HerReplayBuffer.add(self, *args, **kwargs)
+
+    def _compute_episode_length(self, env_idx: int) -> None:
+        start, end = int(self._current_ep_start[env_idx]), self.pos
+        super()._compute_episode_length(env_idx)
+        if end < start:  # as SB3: the episode wrapped around the buffer
+            end += self.buffer_size
+        rows = np.arange(start, end) % self.buffer_size
+        self._pending.append((rows * self.n_envs + env_idx, np.full(len(rows), self.max_priority)))
+
+    def _stored(self) -> int:
+        if not np.any(self.ep_length > 0):
+            raise RuntimeError(
+                "Unable to sample before the end of the first episode: choose a learning_starts greater than the "
+                "maximum number of timesteps in an episode."
+            )
+        return super()._stored()
+
+    def _gather(self, indices: np.ndarray, env: VecNormalize | None) -> tuple[Any, np.ndarray]:
+        return her_samples(self, indices, env), np.roll(indices, -int(self.her_ratio * len(indices)))
 
 
 # --- the algorithms' side -------------------------------------------------------------------------------------------
@@ -424,9 +481,27 @@ def prioritized(algo_class: type[OffPolicyAlgorithm]) -> type[OffPolicyAlgorithm
             _STATE.buffer = _STATE.batch = None
 
     name = f"Prioritized{algo_class.__name__}"
-    return type(
-        name, (algo_class,), {"train": train, "updates_priorities": True, "__qualname__": name, "__module__": __name__}
-    )
+    cls = type(name, (algo_class,), {"train": train, "updates_priorities": True, "__qualname__": name})
+    if _stock(algo_class.__name__) is algo_class:  # importable by name, so that pickle (subprocess envs) finds it
+        cls.__module__ = __name__
+        globals()[name] = cls
+    return cls
+
+
+#: The supported algorithms by name and package: ``PrioritizedTD3`` and the like are this module's attributes.
+_PACKAGES = {"DDPG": "stable_baselines3", "TD3": "stable_baselines3", "SAC": "stable_baselines3"}
+_PACKAGES |= {"DQN": "stable_baselines3", "TQC": "sb3_contrib", "CrossQ": "sb3_contrib"}
+
+
+def _stock(name: str) -> Any:
+    return getattr(importlib.import_module(_PACKAGES[name]), name, None) if name in _PACKAGES else None
+
+
+def __getattr__(name: str) -> Any:
+    # PrioritizedDDPG, PrioritizedTD3, ...: made on first use (and so found by pickle in a fresh process).
+    if name.startswith("Prioritized") and _stock(name.removeprefix("Prioritized")) is not None:
+        return prioritized(_stock(name.removeprefix("Prioritized")))
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class PrioritizedReplay(BaseCallback):

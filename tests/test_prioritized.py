@@ -22,6 +22,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from sb3_hybrid_ddpg.prioritized import (
     _STATE,
     PrioritizedDictReplayBuffer,
+    PrioritizedHerReplayBuffer,
     PrioritizedReplayBuffer,
     PriorityTree,
     _Batch,
@@ -229,7 +230,8 @@ def test_algorithms_train_update_priorities_and_survive_save_load(algo, env_id, 
     first = buffer.sample_indices(64)
     np.random.set_state(state)
     again = loaded.replay_buffer.sample_indices(64)
-    assert np.array_equal(first[0], again[0]) and np.allclose(first[1], again[1])
+    assert np.array_equal(first, again)
+    assert np.array_equal(buffer.importance_weights(first), loaded.replay_buffer.importance_weights(again))
     loaded.learn(60, reset_num_timesteps=False)
 
 
@@ -241,7 +243,9 @@ def test_pickle_round_trip_keeps_pending_writes():
     first = buffer.sample_indices(16)
     np.random.seed(4)
     again = copied.sample_indices(16)
-    assert np.array_equal(first[0], again[0]) and np.allclose(first[1], again[1])
+    assert np.array_equal(first, again) and np.array_equal(
+        buffer.importance_weights(first), copied.importance_weights(again)
+    )
 
 
 def test_sb3_contrib_algorithms_train_with_it():
@@ -317,3 +321,73 @@ def test_the_documented_example_runs_as_written():
     assert type(model).__name__ == "PrioritizedTD3" and model.num_timesteps == 300
     model.replay_buffer._flush()
     assert len(np.unique(model.replay_buffer.tree.leaves(np.arange(300)))) > 100  # the TD errors came back
+
+
+def _goal_env(n_envs=1):
+    return make_vec_env("KukaReachGoal-v0", n_envs=n_envs, seed=0, env_kwargs={"max_episode_steps": 10})
+
+
+def _her(env, size=200, **kwargs):
+    return PrioritizedHerReplayBuffer(
+        size, env.observation_space, env.action_space, env=env, n_envs=env.num_envs, **kwargs
+    )
+
+
+def _play(buffer, env, steps):
+    obs = env.reset()
+    for _ in range(steps):
+        action = np.array([env.action_space.sample() for _ in range(env.num_envs)])
+        next_obs, rewards, dones, infos = env.step(action)
+        stored_next = {k: v.copy() for k, v in next_obs.items()}
+        for i, done in enumerate(dones):  # the real next observation of a finished episode, as SB3 stores it
+            if done:
+                stored_next = {k: v.copy() for k, v in stored_next.items()}
+                for k in stored_next:
+                    stored_next[k][i] = infos[i]["terminal_observation"][k]
+        buffer.add(obs, stored_next, action, rewards, dones, infos)
+        obs = next_obs
+
+
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_her_samples_only_finished_episodes_and_writes_back_to_the_drawn_transition(n_envs):
+    env = _goal_env(n_envs)
+    buffer = _her(env, size=60 * n_envs, alpha=1.0, epsilon=0.0)
+    with pytest.raises(RuntimeError, match="end of the first episode"):
+        _play(buffer, env, 3)
+        buffer.sample(8)
+    _play(buffer, env, 40)  # past the buffer's end (60 rows): old episodes overwritten
+    buffer._flush()
+    leaves = buffer.tree.leaves(np.arange(buffer.buffer_size * n_envs))
+    # A transition has a priority exactly when SB3 would sample it (its episode finished, not overwritten).
+    assert np.array_equal(leaves > 0, (buffer.ep_length > 0).ravel())
+    np.random.seed(0)
+    batch = buffer.sample(64)
+    assert np.all(buffer.ep_length.ravel()[batch.indices] > 0)
+    # The batch is in SB3's order (real, then relabelled): each real sample's action is the drawn transition's.
+    n_real = 64 - int(buffer.her_ratio * 64)
+    stored = buffer.actions.reshape(-1, buffer.actions.shape[-1])[batch.indices]
+    assert np.allclose(batch.actions.numpy(), stored)
+    assert n_real < 64
+    buffer.update_priorities(batch.indices, np.arange(64.0) + 1)
+    buffer._flush()
+    last = {index: position for position, index in enumerate(batch.indices)}  # repeated: the last wins
+    assert np.allclose(buffer.tree.leaves(np.array(list(last))), np.array(list(last.values())) + 1)
+
+
+def test_prioritized_her_trains_with_ddpg_and_sac_and_survives_save_load(tmp_path):
+    env = _goal_env(2)
+    for algo in (DDPG, SAC):
+        model = prioritized(algo)(
+            "MultiInputPolicy", env, replay_buffer_class=PrioritizedHerReplayBuffer, learning_starts=30,
+            policy_kwargs={"net_arch": [16]}, batch_size=32, seed=0,
+        )  # fmt: skip
+        model.learn(120)
+        buffer = model.replay_buffer
+        buffer._flush()
+        valid = (buffer.ep_length > 0).ravel()
+        assert len(np.unique(buffer.tree.leaves(np.flatnonzero(valid)))) > 20
+        model.save(tmp_path / "model")
+        model.save_replay_buffer(tmp_path / "buffer")
+        loaded = prioritized(algo).load(tmp_path / "model", env=env)
+        loaded.load_replay_buffer(tmp_path / "buffer")
+        loaded.learn(40, reset_num_timesteps=False)

@@ -567,7 +567,7 @@ def parser() -> argparse.ArgumentParser:
         "--buffer",
         choices=list(BUFFER_KINDS),
         help="sb3: SB3's buffer; ranked: the paper's two pools (with --her: SB3's HER buffer or the episode-ranked "
-        "one); per: prioritized replay by TD error, the algorithm made prioritized (not with --her yet) "
+        "one); per: prioritized replay by TD error (with --her: prioritized HER), the algorithm made prioritized "
         "(default: the variant's)",
     )
     train_p.add_argument(

@@ -31,7 +31,12 @@ from .buffers import RewardRankedDictReplayBuffer, RewardRankedReplayBuffer
 from .callbacks import RewardTermsCallback
 from .envs.quiet import quiet_output
 from .her import EpisodeRankedHerReplayBuffer, SuccessTerminalHerReplayBuffer, check_her_kwargs
-from .prioritized import PrioritizedDictReplayBuffer, PrioritizedReplayBuffer, prioritized
+from .prioritized import (
+    PrioritizedDictReplayBuffer,
+    PrioritizedHerReplayBuffer,
+    PrioritizedReplayBuffer,
+    prioritized,
+)
 from .rundir import RunError
 from .wrappers import HybridRewardWrapper, goal_distance
 
@@ -281,8 +286,6 @@ def build_model(
     ranked, per = (_variant(variant)["buffer"] == kind for kind in ("ranked", "per"))
     if her and not (dict_obs and "desired_goal" in env.observation_space.spaces):  # type: ignore[attr-defined]
         raise ValueError("her needs a goal-conditioned env (a Dict observation with 'desired_goal')")
-    if per and (her or entry_her):
-        raise ValueError(f"variant {variant}: prioritized replay with HER is not built yet (issue #40)")
     if her or entry_her:
         # HER's kwargs (the entry's, or rl-zoo3's defaults), with the ranked buffer's constants where ranked.
         buffer_kwargs = dict(entry_buffer_kwargs) if entry_her else {**DEFAULT_HER_KWARGS, **entry_buffer_kwargs}
@@ -290,6 +293,8 @@ def build_model(
             buffer_kwargs["copy_info_dict"] = True  # the hybrid reward's compute_reward needs the step infos
         if ranked:
             buffer_class: type = EpisodeRankedHerReplayBuffer
+        elif per:
+            buffer_class = PrioritizedHerReplayBuffer
         elif "terminate_on_success" in buffer_kwargs or "success_threshold" in buffer_kwargs:
             buffer_class = SuccessTerminalHerReplayBuffer
         else:
@@ -345,6 +350,7 @@ BUFFERS = (
     RewardRankedDictReplayBuffer,
     PrioritizedReplayBuffer,
     PrioritizedDictReplayBuffer,
+    PrioritizedHerReplayBuffer,
     HerReplayBuffer,
     SuccessTerminalHerReplayBuffer,
     EpisodeRankedHerReplayBuffer,

@@ -890,18 +890,6 @@ def test_the_per_buffer_trains_records_and_resumes_prioritized(tmp_path, capsys)
     buffer = model.replay_buffer
     buffer._flush()
     assert buffer.size() == 450 and len(np.unique(buffer.tree.leaves(np.arange(450)))) > 100
-    with pytest.raises(SystemExit) as exit_info:
-        main(
-            [
-                "train",
-                "--output-dir",
-                str(tmp_path / "her"),
-                "--env",
-                "KukaReachGoal-v0",
-                "--buffer",
-                "per",
-                "--her",
-                *FAST,
-            ]
-        )
-    assert exit_info.value.code == 2 and "prioritized replay with HER" in capsys.readouterr().err
+    her = tmp_path / "her"
+    main(["train", "--output-dir", str(her), "--env", "KukaReachGoal-v0", "--buffer", "per", "--her", *FAST])
+    assert strict_json(her / "run.json")["buffer"]["class"] == "sb3_hybrid_ddpg.prioritized.PrioritizedHerReplayBuffer"

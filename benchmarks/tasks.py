@@ -9,6 +9,7 @@ from typing import Any
 
 import yaml
 
+from sb3_hybrid_ddpg.prioritized import PrioritizedReplayBuffer
 from sb3_hybrid_ddpg.training import VARIANTS
 from sb3_hybrid_ddpg.wrappers import HybridRewardWrapper
 
@@ -198,6 +199,8 @@ BUFFER_KEYS = {
     "trivial_steps",
 }
 BUFFER_KEYS |= {"n_sampled_goal", "goal_selection_strategy", "terminate_on_success"}
+# Prioritized replay's constants (alpha, beta, epsilon, loss_adjusted), read from its signature.
+BUFFER_KEYS |= set(inspect.signature(PrioritizedReplayBuffer).parameters) - {"args", "kwargs"}
 #: The studies' episode-ranked HER methods count their fractions in episodes, as every record made before the
 #: buffer's default became ``"transitions"`` did (those records store no ``fractions_of``): a name keeps its meaning,
 #: and ``<method>:fractions_of=transitions`` names the buffer's default.

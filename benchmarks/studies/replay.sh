@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Issue #40, "which replay, when": SB3's uniform replay, the paper's reward-ranked replay, PER and LAP side by side with
+# identical settings (each task's shipped entry or protocol; only the buffer differs). Run from the repo root; each
+# command is resumable (finished runs are skipped), in parts sized for sessions on 2 cores.
+set -euo pipefail
+REPLAYS_HER="ddpg_her ddpg_her_ranked ddpg_her_per ddpg_her_per:loss_adjusted=true"
+
+# 1. KukaReach-v0, DDPG with the shipped entry's settings, 10 held-out seeds (about 45 minutes).
+python benchmarks/run.py --study replay --timesteps 25000 --eval-every 1000 --eval-episodes 20 --checkpoint-episodes 100 \
+  --seeds 10 11 12 13 14 15 16 17 18 19 --workers 2 --methods original ranked ddpg_per ddpg_per:loss_adjusted=true
+# 2. KukaReachGoal-v0 with HER (the KukaReachGoal-v0 entry), 5 seeds (about 1.5 hours).
+python benchmarks/run.py --study replay --timesteps 25000 --eval-every 1000 --eval-episodes 20 --checkpoint-episodes 100 \
+  --seeds 10 11 12 13 14 --workers 2 --methods her her_ranked ddpg_her_per ddpg_her_per:loss_adjusted=true
+# 3. The precise reach (its protocol in tasks.py), 5 seeds.
+python benchmarks/run.py --task KukaReachPrecise --study replay --seeds 0 1 2 3 4 --workers 2 --methods $REPLAYS_HER
+# 4. PandaPush-v3 (its protocol: 100k steps, about 25 minutes a run), 10 seeds, DDPG and TD3.
+python benchmarks/run.py --task PandaPush-v3 --study replay --seeds 0 1 2 3 4 5 6 7 8 9 --workers 2 \
+  --methods $REPLAYS_HER td3_her td3_her_per td3_her_per:loss_adjusted=true

@@ -368,3 +368,13 @@ def test_best_yaml_builds_what_the_best_trial_trained(tmp_path, monkeypatch):
     for key in ("gamma", "learning_rate", "batch_size", "policy_kwargs"):
         assert again["hyperparams"][key] == trial["hyperparams"][key], key
     assert trial["reward"]["gamma"] == trial["hyperparams"]["gamma"]  # one discount for the shaping and the algorithm
+
+
+def test_tune_trains_an_entry_that_normalises_and_its_best_entry_keeps_it(tmp_path):
+    storage = f"sqlite:///{tmp_path / 'n.db'}"
+    normalize = "dict(norm_obs=True, norm_reward=False)"
+    command = tune_command(storage, 1, "--output-dir", str(tmp_path))
+    command[command.index("--hyperparams") + 1] = json.dumps({**TINY, "normalize": normalize})
+    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert yaml.safe_load((tmp_path / "best_ddpg.yml").read_text())["KukaReach-v0"]["normalize"] == normalize

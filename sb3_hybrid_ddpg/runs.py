@@ -390,14 +390,23 @@ def _check_resume(run: dict[str, Any], given: dict[str, Any], hyperparams: dict[
         raise ValueError(f"resume continues the run as it was started; these differ: {'; '.join(differ)}")
 
 
+#: rl-zoo3's route to prioritized replay (its stock algorithm made prioritized), which a per variant's run is already.
+PRIORITIZED_CALLBACK = "sb3_hybrid_ddpg.prioritized.PrioritizedReplay"
+
+
 def check_overrides(overrides: dict[str, Any], variant: str, n_envs: int) -> None:
     """Refuse the rl-zoo3 keys a run would not honour, in one line naming them (never a silent drop)."""
     refused = []
     if overrides.get("n_envs", n_envs) != n_envs:
         refused.append(f"n_envs={overrides['n_envs']!r} (pass n_envs, --n-envs on the command line)")
     normalize_kwargs(overrides)  # its value: one line naming what is wrong
-    if overrides.get("callback"):
-        refused.append("callback (pass callbacks in Python, or train with rl-zoo3's train.py)")
+    # The one callback a run honours: the prioritized algorithm, which a per variant trains anyway (PrioritizedReplay).
+    taken = overrides.get("callback") == PRIORITIZED_CALLBACK and VARIANTS.get(variant, {}).get("buffer") == "per"
+    if overrides.get("callback") and not taken:
+        refused.append(
+            "callback (pass callbacks in Python, or train with rl-zoo3's train.py; "
+            f"{PRIORITIZED_CALLBACK} is taken with --buffer per)"
+        )
     wrappers = overrides.get("env_wrapper") or []
     others = [w for w in wrappers if not (isinstance(w, dict) and "sb3_hybrid_ddpg.wrappers.HybridRewardWrapper" in w)]
     if others:

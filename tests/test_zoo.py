@@ -230,20 +230,35 @@ def test_other_arms_take_the_kukas_entries_and_rl_zoo3_trains_one(tmp_path):
     assert "RewardRankedReplayBuffer" in (tmp_path / "logs/ddpg/XArm6Reach-v0_1/XArm6Reach-v0/config.yml").read_text()
 
 
-def test_rl_zoo3_trains_prioritized_replay_through_the_callback(tmp_path):
-    entry = {
-        **YAML["ddpg"]["KukaReach-v0"],
-        "replay_buffer_class": "importlib.import_module('sb3_hybrid_ddpg.prioritized').PrioritizedReplayBuffer",
-        "replay_buffer_kwargs": "dict(alpha=0.6)",
-        "callback": "sb3_hybrid_ddpg.prioritized.PrioritizedReplay",
+def test_the_per_entry_is_the_shipped_entry_with_per_and_both_routes_train_it(tmp_path):
+    from sb3_hybrid_ddpg.cli import main
+
+    conf = ROOT / "hyperparams" / "ddpg_kuka_per.yml"
+    entry = yaml.safe_load(conf.read_text())["KukaReach-v0"]
+    shipped = load_hyperparams("ddpg", "KukaReach-v0")
+    buffer_keys = {"replay_buffer_class", "replay_buffer_kwargs", "callback"}
+    assert {k: v for k, v in entry.items() if k not in buffer_keys} == {
+        k: v for k, v in shipped.items() if k not in buffer_keys
     }
-    conf = tmp_path / "per.yml"
-    conf.write_text(yaml.safe_dump({"KukaReach-v0": entry}))
     result = train("ddpg", "KukaReach-v0", tmp_path, conf_file=conf)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "PrioritizedReplayBuffer" in (tmp_path / "logs/ddpg/KukaReach-v0_1/KukaReach-v0/config.yml").read_text()
     without = {k: v for k, v in entry.items() if k != "callback"}  # stock DDPG: refused at its first batch
-    conf.write_text(yaml.safe_dump({"KukaReach-v0": without}))
     (tmp_path / "stock").mkdir()
-    refused = train("ddpg", "KukaReach-v0", tmp_path / "stock", conf_file=conf)
+    (tmp_path / "stock.yml").write_text(yaml.safe_dump({"KukaReach-v0": without}))
+    refused = train("ddpg", "KukaReach-v0", tmp_path / "stock", conf_file=tmp_path / "stock.yml")
     assert refused.returncode != 0 and "DDPG ignores PrioritizedReplayBuffer" in refused.stderr
+    # This package's train takes the callback with --buffer per (its run is prioritized anyway), and names it without.
+    fast = [
+        "--timesteps",
+        "300",
+        "--eval-episodes",
+        "1",
+        "--no-progress-bar",
+        "--hyperparams",
+        '{"learning_starts": 50}',
+    ]
+    main(["train", "--conf-file", str(conf), "--buffer", "per", "--output-dir", str(tmp_path / "run"), *fast])
+    with pytest.raises(SystemExit) as exit_info:
+        main(["train", "--conf-file", str(conf), "--output-dir", str(tmp_path / "ranked"), *fast])
+    assert exit_info.value.code == 2

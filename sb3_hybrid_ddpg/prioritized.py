@@ -67,14 +67,15 @@ Samples = PrioritizedReplayBufferSamples | PrioritizedDictReplayBufferSamples
 
 
 class PriorityTree:
-    """Sums and minima of ``capacity`` non-negative leaves: a top level of at most :data:`TOP` nodes over levels of
-    :data:`BRANCHING` children per node.
+    """Sums of ``capacity`` non-negative leaves, and their smallest positive leaf: a top level of at most :data:`TOP`
+    nodes over levels of :data:`BRANCHING` children per node.
 
     ``update`` writes leaves (the last of repeated ones wins, as if written one by one) and recomputes their
     ancestors from their children, so the sums never drift; ``find`` descends for a batch of prefix sums at once.
-    The leaves are one float32 array, both sums' and minima's (a leaf of 0, never written or of priority 0, is
-    left out of the minima); the levels above are float64. At a million leaves the cost of a batch is the cache
-    misses of its random leaves, hence one leaf array of half the bytes.
+    The leaves are one float32 array (at a million leaves a batch's cost is the cache misses of its random leaves),
+    the levels above float64. The minimum (a leaf of 0, never written or of priority 0, is not counted) is kept with
+    the leaf that holds it, and found again over all leaves only when that leaf is raised or cleared: the lowest
+    priority is the one least often drawn, so that is rare, and no tree of minima is updated at every batch.
     """
 
     def __init__(self, capacity: int) -> None:
@@ -86,7 +87,7 @@ class PriorityTree:
         self.leaf = np.zeros(top * BRANCHING**levels, dtype=np.float32)
         #: The levels above the leaves, the top first (none when the leaves are the top).
         self.sums = [np.zeros(top * BRANCHING**level) for level in range(levels)]
-        self.mins = [np.full(top * BRANCHING**level, np.inf) for level in range(levels)]
+        self._minimum, self._minimum_at = np.inf, -1  # the smallest positive leaf and where; -2: to be found again
 
     @property
     def total(self) -> float:
@@ -94,10 +95,11 @@ class PriorityTree:
 
     @property
     def minimum(self) -> float:
-        if self.mins:
-            return float(self.mins[0].min())
-        positive = self.leaf[self.leaf > 0]
-        return float(positive.min()) if len(positive) else np.inf
+        if self._minimum_at == -2:
+            positive = np.flatnonzero(self.leaf > 0)
+            at = positive[np.argmin(self.leaf[positive])] if len(positive) else -1
+            self._minimum, self._minimum_at = (float(self.leaf[at]), int(at)) if at >= 0 else (np.inf, -1)
+        return self._minimum
 
     def leaves(self, indices: np.ndarray) -> np.ndarray:
         return self.leaf[indices].astype(np.float64)
@@ -107,19 +109,24 @@ class PriorityTree:
         order = np.argsort(indices, kind="stable")
         indices, values = indices[order], values[order]
         last = np.append(indices[1:] != indices[:-1], True)
-        nodes = indices[last]
-        self.leaf[nodes] = values[last]
-        if not self.sums:
-            return
+        nodes, values = indices[last], values[last].astype(np.float32)
+        self.leaf[nodes] = values
+        self._track_minimum(nodes, values)
         # Siblings share a parent: it is recomputed once per child, to the same value (cheaper than np.unique).
-        nodes = nodes // BRANCHING
-        rows = self.leaf.reshape(-1, BRANCHING)[nodes]
-        self.sums[-1][nodes] = rows @ _ONES
-        self.mins[-1][nodes] = np.where(rows > 0, rows, np.inf).min(axis=1)
-        for level in range(len(self.sums) - 1, 0, -1):
+        for level in range(len(self.sums), 0, -1):
             nodes = nodes // BRANCHING
-            self.sums[level - 1][nodes] = self.sums[level].reshape(-1, BRANCHING)[nodes] @ _ONES
-            self.mins[level - 1][nodes] = self.mins[level].reshape(-1, BRANCHING)[nodes].min(axis=1)
+            below = self.leaf if level == len(self.sums) else self.sums[level]
+            self.sums[level - 1][nodes] = below.reshape(-1, BRANCHING)[nodes] @ _ONES
+
+    def _track_minimum(self, nodes: np.ndarray, values: np.ndarray) -> None:
+        positive = values > 0
+        if positive.any():
+            at = int(np.argmin(np.where(positive, values, np.inf)))
+            if values[at] <= self._minimum:  # at or below every other leaf: the minimum, wherever it was
+                self._minimum, self._minimum_at = float(values[at]), int(nodes[at])
+                return
+        if self._minimum_at >= 0 and np.any(nodes == self._minimum_at):  # the minimum's leaf raised or cleared
+            self._minimum_at = -2
 
     def find(self, prefixes: np.ndarray) -> np.ndarray:
         """The leaf where each prefix sum in ``[0, total)`` falls: leaf i for prefixes in [sum of leaves < i,

@@ -59,6 +59,7 @@ def test_the_tree_matches_a_naive_array_with_repeated_indices_last_winning(capac
         tree.update(indices, values)
         for index, value in zip(indices, values, strict=True):  # one by one: the last write wins
             naive[index] = value
+        assert tree.minimum == pytest.approx(naive[naive > 0].min(), rel=1e-6)
     assert np.allclose(tree.leaves(np.arange(capacity)), naive)
     assert tree.total == pytest.approx(naive.sum())
     assert tree.minimum == pytest.approx(naive[naive > 0].min())
@@ -105,6 +106,18 @@ def test_importance_weights_equal_the_naive_formula(progress):
     naive = weights[batch.indices] / weights.max()
     assert batch.weights.shape == (128, 1)
     assert np.allclose(batch.weights.numpy().ravel(), naive, rtol=1e-6)
+
+
+def test_the_minimum_follows_its_leaf_raised_cleared_and_undercut():
+    tree = PriorityTree(5000)
+    tree.update(np.arange(5000), np.linspace(1.0, 2.0, 5000))
+    assert tree.minimum == 1.0
+    tree.update(np.array([0]), np.array([3.0]))  # the minimum's leaf raised: the next smallest
+    assert tree.minimum == pytest.approx(1.0 + 1 / 4999, rel=1e-6)
+    tree.update(np.array([1, 2]), np.array([0.0, 0.5]))  # one cleared (not counted), one below all
+    assert tree.minimum == 0.5
+    tree.update(np.array([2]), np.array([0.0]))
+    assert tree.minimum == pytest.approx(1.0 + 3 / 4999, rel=1e-6)
 
 
 def test_lap_priorities_are_clipped_at_one_and_its_weights_are_ones():

@@ -557,6 +557,79 @@ def arms_section(answers: Summary, name: str = ARMS) -> list[str]:
     ]
 
 
+#: Issue #40's "which replay, when": each task's uniform baseline, which every other replay is compared with.
+REPLAY, REPLAY_BASELINES = "replay", {"KukaReach-v0": "original", "KukaReachGoal-v0": "her"}
+
+
+def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
+    """Uniform, reward-ranked, PER and LAP side by side per task: env steps to 95 %, final success, training seconds,
+    and P(improvement) with the Mann-Whitney p against the task's uniform replay; curves as median and IQR band."""
+    runs = load_runs(name)
+    tasks = sorted({records[0]["env_id"] for records in runs.values()})
+    if not tasks:
+        return []
+    lines = [
+        f"## Which replay, when ({name})",
+        "",
+        "Each task's shipped entry with only the buffer changed: SB3's uniform replay, the paper's reward-ranked "
+        "replay, PER and LAP (`benchmarks/studies/replay.sh`). Env steps to the first test at ≥ 95 % (IQM [CI] when "
+        "every seed got there), the final test's success, the training seconds to the end of the run; P(better) "
+        "and Mann-Whitney p against the uniform replay (fewer steps to 95 %; higher final success).",
+        "",
+        "| task | replay | seeds | reached 95 % | env steps to 95 % (median) | IQM [CI] | final success IQM [CI] | "
+        "training s (median) | P(fewer steps), p | P(higher final), p |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    figure, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.2), sharey=True, squeeze=False)
+    for axis, task in zip(axes[0], tasks, strict=True):
+        methods = sorted(m for m, records in runs.items() if records[0]["env_id"] == task)
+        base = REPLAY_BASELINES.get(task, methods[0])
+        measured: dict[str, dict[str, Any]] = {
+            m: {
+                "steps": [to95(r, "timesteps") for r in runs[m]],
+                "final": [r["curve"][-1]["success_rate"] for r in runs[m]],
+                "seconds": float(np.median([r["curve"][-1]["train_s"] for r in runs[m]])),
+            }
+            for m in methods
+        }
+        for method in sorted(methods, key=lambda m: m != base):
+            m = measured[method]
+            reached = [v for v in m["steps"] if np.isfinite(v)]
+            steps_ci = "{:,.0f} [{:,.0f}, {:,.0f}]".format(*iqm_ci(reached)) if len(reached) == len(m["steps"]) else "—"
+            versus = "— | —"
+            if method != base and base in measured:
+                fewer, p_steps = compare(measured[base]["steps"], m["steps"])
+                higher, p_final = compare(m["final"], measured[base]["final"])
+                versus = f"{fewer:.2f}, p = {p_steps:.2g} | {higher:.2f}, p = {p_final:.2g}"
+            lines.append(
+                f"| {task} | `{method}` | {len(m['final'])} | {len(reached)}/{len(m['final'])} | "
+                f"{_median_to95(m['steps'])} | {steps_ci} | {'{:.1%} [{:.1%}, {:.1%}]'.format(*iqm_ci(m['final']))} | "
+                f"{m['seconds']:,.0f} | {versus} |"
+            )
+            grid = sorted({c["timesteps"] for r in runs[method] for c in r["curve"]})
+            curves = np.array(
+                [[next((c["success_rate"] for c in r["curve"] if c["timesteps"] == t), np.nan) for t in grid]
+                 for r in runs[method]]
+            )  # fmt: skip
+            low, median, high = np.nanpercentile(curves, [25, 50, 75], axis=0)
+            axis.plot(grid, median, label=method)
+            axis.fill_between(grid, low, high, alpha=0.2)
+        axis.set_title(task)
+        axis.set_xlabel("env steps")
+        axis.legend(loc="lower right", fontsize=7)
+    axes[0][0].set_ylabel("test success (median, IQR band)")
+    figure.savefig(IMG / f"{name}.png", dpi=120, bbox_inches="tight")
+    plt.close(figure)
+    return [
+        *lines,
+        "",
+        f"![which replay](img/{name}.png)",
+        "",
+        *provenance([r for rs in runs.values() for r in rs]),
+        "",
+    ]
+
+
 def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
     """The shipped entry against matched and tuned DDPG + HER, TD3 + HER and SAC + HER, side by side: issue #26's goal
     and issue #22's gamma question, as measured."""
@@ -970,6 +1043,7 @@ def main() -> None:
         *matched_section(answers),
         *ablation_section(answers, "speed_final"),
         *arms_section(answers),
+        *replay_section(answers),
     ]
     lines = [
         "# Benchmarks",

@@ -387,9 +387,9 @@ def test_her_samples_only_finished_episodes_and_writes_back_to_the_drawn_transit
     assert np.allclose(buffer.tree.leaves(np.array(list(last))), np.array(list(last.values())) + 1)
 
 
-def test_prioritized_her_trains_with_ddpg_and_sac_and_survives_save_load(tmp_path):
+def test_prioritized_her_trains_and_survives_save_load(tmp_path):
     env = _goal_env(2)
-    for algo in (DDPG, SAC):
+    for algo in (SAC,):  # DDPG + HER: the command line's test (tests/test_cli.py)
         model = prioritized(algo)(
             "MultiInputPolicy", env, replay_buffer_class=PrioritizedHerReplayBuffer, learning_starts=30,
             policy_kwargs={"net_arch": [16]}, batch_size=32, seed=0,

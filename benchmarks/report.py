@@ -20,7 +20,7 @@ from sb3_hybrid_ddpg.tuning import convergence_episode
 
 from ablation import job as ablation_job
 from ablation import parse_method
-from common import RESULTS, compare, iqm_ci, provenance
+from common import RESULTS, compare, iqm_ci, provenance, verdict
 from grid import stored_hyperparams
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -580,6 +580,7 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
         "training s (median) | P(fewer steps), p | P(higher final), p |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
+    verdicts: list[str] = []
     figure, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.2), sharey=True, squeeze=False)
     for axis, task in zip(axes[0], tasks, strict=True):
         methods = sorted(m for m, records in runs.items() if records[0]["env_id"] == task)
@@ -601,6 +602,7 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
                 fewer, p_steps = compare(measured[base]["steps"], m["steps"])
                 higher, p_final = compare(m["final"], measured[base]["final"])
                 versus = f"{fewer:.2f}, p = {p_steps:.2g} | {higher:.2f}, p = {p_final:.2g}"
+                verdicts.append(f"{task}, `{method}`: {verdict(fewer, p_steps)} in env steps to 95 %")
             lines.append(
                 f"| {task} | `{method}` | {len(m['final'])} | {len(reached)}/{len(m['final'])} | "
                 f"{_median_to95(m['steps'])} | {steps_ci} | {'{:.1%} [{:.1%}, {:.1%}]'.format(*iqm_ci(m['final']))} | "
@@ -620,6 +622,9 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
     axes[0][0].set_ylabel("test success (median, IQR band)")
     figure.savefig(IMG / f"{name}.png", dpi=120, bbox_inches="tight")
     plt.close(figure)
+    answers.append(
+        ("Which replay beats SB3's uniform replay, and where?", "; ".join(verdicts), f"Which replay, when ({name})")
+    )
     return [
         *lines,
         "",

@@ -404,3 +404,15 @@ def test_prioritized_her_trains_and_survives_save_load(tmp_path):
         loaded = prioritized(algo).load(tmp_path / "model", env=env)
         loaded.load_replay_buffer(tmp_path / "buffer")
         loaded.learn(40, reset_num_timesteps=False)
+
+
+def test_a_train_that_never_meets_the_weighted_loss_is_refused(monkeypatch):
+    import stable_baselines3.td3.td3 as td3_module
+
+    model = prioritized(TD3)(
+        "MlpPolicy", "Pendulum-v1", learning_starts=20, replay_buffer_class=PrioritizedReplayBuffer,
+        policy_kwargs={"net_arch": [8]}, seed=0,
+    )  # fmt: skip
+    monkeypatch.setattr(td3_module, "F", th.nn.functional)  # as a release whose loss this package does not weight
+    with pytest.raises(RuntimeError, match="computed no loss through the function this package weights"):
+        model.learn(40)

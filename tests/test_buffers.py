@@ -305,6 +305,7 @@ def test_dict_twin_with_multi_input_policy(algo, tmp_path):
 def test_incremental_reranking_finds_the_exact_thresholds(n_envs):
     buffer = make(4000, n_envs, priority_fraction=0.2, drop_fraction=0.1, rerank_fraction=0.01)
     rng = np.random.default_rng(0)
+    checked = 0
     for block in range(60):
         # Drifting rewards with many ties (one decimal), wrapping the ring several times.
         rewards = np.round(rng.normal(block * 0.05, 1.0, size=(100, n_envs)), 1)
@@ -312,6 +313,7 @@ def test_incremental_reranking_finds_the_exact_thresholds(n_envs):
         buffer.sample(8)
         if buffer._since_rerank:
             continue
+        checked += 1
         stored = np.sort(buffer.rewards[: buffer._stored_rows()].ravel())[::-1]
         n_keep = stored.size - int(0.1 * stored.size)
         assert buffer._thresholds[0] == stored[n_keep - 1]
@@ -319,6 +321,7 @@ def test_incremental_reranking_finds_the_exact_thresholds(n_envs):
         tiers = buffer.tiers[: buffer._stored_rows()]
         assert np.count_nonzero(tiers >= UNIFORM) == n_keep
         assert np.count_nonzero(tiers == PRIORITY) == round(0.2 * n_keep)
+    assert checked >= 40  # the thresholds were checked after most blocks, not skipped to the end
 
 
 def test_add_is_sb3s_own_and_a_full_lap_between_samples_heals_within_rerank_fraction():

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.stats
 import torch
 import yaml
 from stable_baselines3 import DDPG
@@ -62,7 +63,11 @@ def test_train_writes_what_the_docs_list_and_evaluate_reads_it(tmp_path, capsys)
         assert (out / name).is_file(), name
     assert not (out / "checkpoints").exists()
     result = strict_json(out / "eval.json")
-    assert result["episodes"] == 2 and 0 <= result["success_rate"] <= 1
+    # The rate is a count over the 2 test episodes, its interval that count's Wilson interval (scipy's, at z 1.96).
+    successes = result["success_rate"] * 2
+    assert result["episodes"] == 2 and successes in (0, 1, 2)
+    ci = scipy.stats.binomtest(round(successes), 2).proportion_ci(method="wilson")
+    np.testing.assert_allclose([result["success_ci_low"], result["success_ci_high"]], [ci.low, ci.high], atol=1e-4)
     assert "success rate" in capsys.readouterr().out
     # SB3's and rl-zoo3's readers: monitor files and progress.csv; one monitor row per logged episode.
     monitor = load_results(str(out))

@@ -257,7 +257,10 @@ def test_tune_on_another_env_from_the_command_line(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     best = json.loads((tmp_path / "best_trial.json").read_text())
     assert "KukaReachGoal-v0" in (tmp_path / "best_ddpg.yml").read_text()
-    assert 0 <= best["user_attrs"]["success_rate"] <= 1
+    # One seed: the trial's value is its score, test successes over the 2 test episodes less the length tie-break.
+    attrs = best["user_attrs"]
+    assert attrs["success_rate"] * 2 in (0, 1, 2)
+    assert best["value"] == pytest.approx(attrs["success_rate"] - 1e-3 * attrs["mean_episode_length"] / 20)
     # best_ddpg.yml trains the best trial as it trained: the study's --hyperparams and the trial's buffer, HER's
     # kwargs in a HER buffer (they went into the flat ranked buffer, and rl-zoo3 failed with a TypeError).
     pytest.importorskip("rl_zoo3")

@@ -95,10 +95,12 @@ def run_grid(
     folder: Path,
     address: str | None = None,
     workers: int | None = None,
+    save: Callable[[Path, dict[str, Any]], None] = records.save,
 ) -> int:
     """Run every job whose record is not finished in ``folder``; return how many failed.
 
     :param run: takes a job, returns its record (``finished`` is set here); importable by name from this folder
+    :param save: writes a record (a training run's, by default: ``records.save``)
     :param address: a Ray cluster's address; ``None`` starts a local one with ``workers`` CPUs
     """
     import ray
@@ -141,7 +143,7 @@ def run_grid(
                 failed += 1
                 print(f"failed: {job['name']}: {str(error).strip().splitlines()[-1]}", flush=True)
                 continue
-            save_json(folder / f"{job['name']}.json", {**record, **provenance, "finished": True})
+            save(folder / f"{job['name']}.json", {**record, **provenance, "finished": True})
             done += 1
             left = len(pending)
             eta = (time.monotonic() - start) / done * left  # runs finish at the rate seen so far
@@ -273,7 +275,7 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
                 point["priority_share"] = buffer.priority_share
             record["curve"].append(point)
             if partial is not None:  # the driver shares the folder: the run can be watched, and resumed from here
-                save_json(partial, {**record, "finished": False})
+                records.save(partial, {**record, "finished": False})
             score = result.get("success_rate", result["mean_return"])
             print(f"{job['name']}: {steps} steps, {score:.2f}", flush=True)
 

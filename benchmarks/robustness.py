@@ -22,6 +22,8 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from sb3_hybrid_ddpg.training import save_json
+
 import grid
 from common import RESULTS
 
@@ -123,7 +125,9 @@ def main(argv: list[str] | None = None) -> None:
         todo = jobs(args.study, args.episodes)
         if not todo:
             raise SystemExit(f"no kept model in {RESULTS / args.study}/runs: train the study first")
-        failed = grid.run_grid(evaluate_model, todo, RESULTS / f"{args.study}_grid", args.address, args.workers)
+        failed = grid.run_grid(
+            evaluate_model, todo, RESULTS / f"{args.study}_grid", args.address, args.workers, save=save_json
+        )
         if failed:
             raise SystemExit(f"{failed} models failed; run the command again to retry them")
     else:

@@ -6,8 +6,12 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 sys.path.insert(0, str(BENCHMARKS))
+
+import records  # noqa: E402
 
 import common  # noqa: E402
 import grid  # noqa: E402
@@ -40,8 +44,6 @@ def test_changed_hyperparams_names_each_key_the_job_now_resolves_otherwise(tmp_p
 
 
 def test_a_grid_run_stopped_mid_run_resumes_from_its_checkpoint(tmp_path: Path, monkeypatch) -> None:
-    import pytest
-
     from sb3_hybrid_ddpg import training
 
     import cross_task
@@ -86,11 +88,11 @@ def _record(method: str, seed: int, successes: list[float], **extra) -> dict:
         {"timesteps": t, "success_rate": s, "mean_return": -s, "wall_s": t / 100, "train_s": t / 200, "episodes": 20}
         for t, s in zip(steps, successes, strict=True)
     ]
-    episodes = [[10 * (i + 1), 10, 1.0, -1.0] for i in range(50)]
+    episodes = [records.episode(10 * (i + 1), 10, 1.0, -1.0) for i in range(50)]
     config = {"timesteps": steps[-1], "eval_every": 1000, "eval_episodes": 20, "checkpoint_episodes": 100}
     config["checkpoints"] = steps[-3:]
     return {
-        "method": method, "algo": "ddpg", "seed": seed, "curve": curve, "episodes": episodes,
+        "schema": records.SCHEMA, "method": method, "algo": "ddpg", "seed": seed, "curve": curve, "episodes": episodes,
         "config": config, "hyperparams": {"learning_rate": 0.001}, "finished": True, **extra,
     }  # fmt: skip
 
@@ -110,7 +112,7 @@ def test_the_ablation_page_reports_the_records_and_their_commands(tmp_path: Path
         _record("original", 1, [0.1, 0.3, 0.5, 0.7]),  # recorded before commands were stored
     ]
     for record in runs:
-        (folder / f"{record['method']}_seed{record['seed']}.json").write_text(json.dumps(record))
+        records.save((folder / f"{record['method']}_seed{record['seed']}.json"), record)
     monkeypatch.setattr(report, "RESULTS", tmp_path)
     monkeypatch.setattr(report, "IMG", tmp_path)
     text = "\n".join(report.ablation_section([], "study"))
@@ -141,7 +143,7 @@ def test_the_matched_comparison_reports_steps_seconds_and_the_goals(tmp_path: Pa
     for method, runs in curves.items():
         for seed, successes in enumerate(runs):
             record = _record(method, seed, successes, **stored)
-            (folder / f"{method.replace(':', '_')}_seed{seed}.json").write_text(json.dumps(record))
+            records.save((folder / f"{method.replace(':', '_')}_seed{seed}.json"), record)
     for name, value in (("RESULTS", tmp_path), ("IMG", tmp_path), ("DOCS", tmp_path)):
         monkeypatch.setattr(report, name, value)
     summary: report.Summary = []
@@ -181,18 +183,24 @@ def test_the_summary_links_to_the_headings_mkdocs_makes() -> None:
     assert report.anchor("Env throughput") == "#env-throughput"
 
 
-def test_older_records_are_migrated_when_read(tmp_path: Path) -> None:
-    import records
+def test_a_record_keeps_its_episodes_in_a_compressed_side_file_and_reads_back_whole(tmp_path: Path) -> None:
+    import gzip
 
-    path = tmp_path / "old.json"
-    path.write_text(json.dumps({"episodes": [[100, 100, 1.0], [250, 150, 0.0, -3.5]], "curve": []}))
-    record = records.load(path)
-    assert record["schema"] == records.SCHEMA
-    assert record["episodes"] == [
-        {"t": 100, "l": 100, "success": 1.0, "r": None},  # schema 1 before returns were recorded
-        {"t": 250, "l": 150, "success": 0.0, "r": -3.5},
-    ]
-    assert records.migrate(record) is record  # current records pass through untouched
+    path = tmp_path / "ranked_seed0.json"
+    record = _record("ranked", 0, [0.5, 1.0])
+    record["episodes"][0] = records.episode(10, 10, None, 2.5)  # an env that reports no success
+    records.save(path, record)
+    assert "episodes" not in json.loads(path.read_text())
+    side = records.episodes_path(path)
+    assert side.name == "ranked_seed0.episodes.json.gz"
+    assert json.loads(gzip.decompress(side.read_bytes()))["success"][:2] == [None, 1.0]
+    assert records.load(path) == record
+    first = side.read_bytes()
+    records.save(path, record)
+    assert side.read_bytes() == first  # no timestamp in the gzip: the same record, the same bytes in git
+    path.write_text(json.dumps({"episodes": [[100, 100, 1.0]], "curve": []}))
+    with pytest.raises(ValueError, match="schema 1 record; this code reads schema 3"):
+        records.load(path)
 
 
 def test_one_method_registry_keeps_the_ablations_names_as_aliases() -> None:
@@ -223,7 +231,7 @@ def test_the_matched_comparisons_shipped_entry_is_the_arm_trained_as_the_yaml_en
     older = {**today, "gamma": 0.5}  # the entry as it was when "ranked" ran
     for method, hyperparams in (("ranked", older), ("ranked:gamma=0.5", today), ("her", today | {"policy": "x"})):
         record = _record(method, 0, [0.5, 0.96, 1.0, 1.0], hyperparams=hyperparams)
-        (folder / f"{method.replace(':', '_')}_seed0.json").write_text(json.dumps(record))
+        records.save((folder / f"{method.replace(':', '_')}_seed0.json"), record)
     for name, value in (("RESULTS", tmp_path), ("IMG", tmp_path), ("DOCS", tmp_path)):
         monkeypatch.setattr(report, name, value)
     text = "\n".join(report.matched_section([], "matched"))
@@ -250,12 +258,12 @@ def test_the_generalization_page_judges_each_part_against_the_method_without_it(
     for method, values in finals.items():
         for seed, value in enumerate(values):
             record = _task_record("PandaReach-v3", method, seed, [0.0, 0.5 * value, value], **stored)
-            (folder / "PandaReach-v3" / f"{method.replace(':', '_')}_seed{seed}.json").write_text(json.dumps(record))
+            records.save((folder / "PandaReach-v3" / f"{method.replace(':', '_')}_seed{seed}.json"), record)
     pilot = tmp_path / "precise_pilot" / "KukaReachPrecise"
     pilot.mkdir(parents=True)
     for seed in (0, 1):
         record = _task_record("KukaReachPrecise", "ddpg_her", seed, [0.1, 0.3 + 0.2 * seed, 0.8], **stored)
-        (pilot / f"ddpg_her_seed{seed}.json").write_text(json.dumps(record))
+        records.save((pilot / f"ddpg_her_seed{seed}.json"), record)
     text = generalization.write(folder, tmp_path / "page.md").read_text()
     # HER against DDPG alone: every HER seed above every DDPG seed (P = 1; p 0.009, ties among the DDPG seeds); the
     # threshold (0.9) first at the third test, 3,000 steps and 15 s.
@@ -296,7 +304,7 @@ def test_the_distance_probe_replays_a_runs_model_on_the_test_starts_and_the_page
     record = _task_record("PandaReach-v3", "ddpg_her", 0, [0.0, 0.25])
     record["config"]["checkpoint_episodes"] = 4
     (tmp_path / "PandaReach-v3" / "ddpg_her_seed0.json").parent.mkdir()
-    (tmp_path / "PandaReach-v3" / "ddpg_her_seed0.json").write_text(json.dumps({**record, "finished": True}))
+    records.save((tmp_path / "PandaReach-v3" / "ddpg_her_seed0.json"), {**record, "finished": True})
     played = distance_probe.play("ddpg_her", 0, "PandaReach-v3", episodes=6)
     assert played is not None and distance_probe.play("ddpg_her", 1, "PandaReach-v3", episodes=6) is None  # no run
     starts = []
@@ -347,7 +355,7 @@ def test_the_speed_screens_and_the_critic_probe_pages_report_their_records(tmp_p
     stored = {"command": "python benchmarks/ablation.py --name screen", "commit": "abc1234"}
     for seed, successes in enumerate([[0.5, 0.96, 1.0], [0.2, 0.5, 0.97]]):
         record = _record("ranked", seed, successes, **stored)
-        (folder / f"ranked_seed{seed}.json").write_text(json.dumps(record))
+        records.save((folder / f"ranked_seed{seed}.json"), record)
     probe = {
         "args": {"methods": ["original"], "seeds": [0, 1], "timesteps": 300, "episodes": 2},
         "commit": "def5678",
@@ -485,20 +493,16 @@ def test_issue_23s_goals_are_judged_from_the_records_and_stay_open_until_ten_see
 
 
 def test_the_task_section_reports_how_often_an_episode_succeeds_at_once(tmp_path: Path) -> None:
-    import records as schema
-
     import generalization
 
-    records = [
-        schema.migrate(
-            _task_record("PandaPush-v3", "ddpg_her_ranked", seed, [0.1, 0.2], episodes_trivial=[trivial, 100])
-        )
+    runs = [
+        _task_record("PandaPush-v3", "ddpg_her_ranked", seed, [0.1, 0.2], episodes_trivial=[trivial, 100])
         for seed, trivial in enumerate((10, 30, 20))
     ]
     # Training episodes ended after 1,500 of the 2,000 steps: one in two succeeded on seed 0, none on 1, all on 2.
-    for record, late in zip(records, ([1.0, 0.0], [0.0, 0.0], [1.0, 1.0]), strict=True):
-        record["episodes"] += [schema.episode(1600 + i, 50, success, -50.0) for i, success in enumerate(late)]
-    lines, _ = generalization.task_section("PandaPush-v3", {"ddpg_her_ranked": records}, tmp_path / "curves.png")
+    for record, late in zip(runs, ([1.0, 0.0], [0.0, 0.0], [1.0, 1.0]), strict=True):
+        record["episodes"] += [records.episode(1600 + i, 50, success, -50.0) for i, success in enumerate(late)]
+    lines, _ = generalization.task_section("PandaPush-v3", {"ddpg_her_ranked": runs}, tmp_path / "curves.png")
     assert "succeeded in the budget's last quarter (median over seeds): ddpg_her_ranked 50 %." in "\n".join(lines)
     assert "first 2 steps, kept out of episode-ranked HER's priority set: 20.0 % (median over its 3 runs" in "\n".join(
         lines

@@ -15,6 +15,9 @@ import pytest
 pytest.importorskip("ray")
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+sys.path.insert(0, str(BENCHMARKS))
+
+import records  # noqa: E402
 
 
 def head_commit() -> str:
@@ -70,7 +73,7 @@ def test_grid_completes_every_run_once_after_a_worker_is_killed(tmp_path: Path) 
     expected = sorted(f"{method}_seed{seed}.json" for method in ("ddpg", "ddpg_ranked") for seed in (0, 1))
     assert sorted(p.name for p in (folder / "Pendulum-v1").glob("*.json")) == expected
     for path in (folder / "Pendulum-v1").glob("*.json"):
-        record = json.loads(path.read_text())
+        record = records.load(path)
         assert record["finished"], path.name
         # Once: a restarted run starts its record anew, it does not append to the killed attempt's.
         assert [point["timesteps"] for point in record["curve"]] == [100, 200, 300], path.name

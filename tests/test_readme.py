@@ -3,6 +3,7 @@
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 README = (Path(__file__).resolve().parents[1] / "README.md").read_text()
@@ -13,12 +14,36 @@ def test_readme_has_python_blocks():
     assert BLOCKS
 
 
+#: The first example's full run (25,000 env steps, minutes): the tests train 300.
+FULL_RUN = "model.learn(25_000, progress_bar=True)"
+
+
 @pytest.mark.parametrize("block", BLOCKS)
 def test_readme_block_runs(block):
     namespace: dict = {}
-    exec(compile(block, "README.md", "exec"), namespace)
+    exec(compile(block.replace(FULL_RUN, "model.learn(300, progress_bar=True)"), "README.md", "exec"), namespace)
     if "model" in namespace:
         assert namespace["model"].num_timesteps > 0
+
+
+def test_the_first_example_trains_the_shipped_kuka_entry():
+    """The README's first example is the best measured configuration: the shipped KukaReach-v0 entry, key by key."""
+    import yaml
+
+    entry = yaml.safe_load((Path(__file__).resolve().parents[1] / "hyperparams" / "ddpg.yml").read_text())
+    entry = entry["KukaReach-v0"]
+    assert FULL_RUN in BLOCKS[0] and entry["n_timesteps"] == 25_000
+    namespace: dict = {}
+    exec(compile(BLOCKS[0].replace(FULL_RUN, ""), "README.md", "exec"), namespace)
+    model, env = namespace["model"], namespace["env"]
+    for key in ("gamma", "learning_rate", "buffer_size", "batch_size", "learning_starts", "tau", "gradient_steps"):
+        assert getattr(model, key) == entry[key], key
+    assert model.train_freq.frequency == entry["train_freq"]
+    assert model.replay_buffer_kwargs == entry["replay_buffer_kwargs"]
+    assert entry["replay_buffer_class"].endswith(type(model.replay_buffer).__name__)
+    assert model.policy_kwargs["net_arch"] == entry["policy_kwargs"]["net_arch"]
+    assert entry["noise_type"] == "normal" and np.all(model.action_noise._sigma == entry["noise_std"])
+    assert env.spec.max_episode_steps == entry["env_kwargs"]["max_episode_steps"]
 
 
 ROOT = Path(__file__).resolve().parents[1]

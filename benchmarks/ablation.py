@@ -114,7 +114,7 @@ def parse_method(method: str) -> tuple[str, str, str, dict[str, Any]]:
 
 def configure(method: str) -> tuple[str, str, str, dict[str, Any], dict[str, Any], dict[str, Any]]:
     """A method's algo, variant, env id, hyperparameters, env kwargs and reward kwargs, overrides applied."""
-    from sb3_hybrid_ddpg.training import VARIANTS, load_hyperparams, reward_kwargs_of, zoo_dict
+    from sb3_hybrid_ddpg.config import VARIANTS, load_hyperparams, reward_kwargs_of, zoo_dict
 
     algo, variant, env_id, overrides = parse_method(method)
     hp = load_hyperparams(algo, env_id)

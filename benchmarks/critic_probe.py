@@ -54,8 +54,9 @@ def setup(method: str, seed: int, task: str | None) -> dict[str, Any]:
 
 
 def probe(method: str, seed: int, timesteps: int, episodes: int, perturbations: int, task: str | None = None) -> dict:
+    from sb3_hybrid_ddpg.config import ALGOS
+    from sb3_hybrid_ddpg.factory import make_env
     from sb3_hybrid_ddpg.runs import train_run
-    from sb3_hybrid_ddpg.training import ALGOS, make_env
 
     job = setup(method, seed, task)
     for package in job["gym_packages"]:

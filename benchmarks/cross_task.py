@@ -48,7 +48,7 @@ DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 def hyperparams(task: str, algo: str) -> dict[str, Any]:
     """rl-zoo3's entry for the task where it has one (its installed YAML, read as it ships), else ours."""
-    from sb3_hybrid_ddpg.training import zoo_dict
+    from sb3_hybrid_ddpg.config import zoo_dict
 
     if TASKS[task]["goal"]:
         return copy.deepcopy({**GOAL_HYPERPARAMS, **TASKS[task].get("hyperparams", {})})

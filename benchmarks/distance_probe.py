@@ -39,7 +39,7 @@ def play(method: str, seed: int, task: str, episodes: int) -> dict[str, Any] | N
     """One finished run's model on ``episodes`` test starts: each start's distance and whether it succeeded."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from sb3_hybrid_ddpg.training import ALGOS
+    from sb3_hybrid_ddpg.config import ALGOS
 
     job = cross_task.job(task, method, seed)
     path = FOLDER / f"{job['name']}.json"

@@ -34,7 +34,7 @@ from typing import Any
 
 import records
 
-from sb3_hybrid_ddpg.training import save_json
+from sb3_hybrid_ddpg.rundir import save_json
 
 from common import STARTED, run_metadata
 
@@ -202,8 +202,8 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
+    from sb3_hybrid_ddpg.evaluation import evaluate
     from sb3_hybrid_ddpg.runs import has_checkpoint, train_run
-    from sb3_hybrid_ddpg.training import evaluate
 
     torch.set_num_threads(1)  # two threads per process collapse as soon as anything else runs
     for package in job.get("gym_packages", ()):

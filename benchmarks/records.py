@@ -14,7 +14,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from sb3_hybrid_ddpg.training import save_json
+from sb3_hybrid_ddpg.rundir import save_json
 
 SCHEMA = 3
 #: A training episode: the env steps when it ended, its length, its success (None: the env reports none), its return

@@ -22,7 +22,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from sb3_hybrid_ddpg.training import save_json
+from sb3_hybrid_ddpg.rundir import save_json
 
 import grid
 from common import RESULTS
@@ -58,7 +58,8 @@ def evaluate_model(job: dict[str, Any]) -> dict[str, Any]:
     the farthest it strayed over the last second."""
     import torch
 
-    from sb3_hybrid_ddpg.training import evaluate, load_model, make_env
+    from sb3_hybrid_ddpg.evaluation import evaluate, load_model
+    from sb3_hybrid_ddpg.factory import make_env
 
     torch.set_num_threads(1)
     env = make_env(job["env_id"], "original", env_kwargs=job["observation"])  # a HER model loads with its env

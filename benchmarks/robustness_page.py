@@ -102,7 +102,7 @@ def claim_table(table: dict[str, Any], methods: list[str]) -> list[str]:
 def goal_lines(records: list[dict[str, Any]], method: str = HOLD_METHOD) -> list[str]:
     """The hold goal, pooled over every test episode of every seed of ``method``: measured, with a Wilson 95 %
     interval for the rates, against the goal."""
-    from sb3_hybrid_ddpg.training import wilson_interval
+    from sb3_hybrid_ddpg.evaluation import wilson_interval
 
     cells = [r["cells"] for r in records if r["method"] == method]
     if not cells:

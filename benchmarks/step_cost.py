@@ -22,7 +22,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from sb3_hybrid_ddpg.training import build_model, load_hyperparams, make_env
+from sb3_hybrid_ddpg.config import load_hyperparams
+from sb3_hybrid_ddpg.factory import build_model, make_env
 
 from common import save
 

@@ -9,8 +9,8 @@ from typing import Any
 
 import yaml
 
+from sb3_hybrid_ddpg.config import VARIANTS
 from sb3_hybrid_ddpg.prioritized import PrioritizedReplayBuffer
-from sb3_hybrid_ddpg.training import VARIANTS
 from sb3_hybrid_ddpg.wrappers import HybridRewardWrapper
 
 #: Hyperparameters for the goal-conditioned reach tasks. rl-zoo3 has none for DDPG or TD3 there; these are its
@@ -139,7 +139,7 @@ TASKS: dict[str, dict[str, Any]] = {
     },
 }
 #: The one method registry: method -> (algo, variant, her), a method being algorithm x reward x buffer (the
-#: variant, sb3_hybrid_ddpg.training.VARIANTS) x HER; named ``<algo>[_her][_<variant>]`` ("ddpg", "td3_her_ranked",
+#: variant, sb3_hybrid_ddpg.config.VARIANTS) x HER; named ``<algo>[_her][_<variant>]`` ("ddpg", "td3_her_ranked",
 #: "ddpg_hybrid_potential"). The task is the study's (cross_task.py: --tasks; ablation.py: KukaReach-v0, whose goal
 #: form trains the HER methods, and its older names as aliases).
 METHODS: dict[str, tuple[str, str, bool]] = {

@@ -102,8 +102,8 @@ def train(_: int) -> float:
     trains through, into a folder of its own, without its tests)."""
     import torch
 
+    from sb3_hybrid_ddpg.config import load_hyperparams
     from sb3_hybrid_ddpg.runs import train_run
-    from sb3_hybrid_ddpg.training import load_hyperparams
 
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as folder:

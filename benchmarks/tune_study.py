@@ -29,7 +29,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import optuna
 
-from sb3_hybrid_ddpg.training import VARIANTS, save_json
+from sb3_hybrid_ddpg.config import VARIANTS
+from sb3_hybrid_ddpg.rundir import save_json
 from sb3_hybrid_ddpg.tuning import SWEEP_VALUES, TPE_STARTUP_TRIALS, apply_params, plot_sweep, sample_params
 from sb3_hybrid_ddpg.wrappers import PRESETS
 

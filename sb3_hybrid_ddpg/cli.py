@@ -19,24 +19,13 @@ import gymnasium as gym
 import yaml
 
 from . import __version__
+from .config import ALGOS, BUFFER_KINDS, NORMALIZATION, REWARDS, VARIANTS, load_hyperparams, resolve_env_id, variant_of
 from .envs.quiet import quiet_output
-from .evaluation import Arm, plot
+from .evaluation import Arm, evaluate, load_model, record_gif
+from .factory import make_env
+from .plots import plot_test_episodes
+from .rundir import save_json
 from .runs import DEFAULT_CHECKPOINT_EVERY, RunError, RunExistsError, has_checkpoint, is_finished, train_run
-from .training import (
-    ALGOS,
-    BUFFER_KINDS,
-    NORMALIZATION,
-    REWARDS,
-    VARIANTS,
-    evaluate,
-    load_hyperparams,
-    load_model,
-    make_env,
-    record_gif,
-    resolve_env_id,
-    save_json,
-    variant_of,
-)
 
 DEFAULT_ENV = "KukaReach-v0"
 DEFAULT_STORAGE = "sqlite:///runs/tune.db"
@@ -300,7 +289,7 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
     episodes = result.pop("per_episode", None)
     print_result(result, model_path)
     if "--plot" in outputs:
-        plot(episodes, result, outputs["--plot"], f"{algo.upper()} on {env_id}")
+        plot_test_episodes(episodes, result, outputs["--plot"], f"{algo.upper()} on {env_id}")
         print(f"wrote {outputs['--plot']}")
     if "--json" in outputs:  # the figures, each test episode's without its step-by-step trace
         per_episode = [{k: v for k, v in e.items() if k != "distance"} for e in episodes]

@@ -1,16 +1,27 @@
-"""What a roboticist reads of a test episode: error in millimetres, time to reach, holding, path, smoothness, limits.
+"""Testing a model: deterministic test episodes (:func:`evaluate`), a GIF of them, and what a roboticist reads of
+them: error in millimetres, time to reach, holding, path, smoothness, limits.
 
-:func:`~sb3_hybrid_ddpg.training.evaluate` keeps each test episode's true states (the env's ``info``: the
-end-effector-to-target ``distance``, ``ee_position``, ``joint_position``, ``joint_velocity``) and the actions chosen,
-and :func:`summarise` turns the episodes into the figures ``eval.json`` holds; :func:`plot` draws them.
+:func:`evaluate` keeps each test episode's true states (the env's ``info``: the end-effector-to-target ``distance``,
+``ee_position``, ``joint_position``, ``joint_velocity``) and the actions chosen, and :func:`summarise` turns the
+episodes into the figures ``eval.json`` holds; :func:`sb3_hybrid_ddpg.plots.plot_test_episodes` draws them.
 """
 
 from __future__ import annotations
 
+import itertools
+import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.vec_env import VecNormalize
+
+from .config import ALGOS, NORMALIZATION, is_number
+from .envs.quiet import quiet_output
+from .rundir import RunError
+from .wrappers import goal_distance
 
 
 @dataclass
@@ -84,7 +95,6 @@ def summarise(episodes: list[dict[str, Any]], hold_time: float | None, radius: f
     interval, the median path efficiency (straight line over the end effector's path to the first reach), the mean
     per-step action change (smoothness), the smallest joint-limit margin in rad and the peak joint velocity as a
     share of the URDF's limit."""
-    from .training import wilson_interval
 
     errors = 1000 * np.array([e["final_error"] for e in episodes])
     times = [e["time_to_reach"] for e in episodes if e["time_to_reach"] is not None]
@@ -107,37 +117,185 @@ def summarise(episodes: list[dict[str, Any]], hold_time: float | None, radius: f
     return result
 
 
-def plot(episodes: list[dict[str, Any]], result: dict[str, Any], path: Any, title: str) -> None:
-    """The error over time of every test episode (median and 5-95 % band across them, the radius) and the
-    final-error distribution in millimetres (median and 95th percentile marked): ``evaluate --plot``."""
-    import matplotlib
+def act(model: Any, observation: Any) -> np.ndarray:
+    """``model``'s deterministic action, the observation normalised first where it trained on ``VecNormalize``'s
+    (:meth:`~stable_baselines3.common.base_class.BaseAlgorithm.get_vec_normalize_env`)."""
+    normalizer = model.get_vec_normalize_env() if hasattr(model, "get_vec_normalize_env") else None
+    if normalizer is not None:
+        observation = normalizer.normalize_obs(observation)
+    return model.predict(observation, deterministic=True)[0]
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    radius = result["radius_mm"]
-    figure, (over_time, finals) = plt.subplots(1, 2, figsize=(10, 3.8))
-    longest = max(len(e["distance"]) for e in episodes)
-    # An episode that ended early (reached, with end_on_success) keeps its last error to the end of the plot.
-    padded = np.array([np.pad(e["distance"], (0, longest - len(e["distance"])), mode="edge") for e in episodes])
-    seconds = result["control_period_s"] * np.arange(1, longest + 1)
-    low, median, high = 1000 * np.percentile(padded, [5, 50, 95], axis=0)
-    over_time.fill_between(seconds, low, high, alpha=0.3, label="5-95 % of episodes")
-    over_time.plot(seconds, median, label="median")
-    over_time.axhline(radius, color="k", linestyle="--", linewidth=1, label=f"radius {radius:g} mm")
-    over_time.set(xlabel="time (s)", ylabel="distance to target (mm)", yscale="log")
-    over_time.legend(fontsize=8)
-    errors = 1000 * np.array([e["final_error"] for e in episodes])
-    finals.hist(errors, bins=min(30, max(5, len(errors) // 3)))
-    for value, style, name in [
-        (result["final_error_mm_median"], "-", "median"),
-        (result["final_error_mm_p95"], ":", "95th percentile"),
-        (radius, "--", "radius"),
-    ]:
-        finals.axvline(value, color="k", linestyle=style, linewidth=1, label=f"{name} {value:.0f} mm")
-    finals.set(xlabel="final error (mm)", ylabel="test episodes")
-    finals.legend(fontsize=8)
-    held = f", held {result['hold_time_s']:g} s in {result['hold_rate']:.0%}" if "hold_rate" in result else ""
-    figure.suptitle(f"{title}, {len(episodes)} test episodes: within {radius:g} mm in {result['reach_rate']:.0%}{held}")
-    figure.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(figure)
+def load_model(model_path: str | Path, algo: str, env: Any) -> Any:
+    """A saved model on ``env`` (SB3 checks the spaces; a HER model needs an env to load), with the observation
+    statistics of ``vecnormalize.pkl`` beside it where the run normalised (frozen: testing does not update them)."""
+    model_path = Path(model_path)
+    statistics = model_path.with_name(NORMALIZATION)
+    if statistics.is_file():
+        env = VecNormalize.load(str(statistics), env)
+        env.training, env.norm_reward = False, False
+    try:
+        return ALGOS[algo].load(model_path, env=env, device="cpu")
+    except Exception as error:
+        raise RunError(f"cannot load {model_path} as an SB3 {algo.upper()} model: {error}") from error
+
+
+def evaluate(
+    model: Any,
+    env_id: str = "KukaReach-v0",
+    n_episodes: int = 100,
+    seed: int = 10_000,
+    env_kwargs: dict[str, Any] | None = None,
+    batch: int = 8,
+    hold_time: float | None = None,
+    hold_radius: float | None = None,
+    keep_episodes: bool = False,
+) -> dict[str, Any]:
+    """Deterministic test episodes (the paper's "test rounds") on the native env.
+
+    Episode ``i`` starts from ``reset(seed=seed + i)``; up to ``batch`` episodes run side by side so that
+    the policy is queried once per step for all of them.
+
+    :param model: anything with SB3's ``predict(observation, deterministic=True)`` (a model that trained on
+        normalised observations gets them normalised: :func:`act`)
+    :param hold_time: also report whether each episode ends with the end effector within ``hold_radius`` for this
+        many seconds (meaningful on an env that runs on after the target is reached: ``end_on_success=False``)
+    :param hold_radius: the radius of ``hold_time`` and of the time to reach, in metres (default: the env's
+        success radius)
+    :param keep_episodes: also return each episode's arm figures, in episode order, under ``"per_episode"``
+        (``hold_distance``: the farthest the end effector strayed over the last ``hold_time``; ``distance``: the true
+        distance to the target after each step, in metres)
+    :return: mean and std of the native return and the mean episode length; where the env reports them, the
+        success rate with a Wilson 95 % interval (``info["is_success"]``) and the mean final distance
+        (``info["distance"]`` or the goals of a ``Dict`` observation); on this package's reach envs, the control
+        period in s and the figures of :func:`sb3_hybrid_ddpg.evaluation.summarise` (error in mm, time to reach, hold
+        rate, path, smoothness, limits)
+    """
+    if not (isinstance(n_episodes, int) and n_episodes >= 1):
+        raise ValueError(f"n_episodes must be an integer >= 1, got {n_episodes!r}")
+    for name, value in (("hold_time", hold_time), ("hold_radius", hold_radius)):
+        if value is not None and not (is_number(value, 0, float("inf"), low_open=True) and math.isfinite(value)):
+            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    with quiet_output(stderr=False):
+        envs = [gym.make(env_id, **(env_kwargs or {})) for _ in range(max(1, min(batch, n_episodes)))]
+    arm = Arm.of(envs[0], hold_radius)
+    traces: dict[int, tuple[Trace, np.ndarray]] = {}
+    figures: list[dict[str, Any]] = []
+    successes: list[bool] = []
+    returns, lengths, distances = [], [], []
+    # slot -> (episode index, observation, length so far, return so far); episodes go to slots as they free up.
+    slots: dict[int, tuple[int, Any, int, float]] = {}
+    next_episode = 0
+    try:
+        while slots or next_episode < n_episodes:
+            for slot, env in enumerate(envs):
+                if slot not in slots and next_episode < n_episodes:
+                    first, start = env.reset(seed=seed + next_episode)
+                    slots[slot] = (next_episode, first, 0, 0.0)
+                    if arm is not None:
+                        traces[slot] = (Trace(), np.asarray(start["ee_position"], dtype=float))
+                    next_episode += 1
+            order = sorted(slots)
+            actions = act(model, _stack([slots[slot][1] for slot in order]))
+            for slot, action in zip(order, actions, strict=True):
+                episode, _, length, total = slots[slot]
+                obs, reward, terminated, truncated, info = envs[slot].step(action)
+                slots[slot] = (episode, obs, length + 1, total + float(reward))
+                if arm is not None:
+                    traces[slot][0].add(info, action)
+                if terminated or truncated:
+                    del slots[slot]
+                    if arm is not None:
+                        trace, start_ee = traces.pop(slot)
+                        figures.append({"episode": episode, **episode_figures(trace, arm, start_ee, hold_time)})
+                    returns.append(total + float(reward))
+                    lengths.append(length + 1)
+                    if "is_success" in info:
+                        successes.append(bool(info["is_success"]))
+                    distance = _final_distance(obs, info)
+                    if distance is not None:
+                        distances.append(distance)
+    finally:  # an interrupt too: no env left for the interpreter's exit to tear down
+        for env in envs:
+            env.close()
+    result: dict[str, Any] = {
+        "episodes": n_episodes,
+        "mean_return": float(np.mean(returns)),
+        "std_return": float(np.std(returns)),
+        "mean_episode_length": float(np.mean(lengths)),
+    }
+    if len(successes) == n_episodes:
+        low, high = wilson_interval(int(np.sum(successes)), n_episodes)
+        result.update(success_rate=float(np.mean(successes)), success_ci_low=low, success_ci_high=high)
+    if len(distances) == n_episodes:
+        result["mean_final_distance"] = float(np.mean(distances))
+    if arm is not None:
+        result.update(control_period_s=arm.control_period, **summarise(figures, hold_time, arm.radius))
+        if keep_episodes:
+            result["per_episode"] = sorted(figures, key=lambda e: e["episode"])
+    elif hold_time is not None:
+        raise ValueError(f"hold_time needs one of this package's reach envs (their true state), not {env_id}")
+    return result
+
+
+def record_gif(
+    model: Any,
+    env_id: str,
+    path: str | Path,
+    n_episodes: int = 4,
+    max_episode_steps: int = 200,
+    frame_every: int = 2,
+    seed: int = 10_000,
+    env_kwargs: dict[str, Any] | None = None,
+) -> int:
+    """Write a GIF of ``n_episodes`` whole deterministic test episodes (seeds ``seed + i``, as :func:`evaluate`).
+
+    Every ``frame_every``-th step is a frame, played at the env's ``render_fps / frame_every``: real time.
+
+    :return: the number of frames in the written GIF
+    """
+    from PIL import Image
+
+    env = gym.make(env_id, render_mode="rgb_array", max_episode_steps=max_episode_steps, **(env_kwargs or {}))
+    frames = []
+    for episode in range(n_episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        frames.append(env.render())
+        for step in itertools.count(1):
+            obs, _, terminated, truncated, _ = env.step(act(model, obs))
+            if terminated or truncated or step % frame_every == 0:
+                frames.append(env.render())
+            if terminated or truncated:
+                frames.extend([frames[-1]] * 8)  # a short pause between episodes
+                break
+    fps = env.metadata.get("render_fps", 30) / frame_every
+    env.close()
+    images = [Image.fromarray(frame) for frame in frames]  # type: ignore[arg-type]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
+    with Image.open(path) as written:  # read back: the GIF writer merges identical consecutive frames
+        return int(getattr(written, "n_frames", 1))
+
+
+def _final_distance(obs: Any, info: dict[str, Any]) -> float | None:
+    if "distance" in info:
+        return float(info["distance"])
+    if isinstance(obs, dict) and "achieved_goal" in obs and "desired_goal" in obs:
+        return float(goal_distance(obs["achieved_goal"], obs["desired_goal"]))
+    return None
+
+
+def _stack(observations: list[Any]) -> Any:
+    """A batch of observations, flat or ``Dict``, as ``model.predict`` takes it."""
+    if isinstance(observations[0], dict):
+        return {key: np.stack([o[key] for o in observations]) for key in observations[0]}
+    return np.stack(observations)
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)

@@ -20,7 +20,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-from .training import act
+from .evaluation import act
 
 
 class OnnxActor(th.nn.Module):

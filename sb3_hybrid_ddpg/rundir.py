@@ -168,3 +168,11 @@ def remove(path: Path) -> None:
         shutil.rmtree(path)
     else:
         path.unlink()
+
+
+def save_json(path: Path, data: Any) -> None:
+    """Write strict JSON (no NaN or infinity) atomically: a reader never sees half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f".{path.name}.partial")
+    partial.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
+    os.replace(partial, path)

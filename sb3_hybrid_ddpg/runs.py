@@ -33,21 +33,21 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from .callbacks import RewardTermsCallback
-from .rundir import LOCK, REPLACED, RunError, RunLock, abandoned_start, foreign_files, remove, restore, set_aside
-from .training import (
-    ALGOS,
-    NORMALIZATION,
-    VARIANTS,
-    algo_class,
-    build_model,
-    evaluate,
-    load_hyperparams,
-    make_env,
-    normalize_kwargs,
-    policy_name,
-    resolve_env_id,
-    reward_kwargs_of,
+from .config import ALGOS, NORMALIZATION, VARIANTS, load_hyperparams, normalize_kwargs, resolve_env_id, reward_kwargs_of
+from .evaluation import evaluate
+from .factory import algo_class, build_model, make_env, policy_name
+from .plots import plot_learning_curve
+from .rundir import (
+    LOCK,
+    REPLACED,
+    RunError,
+    RunLock,
+    abandoned_start,
+    foreign_files,
+    remove,
+    restore,
     save_json,
+    set_aside,
 )
 from .wrappers import HybridRewardWrapper
 
@@ -91,7 +91,7 @@ def train_run(
     :param output_dir: the run folder; refused if it holds files, unless ``resume`` or ``overwrite``
     :param algo: ``ddpg``, ``td3`` or ``sac``
     :param env_id: any registered Gymnasium id (import the package that registers it first)
-    :param variant: reward and buffer, one of :data:`~sb3_hybrid_ddpg.training.VARIANTS`
+    :param variant: reward and buffer, one of :data:`~sb3_hybrid_ddpg.config.VARIANTS`
     :param timesteps: env steps in all; default: the rl-zoo3 entry's ``n_timesteps``
     :param seed: seed of the algorithm and of the training envs
     :param n_envs: training envs side by side
@@ -423,7 +423,7 @@ def _default_gamma(algo: str) -> float:
 
 def _check_buffer_overrides(overrides: dict[str, Any], model: OffPolicyAlgorithm) -> None:
     """Refuse ``replay_buffer_kwargs`` a user passed that the buffer the run built does not take."""
-    from .training import zoo_dict
+    from .config import zoo_dict
 
     asked = zoo_dict(overrides.get("replay_buffer_kwargs"))
     dropped = sorted(set(asked) - set(model.replay_buffer_kwargs or {}))
@@ -749,35 +749,3 @@ def _commit() -> str | None:
     except (OSError, subprocess.CalledProcessError):
         return None
     return found[1] if Path(found[0]).resolve() == root else None
-
-
-def trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
-    """The mean of each value and the ``window - 1`` before it (fewer at the start): one point per value."""
-    total = np.cumsum(np.concatenate([[0.0], values]))
-    ends = np.arange(1, len(values) + 1)
-    starts = np.maximum(0, ends - window)
-    return (total[ends] - total[starts]) / (ends - starts)
-
-
-def plot_learning_curve(episodes: list[dict[str, Any]], path: Path, title: str) -> None:
-    """Training success rate (or return, for an env without ``is_success``), 20-episode mean, against env steps."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    key = "is_success" if episodes and all("is_success" in e for e in episodes) else "return"
-    steps = np.array([e["timesteps"] for e in episodes])
-    values = np.array([e[key] for e in episodes], dtype=float)
-    window = max(1, min(20, len(values)))
-    figure, axis = plt.subplots(figsize=(6, 3.5))
-    if len(values):
-        # A point per episode, so that a short run shows too (a plain 20-episode mean has none below 20 episodes).
-        axis.plot(steps, trailing_mean(values, window), marker="." if len(values) < 50 else None)
-    axis.set_xlabel("env steps")
-    axis.set_ylabel(f"training {'success rate' if key == 'is_success' else 'return'} ({window}-episode mean)")
-    if key == "is_success":
-        axis.set_ylim(-0.02, 1.02)
-    axis.set_title(title)
-    figure.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(figure)

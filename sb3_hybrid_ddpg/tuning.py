@@ -25,8 +25,11 @@ from optuna.storages.journal import JournalFileBackend
 from optuna.trial import TrialState
 from stable_baselines3.common.callbacks import BaseCallback
 
+from .config import VARIANTS, load_hyperparams, reward_kwargs_of, zoo_dict
+from .evaluation import evaluate
+from .factory import build_model, make_env
+from .rundir import save_json
 from .runs import RunError
-from .training import VARIANTS, build_model, evaluate, load_hyperparams, make_env, reward_kwargs_of, save_json, zoo_dict
 
 #: Failed trials in a row after which a study stops: the same error each time is a set-up error, not bad luck.
 MAX_FAILURES_IN_A_ROW = 3

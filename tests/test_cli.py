@@ -17,16 +17,9 @@ from stable_baselines3.common.monitor import load_results
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_hybrid_ddpg.cli import main
-from sb3_hybrid_ddpg.training import (
-    REWARDS,
-    VARIANTS,
-    build_model,
-    evaluate,
-    load_hyperparams,
-    make_env,
-    variant_of,
-    wilson_interval,
-)
+from sb3_hybrid_ddpg.config import REWARDS, VARIANTS, load_hyperparams, variant_of
+from sb3_hybrid_ddpg.evaluation import evaluate, wilson_interval
+from sb3_hybrid_ddpg.factory import build_model, make_env
 
 # Tiny networks and short episodes: the command line and the run folder are under test, not learning.
 TINY = {
@@ -672,7 +665,7 @@ def test_other_packages_pybullet_envs_print_nothing_per_env():
     code = (
         "import panda_gym\n"
         "from stable_baselines3 import DDPG\n"
-        "from sb3_hybrid_ddpg.training import evaluate, make_env\n"
+        "from sb3_hybrid_ddpg.evaluation import evaluate\nfrom sb3_hybrid_ddpg.factory import make_env\n"
         "make_env('PandaReach-v3', 'original', n_envs=2).close()\n"
         "model = DDPG('MultiInputPolicy', make_env('PandaReach-v3', 'original'), seed=0)\n"
         "evaluate(model, 'PandaReach-v3', n_episodes=2)\n"

@@ -106,10 +106,14 @@ def test_the_watchdog_stops_the_arm_on_a_late_cycle():
 def test_the_loop_runs_at_its_rate_and_reports_its_timing():
     arm = SimulatedArm(seed=0)
     start = time.perf_counter()
-    report = run_loop(_Constant(0.0), arm, rate_hz=50, cycles=25)
+    # A generous watchdog: this test is about the pacing; a loaded CI machine may hold a cycle past one period.
+    report = run_loop(_Constant(0.0), arm, rate_hz=50, cycles=25, watchdog_s=1.0)
     assert time.perf_counter() - start == pytest.approx(0.5, abs=0.2)
     summary = report.summary()
-    assert summary["cycles"] == 25 and summary["policy_ms_p99"] < 20 and summary["stopped_by_watchdog_at"] is None
+    assert summary["cycles"] == 25 and summary["stopped_by_watchdog_at"] is None
+    # The report's timing is its cycles' own, in ms (how fast is the actor latency benchmark's to say, not a test's).
+    assert len(report.policy_s) == 25 and all(0 < p <= c for p, c in zip(report.policy_s, report.cycle_s, strict=True))
+    assert summary["policy_ms_p99"] == pytest.approx(1000 * np.percentile(report.policy_s, 99))
     arm.close()
 
 
@@ -138,7 +142,8 @@ def test_a_run_that_normalises_its_observations_keeps_tests_resumes_and_exports_
     checkpoint, continued on resume, applied by evaluate and folded into the exported actor (parity checked)."""
     import pickle
 
-    from sb3_hybrid_ddpg.training import act, load_model, make_env
+    from sb3_hybrid_ddpg.evaluation import act, load_model
+    from sb3_hybrid_ddpg.factory import make_env
 
     out = tmp_path / "run"
     hp = {

@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 from sb3_hybrid_ddpg.cli import DEFAULT_VARIANT
-from sb3_hybrid_ddpg.training import build_model, evaluate, load_hyperparams, make_env, reward_kwargs_of
+from sb3_hybrid_ddpg.config import load_hyperparams, reward_kwargs_of
+from sb3_hybrid_ddpg.evaluation import evaluate
+from sb3_hybrid_ddpg.factory import build_model, make_env
 
 
 class RandomPolicy:

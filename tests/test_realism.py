@@ -202,7 +202,7 @@ class _Toward:
 
 
 def test_the_arm_figures_of_a_policy_that_reaches_and_holds():
-    from sb3_hybrid_ddpg.training import evaluate
+    from sb3_hybrid_ddpg.evaluation import evaluate
 
     hold = {"max_episode_steps": 150, "end_on_success": False}
     result = evaluate(_Toward(), "KukaReach-v0", n_episodes=8, env_kwargs=hold, hold_time=1.0, hold_radius=0.02)

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sb3_hybrid_ddpg.training import load_hyperparams
+from sb3_hybrid_ddpg.config import load_hyperparams
 
 pytest.importorskip("rl_zoo3")
 
@@ -201,7 +201,7 @@ def test_the_hold_entry_is_the_robustness_studys_method_and_trains(tmp_path):
     sys.path.insert(0, str(ROOT / "benchmarks"))
     import robustness_page
 
-    from sb3_hybrid_ddpg.training import reward_kwargs_of, zoo_dict
+    from sb3_hybrid_ddpg.config import reward_kwargs_of, zoo_dict
 
     import ablation
 

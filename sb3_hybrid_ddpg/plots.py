@@ -1,0 +1,76 @@
+"""The package's figures: a run's learning curve (``train``) and its test episodes (``evaluate --plot``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
+    """The mean of each value and the ``window - 1`` before it (fewer at the start): one point per value."""
+    total = np.cumsum(np.concatenate([[0.0], values]))
+    ends = np.arange(1, len(values) + 1)
+    starts = np.maximum(0, ends - window)
+    return (total[ends] - total[starts]) / (ends - starts)
+
+
+def plot_learning_curve(episodes: list[dict[str, Any]], path: Path, title: str) -> None:
+    """Training success rate (or return, for an env without ``is_success``), 20-episode mean, against env steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    key = "is_success" if episodes and all("is_success" in e for e in episodes) else "return"
+    steps = np.array([e["timesteps"] for e in episodes])
+    values = np.array([e[key] for e in episodes], dtype=float)
+    window = max(1, min(20, len(values)))
+    figure, axis = plt.subplots(figsize=(6, 3.5))
+    if len(values):
+        # A point per episode, so that a short run shows too (a plain 20-episode mean has none below 20 episodes).
+        axis.plot(steps, trailing_mean(values, window), marker="." if len(values) < 50 else None)
+    axis.set_xlabel("env steps")
+    axis.set_ylabel(f"training {'success rate' if key == 'is_success' else 'return'} ({window}-episode mean)")
+    if key == "is_success":
+        axis.set_ylim(-0.02, 1.02)
+    axis.set_title(title)
+    figure.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(figure)
+
+
+def plot_test_episodes(episodes: list[dict[str, Any]], result: dict[str, Any], path: Any, title: str) -> None:
+    """The error over time of every test episode (median and 5-95 % band across them, the radius) and the
+    final-error distribution in millimetres (median and 95th percentile marked): ``evaluate --plot``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    radius = result["radius_mm"]
+    figure, (over_time, finals) = plt.subplots(1, 2, figsize=(10, 3.8))
+    longest = max(len(e["distance"]) for e in episodes)
+    # An episode that ended early (reached, with end_on_success) keeps its last error to the end of the plot.
+    padded = np.array([np.pad(e["distance"], (0, longest - len(e["distance"])), mode="edge") for e in episodes])
+    seconds = result["control_period_s"] * np.arange(1, longest + 1)
+    low, median, high = 1000 * np.percentile(padded, [5, 50, 95], axis=0)
+    over_time.fill_between(seconds, low, high, alpha=0.3, label="5-95 % of episodes")
+    over_time.plot(seconds, median, label="median")
+    over_time.axhline(radius, color="k", linestyle="--", linewidth=1, label=f"radius {radius:g} mm")
+    over_time.set(xlabel="time (s)", ylabel="distance to target (mm)", yscale="log")
+    over_time.legend(fontsize=8)
+    errors = 1000 * np.array([e["final_error"] for e in episodes])
+    finals.hist(errors, bins=min(30, max(5, len(errors) // 3)))
+    for value, style, name in [
+        (result["final_error_mm_median"], "-", "median"),
+        (result["final_error_mm_p95"], ":", "95th percentile"),
+        (radius, "--", "radius"),
+    ]:
+        finals.axvline(value, color="k", linestyle=style, linewidth=1, label=f"{name} {value:.0f} mm")
+    finals.set(xlabel="final error (mm)", ylabel="test episodes")
+    finals.legend(fontsize=8)
+    held = f", held {result['hold_time_s']:g} s in {result['hold_rate']:.0%}" if "hold_rate" in result else ""
+    figure.suptitle(f"{title}, {len(episodes)} test episodes: within {radius:g} mm in {result['reach_rate']:.0%}{held}")
+    figure.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(figure)

@@ -5,6 +5,8 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 # The CPU build of torch first: a plain "torch" requirement would pull a multi-GB CUDA build.
 TORCH ?= torch==2.13.0
+# Test processes (pytest-xdist), each on one torch thread: the 2 cores of the CI machine.
+TEST_WORKERS ?= 2
 
 .PHONY: install train test test-wheel test-slow lint docs bench clean
 
@@ -21,7 +23,7 @@ train: install
 	$(PY) -m sb3_hybrid_ddpg train $(ARGS)
 
 test: install lint docs
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS)
 	$(MAKE) test-wheel
 
 # The wheel as users get it: built, installed into a fresh venv with the core alone, then the extras.

@@ -10,7 +10,6 @@ threshold, mixed into each batch at a fixed ratio).
 
 from __future__ import annotations
 
-import enum
 from typing import Any
 
 import numpy as np
@@ -19,7 +18,7 @@ from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
-from .buffers import check_fractions
+from .buffers import Tier, check_fractions
 from .wrappers import goal_distance
 
 #: SB3's HER strategies by name (``GoalSelectionStrategy``'s members, lower case).
@@ -39,14 +38,6 @@ def check_her_kwargs(kwargs: dict[str, Any]) -> None:
 
 SCORES = ("return", "success", "final_distance", "progress", "movement")
 FRACTIONS_OF = ("episodes", "transitions")
-
-
-class Tier(enum.IntEnum):
-    """Where a stored transition is sampled from: the tiers of its episode."""
-
-    DROPPED = 0
-    UNIFORM = 1
-    PRIORITY = 2
 
 
 class SuccessTerminalHerReplayBuffer(HerReplayBuffer):

@@ -23,7 +23,7 @@ train: install
 	$(PY) -m sb3_hybrid_ddpg train $(ARGS)
 
 test: install lint docs
-	$(PY) -m pytest -q -n $(TEST_WORKERS)
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --durations=15
 	$(MAKE) test-wheel
 
 # The wheel as users get it: built, installed into a fresh venv with the core alone, then the extras.

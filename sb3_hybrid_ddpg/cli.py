@@ -21,9 +21,9 @@ import yaml
 from . import __version__
 from .config import ALGOS, BUFFER_KINDS, NORMALIZATION, REWARDS, VARIANTS, load_hyperparams, resolve_env_id, variant_of
 from .envs.quiet import quiet_output
-from .evaluation import Arm, evaluate, load_model, record_gif
+from .evaluation import Arm, evaluate, load_model
 from .factory import make_env
-from .plots import plot_test_episodes
+from .plots import plot_test_episodes, record_gif
 from .rundir import save_json
 from .runs import DEFAULT_CHECKPOINT_EVERY, RunError, RunExistsError, has_checkpoint, is_finished, train_run
 

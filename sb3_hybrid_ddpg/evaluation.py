@@ -8,7 +8,6 @@ episodes into the figures ``eval.json`` holds; :func:`sb3_hybrid_ddpg.plots.plot
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -236,44 +235,6 @@ def evaluate(
     elif hold_time is not None:
         raise ValueError(f"hold_time needs one of this package's reach envs (their true state), not {env_id}")
     return result
-
-
-def record_gif(
-    model: Any,
-    env_id: str,
-    path: str | Path,
-    n_episodes: int = 4,
-    max_episode_steps: int = 200,
-    frame_every: int = 2,
-    seed: int = 10_000,
-    env_kwargs: dict[str, Any] | None = None,
-) -> int:
-    """Write a GIF of ``n_episodes`` whole deterministic test episodes (seeds ``seed + i``, as :func:`evaluate`).
-
-    Every ``frame_every``-th step is a frame, played at the env's ``render_fps / frame_every``: real time.
-
-    :return: the number of frames in the written GIF
-    """
-    from PIL import Image
-
-    env = gym.make(env_id, render_mode="rgb_array", max_episode_steps=max_episode_steps, **(env_kwargs or {}))
-    frames = []
-    for episode in range(n_episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        frames.append(env.render())
-        for step in itertools.count(1):
-            obs, _, terminated, truncated, _ = env.step(act(model, obs))
-            if terminated or truncated or step % frame_every == 0:
-                frames.append(env.render())
-            if terminated or truncated:
-                frames.extend([frames[-1]] * 8)  # a short pause between episodes
-                break
-    fps = env.metadata.get("render_fps", 30) / frame_every
-    env.close()
-    images = [Image.fromarray(frame) for frame in frames]  # type: ignore[arg-type]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
-    with Image.open(path) as written:  # read back: the GIF writer merges identical consecutive frames
-        return int(getattr(written, "n_frames", 1))
 
 
 def _final_distance(obs: Any, info: dict[str, Any]) -> float | None:

@@ -649,7 +649,7 @@ def test_buffer_keys_a_user_passes_are_used(tmp_path):
 
 
 def test_the_learning_curve_has_a_point_per_episode_for_short_runs():
-    from sb3_hybrid_ddpg.runs import trailing_mean
+    from sb3_hybrid_ddpg.plots import trailing_mean
 
     np.testing.assert_allclose(trailing_mean(np.array([1.0, 0.0, 1.0, 1.0]), 20), [1.0, 0.5, 2 / 3, 0.75])
     np.testing.assert_allclose(trailing_mean(np.array([0.0, 1.0, 1.0]), 2), [0.0, 0.5, 1.0])

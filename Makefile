@@ -14,7 +14,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q $(TORCH)
-	$(PY) -m pip install -q -e ".[extra,tune,zoo,bench,postgres,dev]"
+	$(PY) -m pip install -q -e ".[extra,tune,zoo,bench,postgres,sbx,dev]"
 	touch $@
 
 install: $(VENV)/.installed

@@ -11,6 +11,7 @@ nav:
   - Hybrid reward: reward.md
   - Ranked replay buffer: buffer.md
   - Prioritized replay: prioritized.md
+  - SBX (JAX): sbx.md
   - Training and rl-zoo3: training.md
   - Tuning with Optuna: tuning.md
   - The reward-constant study: tuning_study.md

@@ -15,7 +15,18 @@ import numpy as np
 from scipy import stats
 
 RESULTS = Path(__file__).resolve().parent / "results"
-PACKAGES = ("sb3-hybrid-ddpg", "stable-baselines3", "gymnasium", "pybullet", "torch", "numpy", "panda-gym", "optuna")
+PACKAGES = (
+    "sb3-hybrid-ddpg",
+    "stable-baselines3",
+    "sbx-rl",
+    "jax",
+    "gymnasium",
+    "pybullet",
+    "torch",
+    "numpy",
+    "panda-gym",
+    "optuna",
+)
 
 
 def run_metadata(root: Path = RESULTS.parents[1]) -> dict[str, Any]:

@@ -78,6 +78,7 @@ def job(
     config.update(protocol or {})
     if "timesteps" in overrides:  # this method's own budget
         config["timesteps"] = overrides.pop("timesteps")
+    backend = overrides.pop("backend", "sb3")  # :backend=sbx trains SBX's class of the algorithm (issue #43)
     hp.update(overrides)
     env_kwargs = dict(spec.get("env_kwargs", {}))
     if smoke:
@@ -106,6 +107,7 @@ def job(
             **({"gamma": hp["gamma"]} if VARIANTS[variant]["zone_shaping"] == "potential" else {}),
         },
         "config": config,
+        **({"backend": backend} if backend != "sb3" else {}),
     }
 
 

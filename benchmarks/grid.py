@@ -206,6 +206,7 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
     from sb3_hybrid_ddpg.runs import has_checkpoint, train_run
 
     torch.set_num_threads(1)  # two threads per process collapse as soon as anything else runs
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")  # SBX's
     for package in job.get("gym_packages", ()):
         importlib.import_module(package)
     config, env_id = job["config"], job["env_id"]
@@ -226,6 +227,7 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
         **{k: job[k] for k in ("method", "algo", "variant", "env_id", "seed", "config")},
         "task": job.get("task"),
         "her": job.get("her", False),
+        **({"backend": job["backend"]} if "backend" in job else {}),
         "hyperparams": stored_hyperparams(job["hyperparams"]),
         "curve": [],
         "episodes": [],
@@ -318,6 +320,7 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
             verbose=0,
             gym_packages=list(job.get("gym_packages", ())),
             callbacks=[Curve()],
+            backend=job.get("backend", "sb3"),
         )
     finally:
         if not shared:  # a worker elsewhere: its run folder goes with it, the record comes back to the driver

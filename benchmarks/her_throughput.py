@@ -55,6 +55,7 @@ def filled(cls: type[HerReplayBuffer], size: int, env: DummyVecEnv) -> HerReplay
     buffer.ep_length[:, 0] = EPISODE
     if isinstance(buffer, EpisodeRankedHerReplayBuffer):
         buffer.episode_scores[:, 0] = buffer.rewards[:, 0].reshape(-1, EPISODE).sum(1).repeat(EPISODE)
+        buffer.read_episodes()  # its episode table, from the arrays written here
     buffer.full, buffer.pos = True, 0
     return buffer
 

@@ -356,6 +356,48 @@ def step_cost_section(name: str = "step_cost") -> list[str]:
     ]
 
 
+def step_profile_section(answers: Summary) -> list[str]:
+    """Issue #43's profile: where a HER step goes on PandaPush-v3, per algorithm x backend x buffer, and its floor."""
+    path = RESULTS / "step_profile.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    shutil.copy(RESULTS / "step_profile.png", IMG / "step_profile.png")
+    parts = ["env", "act", "add", "sample", "gradient", "loop", "total"]
+    baseline, median = data["configs"][0], data["median_ms"]
+    rows = [
+        f"| `{config}` | " + " | ".join(f"{row[p]:.2f}" for p in parts)
+        + f" | {row['total'] / median[baseline]['total']:.2f} | {row['gradient_floor']:.2f} |"
+        for config, row in median.items()
+    ]  # fmt: skip
+    best = min(median, key=lambda c: median[c]["total"])
+    # The least a step can cost with these networks: the env and acting as measured, the gradient at its floor.
+    floor = min((r["env"] + r["act"] + r["gradient_floor"]) / median[baseline]["total"] for r in median.values())
+    answers.append(
+        (
+            f"How fast can TD3 + HER on {data['env_id']} get on one core (issue #43: ≤ 0.35× today)?",
+            f"`{best}`: {median[best]['total'] / median[baseline]['total']:.2f}× `{baseline}`; the matrix products "
+            f"alone bound it at ≥ {floor:.2f}×",
+            "Where a HER step goes (step_profile)",
+        )
+    )
+    return [
+        "## Where a HER step goes (step_profile)",
+        "",
+        f"`python benchmarks/{data['command']}` (commit `{data['commit']}`, {data['machine']['cpus']} CPUs, "
+        f"1-minute load average {min(data['load_average']):.1f}–{max(data['load_average']):.1f}): ms per env step, "
+        f"medians of {data['repeats']} repeats of {data['steps']} steps; *floor*: the gradient step's matrix products "
+        f"at this core's measured {np.median(data['matmul_gflops']):.0f} GFLOP/s.",
+        "",
+        "| config | env | act | add | sample | gradient | loop | total | / first | gradient floor |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        *rows,
+        "",
+        "![step profile](img/step_profile.png)",
+        "",
+    ]
+
+
 def critic_probe_section(name: str = "critic_probe") -> list[str]:
     """Issue 13's mechanism: the critic's Q against Monte-Carlo returns, and the greedy action's margin in Q."""
     path = RESULTS / f"{name}.json"
@@ -487,6 +529,57 @@ def shipped_entry(method: str) -> dict[str, Any]:
 
 
 #: Issue #39's goal: every seed of each arm's shipped entry at >= 95 % test success within the study's budget.
+SBX = "sbx"
+
+
+def sbx_section(answers: Summary, name: str = SBX) -> list[str]:
+    """Issue #43's learning check: each method with SBX (``:backend=sbx``) beside the same method with SB3, per task:
+    final test success over seeds, P(SBX > SB3), and the training seconds' ratio."""
+    import generalization
+
+    folder = RESULTS / name
+    runs = generalization.load(folder) if folder.is_dir() else {}
+    rows, verdicts = [], []
+    for task, methods in runs.items():
+        for method, sbx_runs in methods.items():
+            base = method.removesuffix(":backend=sbx")
+            if base == method or base not in methods:
+                continue
+            sb3_runs = methods[base]
+            sbx_final, sb3_final = map(lambda rs: [generalization.final(r) for r in rs], (sbx_runs, sb3_runs))
+            probability, p_value = compare(sbx_final, sb3_final)
+            seconds = np.median([r["curve"][-1]["train_s"] for r in sbx_runs]) / np.median(
+                [r["curve"][-1]["train_s"] for r in sb3_runs]
+            )
+            rows.append(
+                f"| {task} | `{base}` | {len(sb3_runs)} / {len(sbx_runs)} | "
+                + " | ".join("{:.0%} [{:.0%}, {:.0%}]".format(*iqm_ci(v)) for v in (sb3_final, sbx_final))
+                + f" | {probability:.2f} (p = {p_value:.2f}) | {verdict(probability, p_value)} | {seconds:.2f}× |"
+            )
+            verdicts.append(f"{task} `{base}`: {verdict(probability, p_value)}")
+    if not rows:
+        return []
+    answers.append(
+        ("Does SBX learn what SB3 does with the package's parts?", "; ".join(verdicts), f"SBX beside SB3 ({name})")
+    )
+    records = [r for methods in runs.values() for rs in methods.values() for r in rs]
+    return [
+        f"## SBX beside SB3 ({name})",
+        "",
+        "Each method with SB3 and with SBX (`:backend=sbx`), identical settings and seeds; the final test's success "
+        "(IQM [95 % bootstrap CI] over seeds), P(SBX > SB3) with the two-sided Mann-Whitney p, and the median "
+        "training seconds of SBX over SB3's (two runs at a time on 2 cores). Commands (`benchmarks/studies/sbx.sh`):",
+        "",
+        *provenance(records),
+        "",
+        "| task | method | seeds (SB3 / SBX) | SB3 final success | SBX final success | P(SBX > SB3) | verdict | "
+        "training seconds, SBX / SB3 |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        *rows,
+        "",
+    ]
+
+
 ARMS = "arms"
 
 
@@ -1044,6 +1137,8 @@ def main() -> None:
         *critic_probe_section("critic_probe_fetch_saturation"),
         *step_cost_section(),
         *step_cost_section("step_cost_levers"),
+        *step_profile_section(answers),
+        *sbx_section(answers),
         *speed_section(),
         *matched_section(answers),
         *ablation_section(answers, "speed_final"),

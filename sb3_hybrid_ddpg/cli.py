@@ -19,7 +19,17 @@ import gymnasium as gym
 import yaml
 
 from . import __version__
-from .config import ALGOS, BUFFER_KINDS, NORMALIZATION, REWARDS, VARIANTS, load_hyperparams, resolve_env_id, variant_of
+from .config import (
+    ALGOS,
+    BACKENDS,
+    BUFFER_KINDS,
+    NORMALIZATION,
+    REWARDS,
+    VARIANTS,
+    load_hyperparams,
+    resolve_env_id,
+    variant_of,
+)
 from .envs.quiet import quiet_output
 from .evaluation import Arm, evaluate, load_model
 from .factory import make_env
@@ -123,6 +133,7 @@ EXTRAS = {
     "extra": ("tensorboard", "matplotlib", "tqdm", "rich"),
     "tune": ("optuna", "matplotlib"),
     "export": ("onnx", "onnxruntime"),
+    "sbx": ("sbx", "jax"),
 }
 
 
@@ -133,12 +144,22 @@ def require_extra(what: str, extra: str) -> None:
         raise UsageError(f"{what} needs {', '.join(missing)}: pip install 'sb3-hybrid-ddpg[{extra}]'")
 
 
-def train(args: argparse.Namespace) -> dict[str, Any]:
+def use_backend(backend: str, threads: int) -> None:
+    """``--backend``'s extra checked, and ``--threads`` applied to it: torch's threads, and JAX's where it is SBX (its
+    CPU client reads ``XLA_FLAGS`` once, at the first computation; a user's own ``XLA_FLAGS`` is left as it is)."""
     import torch
 
+    torch.set_num_threads(threads)
+    if backend == "sbx":
+        require_extra("--backend sbx", "sbx")
+        if threads == 1:
+            os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+
+
+def train(args: argparse.Namespace) -> dict[str, Any]:
     require_extra("train", "extra")  # TensorBoard logs, the learning-curve plot, the progress bar
 
-    torch.set_num_threads(args.threads)
+    use_backend(args.backend, args.threads)
     args.variant = variant_of(args.reward, args.buffer, args.variant)
     import_packages(args.gym_packages)
     args.env = resolve_env_id(args.env)  # "KukaReach": KukaReach-v0, its folder and its YAML entry
@@ -164,6 +185,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             gym_packages=args.gym_packages,
             entry=_conf_entry(args.conf_file, args.env),
             conf_file=args.conf_file,
+            backend=args.backend,
         )
     except RunExistsError as error:
         if is_finished(error.path):
@@ -258,6 +280,8 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
     if not args.gym_packages:
         import_packages(run.get("gym_packages", []))  # the modules that registered the run's env
     algo = args.algo or run.get("algo", "ddpg")
+    backend = args.backend or run.get("backend", "sb3")
+    use_backend(backend, 1)
     env_id = resolve_env_id(args.env or run.get("env_id", DEFAULT_ENV))  # unknown: a bad argument (exit 2)
     if gif is not None:  # before the test episodes: a display that cannot render fails now, not after them
         check_rendering(env_id)
@@ -272,7 +296,7 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
         raise UsageError(f"{' / '.join(outputs)}: the arm figures need one of this package's reach envs, not {env_id}")
     if not (args.env or run):
         _check_spaces(model_path, env, env_id)
-    model = load_model(model_path, algo, env)
+    model = load_model(model_path, algo, env, backend)
     if args.max_episode_steps is not None:
         test_kwargs["max_episode_steps"] = args.max_episode_steps
     if args.hold is not None:  # reach and hold: reaching the target does not end a test episode
@@ -372,12 +396,10 @@ def check_rendering(env_id: str) -> None:
 
 
 def tune_command(args: argparse.Namespace) -> None:
-    import torch
-
     require_extra("tune", "tune")
     from .tuning import TuneConfig, check_config, make_storage, plot_sweep, run_study, write_best
 
-    torch.set_num_threads(args.threads)
+    use_backend(args.backend, args.threads)
     import_packages(args.gym_packages)
     hyperparams = _json_argument("--hyperparams", args.hyperparams)
     config = TuneConfig(
@@ -392,6 +414,7 @@ def tune_command(args: argparse.Namespace) -> None:
         seed=args.seed,
         seeds_per_trial=args.seeds_per_trial,
         hyperparams=hyperparams or {},
+        backend=args.backend,
     )
     if args.sweep and args.sampler is not None:
         raise UsageError(
@@ -441,6 +464,8 @@ def export_command(args: argparse.Namespace) -> None:
     run = json.loads(run_file.read_text()) if run_file.is_file() else {}
     import_packages(run.get("gym_packages", []))
     algo = args.algo or run.get("algo", "ddpg")
+    if run.get("backend", "sb3") != "sb3":
+        raise UsageError(f"export takes SB3 (PyTorch) models; {model_path} was trained with {run['backend']}")
     out = Path(args.output) if args.output else model_path.with_name("actor.onnx")
     if out.suffix != ".onnx":
         raise UsageError(f"--output: {args.output} must end in .onnx")
@@ -537,6 +562,7 @@ def parser() -> argparse.ArgumentParser:
         formatter_class=formatter,
     )
     train_p.add_argument("--algo", choices=sorted(ALGOS), default="ddpg", help="stock SB3 algorithm")
+    train_p.add_argument("--backend", choices=BACKENDS, default="sb3", help="sbx: SBX's algorithm (JAX; the sbx extra)")
     train_p.add_argument("--env", default=DEFAULT_ENV, help="registered Gymnasium id")
     train_p.add_argument("--gym-packages", nargs="+", default=[], help="modules to import that register --env")
     train_p.add_argument(
@@ -603,6 +629,7 @@ def parser() -> argparse.ArgumentParser:
     eval_p.add_argument("--env", help="registered Gymnasium id (default: run.json's env beside the model)")
     eval_p.add_argument("--gym-packages", nargs="+", default=[], help="modules to import that register --env")
     eval_p.add_argument("--algo", choices=sorted(ALGOS), help="default: run.json's algo beside the model")
+    eval_p.add_argument("--backend", choices=BACKENDS, help="default: run.json's backend beside the model, else sb3")
     eval_p.add_argument("--gif", type=non_empty, help="write a GIF of the first --record-episodes episodes here (.gif)")
     eval_p.add_argument(
         "--record-episodes", type=positive_int, help="whole episodes in the GIF (default: 4, at most --episodes)"
@@ -646,6 +673,7 @@ def parser() -> argparse.ArgumentParser:
     tune_p.add_argument("--study-name", default="kuka-reach", help="Optuna study name in --storage")
     tune_p.add_argument("--sweep", action="store_true", help="the paper's one-at-a-time sweeps (GridSampler)")
     tune_p.add_argument("--algo", choices=sorted(ALGOS), default="ddpg", help="stock SB3 algorithm")
+    tune_p.add_argument("--backend", choices=BACKENDS, default="sb3", help="sbx: SBX's algorithm (JAX; the sbx extra)")
     tune_p.add_argument("--env", default=DEFAULT_ENV, help="registered Gymnasium id")
     tune_p.add_argument("--gym-packages", nargs="+", default=[], help="modules to import that register --env")
     tune_p.add_argument(

@@ -19,6 +19,23 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 ALGOS: dict[str, type[OffPolicyAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
 
+#: What trains the algorithms: SB3 (PyTorch) or SBX (Stable Baselines Jax: SB3's API and replay buffers, its losses in
+#: JAX; the ``sbx`` extra). docs/sbx.md says which parts work with which.
+BACKENDS = ("sb3", "sbx")
+
+
+def algorithms(backend: str = "sb3") -> dict[str, type[OffPolicyAlgorithm]]:
+    """The classes of :data:`ALGOS` in ``backend``."""
+    if backend == "sb3":
+        return ALGOS
+    if backend != "sbx":
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    try:
+        import sbx
+    except ImportError:
+        raise ValueError("backend sbx needs SBX: pip install 'sb3-hybrid-ddpg[sbx]'") from None
+    return {"ddpg": sbx.DDPG, "td3": sbx.TD3, "sac": sbx.SAC}
+
 
 #: The ablation variants: which reward (None = the env's native dense -d) and which buffer (SB3's, the paper's ranked
 #: one, or prioritized replay by TD error, PER: :mod:`sb3_hybrid_ddpg.prioritized`).

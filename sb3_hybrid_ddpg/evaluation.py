@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecNormalize
 
-from .config import ALGOS, NORMALIZATION, is_number
+from .config import NORMALIZATION, algorithms, is_number
 from .envs.quiet import quiet_output
 from .rundir import RunError
 from .wrappers import goal_distance
@@ -125,7 +125,7 @@ def act(model: Any, observation: Any) -> np.ndarray:
     return model.predict(observation, deterministic=True)[0]
 
 
-def load_model(model_path: str | Path, algo: str, env: Any) -> Any:
+def load_model(model_path: str | Path, algo: str, env: Any, backend: str = "sb3") -> Any:
     """A saved model on ``env`` (SB3 checks the spaces; a HER model needs an env to load), with the observation
     statistics of ``vecnormalize.pkl`` beside it where the run normalised (frozen: testing does not update them)."""
     model_path = Path(model_path)
@@ -134,9 +134,9 @@ def load_model(model_path: str | Path, algo: str, env: Any) -> Any:
         env = VecNormalize.load(str(statistics), env)
         env.training, env.norm_reward = False, False
     try:
-        return ALGOS[algo].load(model_path, env=env, device="cpu")
+        return algorithms(backend)[algo].load(model_path, env=env, device="cpu")
     except Exception as error:
-        raise RunError(f"cannot load {model_path} as an SB3 {algo.upper()} model: {error}") from error
+        raise RunError(f"cannot load {model_path} as an {backend} {algo.upper()} model: {error}") from error
 
 
 def evaluate(

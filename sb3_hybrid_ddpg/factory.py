@@ -25,6 +25,7 @@ from .config import (
     DEFAULT_HER_KWARGS,
     NOISES,
     ZOO_ONLY_KEYS,
+    algorithms,
     check_values,
     policy_kwargs_of,
     schedule,
@@ -108,6 +109,7 @@ def build_model(
     tensorboard_log: str | None = None,
     verbose: int = 0,
     her: bool = False,
+    backend: str = "sb3",
 ) -> OffPolicyAlgorithm:
     """Stock SB3 ``algo`` configured from an rl-zoo3 entry, with the variant's buffer.
 
@@ -115,8 +117,10 @@ def build_model(
         (:class:`~sb3_hybrid_ddpg.her.SuccessTerminalHerReplayBuffer` when the entry's ``replay_buffer_kwargs``
         set ``terminate_on_success``), :class:`~sb3_hybrid_ddpg.her.EpisodeRankedHerReplayBuffer` for the ranked
         ones; an entry whose ``replay_buffer_class`` is ``HerReplayBuffer`` uses HER too
+    :param backend: ``sb3``, or ``sbx``: SBX's class of ``algo`` (JAX) with the same buffer and entry
     """
     check_values(hyperparams)
+    cls = algo_class(algo, variant, backend)
     if not isinstance(env.action_space, gym.spaces.Box):
         raise ValueError(
             f"{ALGOS[algo].__name__} needs a continuous (Box) action space; this env's is {env.action_space}"
@@ -127,6 +131,8 @@ def build_model(
     policy = policy_name(hyperparams, env)
     if "policy_kwargs" in kwargs:  # rl-zoo3's string form, "dict(net_arch=[64, 64], activation_fn=nn.Tanh)"
         kwargs["policy_kwargs"] = policy_kwargs_of(kwargs["policy_kwargs"])
+        if backend == "sbx" and "activation_fn" in kwargs["policy_kwargs"]:
+            kwargs["policy_kwargs"]["activation_fn"] = _flax_activation(kwargs["policy_kwargs"]["activation_fn"])
     if isinstance(kwargs.get("train_freq"), list):  # YAML has no tuples; SB3 takes (n, "episode") as a tuple only
         kwargs["train_freq"] = tuple(kwargs["train_freq"])
     if isinstance(kwargs.get("learning_rate"), str):
@@ -181,10 +187,13 @@ def build_model(
     if n_steps != 1 and kwargs.get("replay_buffer_class") not in (None, HerReplayBuffer):
         name = kwargs["replay_buffer_class"].__name__
         raise ValueError(f"n_steps must be 1 with {name} (SB3 would ignore it), got {n_steps!r}")
+    unknown = sorted(set(kwargs) - set(inspect.signature(cls).parameters))
+    if unknown:  # SBX's classes take fewer arguments than SB3's (no optimize_memory_usage)
+        raise ValueError(f"{backend}'s {cls.__name__} takes no {', '.join(unknown)}")
+    if policy not in cls.policy_aliases:
+        raise ValueError(f"{backend}'s {cls.__name__} has no {policy} (it has {', '.join(cls.policy_aliases)})")
     try:
-        return algo_class(algo, variant)(
-            policy, env, seed=seed, tensorboard_log=tensorboard_log, verbose=verbose, **kwargs
-        )
+        return cls(policy, env, seed=seed, tensorboard_log=tensorboard_log, verbose=verbose, **kwargs)
     except AssertionError as error:  # SB3 checks a policy against the spaces by assert (CnnPolicy on a vector, say)
         first = str(error).strip().splitlines()[0] if str(error).strip() else "an assertion failed"
         raise ValueError(
@@ -192,10 +201,26 @@ def build_model(
         ) from error
 
 
-def algo_class(algo: str, variant: str) -> type[OffPolicyAlgorithm]:
-    """The class that trains ``algo`` in ``variant``: SB3's, made :func:`~sb3_hybrid_ddpg.prioritized.prioritized`
-    where the variant's buffer is PER (its loss weighted, its priorities written back)."""
-    return prioritized(ALGOS[algo]) if variant_spec(variant)["buffer"] == "per" else ALGOS[algo]
+def algo_class(algo: str, variant: str, backend: str = "sb3") -> type[OffPolicyAlgorithm]:
+    """The class that trains ``algo`` in ``variant``: the backend's, made
+    :func:`~sb3_hybrid_ddpg.prioritized.prioritized` where the variant's buffer is PER (its loss weighted, its
+    priorities written back), which SB3's classes only can be."""
+    cls = algorithms(backend)[algo]
+    if variant_spec(variant)["buffer"] != "per":
+        return cls
+    if backend != "sb3":
+        raise ValueError(f"variant {variant} (PER) needs the sb3 backend: {backend}'s jitted losses take no weights")
+    return prioritized(cls)
+
+
+def _flax_activation(activation: type) -> Any:
+    """rl-zoo3's torch activation (``nn.ReLU``) as SBX's policies take it: the flax function of the same name."""
+    import flax.linen
+
+    function = getattr(flax.linen, activation.__name__.lower(), None)
+    if function is None:
+        raise ValueError(f"policy_kwargs.activation_fn: flax has no {activation.__name__.lower()} for the sbx backend")
+    return function
 
 
 #: The replay buffers build_model chooses from, whose keyword arguments it knows.

@@ -197,7 +197,30 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
         self.episode_trivial = np.zeros(shape, dtype=bool)  # at an episode's first row: successful at once
         self.trivial_episodes = 0  # finished episodes that were trivial, of
         self.finished_episodes = 0
-        self._members: dict[Tier, np.ndarray] = {}  # flat indices (row * n_envs + env) of each sampled set
+        # The stored episodes, by flat start (row * n_envs + env) -> length: kept as SB3 stores and overwrites them,
+        # so that ranking costs the episodes' count, not a scan of every stored transition.
+        self._episodes: dict[int, int] = {}
+        self._ranked: tuple[np.ndarray, np.ndarray] = (np.zeros(0, np.int64), np.zeros(0, np.int8))  # starts, tiers
+        self._pools: dict[Tier, tuple[np.ndarray, ...]] = {}  # each sampled set as runs of rows: row, env, begin, end
+        self._stale = True
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        super().__setstate__(state)
+        if "_episodes" not in state:  # pickled by a release that kept no episode table
+            self.read_episodes()
+
+    def read_episodes(self) -> None:
+        """Rebuild the episode table from SB3's arrays (``ep_start``, ``ep_length``), for arrays written directly."""
+        rows, cols = np.nonzero((self.ep_length > 0) & (self.ep_start == np.arange(self.buffer_size)[:, None]))
+        flat = (rows * self.n_envs + cols).tolist()
+        self._episodes = dict(zip(flat, self.ep_length[rows, cols].tolist(), strict=True))
+        self._stale = True
+
+    def _compute_episode_length(self, env_idx: int) -> None:
+        # Every episode SB3 makes sampleable passes here: at its end (add), the last one in truncate_last_trajectory.
+        start = int(self._current_ep_start[env_idx])
+        super()._compute_episode_length(env_idx)
+        self._episodes[start * self.n_envs + env_idx] = int(self.ep_length[start, env_idx])
         self._stale = True
 
     def add(  # type: ignore[override]
@@ -211,7 +234,9 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
     ) -> None:
         starts = self._current_ep_start.copy()
         # SB3's add invalidates an old episode it starts to overwrite: the sets change.
-        self._stale |= bool(self.ep_length[self.pos].any())
+        for env_idx in np.flatnonzero(self.ep_length[self.pos]):
+            del self._episodes[int(self.ep_start[self.pos, env_idx]) * self.n_envs + int(env_idx)]
+            self._stale = True
         self.step_successes[self.pos] = [bool(info.get("is_success", False)) for info in infos]
         super().add(obs, next_obs, action, reward, done, infos)
         for env_idx in np.flatnonzero(done):
@@ -247,11 +272,9 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
         self._stale = True
 
     def _rank(self) -> None:
-        """Split the stored episodes into the three tiers and list each sampled tier's transitions."""
-        valid = self.ep_length > 0
-        envs = np.arange(self.n_envs)
-        first = valid & (self.ep_start == np.arange(self.buffer_size)[:, None])
-        rows, cols = np.nonzero(first)
+        """Split the stored episodes into the three tiers and list each sampled tier's episodes as runs of rows."""
+        starts = np.sort(np.fromiter(self._episodes, dtype=np.int64, count=len(self._episodes)))
+        rows, cols = np.divmod(starts, self.n_envs)
         scores, trivial = self.episode_scores[rows, cols], self.episode_trivial[rows, cols]
         n = len(rows)
         order = np.lexsort((np.random.random(n), scores))  # ascending score, ties in random order
@@ -269,11 +292,36 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
         tiers = np.full(n, Tier.DROPPED, dtype=np.int8)
         tiers[kept] = Tier.UNIFORM
         tiers[candidates[len(candidates) - n_priority :]] = Tier.PRIORITY
-        episode_tier = np.full((self.buffer_size, self.n_envs), Tier.DROPPED, dtype=np.int8)
-        episode_tier[rows, cols] = tiers
-        transition_tier = np.where(valid, episode_tier[self.ep_start, envs], Tier.DROPPED)
-        self._members = {tier: np.flatnonzero(transition_tier == tier) for tier in (Tier.UNIFORM, Tier.PRIORITY)}
+        lengths = np.array([self._episodes[start] for start in starts.tolist()], dtype=np.int64)
+        self._ranked = (starts, tiers)
+        self._pools = {tier: self._runs(rows[tiers == tier], cols[tiers == tier], lengths[tiers == tier]) for tier in
+                       (Tier.UNIFORM, Tier.PRIORITY)}  # fmt: skip
         self._stale = False
+
+    def _runs(self, rows: np.ndarray, cols: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Episodes as runs of consecutive rows (one that wraps past the buffer's end is two), in the order of their
+        transitions' flat indices where n_envs is 1: a draw ``u`` of the set is then its ``u``-th transition in
+        ``np.flatnonzero`` order, the batches of a scan of every stored transition."""
+        over = rows + lengths - self.buffer_size
+        wraps = over > 0
+        rows = np.concatenate([rows, np.zeros(int(wraps.sum()), np.int64)])
+        cols = np.concatenate([cols, cols[wraps]])
+        lengths = np.concatenate([np.where(wraps, lengths - over, lengths), over[wraps]])
+        order = np.argsort(rows * self.n_envs + cols, kind="stable")
+        ends = np.cumsum(lengths[order])
+        return rows[order], cols[order], ends - lengths[order], ends
+
+    def _draw(self, tier: Tier, size: int) -> np.ndarray:
+        """``size`` flat indices drawn uniformly from the transitions of the set ``tier``."""
+        rows, cols, begins, ends = self._pools[tier]
+        u = np.random.randint(0, ends[-1], size)
+        run = np.searchsorted(ends, u, side="right")
+        return (rows[run] + u - begins[run]) * self.n_envs + cols[run]
+
+    def _stored(self, tier: Tier) -> int:
+        """The transitions in the set ``tier``."""
+        ends = self._pools[tier][3]
+        return int(ends[-1]) if len(ends) else 0
 
     def _sample_flat(self, batch_size: int) -> np.ndarray:
         """``round(batch_size * priority_weight)`` flat indices from the priority set, the rest uniform, shuffled.
@@ -283,20 +331,21 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
         """
         if self._stale:
             self._rank()
-        priority, uniform = self._members[Tier.PRIORITY], self._members[Tier.UNIFORM]
-        n_priority = round(batch_size * self.priority_weight) if len(uniform) else batch_size
-        if not len(priority):
+        priority, uniform = self._stored(Tier.PRIORITY), self._stored(Tier.UNIFORM)
+        n_priority = round(batch_size * self.priority_weight) if uniform else batch_size
+        if not priority:
             n_priority = 0
-        pools = [(priority, n_priority), (uniform, batch_size - n_priority)]
-        if not len(priority) and not len(uniform):
+        if not priority and not uniform:
             valid = np.flatnonzero(self.ep_length > 0)
             if not len(valid):
                 raise RuntimeError(
                     "Unable to sample before the end of the first episode: choose a learning_starts greater than "
                     "the maximum number of timesteps in an episode."
                 )
-            pools = [(valid, batch_size)]
-        flat = np.concatenate([pool[np.random.randint(0, len(pool), size)] for pool, size in pools if size])
+            flat = valid[np.random.randint(0, len(valid), batch_size)]
+        else:
+            pools = [(Tier.PRIORITY, n_priority), (Tier.UNIFORM, batch_size - n_priority)]
+            flat = np.concatenate([self._draw(tier, size) for tier, size in pools if size])
         # SB3 relabels the first her_ratio of a batch: both sets are spread over real and relabelled transitions.
         return flat[np.random.permutation(batch_size)]
 
@@ -310,19 +359,18 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
         """The priority set's share of the sampled transitions, as the next batch sees them."""
         if self._stale:
             self._rank()
-        n_priority, n_uniform = len(self._members[Tier.PRIORITY]), len(self._members[Tier.UNIFORM])
+        n_priority, n_uniform = self._stored(Tier.PRIORITY), self._stored(Tier.UNIFORM)
         return n_priority / max(n_priority + n_uniform, 1)
 
     def tier_of(self, row: int, env_idx: int = 0) -> Tier:
         """The tier of the stored transition at ``(row, env_idx)``, as the next batch samples it."""
         if self._stale:
             self._rank()
-        flat = row * self.n_envs + env_idx
-        for tier, members in self._members.items():
-            index = np.searchsorted(members, flat)
-            if index < len(members) and members[index] == flat:
-                return tier
-        return Tier.DROPPED
+        if not self.ep_length[row, env_idx]:
+            return Tier.DROPPED
+        starts, tiers = self._ranked
+        index = np.searchsorted(starts, self.ep_start[row, env_idx] * self.n_envs + env_idx)
+        return Tier(int(tiers[index]))
 
 
 def her_samples(buffer: HerReplayBuffer, flat: np.ndarray, env: VecNormalize | None = None) -> DictReplayBufferSamples:

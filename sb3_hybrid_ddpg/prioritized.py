@@ -266,6 +266,11 @@ class _Prioritized:
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> Any:
         caller = sys._getframe(1).f_locals.get("self")
+        if isinstance(caller, BaseAlgorithm) and type(caller).__module__.startswith("sbx."):
+            raise TypeError(
+                f"SBX's {type(caller).__name__} ignores {type(self).__name__}'s importance weights and priorities "
+                "(its jitted loss takes none): train it with SB3's or sb3-contrib's class, made prioritized()"
+            )
         if isinstance(caller, BaseAlgorithm) and not getattr(caller, "updates_priorities", False):
             # A train() that would ignore the weights and never update a priority: uniform replay in disguise.
             raise TypeError(

@@ -53,7 +53,17 @@ from .wrappers import HybridRewardWrapper
 
 #: Env steps between two checkpoints: about a minute of DDPG training on one core here, and a few seconds to write.
 DEFAULT_CHECKPOINT_EVERY = 5_000
-_PACKAGES = ("sb3-hybrid-ddpg", "stable-baselines3", "gymnasium", "torch", "numpy", "pybullet", "optuna")
+_PACKAGES = (
+    "sb3-hybrid-ddpg",
+    "stable-baselines3",
+    "sbx-rl",
+    "jax",
+    "gymnasium",
+    "torch",
+    "numpy",
+    "pybullet",
+    "optuna",
+)
 
 
 class RunExistsError(FileExistsError):
@@ -85,6 +95,7 @@ def train_run(
     callbacks: list[BaseCallback] | None = None,
     entry: dict[str, Any] | None = None,
     conf_file: str | Path | None = None,
+    backend: str = "sb3",
 ) -> dict[str, Any]:
     """Train stock SB3 ``algo`` with the variant's parts, checkpointing as it goes, then evaluate it.
 
@@ -114,6 +125,7 @@ def train_run(
     :param entry: the rl-zoo3 entry that ``hyperparams`` override (default: the shipped ``hyperparams/<algo>.yml``
         entry for ``env_id``), for configurations that live outside the shipped files
     :param conf_file: the file ``entry`` was read from, recorded in ``run.json`` (``--conf-file``)
+    :param backend: ``sb3``, or ``sbx`` (SBX's class of ``algo``, JAX: the ``sbx`` extra), recorded in ``run.json``
     :return: the evaluation, as written to ``eval.json``
     """
     out = Path(output_dir)
@@ -138,7 +150,7 @@ def train_run(
         return _train_claimed(
             out, created, lock, algo, env_id, variant, timesteps, seed, n_envs, her, hyperparams, checkpoint_every,
             resume, overwrite, eval_episodes, save_replay_buffer, progress_bar, verbose, gym_packages, callbacks, entry,
-            conf_file,
+            conf_file, backend,
         )  # fmt: skip
     finally:
         lock.release()
@@ -174,6 +186,7 @@ def _train_claimed(
     callbacks: list[BaseCallback] | None,
     entry: dict[str, Any] | None,
     conf_file: str | Path | None,
+    backend: str,
 ) -> dict[str, Any]:
     """:func:`train_run`'s body, in a folder this process holds."""
     leftovers = None if resume else abandoned_start(out, lock)
@@ -195,6 +208,7 @@ def _train_claimed(
         given = {
             "algo": algo, "env_id": env_id, "variant": variant, "seed": seed, "n_envs": n_envs, "her": her,
             "checkpoint_every": checkpoint_every, "eval_episodes": eval_episodes, "gym_packages": list(gym_packages),
+            "backend": backend,
         }  # fmt: skip
         _check_resume(run, given, hyperparams)
         algo, env_id, variant, seed, n_envs, her = (
@@ -205,6 +219,7 @@ def _train_claimed(
         eval_episodes = run.get("eval_episodes", eval_episodes)
         save_replay_buffer = save_replay_buffer or run.get("save_replay_buffer", False)  # what to keep: may be added
         gym_packages = run.get("gym_packages", list(gym_packages))
+        backend = run.get("backend", "sb3")
         for package in gym_packages:  # the modules that registered the run's env
             importlib.import_module(package)
         hyperparams, timesteps = run["hyperparams"], timesteps or run["timesteps"]
@@ -247,7 +262,7 @@ def _train_claimed(
         )
         env = _normalized(env, hyperparams, checkpoint)
         if checkpoint is not None:
-            model = _load_checkpoint(algo_class(algo, variant), checkpoint, env)
+            model = _load_checkpoint(algo_class(algo, variant, backend), checkpoint, env)
             if not extends and timesteps != run["timesteps"]:  # run.json says the total the run now trains to
                 save_json(out / "run.json", {**run, "timesteps": timesteps})
             if extends:  # running again until _finish: an interrupt from here on leaves checkpoints to resume from
@@ -262,7 +277,7 @@ def _train_claimed(
                     print("the run kept no replay buffer (--save-replay-buffer): training on with an empty one")
         else:
             episodes = []
-            model = build_model(algo, env, variant, hyperparams, seed=seed, her=her)
+            model = build_model(algo, env, variant, hyperparams, seed=seed, her=her, backend=backend)
             _check_buffer_overrides(user_overrides, model)
             save_json(
                 out / "run.json",
@@ -714,6 +729,7 @@ def _describe(
         "reward": {"wrapper": "HybridRewardWrapper", **wrapper.constants()} if wrapper else "native",
         "buffer": {"class": f"{type(buffer).__module__}.{type(buffer).__qualname__}", "kwargs": buffer_kwargs},
         "policy_class": f"{type(model.policy).__module__}.{type(model.policy).__qualname__}",
+        "backend": "sbx" if type(model).__module__.startswith("sbx.") else "sb3",
         # What was built: the observation (and reward) normalisation, as VecNormalize holds it.
         "normalization": _normalization(env),
         "hyperparams": json.loads(json.dumps(recorded, default=str)),

@@ -5,7 +5,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import logging
-import math
 import os
 import random
 import socket
@@ -61,6 +60,7 @@ class TuneConfig:
     :param seeds_per_trial: seeds a trial trains one after the other; its score is their mean (seeds of one
         configuration spread widely in test success, docs/tuning.md: one seed's score is mostly noise)
     :param hyperparams: overrides of the rl-zoo3 entry (tests shrink the networks and buffers)
+    :param backend: ``sb3``, or ``sbx`` (SBX's class of ``algo``, JAX)
     """
 
     algo: str = "ddpg"
@@ -74,6 +74,7 @@ class TuneConfig:
     seed: int = 0
     seeds_per_trial: int = 1
     hyperparams: dict[str, Any] = field(default_factory=dict)
+    backend: str = "sb3"
 
 
 def sample_reward_params(trial: optuna.trial.BaseTrial) -> dict[str, Any]:
@@ -196,7 +197,7 @@ def check_config(config: TuneConfig, sweep: bool = False) -> None:
     check_overrides(entry, config.variant, 1)
     env = make_env(config.env_id, config.variant, env_kwargs=entry.get("env_kwargs"))
     try:  # every value train refuses up front, refused here before three failed trials say it
-        build_model(config.algo, env, config.variant, entry)
+        build_model(config.algo, env, config.variant, entry, backend=config.backend)
     finally:
         env.close()
 
@@ -254,7 +255,7 @@ def _train_seed(
                     n_episodes=config.eval_episodes,
                     env_kwargs={"max_episode_steps": config.eval_max_episode_steps},
                 )
-            if not all(math.isfinite(float(p.detach().sum())) for p in self.model.policy.parameters()):
+            if not _finite(self.model):
                 raise FloatingPointError("the policy's parameters are not finite (diverged training)")
 
     # The trial's reward constants as an rl-zoo3 entry gives them: the shaping discounts with the entry's gamma.
@@ -272,8 +273,20 @@ def _train_seed(
             eval_episodes=0,  # the trial's own tests, above
             verbose=0,
             callbacks=[callback, Episodes()],
+            backend=config.backend,
         )
     return callback.last, episodes
+
+
+def _finite(model: Any) -> bool:
+    """Whether every weight of ``model``'s networks is finite: its torch parameters, or SBX's flax train states."""
+    leaves = [p.detach().numpy() for p in model.policy.parameters()]
+    if not leaves:  # SBX: the policy is a torch module without torch parameters
+        import jax
+
+        states = [getattr(model.policy, name) for name in ("actor_state", "qf_state") if hasattr(model.policy, name)]
+        leaves = jax.tree_util.tree_leaves([state.params for state in states])
+    return bool(leaves) and all(np.isfinite(np.asarray(leaf)).all() for leaf in leaves)
 
 
 def convergence_episode(lengths: list[float], window: int = 100, tolerance: float = 0.1) -> int | None:
@@ -527,7 +540,9 @@ def _zoo_buffer(config: TuneConfig, hp: dict[str, Any], reward: dict[str, Any]) 
     YAML: HER's kwargs go to a HER buffer, the ranked buffer's to a ranked one."""
     env = make_env(config.env_id, config.variant, env_kwargs=hp.get("env_kwargs"), reward_kwargs=reward)
     try:
-        model = build_model(config.algo, env, config.variant, {**hp, "buffer_size": 100}, seed=0)
+        model = build_model(
+            config.algo, env, config.variant, {**hp, "buffer_size": 100}, seed=0, backend=config.backend
+        )
     finally:
         env.close()
     cls = type(model.replay_buffer)

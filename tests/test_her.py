@@ -207,6 +207,48 @@ def test_pickle_round_trip_continues_sampling_identically(tmp_path):
         np.testing.assert_array_equal(expected.rewards.numpy(), got.rewards.numpy())
 
 
+def _scan_pools(buffer):
+    """Each sampled set's transitions as a scan of every stored one lists them (the ranking of release 0.2.0): the
+    valid rows, each in its episode's tier, flat indices ascending."""
+    valid = buffer.ep_length > 0
+    rows, cols = np.nonzero(valid & (buffer.ep_start == np.arange(buffer.buffer_size)[:, None]))
+    starts, tiers = buffer._ranked
+    np.testing.assert_array_equal(starts, rows * buffer.n_envs + cols)  # the table holds the stored episodes
+    episode_tier = np.full(valid.shape, Tier.DROPPED, dtype=np.int8)
+    episode_tier[rows, cols] = tiers
+    transition_tier = np.where(valid, episode_tier[buffer.ep_start, np.arange(buffer.n_envs)], Tier.DROPPED)
+    return {tier: np.flatnonzero(transition_tier == tier) for tier in (Tier.PRIORITY, Tier.UNIFORM)}
+
+
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_the_episode_table_ranks_what_a_scan_of_every_transition_does(n_envs):
+    set_random_seed(0)
+    buffer = make(vec_env(n_envs), size=97)  # a size no episode length divides: episodes wrap past the end
+    for episode in range(60):  # over ten wraps, episodes of 3 to 9 steps (a partial one left at the end)
+        add_episode(buffer, episode, list(np.round(np.random.randn(np.random.randint(3, 10)), 1)))
+        if episode % 7 == 3:
+            assert 0 <= buffer.priority_share < 1  # ranks now: the tie-breaking draws come before the batch's
+            set_random_seed(episode)
+            flat = buffer._sample_flat(512)
+            scan = _scan_pools(buffer)
+            for tier, members in scan.items():
+                drawn = np.concatenate([buffer._draw(tier, 2000), members]) if len(members) else members
+                np.testing.assert_array_equal(np.unique(drawn), members)  # every member drawn, nothing else
+                assert buffer._stored(tier) == len(members)
+            if n_envs == 1:  # the same batches as the scan's: a draw u is the u-th member
+                set_random_seed(episode)
+                n = round(512 * buffer.priority_weight)
+                draws = [scan[Tier.PRIORITY][np.random.randint(0, len(scan[Tier.PRIORITY]), n)],
+                         scan[Tier.UNIFORM][np.random.randint(0, len(scan[Tier.UNIFORM]), 512 - n)]]  # fmt: skip
+                np.testing.assert_array_equal(flat, np.concatenate(draws)[np.random.permutation(512)])
+    # A pickle of a release without the table rebuilds it from SB3's arrays.
+    state = buffer.__getstate__()
+    del state["_episodes"]
+    old = EpisodeRankedHerReplayBuffer.__new__(EpisodeRankedHerReplayBuffer)
+    old.__setstate__(state)
+    assert old._episodes == buffer._episodes and len(buffer._episodes) >= 97 // 9
+
+
 @pytest.mark.parametrize(
     ("kwargs", "name"),
     [

@@ -93,4 +93,15 @@ def test_the_wheel_works_outside_the_checkout(tmp_path):
     run(*pip, f"{wheel}[export]", cwd=empty)
     exported = run(python, "-m", "sb3_hybrid_ddpg", "export", "run", cwd=empty).stdout
     assert (empty / "run" / "actor.onnx").is_file() and "largest difference from predict" in exported
+    # SBX: refused without its extra, naming it; with it, a run trained and tested on SBX's DDPG (run.json says so).
+    sbx_args = [*args[:-1], "sbx_run", "--hyperparams", tiny, "--backend", "sbx"]
+    refused = run(python, "-m", "sb3_hybrid_ddpg", "train", *sbx_args, cwd=empty, check=False)
+    assert refused.returncode == 2 and "pip install 'sb3-hybrid-ddpg[sbx]'" in refused.stderr
+    run(*pip, f"{wheel}[sbx]", cwd=empty)
+    assert "success rate" in run(python, "-m", "sb3_hybrid_ddpg", "train", *sbx_args, cwd=empty).stdout
+    assert json.loads((empty / "sbx_run" / "run.json").read_text())["backend"] == "sbx"
+    assert (
+        "success rate"
+        in run(python, "-m", "sb3_hybrid_ddpg", "evaluate", "sbx_run", "--episodes", "2", cwd=empty).stdout
+    )
     assert not any(empty.glob("*.egg-info"))  # nothing was built in the user's folder

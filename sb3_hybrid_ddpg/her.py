@@ -10,6 +10,7 @@ threshold, mixed into each batch at a fixed ratio).
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import numpy as np
@@ -276,6 +277,7 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
         starts = np.sort(np.fromiter(self._episodes, dtype=np.int64, count=len(self._episodes)))
         rows, cols = np.divmod(starts, self.n_envs)
         scores, trivial = self.episode_scores[rows, cols], self.episode_trivial[rows, cols]
+        lengths = self.ep_length[rows, cols].astype(np.int64)  # SB3 writes an episode's length into each of its rows
         n = len(rows)
         order = np.lexsort((np.random.random(n), scores))  # ascending score, ties in random order
         if self.fractions_of == "episodes":
@@ -283,7 +285,6 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
             candidates = kept[~trivial[kept]]
             n_priority = min(round(self.priority_fraction * len(kept)), len(candidates))
         else:  # whole episodes: the dropped ones stay within drop_fraction, the priority set just reaches its share
-            lengths = self.ep_length[rows, cols]
             n_drop = np.searchsorted(np.cumsum(lengths[order]), self.drop_fraction * lengths.sum(), side="right")
             kept = order[n_drop:]
             candidates = kept[~trivial[kept]]
@@ -292,7 +293,6 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
         tiers = np.full(n, Tier.DROPPED, dtype=np.int8)
         tiers[kept] = Tier.UNIFORM
         tiers[candidates[len(candidates) - n_priority :]] = Tier.PRIORITY
-        lengths = np.array([self._episodes[start] for start in starts.tolist()], dtype=np.int64)
         self._ranked = (starts, tiers)
         self._pools = {tier: self._runs(rows[tiers == tier], cols[tiers == tier], lengths[tiers == tier]) for tier in
                        (Tier.UNIFORM, Tier.PRIORITY)}  # fmt: skip
@@ -375,20 +375,39 @@ class EpisodeRankedHerReplayBuffer(SuccessTerminalHerReplayBuffer):
 
 def her_samples(buffer: HerReplayBuffer, flat: np.ndarray, env: VecNormalize | None = None) -> DictReplayBufferSamples:
     """The batch of ``buffer``'s transitions at flat indices ``row * n_envs + env``, the first ``her_ratio`` of them
-    relabelled, as SB3's ``HerReplayBuffer.sample`` builds it from its indices: the real ones first, then the
-    relabelled ones (``np.roll(flat, -int(her_ratio * len(flat)))`` is the batch's order)."""
-    batch_indices, env_indices = np.unravel_index(flat, buffer.ep_length.shape)
+    relabelled, as SB3's ``HerReplayBuffer.sample`` builds it from its indices (its ``_get_real_samples`` and
+    ``_get_virtual_samples``, in one pass over the stored arrays): the real ones first, then the relabelled ones
+    (``np.roll(flat, -int(her_ratio * len(flat)))`` is the batch's order)."""
     n_virtual = int(buffer.her_ratio * len(flat))
-    virtual_batch, real_batch = np.split(batch_indices, [n_virtual])
-    virtual_env, real_env = np.split(env_indices, [n_virtual])
-    real = buffer._get_real_samples(real_batch, real_env, env)
-    virtual = buffer._get_virtual_samples(virtual_batch, virtual_env, env)
-    return DictReplayBufferSamples(
-        observations={k: th.cat((real.observations[k], virtual.observations[k])) for k in virtual.observations},
-        actions=th.cat((real.actions, virtual.actions)),
-        next_observations={
-            k: th.cat((real.next_observations[k], virtual.next_observations[k])) for k in virtual.next_observations
-        },
-        dones=th.cat((real.dones, virtual.dones)),
-        rewards=th.cat((real.rewards, virtual.rewards)),
+    rows, envs = np.unravel_index(np.roll(flat, -n_virtual), buffer.ep_length.shape)
+    n_real = len(flat) - n_virtual
+    obs = {key: array[rows, envs] for key, array in buffer.observations.items()}
+    next_obs = {key: array[rows, envs] for key, array in buffer.next_observations.items()}
+    rewards = buffer.rewards[rows, envs].astype(np.float32)
+    if n_virtual:
+        virtual_rows, virtual_envs = rows[n_real:], envs[n_real:]
+        infos: Any = (
+            copy.deepcopy(buffer.infos[virtual_rows, virtual_envs])
+            if buffer.copy_info_dict
+            else [{} for _ in range(n_virtual)]
+        )
+        goals = buffer._sample_goals(virtual_rows, virtual_envs)
+        obs["desired_goal"][n_real:] = goals
+        next_obs["desired_goal"][n_real:] = goals  # the next observation's goal is the relabelled one too
+        assert buffer.env is not None, "HerReplayBuffer needs a VecEnv to compute the relabelled rewards"
+        rewards[n_real:] = buffer.env.env_method(
+            "compute_reward", next_obs["achieved_goal"][n_real:], goals, infos, indices=[0]
+        )[0].astype(np.float32)
+    goals_as_stored = obs["desired_goal"].copy()  # before normalisation: what success is measured against
+    normalized: Any = buffer._normalize_obs(obs, env), buffer._normalize_obs(next_obs, env)
+    samples = DictReplayBufferSamples(
+        observations={key: buffer.to_torch(value) for key, value in normalized[0].items()},
+        actions=buffer.to_torch(buffer.actions[rows, envs]),
+        next_observations={key: buffer.to_torch(value) for key, value in normalized[1].items()},
+        # Only the dones that are not timeouts, as SB3's.
+        dones=buffer.to_torch(buffer.dones[rows, envs] * (1 - buffer.timeouts[rows, envs])).reshape(-1, 1),
+        rewards=buffer.to_torch(buffer._normalize_reward(rewards.reshape(-1, 1), env)),
     )
+    if isinstance(buffer, SuccessTerminalHerReplayBuffer):
+        samples = buffer._terminal_at_success(samples, rows, envs, goals_as_stored)
+    return samples

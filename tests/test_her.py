@@ -3,13 +3,15 @@ import pickle
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch as th
 from gymnasium import spaces
 from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from sb3_hybrid_ddpg import EpisodeRankedHerReplayBuffer, HybridRewardWrapper, SuccessTerminalHerReplayBuffer
-from sb3_hybrid_ddpg.her import Tier
+from sb3_hybrid_ddpg.her import Tier, her_samples
+from sb3_hybrid_ddpg.prioritized import PrioritizedHerReplayBuffer
 
 LENGTH = 5  # steps per episode of PointGoal
 
@@ -247,6 +249,52 @@ def test_the_episode_table_ranks_what_a_scan_of_every_transition_does(n_envs):
     old = EpisodeRankedHerReplayBuffer.__new__(EpisodeRankedHerReplayBuffer)
     old.__setstate__(state)
     assert old._episodes == buffer._episodes and len(buffer._episodes) >= 97 // 9
+
+
+def _two_part_samples(buffer, flat, env=None):
+    """SB3's way to the batch of ``flat``: its ``_get_real_samples`` and ``_get_virtual_samples``, concatenated."""
+    rows, envs = np.unravel_index(flat, buffer.ep_length.shape)
+    n_virtual = int(buffer.her_ratio * len(flat))
+    virtual = buffer._get_virtual_samples(rows[:n_virtual], envs[:n_virtual], env)
+    real = buffer._get_real_samples(rows[n_virtual:], envs[n_virtual:], env)
+    return real, virtual
+
+
+@pytest.mark.parametrize(
+    "cls, kwargs",
+    [
+        (EpisodeRankedHerReplayBuffer, {}),
+        (EpisodeRankedHerReplayBuffer, {"terminate_on_success": True, "copy_info_dict": True}),
+        (SuccessTerminalHerReplayBuffer, {"goal_selection_strategy": "episode"}),
+        (PrioritizedHerReplayBuffer, {"n_sampled_goal": 2}),
+    ],
+)
+@pytest.mark.parametrize("normalize", [False, True])
+def test_the_one_pass_batch_is_sb3s_two_part_batch(cls, kwargs, normalize):
+    set_random_seed(0)
+    env = vec_env(2)
+    buffer = make(env, size=200, cls=cls, **kwargs)
+    for episode in range(50):  # wraps: old episodes overwritten
+        successes = [False] * (LENGTH - 1) + [episode % 3 == 0]
+        add_episode(buffer, episode, list(np.random.randn(LENGTH)), successes, speed=np.random.choice([0.1, 0.2]))
+    normalizer = VecNormalize(env, gamma=0.9) if normalize else None
+    if normalizer is not None:
+        normalizer.obs_rms["achieved_goal"].update(np.random.randn(100, 2))
+        normalizer.ret_rms.update(np.random.randn(100))
+    valid = np.flatnonzero(buffer.ep_length > 0)
+    flat = valid[np.random.randint(0, len(valid), 64)]
+    set_random_seed(5)
+    got = her_samples(buffer, flat, normalizer)
+    set_random_seed(5)
+    real, virtual = _two_part_samples(buffer, flat, normalizer)
+    for field in ("actions", "dones", "rewards"):
+        expected = th.cat((getattr(real, field), getattr(virtual, field))).numpy()
+        np.testing.assert_array_equal(getattr(got, field).numpy(), expected, err_msg=field)
+    for field in ("observations", "next_observations"):
+        for key in getattr(got, field):
+            expected = th.cat((getattr(real, field)[key], getattr(virtual, field)[key])).numpy()
+            np.testing.assert_array_equal(getattr(got, field)[key].numpy(), expected, err_msg=f"{field} {key}")
+    assert got.dones.sum() > 0 or not getattr(buffer, "terminate_on_success", False)  # success made some terminal
 
 
 @pytest.mark.parametrize(

@@ -200,9 +200,8 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
     import tempfile
 
     import torch
-    from stable_baselines3.common.callbacks import BaseCallback
 
-    from sb3_hybrid_ddpg.evaluation import evaluate
+    from sb3_hybrid_ddpg.callbacks import PeriodicEvaluation
     from sb3_hybrid_ddpg.runs import has_checkpoint, train_run
 
     torch.set_num_threads(1)  # two threads per process collapse as soon as anything else runs
@@ -242,15 +241,12 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
     test_env_kwargs = dict(job.get("test_env_kwargs", {}))  # the task's own settings (a success radius, say)
     if config.get("test_max_steps"):
         test_env_kwargs["max_episode_steps"] = config["test_max_steps"]
-    clock = {"start": time.perf_counter() - last["wall_s"], "evaluating": last["wall_s"] - last["train_s"]}
+    start = time.perf_counter() - last["wall_s"]
 
-    def is_test_step(steps: int) -> bool:
-        return steps % config["eval_every"] == 0 or steps in config["checkpoints"]
-
-    class Curve(BaseCallback):
+    class Curve(PeriodicEvaluation):
         def _on_training_start(self) -> None:
             tested = record["curve"][-1]["timesteps"] if record["curve"] else 0
-            if self.num_timesteps > tested and is_test_step(self.num_timesteps):  # a checkpoint its test did not reach
+            if self.num_timesteps > tested and self.is_test_step(self.num_timesteps):  # a checkpoint not yet tested
                 self.test()
             # Read back from what was built, not copied from the job: what the buffer actually took.
             model: Any = self.model
@@ -264,14 +260,9 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
                     {p.name: getattr(model.replay_buffer, p.name) for p in own if p.default is not p.empty}
                 )
 
-        def test(self) -> None:
-            begin = time.perf_counter()
-            steps = self.num_timesteps
-            n = config["checkpoint_episodes"] if steps in config["checkpoints"] else config["eval_episodes"]
-            result = evaluate(self.model, env_id, n_episodes=n, env_kwargs=test_env_kwargs)
-            clock["evaluating"] += time.perf_counter() - begin
-            wall = time.perf_counter() - clock["start"]
-            point = {**result, "timesteps": steps, "wall_s": wall, "train_s": wall - clock["evaluating"]}
+        def on_result(self, steps: int, result: dict[str, float]) -> None:
+            wall = time.perf_counter() - start
+            point = {**result, "timesteps": steps, "wall_s": wall, "train_s": wall - self.evaluating_s}
             buffer: Any = self.model.replay_buffer  # type: ignore[attr-defined]
             if hasattr(buffer, "priority_share"):  # EpisodeRankedHerReplayBuffer: the priority set's transitions
                 point["priority_share"] = buffer.priority_share
@@ -289,10 +280,11 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
                     record["episodes"].append(episode)
             stop = len(record["episodes"]) >= config.get("episodes", float("inf"))
             if stop or self.num_timesteps >= config["timesteps"]:  # stopped by the episodes, or the end: tested
-                if stop and self.num_timesteps not in config["checkpoints"]:
-                    config["checkpoints"] = [*config["checkpoints"], self.num_timesteps]
+                if stop and self.num_timesteps not in self.checkpoints:
+                    self.checkpoints.append(self.num_timesteps)
+                    config["checkpoints"] = list(self.checkpoints)  # the record says where the run was tested
                 self.test()
-            elif is_test_step(self.num_timesteps):
+            elif self.is_test_step(self.num_timesteps):
                 self.test()
             return not stop
 
@@ -301,6 +293,9 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
             if hasattr(buffer, "trivial_episodes"):  # EpisodeRankedHerReplayBuffer: how often one succeeds at once
                 record["episodes_trivial"] = [buffer.trivial_episodes, buffer.finished_episodes]
 
+    curve = Curve(env_id, config["eval_every"], config["eval_episodes"], test_env_kwargs, config["checkpoints"],
+                  config["checkpoint_episodes"])  # fmt: skip
+    curve.evaluating_s = last["wall_s"] - last["train_s"]  # a resumed run's tests so far
     try:
         train_run(
             run_dir,
@@ -319,11 +314,11 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
             eval_episodes=0,  # the tests above are the run's evaluation
             verbose=0,
             gym_packages=list(job.get("gym_packages", ())),
-            callbacks=[Curve()],
+            callbacks=[curve],
             backend=job.get("backend", "sb3"),
         )
     finally:
         if not shared:  # a worker elsewhere: its run folder goes with it, the record comes back to the driver
             shutil.rmtree(run_dir.parent, ignore_errors=True)
-    record["wall_s"] = time.perf_counter() - clock["start"]
+    record["wall_s"] = time.perf_counter() - start
     return record

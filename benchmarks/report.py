@@ -134,6 +134,36 @@ def per_section(answers: Summary) -> list[str]:
     return [*lines, "", "![PER throughput](img/per_throughput.png)", ""]
 
 
+def her_throughput_section(answers: Summary) -> list[str]:
+    """The episode-ranked HER buffer's add + sample against SB3's HerReplayBuffer at 1e6 (issue #43's goal: <= 0.5x)."""
+    path = RESULTS / "her_throughput.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    shutil.copy(RESULTS / "her_throughput.png", IMG / "her_throughput.png")
+    stock, ranked = (np.median(data["ms_per_step"][name]) for name in ("stock", "ranked"))
+    low, high = data["ratio_range"]
+    answers.append(
+        (
+            f"Does the episode-ranked HER buffer's add + sample cost ≤ 0.5× SB3's HerReplayBuffer at {data['size']:.0e}?",
+            f"{'yes' if data['ratio_median'] <= 0.5 else 'no'}: {data['ratio_median']:.2f}× ({low:.2f}–{high:.2f})",
+            "The episode-ranked HER buffer's cost (her_throughput)",
+        )
+    )
+    return [
+        "## The episode-ranked HER buffer's cost (her_throughput)",
+        "",
+        f"`python benchmarks/her_throughput.py --size {data['size']} --blocks {data['blocks']} --block {data['block']} "
+        f"--repeats {data['repeats']}` (commit `{data['commit']}`): one `add` and one `sample(256)` per step of "
+        f"50-step episodes, {data['size']:,} stored, the two buffers interleaved in a random order per block; "
+        f"SB3's HerReplayBuffer {stock:.2f} ms, EpisodeRankedHerReplayBuffer {ranked:.2f} ms per step (medians), "
+        f"ratio {data['ratio_median']:.2f}× (median over the repeats, range {low:.2f}–{high:.2f}).",
+        "",
+        "![HER buffer throughput](img/her_throughput.png)",
+        "",
+    ]
+
+
 def buffer_section(answers: Summary) -> list[str]:
     path = RESULTS / "buffer_throughput.json"
     if not path.exists():
@@ -542,8 +572,13 @@ def sbx_section(answers: Summary, name: str = SBX) -> list[str]:
     rows, verdicts = [], []
     for task, methods in runs.items():
         for method, sbx_runs in methods.items():
-            base = method.removesuffix(":backend=sbx")
-            if base == method or base not in methods:
+            name, _, text = method.partition(":")
+            rest = ",".join(item for item in text.split(",") if item != "backend=sbx")
+            if rest == text:  # an SB3 run
+                continue
+            # Its SB3 twin with the same overrides, else the method as the studies run it (SB3, no overrides).
+            base = next((m for m in (f"{name}:{rest}" if rest else name, name) if m in methods), None)
+            if base is None:
                 continue
             sb3_runs = methods[base]
             sbx_final, sb3_final = map(lambda rs: [generalization.final(r) for r in rs], (sbx_runs, sb3_runs))
@@ -552,11 +587,11 @@ def sbx_section(answers: Summary, name: str = SBX) -> list[str]:
                 [r["curve"][-1]["train_s"] for r in sb3_runs]
             )
             rows.append(
-                f"| {task} | `{base}` | {len(sb3_runs)} / {len(sbx_runs)} | "
+                f"| {task} | `{method}` against `{base}` | {len(sb3_runs)} / {len(sbx_runs)} | "
                 + " | ".join("{:.0%} [{:.0%}, {:.0%}]".format(*iqm_ci(v)) for v in (sb3_final, sbx_final))
                 + f" | {probability:.2f} (p = {p_value:.2f}) | {verdict(probability, p_value)} | {seconds:.2f}× |"
             )
-            verdicts.append(f"{task} `{base}`: {verdict(probability, p_value)}")
+            verdicts.append(f"{task} `{method}`: {verdict(probability, p_value)}")
     if not rows:
         return []
     answers.append(
@@ -572,7 +607,7 @@ def sbx_section(answers: Summary, name: str = SBX) -> list[str]:
         "",
         *provenance(records),
         "",
-        "| task | method | seeds (SB3 / SBX) | SB3 final success | SBX final success | P(SBX > SB3) | verdict | "
+        "| task | SBX method against SB3 method | seeds (SB3 / SBX) | SB3 final success | SBX final success | P(SBX > SB3) | verdict | "
         "training seconds, SBX / SB3 |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
         *rows,
@@ -1122,6 +1157,7 @@ def main() -> None:
     sections = [
         *env_section(answers),
         *buffer_section(answers),
+        *her_throughput_section(answers),
         *per_section(answers),
         *tune_section(),
         *ablation_section(answers, "ablation"),

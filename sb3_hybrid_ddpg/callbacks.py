@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import time
+from collections.abc import Iterable
+from typing import Any
+
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from .evaluation import evaluate
 from .wrappers import TERM_NAMES
 
 
@@ -43,3 +48,56 @@ class RewardTermsCallback(BaseCallback):
                 self.episodes.append(episode)
                 self._sums[env_index] = 0.0
         return True
+
+
+class PeriodicEvaluation(BaseCallback):
+    """Deterministic test episodes every ``eval_every`` env steps, as :func:`~sb3_hybrid_ddpg.evaluation.evaluate`
+    runs them, each result handed to :meth:`on_result`; the seconds spent testing are kept apart from training's.
+    The benchmarks' learning curves and the tuning trials' reports are this callback.
+
+    :param env_id: the env tested (built for each test, as ``evaluate`` builds it)
+    :param eval_every: env steps between two tests
+    :param n_episodes: test episodes per test
+    :param env_kwargs: keywords of the test env (its step limit, a success radius)
+    :param checkpoints: env steps also tested, with ``checkpoint_episodes`` episodes
+    :param checkpoint_episodes: test episodes at the checkpoints (default: ``n_episodes``)
+    """
+
+    def __init__(
+        self,
+        env_id: str,
+        eval_every: int,
+        n_episodes: int,
+        env_kwargs: dict[str, Any] | None = None,
+        checkpoints: Iterable[int] = (),
+        checkpoint_episodes: int | None = None,
+    ) -> None:
+        super().__init__()
+        self.env_id, self.eval_every, self.n_episodes = env_id, eval_every, n_episodes
+        self.env_kwargs = dict(env_kwargs or {})
+        self.checkpoints = list(checkpoints)
+        self.checkpoint_episodes = checkpoint_episodes or n_episodes
+        #: The latest test's result, and the seconds all tests took.
+        self.last: dict[str, float] = {}
+        self.evaluating_s = 0.0
+
+    def is_test_step(self, steps: int) -> bool:
+        return steps % self.eval_every == 0 or steps in self.checkpoints
+
+    def _on_step(self) -> bool:
+        if self.is_test_step(self.num_timesteps):
+            self.test()
+        return True
+
+    def test(self) -> dict[str, float]:
+        """Test the model now; hand the result to :meth:`on_result` and return it."""
+        begin = time.perf_counter()
+        steps = self.num_timesteps
+        n = self.checkpoint_episodes if steps in self.checkpoints else self.n_episodes
+        self.last = evaluate(self.model, self.env_id, n_episodes=n, env_kwargs=self.env_kwargs)
+        self.evaluating_s += time.perf_counter() - begin
+        self.on_result(steps, self.last)
+        return self.last
+
+    def on_result(self, steps: int, result: dict[str, float]) -> None:
+        """Called with each test's result (a subclass records or reports it)."""

@@ -24,6 +24,7 @@ from optuna.storages.journal import JournalFileBackend
 from optuna.trial import TrialState
 from stable_baselines3.common.callbacks import BaseCallback
 
+from .callbacks import PeriodicEvaluation
 from .config import VARIANTS, load_hyperparams, reward_kwargs_of, zoo_dict
 from .evaluation import evaluate
 from .factory import build_model, make_env
@@ -129,28 +130,20 @@ def apply_params(hyperparams: dict[str, Any], params: dict[str, Any]) -> tuple[d
     return hp, reward
 
 
-class _ReportEvaluations(BaseCallback):
+class _ReportEvaluations(PeriodicEvaluation):
     """Evaluate every ``eval_every`` steps, report to the trial and stop it when the pruner says so."""
 
     def __init__(self, trial: optuna.Trial, config: TuneConfig, offset: int = 0) -> None:
-        super().__init__()
-        self.trial, self.config, self.offset = trial, config, offset
-        self.last: dict[str, float] = {}
-
-    def _on_step(self) -> bool:
-        if self.num_timesteps % self.config.eval_every:
-            return True
-        self.last = evaluate(
-            self.model,
-            self.config.env_id,
-            n_episodes=self.config.eval_episodes,
-            env_kwargs={"max_episode_steps": self.config.eval_max_episode_steps},
+        super().__init__(
+            config.env_id, config.eval_every, config.eval_episodes, {"max_episode_steps": config.eval_max_episode_steps}
         )
+        self.trial, self.config, self.offset = trial, config, offset
+
+    def on_result(self, steps: int, result: dict[str, float]) -> None:
         # The n-th seed of a trial reports at steps n * timesteps + t: the same seed index of every trial is compared.
-        self.trial.report(score(self.last, self.config), self.offset + self.num_timesteps)
+        self.trial.report(score(result, self.config), self.offset + steps)
         if self.trial.should_prune():
             raise optuna.TrialPruned()
-        return True
 
 
 def score(result: dict[str, float], config: TuneConfig) -> float:

@@ -49,9 +49,13 @@ def test_the_first_example_trains_the_shipped_kuka_entry():
 ROOT = Path(__file__).resolve().parents[1]
 #: Pages that benchmark scripts write (and their fragments): every figure in them comes from a stored record.
 GENERATED = {"benchmarks.md", "generalization.md", "tuning_study.md"}
-#: What a measured figure looks like when typed: a decimal percentage, a spread, a p-value, a ratio, a time per step.
+#: What a measured figure looks like when typed: a decimal percentage, a spread, a p-value, a ratio, a time per step;
+#: and the worded claims: a count of seeds, an IQM, a probability of improvement, a success rate as an integer
+#: percentage ("reaches 95 %" is a threshold, not a measurement, and passes).
 TYPED_FIGURE = re.compile(
     r"\d+\.\d+ ?%|% ?± ?\d|± ?\d+(\.\d+)? ?%|\bp = 0\.\d|\d\.\d+\u00d7|\d\.\d+ ?x\b|\d+(\.\d+)? ?ms\b"
+    r"|\b\d+ ?(/|of) ?\d+ seeds\b|\bIQM (of )?\d|P\([^)]*\) ?(=|≈|of)? ?0\.\d"
+    r"|(final success|success rate|test success)( IQM)?( of| at| was| is)? \d+ ?%"
 )
 HAND_WRITTEN = [
     ROOT / "README.md",
@@ -60,6 +64,23 @@ HAND_WRITTEN = [
     *sorted((ROOT / "sb3_hybrid_ddpg").rglob("*.py")),
     *sorted((ROOT / "envs").rglob("*.py")),
 ]
+
+
+@pytest.mark.parametrize(
+    "line, typed",
+    [
+        ("DDPG + HER reached 95 % on 10/10 seeds", True),
+        ("7 of 10 seeds collapsed", True),
+        ("IQM 8,333 env steps", True),
+        ("P(fewer) = 0.83", True),
+        ("its final success 93 % over seeds", True),
+        ("a ratio of 2.31x", True),
+        ("the entry reaches 95 % in fewer steps", False),
+        ("10 seeds for each method, 5 for the rest", False),
+    ],
+)
+def test_the_typed_figure_guard_tells_claims_from_settings(line, typed):
+    assert bool(TYPED_FIGURE.search(line)) is typed
 
 
 @pytest.mark.parametrize("path", HAND_WRITTEN, ids=lambda path: str(path.relative_to(ROOT)))

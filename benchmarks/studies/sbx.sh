@@ -6,6 +6,10 @@ set -euo pipefail
 # 1. PandaReach-v3 (5k steps, about 2 minutes a run), 5 seeds.
 python benchmarks/run.py --task PandaReach-v3 --study sbx --seeds 0 1 2 3 4 --workers 2 \
   --methods td3_her td3_her:backend=sbx td3_her_ranked td3_her_ranked:backend=sbx
+# 1b. The lever of benchmarks/step_profile.py: SBX with 16 env steps per call (train_freq = gradient_steps = 16: the
+#     same updates per env step, in bursts), against SB3 as the studies run it.
+python benchmarks/run.py --task PandaReach-v3 --study sbx --seeds 0 1 2 3 4 --workers 2 \
+  --methods td3_her_ranked:backend=sbx,train_freq=16,gradient_steps=16
 # 2. The precise reach (50k steps, about 10 minutes a run), 5 seeds.
 python benchmarks/run.py --task KukaReachPrecise --study sbx --seeds 0 1 2 3 4 --workers 2 \
   --methods td3_her td3_her:backend=sbx td3_her_ranked td3_her_ranked:backend=sbx

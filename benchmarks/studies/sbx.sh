@@ -13,3 +13,7 @@ python benchmarks/run.py --task PandaReach-v3 --study sbx --seeds 0 1 2 3 4 --wo
 # 2. The precise reach (50k steps, about 10 minutes a run), 5 seeds.
 python benchmarks/run.py --task KukaReachPrecise --study sbx --seeds 0 1 2 3 4 --workers 2 \
   --methods td3_her td3_her:backend=sbx td3_her_ranked td3_her_ranked:backend=sbx
+# 3. The lever against today's TD3 + HER on PandaPush-v3 (100k steps; issue #43's no-loss check, 10 seeds): about 4 hours
+#    on 2 cores.
+python benchmarks/run.py --task PandaPush-v3 --study sbx --seeds 0 1 2 3 4 5 6 7 8 9 --workers 2 \
+  --methods td3_her td3_her:backend=sbx,train_freq=16,gradient_steps=16

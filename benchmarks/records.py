@@ -3,7 +3,9 @@
 A record (``grid.train_curve``'s) is two files: ``<name>.json`` holds the run's settings, its ``curve`` (one test per
 point), ``command``, ``commit`` and ``versions``; ``<name>.episodes.json.gz`` its training episodes, as columns
 (:data:`EPISODE_KEYS`), compressed: no page shows them one by one, and they were most of the records' size in git.
-:func:`load` gives the record whole again, with ``episodes`` as a list of dicts.
+:func:`load` gives the record whole again, with ``episodes`` as a list of dicts. An evaluation record (the
+robustness grid's, ``robustness.evaluate_model``) keeps its cells' per-episode lists the same way, in
+``<name>.cells.json.gz`` (:func:`save_evaluation`, :func:`load_evaluation`).
 """
 
 from __future__ import annotations
@@ -30,23 +32,49 @@ def episodes_path(path: Path) -> Path:
     return path.with_name(f"{path.stem}.episodes.json.gz")
 
 
-def save(path: Path, record: dict[str, Any]) -> None:
-    """Write ``record`` as its two files, each atomically, the episodes first (a reader of the ``.json`` never
-    finds episodes older than it); the gzip has no timestamp, so the same record gives the same bytes."""
-    episodes = record.get("episodes", [])
-    columns = {key: [e[key] for e in episodes] for key in EPISODE_KEYS}
-    side = episodes_path(path)
+def _write_side(side: Path, data: Any) -> None:
+    """``data`` as compressed JSON, atomically; no timestamp in the gzip, so the same data gives the same bytes."""
     partial = side.with_name(f".{side.name}.partial")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial.write_bytes(gzip.compress(json.dumps(columns, separators=(",", ":"), allow_nan=False).encode(), mtime=0))
+    side.parent.mkdir(parents=True, exist_ok=True)
+    partial.write_bytes(gzip.compress(json.dumps(data, separators=(",", ":"), allow_nan=False).encode(), mtime=0))
     os.replace(partial, side)
-    save_json(path, {**{k: v for k, v in record.items() if k != "episodes"}, "schema": SCHEMA})
 
 
-def load(path: Path) -> dict[str, Any]:
+def _read(path: Path) -> dict[str, Any]:
     record = json.loads(path.read_text())
     if record.get("schema") != SCHEMA:
         raise ValueError(f"{path} is a schema {record.get('schema', 1)} record; this code reads schema {SCHEMA}")
+    return record
+
+
+def save(path: Path, record: dict[str, Any]) -> None:
+    """Write ``record`` as its two files, each atomically, the episodes first (a reader of the ``.json`` never
+    finds episodes older than it)."""
+    episodes = record.get("episodes", [])
+    _write_side(episodes_path(path), {key: [e[key] for e in episodes] for key in EPISODE_KEYS})
+    save_json(path, {**{k: v for k, v in record.items() if k != "episodes"}, "schema": SCHEMA})
+
+
+def cells_path(path: Path) -> Path:
+    return path.with_name(f"{path.stem}.cells.json.gz")
+
+
+def save_evaluation(path: Path, record: dict[str, Any]) -> None:
+    """Write an evaluation record as two files: each cell's per-episode lists compressed, then the rest."""
+    cells = record["cells"]
+    _write_side(cells_path(path), {c: {k: v for k, v in f.items() if isinstance(v, list)} for c, f in cells.items()})
+    summary = {c: {k: v for k, v in f.items() if not isinstance(v, list)} for c, f in cells.items()}
+    save_json(path, {**record, "cells": summary, "schema": SCHEMA})
+
+
+def load_evaluation(path: Path) -> dict[str, Any]:
+    record = _read(path)
+    lists = json.loads(gzip.decompress(cells_path(path).read_bytes()))
+    return {**record, "cells": {c: {**f, **lists[c]} for c, f in record["cells"].items()}}
+
+
+def load(path: Path) -> dict[str, Any]:
+    record = _read(path)
     columns = json.loads(gzip.decompress(episodes_path(path).read_bytes()))
     rows = zip(*(columns[key] for key in EPISODE_KEYS), strict=True)
     return {**record, "episodes": [dict(zip(EPISODE_KEYS, row, strict=True)) for row in rows]}

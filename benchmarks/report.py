@@ -145,7 +145,7 @@ def her_throughput_section(answers: Summary) -> list[str]:
     low, high = data["ratio_range"]
     answers.append(
         (
-            f"Does the episode-ranked HER buffer's add + sample cost ≤ 0.5× SB3's HerReplayBuffer at {data['size']:.0e}?",
+            f"Does the episode-ranked HER buffer's add + sample cost ≤ 0.5× SB3's HerReplayBuffer at {data['size']:,} stored?",
             f"{'yes' if data['ratio_median'] <= 0.5 else 'no'}: {data['ratio_median']:.2f}× ({low:.2f}–{high:.2f})",
             "The episode-ranked HER buffer's cost (her_throughput)",
         )
@@ -154,7 +154,8 @@ def her_throughput_section(answers: Summary) -> list[str]:
         "## The episode-ranked HER buffer's cost (her_throughput)",
         "",
         f"`python benchmarks/her_throughput.py --size {data['size']} --blocks {data['blocks']} --block {data['block']} "
-        f"--repeats {data['repeats']}` (commit `{data['commit']}`): one `add` and one `sample(256)` per step of "
+        f"--repeats {data['repeats']}` (commit `{data['commit']}`{' with uncommitted edits' * data['dirty']}): one "
+        "`add` and one `sample(256)` per step of "
         f"50-step episodes, {data['size']:,} stored, the two buffers interleaved in a random order per block; "
         f"SB3's HerReplayBuffer {stock:.2f} ms, EpisodeRankedHerReplayBuffer {ranked:.2f} ms per step (medians), "
         f"ratio {data['ratio_median']:.2f}× (median over the repeats, range {low:.2f}–{high:.2f}).",
@@ -414,7 +415,8 @@ def step_profile_section(answers: Summary) -> list[str]:
     return [
         "## Where a HER step goes (step_profile)",
         "",
-        f"`python benchmarks/{data['command']}` (commit `{data['commit']}`, {data['machine']['cpus']} CPUs, "
+        f"`python benchmarks/{data['command']}` (commit `{data['commit']}`{' with uncommitted edits' * data['dirty']}, "
+        f"{data['machine']['cpus']} CPUs, "
         f"1-minute load average {min(data['load_average']):.1f}–{max(data['load_average']):.1f}): ms per env step, "
         f"medians of {data['repeats']} repeats of {data['steps']} steps; *floor*: the gradient step's matrix products "
         f"at this core's measured {np.median(data['matmul_gflops']):.0f} GFLOP/s.",
@@ -572,12 +574,12 @@ def sbx_section(answers: Summary, name: str = SBX) -> list[str]:
     rows, verdicts = [], []
     for task, methods in runs.items():
         for method, sbx_runs in methods.items():
-            name, _, text = method.partition(":")
+            plain, _, text = method.partition(":")
             rest = ",".join(item for item in text.split(",") if item != "backend=sbx")
             if rest == text:  # an SB3 run
                 continue
             # Its SB3 twin with the same overrides, else the method as the studies run it (SB3, no overrides).
-            base = next((m for m in (f"{name}:{rest}" if rest else name, name) if m in methods), None)
+            base = next((m for m in (f"{plain}:{rest}" if rest else plain, plain) if m in methods), None)
             if base is None:
                 continue
             sb3_runs = methods[base]

@@ -22,7 +22,8 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from sb3_hybrid_ddpg.rundir import save_json
+
+from records import save_evaluation
 
 import grid
 from common import RESULTS
@@ -127,7 +128,7 @@ def main(argv: list[str] | None = None) -> None:
         if not todo:
             raise SystemExit(f"no kept model in {RESULTS / args.study}/runs: train the study first")
         failed = grid.run_grid(
-            evaluate_model, todo, RESULTS / f"{args.study}_grid", args.address, args.workers, save=save_json
+            evaluate_model, todo, RESULTS / f"{args.study}_grid", args.address, args.workers, save=save_evaluation
         )
         if failed:
             raise SystemExit(f"{failed} models failed; run the command again to retry them")

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from records import load_evaluation
 from robustness import CELLS, FACTORS, RADII
 
 from common import RESULTS, compare, iqm_ci, provenance, verdict
@@ -56,7 +57,7 @@ def per_seed(cell: dict[str, Any]) -> dict[str, float]:
 
 def load(study: str) -> tuple[dict[str, dict[str, dict[str, list[float]]]], list[dict[str, Any]]]:
     """method -> cell -> metric -> per-seed values (seed order), and the records."""
-    records = [json.loads(p.read_text()) for p in sorted((RESULTS / f"{study}_grid").glob("*.json"))]
+    records = [load_evaluation(p) for p in sorted((RESULTS / f"{study}_grid").glob("*.json"))]
     table: dict[str, dict[str, dict[str, list[float]]]] = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
     for record in sorted(records, key=lambda r: (r["method"], r["seed"])):
         for cell, figures in record["cells"].items():

@@ -670,7 +670,7 @@ def test_the_robustness_page_judges_each_cell_against_the_original(tmp_path: Pat
     grid_folder.mkdir(parents=True)
     for seed in range(5):
         for method, held in (("original", 0.0), ("ranked", 1.0), ("hybrid", 0.0 if seed % 2 else 0.1)):
-            (grid_folder / f"{method}_seed{seed}.json").write_text(json.dumps(_robustness_record(method, seed, held)))
+            records.save_evaluation(grid_folder / f"{method}_seed{seed}.json", _robustness_record(method, seed, held))
     monkeypatch.setattr(robustness_page, "RESULTS", tmp_path / "results")
     monkeypatch.setattr(robustness_page, "DOCS", tmp_path / "docs")
     (tmp_path / "docs" / "generated").mkdir(parents=True)

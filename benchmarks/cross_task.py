@@ -146,11 +146,11 @@ def main() -> None:
     grid.add_arguments(parser)
     args = parser.parse_args()
     if not args.report:
-        run(args)
-    if args.study == "cross_task":
-        import generalization
+        run(args)  # a run writes records, never a page: python benchmarks/report.py writes them all
+        return
+    import generalization
 
-        print(f"wrote {generalization.write(RESULTS / args.study, DOCS / 'generalization.md')}")
+    print(f"wrote {generalization.write(RESULTS / args.study, DOCS / 'generalization.md')}")
 
 
 if __name__ == "__main__":

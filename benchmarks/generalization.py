@@ -1,4 +1,4 @@
-"""docs/generalization.md from results/cross_task: python benchmarks/cross_task.py --report
+"""docs/generalization.md from results/cross_task: python benchmarks/report.py (with every other page), or python benchmarks/cross_task.py --report
 
 Nothing in the page is typed by hand: tables, verdicts and the summary come from the saved runs. Statistics
 (scipy): the interquartile mean over seeds (``trim_mean(x, 0.25)``) with a percentile-bootstrap 95 % interval,

@@ -1,6 +1,8 @@
-"""Write docs/benchmarks.md and its figures from the saved results: python benchmarks/report.py
+"""Write the generated pages of docs/ and their figures from the saved results: python benchmarks/report.py
 
-Nothing in that page is typed by hand: every number comes from benchmarks/results/*.json.
+docs/benchmarks.md and its fragments (docs/generated/), docs/generalization.md and the robustness fragments; running
+a study writes no page. Nothing in them is typed by hand: every number comes from benchmarks/results/. (The tuning
+study's page comes from its Optuna storage: python benchmarks/tune_study.py report.)
 """
 
 from __future__ import annotations
@@ -1201,6 +1203,12 @@ def main() -> None:
     ]
     (DOCS / "benchmarks.md").write_text("\n".join(lines).rstrip() + "\n")
     print(f"wrote {DOCS / 'benchmarks.md'} and, for the pages that include a section, {write_fragments(sections)}")
+    import robustness_page
+
+    import generalization
+
+    print(f"wrote {generalization.write(RESULTS / 'cross_task', DOCS / 'generalization.md')}")
+    print(f"wrote {robustness_page.write(docs=DOCS)}")
 
 
 def write_fragments(sections: list[str]) -> Path:

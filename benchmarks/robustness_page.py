@@ -208,7 +208,9 @@ def latency_lines(name: str = "actor_latency") -> list[str]:
     return lines
 
 
-def write(study: str = "robustness") -> Path:
+def write(study: str = "robustness", docs: Path | None = None) -> Path:
+    """``docs/generated/robustness.md`` and ``actor_latency.md`` (and the figure) from the records of ``study``."""
+    docs = docs or DOCS
     table, records = load(study)
     methods = [m for m in LABELS if m in table] + sorted(set(table) - set(LABELS))
     seeds = ", ".join(f"{m} {len(table[m]['nominal']['success'])}" for m in methods)
@@ -229,9 +231,9 @@ def write(study: str = "robustness") -> Path:
     for method in methods:
         lines += [f"### {LABELS.get(method, method)}", "", *detail_table(table, method), ""]
     lines += ["### Commands", "", *provenance(records), ""]
-    out = DOCS / "generated" / "robustness.md"
+    out = docs / "generated" / "robustness.md"
     out.write_text("\n".join(lines))
-    (DOCS / "generated" / "actor_latency.md").write_text("\n".join([*latency_lines(), ""]))
+    (docs / "generated" / "actor_latency.md").write_text("\n".join([*latency_lines(), ""]))
     if records:
-        plot(table, methods, DOCS / "img" / "robustness.png")
+        plot(table, methods, docs / "img" / "robustness.png")
     return out

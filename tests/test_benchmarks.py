@@ -389,21 +389,20 @@ def test_the_speed_screens_and_the_critic_probe_pages_report_their_records(tmp_p
 
 
 def test_the_pages_reproduce_from_the_stored_records(tmp_path: Path, monkeypatch) -> None:
-    """docs/benchmarks.md, its fragments and docs/generalization.md are what the generators make of the records in
+    """docs/benchmarks.md, its fragments and docs/generalization.md are what report.py makes of the records in
     benchmarks/results/ as committed: no figure on them is typed by hand or left behind by a study that moved on."""
     import report
-
-    import generalization
+    import robustness_page
 
     docs = BENCHMARKS.parent / "docs"
     monkeypatch.setattr(report, "DOCS", tmp_path)
+    monkeypatch.setattr(robustness_page, "DOCS", tmp_path / "elsewhere")  # report.py passes its own folder
     monkeypatch.setattr(report, "IMG", tmp_path / "img")
     report.main()
     assert (tmp_path / "benchmarks.md").read_text() == (docs / "benchmarks.md").read_text()
     for fragment in sorted((tmp_path / "generated").glob("*.md")):
         assert fragment.read_text() == (docs / "generated" / fragment.name).read_text(), fragment.name
-    page = generalization.write(common.RESULTS / "cross_task", tmp_path / "generalization.md")
-    assert page.read_text() == (docs / "generalization.md").read_text()
+    assert (tmp_path / "generalization.md").read_text() == (docs / "generalization.md").read_text()
 
 
 def test_the_tuning_study_page_reproduces_from_its_storage(tmp_path: Path) -> None:

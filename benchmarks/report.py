@@ -400,7 +400,7 @@ def step_profile_section(answers: Summary) -> list[str]:
     baseline, median = data["configs"][0], data["median_ms"]
     rows = [
         f"| `{config}` | " + " | ".join(f"{row[p]:.2f}" for p in parts)
-        + f" | {row['total'] / median[baseline]['total']:.2f} | {row['gradient_floor']:.2f} |"
+        + f" | {1000 / row['total']:.0f} | {row['total'] / median[baseline]['total']:.2f} | {row['gradient_floor']:.2f} |"
         for config, row in median.items()
     ]  # fmt: skip
     best = min(median, key=lambda c: median[c]["total"])
@@ -423,8 +423,8 @@ def step_profile_section(answers: Summary) -> list[str]:
         f"medians of {data['repeats']} repeats of {data['steps']} steps; *floor*: the gradient step's matrix products "
         f"at this core's measured {np.median(data['matmul_gflops']):.0f} GFLOP/s.",
         "",
-        "| config | env | act | add | sample | gradient | loop | total | / first | gradient floor |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| config | env | act | add | sample | gradient | loop | total | env steps/s | / first | gradient floor |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         *rows,
         "",
         "![step profile](img/step_profile.png)",

@@ -44,13 +44,13 @@ def test_changed_hyperparams_names_each_key_the_job_now_resolves_otherwise(tmp_p
 
 
 def test_a_grid_run_stopped_mid_run_resumes_from_its_checkpoint(tmp_path: Path, monkeypatch) -> None:
-    from sb3_hybrid_ddpg import evaluation
+    from sb3_hybrid_ddpg import callbacks
 
     import cross_task
 
     job = {**cross_task.job("Pendulum-v1", "ddpg_ranked", 0, smoke=True), "folder": str(tmp_path)}
     (tmp_path / "Pendulum-v1").mkdir()
-    real, calls = evaluation.evaluate, []
+    real, calls = callbacks.evaluate, []
 
     def interrupted_once(*args, **kwargs):  # Ctrl-C in the second test: train_run writes a checkpoint at its step
         calls.append(1)
@@ -58,7 +58,7 @@ def test_a_grid_run_stopped_mid_run_resumes_from_its_checkpoint(tmp_path: Path, 
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(evaluation, "evaluate", interrupted_once)
+    monkeypatch.setattr(callbacks, "evaluate", interrupted_once)  # the grid's periodic test (PeriodicEvaluation)
     with pytest.raises(KeyboardInterrupt):
         grid.train_curve(dict(job))
     assert [c["timesteps"] for c in json.loads((tmp_path / f"{job['name']}.json").read_text())["curve"]] == [100]

@@ -159,11 +159,11 @@ def use_backend(backend: str, threads: int) -> None:
 def train(args: argparse.Namespace) -> dict[str, Any]:
     require_extra("train", "extra")  # TensorBoard logs, the learning-curve plot, the progress bar
 
-    use_backend(args.backend, args.threads)
     args.variant = variant_of(args.reward, args.buffer, args.variant)
     import_packages(args.gym_packages)
     args.env = resolve_env_id(args.env)  # "KukaReach": KukaReach-v0, its folder and its YAML entry
     out = Path(args.output_dir or default_output_dir(args.algo, args.env, args.variant, args.seed))
+    use_backend(_run_backend(out) if args.resume else args.backend, args.threads)  # --resume: the run's backend
     hyperparams = _json_argument("--hyperparams", args.hyperparams)
     try:
         result = train_run(
@@ -205,6 +205,15 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         raise SystemExit(_exit_status(stop)) from None
     print_result(result, out / "model.zip")
     return result
+
+
+def _run_backend(out: Path) -> str:
+    """The backend ``run.json`` in ``out`` records (``sb3`` where it records none or cannot be read: train_run says
+    what is wrong with it)."""
+    try:
+        return str(json.loads((out / "run.json").read_text()).get("backend", "sb3"))
+    except (OSError, ValueError, AttributeError):
+        return "sb3"
 
 
 def writable_folder(option: str, folder: Path) -> None:

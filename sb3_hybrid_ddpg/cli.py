@@ -144,12 +144,14 @@ def require_extra(what: str, extra: str) -> None:
         raise UsageError(f"{what} needs {', '.join(missing)}: pip install 'sb3-hybrid-ddpg[{extra}]'")
 
 
-def use_backend(backend: str, threads: int) -> None:
+def use_backend(backend: str, threads: int | None) -> None:
     """``--backend``'s extra checked, and ``--threads`` applied to it: torch's threads, and JAX's where it is SBX (its
-    CPU client reads ``XLA_FLAGS`` once, at the first computation; a user's own ``XLA_FLAGS`` is left as it is)."""
-    import torch
+    CPU client reads ``XLA_FLAGS`` once, at the first computation; a user's own ``XLA_FLAGS`` is left as it is).
+    ``threads`` None (``evaluate``, which has no ``--threads``): the libraries' own defaults."""
+    if threads is not None:
+        import torch
 
-    torch.set_num_threads(threads)
+        torch.set_num_threads(threads)
     if backend == "sbx":
         require_extra("--backend sbx", "sbx")
         if threads == 1:
@@ -290,7 +292,7 @@ def evaluate_command(args: argparse.Namespace) -> dict[str, Any]:
         import_packages(run.get("gym_packages", []))  # the modules that registered the run's env
     algo = args.algo or run.get("algo", "ddpg")
     backend = args.backend or run.get("backend", "sb3")
-    use_backend(backend, 1)
+    use_backend(backend, None)
     env_id = resolve_env_id(args.env or run.get("env_id", DEFAULT_ENV))  # unknown: a bad argument (exit 2)
     if gif is not None:  # before the test episodes: a display that cannot render fails now, not after them
         check_rendering(env_id)

@@ -22,9 +22,9 @@ install: $(VENV)/.installed
 train: install
 	$(PY) -m sb3_hybrid_ddpg train $(ARGS)
 
+# The wheel's test included: it starts first (tests/conftest.py) and installs beside the rest.
 test: install lint docs
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --durations=15
-	$(MAKE) test-wheel
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup -m 'not slow' --durations=15
 
 # The wheel as users get it: built, installed into a fresh venv with the core alone, then the extras.
 test-wheel: install

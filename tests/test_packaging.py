@@ -4,9 +4,13 @@ import sysconfig
 import venv
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
+# Both build in the checkout (build/, *.egg-info): one pytest -n worker runs them, one after the other.
+@pytest.mark.xdist_group("builds")
 def test_wheel_installs_into_a_fresh_venv_and_makes_the_env(tmp_path):
     wheel_dir = tmp_path / "wheels"
     subprocess.run(

@@ -130,10 +130,17 @@ def test_two_workers_share_one_storage(tmp_path):
 def test_interrupted_study_resumes_where_it_stopped(tmp_path):
     storage = f"sqlite:///{tmp_path / 'tune.db'}"
     command = tune_command(storage, 3, "--output-dir", str(tmp_path), timesteps=600)
-    process = subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+    # faulthandler: a process still running long after Ctrl-C is made to print its threads' stacks (SIGABRT).
+    process = subprocess.Popen(
+        command, cwd=tmp_path, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONFAULTHANDLER": "1"}
+    )
     wait_until(storage, lambda s: finished(s) and any(t.state == TrialState.RUNNING for t in s.trials))
     process.send_signal(signal.SIGINT)
-    _, err = process.communicate(timeout=120)
+    try:
+        _, err = process.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        process.send_signal(signal.SIGABRT)
+        pytest.fail(f"still running 60 s after SIGINT; its stacks:\n{process.communicate(timeout=30)[1][-8000:]}")
     assert process.returncode == 130, err[-2000:]
     # One line, not Optuna's warning with the Ctrl-C's whole traceback.
     assert "error: KeyboardInterrupt" not in err and "resume study" in err

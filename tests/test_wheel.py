@@ -19,7 +19,7 @@ TORCH = os.environ.get("TORCH", "torch==2.13.0")  # the Makefile's CPU build: a 
 GPU_PREFIXES = ("nvidia", "cuda", "triton")
 CORE_LIMIT = 20  # SB3's 15 distributions without torch's GPU libraries, plus what the env needs
 
-pytestmark = pytest.mark.wheel
+pytestmark = [pytest.mark.wheel, pytest.mark.xdist_group("builds")]  # beside tests/test_packaging.py's build
 
 CORE_USE = """
 import sys, gymnasium as gym, numpy as np

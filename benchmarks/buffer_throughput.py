@@ -29,6 +29,7 @@ with their range.
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import time
 import types
@@ -46,7 +47,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from sb3_hybrid_ddpg import RewardRankedReplayBuffer
 from sb3_hybrid_ddpg.buffers import PRIORITY
 
-from common import save
+from common import RESULTS, Summary, ratio_cell, save
 
 OBS = spaces.Box(-np.inf, np.inf, (20,), np.float32)
 ACT = spaces.Box(-1, 1, (7,), np.float32)
@@ -271,6 +272,98 @@ def main() -> None:
         },
         plot(results),
     )
+
+
+def buffer_section(answers: Summary) -> list[str]:
+    path = RESULTS / "buffer_throughput.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    lines = [
+        "## Replay buffer",
+        "",
+        f"`python benchmarks/buffer_throughput.py` — one `add` + one `sample({data['batch_size']})` per step, "
+        f"{data['steps']} steps per buffer in blocks of {data['block']} after {data.get('warmup', 0)} untimed "
+        "steps each, medians over blocks; "
+        f"{data.get('repeats', 1)} repeat(s) of the whole measurement: medians over them, their range in brackets "
+        f"(commit `{data['commit']}`). Obs dim 20, action dim 7, buffers start full.",
+        "",
+        "| size | n_envs | add stock → ranked (µs) | add, between samples | add, adds alone | "
+        "sample stock → ranked (µs) | sample | add + sample | ranking alone: sample / add | "
+        "twin stock: add / add alone / sample | busy stock: add / sample | memory | full re-rank | max misplaced |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in data["results"]:
+        lines.append(
+            f"| {r['size']:.0e} | {int(r['n_envs'])} | {r['stock_add_us']:.1f} → {r['ranked_add_us']:.1f} | "
+            f"{ratio_cell(r, 'add_ratio')} | {ratio_cell(r, 'add_alone_ratio')} | "
+            f"{r['stock_sample_us']:.0f} → {r['ranked_sample_us']:.0f} | {ratio_cell(r, 'sample_ratio')} | "
+            f"{ratio_cell(r, 'step_ratio')} | {ratio_cell(r, 'ranking_sample_ratio')} / {ratio_cell(r, 'ranking_add_ratio')} | "
+            f"{ratio_cell(r, 'twin_add_ratio')} / {ratio_cell(r, 'twin_add_alone_ratio')} / {ratio_cell(r, 'twin_sample_ratio')} | "
+            f"{ratio_cell(r, 'busy_add_ratio')} / {ratio_cell(r, 'busy_sample_ratio')} | "
+            f"{r['memory_ratio']:.4f}x | {r['rerank_ms']:.1f} ms | {r['max_misplaced_share']:.2%} |"
+        )
+    checks = [
+        ("sample ≤ 1.15x", "sample_ratio", 1.15),
+        ("add between samples ≤ 1.05x", "add_ratio", 1.05),
+        ("add, adds alone ≤ 1.05x", "add_alone_ratio", 1.05),
+        ("memory ≤ 1.05x", "memory_ratio", 1.05),
+        ("the ranking alone, sample ≤ 1.15x", "ranking_sample_ratio", 1.15),
+        ("the ranking alone, add between samples ≤ 1.05x", "ranking_add_ratio", 1.05),
+    ]
+    steps = [r["step_ratio"] for r in data["results"]]
+    answers.append(
+        (
+            "What does the ranked buffer cost per add + sample against SB3's?",
+            f"{min(steps):.2f}–{max(steps):.2f}× over {len(steps)} sizes (medians)",
+            "Replay buffer",
+        )
+    )
+    verdicts = []
+    for label, key, target in checks:
+        met = sum(r[key] <= target for r in data["results"])
+        every = sum(r.get(f"{key}_range", [r[key]] * 2)[1] <= target for r in data["results"])
+        verdicts.append(f"{label}: {met} of {len(data['results'])} sizes by the median, {every} in every repeat")
+    lines += [
+        "",
+        "Targets as measured: " + "; ".join(verdicts) + ".",
+        "",
+        "Targets: sample ≤ 1.15x, add ≤ 1.05x, memory ≤ +5 %. Ratios are ranked / stock per call. *add, between "
+        "samples*: in the add + sample schedule; *adds alone*: blocks of adds with no sample in between (`add` is "
+        "SB3's own code in both buffers); *add + sample*: the amortised cost of one training step's buffer work; "
+        "*ranking alone*: against a stock buffer that hands its batches to torch without a second copy, as the ranked "
+        "buffer does (its fancy-indexed batches are fresh arrays): the cost of the ranking by itself; *twin stock*: "
+        "a second stock `ReplayBuffer` against the first, what the measurement reads for identical code; *busy "
+        "stock*: a stock `ReplayBuffer` that draws two arrays of batch-size random floats before each sample, work "
+        "that touches nothing `add` uses: its add ratio is how much of a sample's extra work the timing of the next "
+        "`add` picks up. All five buffers run in a random order per block, and every block starts with untimed "
+        "warm-up steps, so that CPython's per-type bytecode specialisation settles on the buffer being timed. "
+        "*max misplaced* is the largest share of stored "
+        "transitions whose priority-set membership differed from an exact ranking at a probe between two "
+        "re-rankings, with rewards drifting upwards; the bound is 2 × `rerank_fraction` (2 %): the new transitions plus "
+        "as many old ones that the exact thresholds moved past. The stock buffer's own times vary by tens of percent "
+        "between runs on this machine; compare ratios from one run.",
+        "",
+        "![buffer throughput](img/buffer_throughput.png)",
+        "",
+    ]
+    for path in sorted(RESULTS.glob("buffer_throughput_against_*.json")):  # a change to the buffer, before/after
+        other = json.loads(path.read_text())
+        lines += [
+            f"Against commit `{other['against']}`: `python benchmarks/buffer_throughput.py --against {other['against']} "
+            f"--repeats {other['repeats']}` (commit `{other['commit']}`): this commit's ranked buffer / that commit's, "
+            "interleaved with the others in one run; the twin control reads what identical code does.",
+            "",
+            "| size | n_envs | sample | add + sample | twin: sample | twin: add + sample |",
+            "| --- | --- | --- | --- | --- | --- |",
+            *(
+                f"| {r['size']:.0e} | {int(r['n_envs'])} | {ratio_cell(r, 'reference_sample_ratio')} | "
+                f"{ratio_cell(r, 'reference_step_ratio')} | {ratio_cell(r, 'twin_sample_ratio')} | {ratio_cell(r, 'twin_step_ratio')} |"
+                for r in other["results"]
+            ),
+            "",
+        ]
+    return lines
 
 
 if __name__ == "__main__":

@@ -122,3 +122,16 @@ def provenance(records: list[dict[str, Any]], earlier: str = "") -> list[str]:
             + (f"; their commands: {earlier}" if earlier else "")
         )
     return lines
+
+
+#: The page's opening summary: (question, answer computed by the section, section heading), one row per answer; each
+#: section that answers a question appends its row to the list it is given.
+Summary = list[tuple[str, str, str]]
+
+
+def ratio_cell(row: dict[str, Any], key: str) -> str:
+    """A median ratio, with its range over repeats where the run had several."""
+    if key not in row:
+        return "—"
+    low, high = row.get(f"{key}_range", (None, None))
+    return f"{row[key]:.3f}x" + (f" ({low:.2f}–{high:.2f})" if low is not None and low != high else "")

@@ -178,5 +178,58 @@ def main() -> None:
     print(f"wrote {save(args.name, {'runs': runs, 'args': vars(args)}, figure)}")
 
 
+def critic_probe_section(name: str = "critic_probe") -> list[str]:
+    """Issue 13's mechanism: the critic's Q against Monte-Carlo returns, and the greedy action's margin in Q."""
+    path = RESULTS / f"{name}.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    keys = ["success_rate", "q_mean", "mc_mean", "q_error_abs", "q_mc_correlation", "action_gap", "q_spread"]
+    rows = []
+    args = data["args"]
+    # A probe of chosen seeds (a cross-task one: a failed seed against a succeeding one) shows each run; else medians.
+    groups = (
+        [[r] for r in sorted(data["runs"], key=lambda r: (r["method"], r["seed"]))]
+        if args.get("task")
+        else [[r for r in data["runs"] if r["method"] == m] for m in dict.fromkeys(r["method"] for r in data["runs"])]
+    )
+    for mine in groups:
+        medians = [float(np.median([r[k] for r in mine])) for k in keys]
+        ratio = float(np.median([r["gap_over_spread"] for r in mine]))
+        # Older probes did not measure saturation.
+        by_dim: list[float] = (
+            np.median([r["saturation"] for r in mine], axis=0).tolist() if "saturation" in mine[0] else []
+        )
+        saturation = " / ".join(f"{share:.0%}" for share in by_dim) or "—"
+        rows.append(
+            f"| `{mine[0]['method']}` | {sorted(r['seed'] for r in mine)} | {medians[0]:.0%} | {medians[1]:.2f} | "
+            f"{medians[2]:.2f} | {medians[3]:.2f} | {medians[4]:.2f} | {medians[5]:.4f} | {medians[6]:.3f} | {ratio:.3f} | {saturation} |"
+        )
+    return [
+        f"## What the critic learns under each reward ({name})",
+        "",
+        f"`python benchmarks/critic_probe.py{' --task ' + args['task'] if args.get('task') else ''} --methods "
+        f"{' '.join(args['methods'])} --seeds {' '.join(map(str, args['seeds']))} --timesteps {args['timesteps']} "
+        f"--episodes {args['episodes']} --name {name}` (commit `{data['commit']}`): "
+        + (
+            f"the `{args['task']}` methods of `benchmarks/cross_task.py`, as that study trains them"
+            if args.get("task")
+            else "DDPG with the shipped `KukaReach-v0` entry and the method's reward"
+        )
+        + ", then deterministic test episodes (up to 1,000 steps) on the training reward. "
+        "Q: the critic's Q(s, π(s)); MC: the discounted return actually collected from s (steps within 5/(1 − γ) of a "
+        "truncation left out); action gap: Q(s, π(s)) minus the mean Q of 16 exploration-noise perturbations of π(s); "
+        "Q spread: the std of Q over the visited states; saturated: per action dimension, the share of steps whose greedy "
+        "action sits at the bound of [-1, 1] (|a| ≥ 0.99; — where a probe did not measure it). Medians over seeds.",
+        "",
+        "| method | seeds | test success | Q mean | MC mean | mean abs(Q − MC) | corr(Q, MC) | action gap | Q spread | gap / spread | saturated |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        *rows,
+        "",
+        f"![critic probe](img/{name}.png)",
+        "",
+    ]
+
+
 if __name__ == "__main__":
     main()

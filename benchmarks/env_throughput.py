@@ -11,6 +11,7 @@ Kuka scene (physics only, per env step of ``n_substeps`` calls) is the physical 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from typing import Any
 
@@ -21,7 +22,7 @@ import panda_gym  # noqa: F401
 
 import sb3_hybrid_ddpg  # noqa: F401
 
-from common import save
+from common import RESULTS, Summary, save
 
 #: The envs timed: the Kuka, the other arms of issue #39 and panda-gym's reach (the bar: each arm >= 5x its rate).
 ENVS = {"kuka": "KukaReach-v0", "franka": "FrankaReach-v0", "xarm6": "XArm6Reach-v0", "panda": "PandaReach-v3"}
@@ -86,6 +87,45 @@ def main() -> None:
     axis.set_ylabel("env steps / s (single process)")
     axis.set_title(f"Env throughput, median of {args.repeats} interleaved repeats: ratio {median['ratio']:.1f}x")
     save("env_throughput", {"steps": args.steps, "repeats": rows, "median": median}, figure)
+
+
+def env_section(answers: Summary) -> list[str]:
+    path = RESULTS / "env_throughput.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    m = data["median"]
+    answers.append(
+        (
+            "How fast does KukaReach-v0 step against panda-gym's PandaReach-v3?",
+            f"{m['ratio']:.1f}× the steps per second",
+            "Env throughput",
+        )
+    )
+    return [
+        "## Env throughput",
+        "",
+        "`python benchmarks/env_throughput.py` — single process, random actions, "
+        f"{data['steps']} steps per env and repeat, {len(data['repeats'])} interleaved repeats (commit `{data['commit']}`, "
+        f"{data['machine']['cpus']} CPUs, pybullet {data['versions']['pybullet']}, panda-gym {data['versions']['panda-gym']}).",
+        "",
+        "| env | median steps/s |",
+        "| --- | --- |",
+        f"| `KukaReach-v0` (2 × 1/60 s physics substeps per step) | {m['kuka']:.0f} |",
+        f"| panda-gym `PandaReach-v3` (20 × 1/500 s substeps) | {m['panda']:.0f} |",
+        f"| Kuka `stepSimulation` only (the physical limit) | {m['kuka_physics_only']:.0f} |",
+        *(
+            f"| `{env_id}` ({m[f'{arm}_ratio']:.1f}x PandaReach-v3) | {m[arm]:.0f} |"
+            for arm, env_id in (("franka", "FrankaReach-v0"), ("xarm6", "XArm6Reach-v0"))
+            if arm in m
+        ),
+        "",
+        f"Median per-repeat ratio KukaReach-v0 / PandaReach-v3: **{m['ratio']:.1f}x** (target ≥ 5x). "
+        "The commanded joint motion is simulated by PyBullet's position controller, not teleported.",
+        "",
+        "![env throughput](img/env_throughput.png)",
+        "",
+    ]
 
 
 if __name__ == "__main__":

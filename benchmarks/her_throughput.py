@@ -14,6 +14,7 @@ repeats (with their range).
 from __future__ import annotations
 
 import argparse
+import json
 import time
 
 import gymnasium as gym
@@ -25,7 +26,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_hybrid_ddpg import EpisodeRankedHerReplayBuffer
 
-from common import save
+from common import RESULTS, Summary, save
 
 EPISODE = 50
 
@@ -117,6 +118,36 @@ def main() -> None:
     print(
         f"ranked / stock: median {result['ratio_median']:.2f}x over {args.repeats} repeats; wrote {save('her_throughput', result, figure)}"
     )
+
+
+def her_throughput_section(answers: Summary) -> list[str]:
+    """The episode-ranked HER buffer's add + sample against SB3's HerReplayBuffer at 1e6 (issue #43's goal: <= 0.5x)."""
+    path = RESULTS / "her_throughput.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    stock, ranked = (np.median(data["ms_per_step"][name]) for name in ("stock", "ranked"))
+    low, high = data["ratio_range"]
+    answers.append(
+        (
+            f"Does the episode-ranked HER buffer's add + sample cost ≤ 0.5× SB3's HerReplayBuffer at {data['size']:,} stored?",
+            f"{'yes' if data['ratio_median'] <= 0.5 else 'no'}: {data['ratio_median']:.2f}× ({low:.2f}–{high:.2f})",
+            "The episode-ranked HER buffer's cost (her_throughput)",
+        )
+    )
+    return [
+        "## The episode-ranked HER buffer's cost (her_throughput)",
+        "",
+        f"`python benchmarks/her_throughput.py --size {data['size']} --blocks {data['blocks']} --block {data['block']} "
+        f"--repeats {data['repeats']}` (commit `{data['commit']}`{' with uncommitted edits' * data['dirty']}): one "
+        "`add` and one `sample(256)` per step of "
+        f"50-step episodes, {data['size']:,} stored, the two buffers interleaved in a random order per block; "
+        f"SB3's HerReplayBuffer {stock:.2f} ms, EpisodeRankedHerReplayBuffer {ranked:.2f} ms per step (medians), "
+        f"ratio {data['ratio_median']:.2f}× (median over the repeats, range {low:.2f}–{high:.2f}).",
+        "",
+        "![HER buffer throughput](img/her_throughput.png)",
+        "",
+    ]
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ medians over the repeats with their range.
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from typing import Any
 
@@ -27,7 +28,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from sb3_hybrid_ddpg import RewardRankedReplayBuffer
 from sb3_hybrid_ddpg.prioritized import PrioritizedReplayBuffer
 
-from common import save
+from common import RESULTS, Summary, ratio_cell, save
 
 TARGET = 1.5
 
@@ -129,6 +130,39 @@ def main() -> None:
         },
         plot(results),
     )
+
+
+def per_section(answers: Summary) -> list[str]:
+    """PER's buffer work per training step against SB3's and the ranked buffer's (issue #40's cost bar)."""
+    path = RESULTS / "per_throughput.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    lines = [
+        "## Prioritized replay's cost (per_throughput)",
+        "",
+        f"`python benchmarks/per_throughput.py --steps {data['steps']} --repeats {data['repeats']}` (commit "
+        f"`{data['commit']}`): per step one `add`, one `sample({data['batch_size']})` and, for PER, the batch's "
+        "priority update; CPU time of the process, medians over blocks, ratios medians over the repeats (range).",
+        "",
+        "| size | n_envs | SB3 (µs) | PER (µs) | PER / SB3 | ranked / SB3 |",
+        "| --- | --- | --- | --- | --- | --- |",
+        *(
+            f"| {r['size']:.0e} | {int(r['n_envs'])} | {r['stock_step_us']:.0f} | {r['per_step_us']:.0f} | "
+            f"{ratio_cell(r, 'per_ratio')} | {ratio_cell(r, 'ranked_ratio')} |"
+            for r in data["results"]
+        ),
+    ]
+    at_million = [r["per_ratio"] for r in data["results"] if r["size"] == 1_000_000]
+    met = all(ratio <= data["target"] for ratio in at_million)
+    answers.append(
+        (
+            f"Does PER's add + sample + update cost ≤ {data['target']}× SB3's add + sample at 1e6?",
+            f"{'yes' if met else 'no'}: {min(at_million):.2f}–{max(at_million):.2f}× (medians)",
+            "Prioritized replay's cost (per_throughput)",
+        )
+    )
+    return [*lines, "", "![PER throughput](img/per_throughput.png)", ""]
 
 
 if __name__ == "__main__":

@@ -16,13 +16,21 @@ from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
+from buffer_throughput import buffer_section
+from critic_probe import critic_probe_section
+from env_throughput import env_section
+from her_throughput import her_throughput_section
+from per_throughput import per_section
 from records import load as load_record
+from step_cost import step_cost_section
+from step_profile import step_profile_section
+from tune_scaling import tune_section
 
 from sb3_hybrid_ddpg.tuning import convergence_episode
 
 from ablation import job as ablation_job
 from ablation import parse_method
-from common import RESULTS, compare, iqm_ci, provenance, verdict
+from common import RESULTS, Summary, compare, iqm_ci, provenance, verdict
 from grid import stored_hyperparams
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -44,260 +52,9 @@ LABELS = {
 }
 
 
-#: The page's opening summary: (question, answer computed by the section, section heading), one row per answer; each
-#: section that answers a question appends its row to the list it is given.
-Summary = list[tuple[str, str, str]]
-
-
 def anchor(heading: str) -> str:
     """The link mkdocs' table of contents gives a ``## heading``."""
     return "#" + re.sub(r"[\s]+", "-", re.sub(r"[^\w\s-]", "", heading).strip().lower())
-
-
-def env_section(answers: Summary) -> list[str]:
-    path = RESULTS / "env_throughput.json"
-    if not path.exists():
-        return []
-    data = json.loads(path.read_text())
-    shutil.copy(RESULTS / "env_throughput.png", IMG / "env_throughput.png")
-    m = data["median"]
-    answers.append(
-        (
-            "How fast does KukaReach-v0 step against panda-gym's PandaReach-v3?",
-            f"{m['ratio']:.1f}× the steps per second",
-            "Env throughput",
-        )
-    )
-    return [
-        "## Env throughput",
-        "",
-        "`python benchmarks/env_throughput.py` — single process, random actions, "
-        f"{data['steps']} steps per env and repeat, {len(data['repeats'])} interleaved repeats (commit `{data['commit']}`, "
-        f"{data['machine']['cpus']} CPUs, pybullet {data['versions']['pybullet']}, panda-gym {data['versions']['panda-gym']}).",
-        "",
-        "| env | median steps/s |",
-        "| --- | --- |",
-        f"| `KukaReach-v0` (2 × 1/60 s physics substeps per step) | {m['kuka']:.0f} |",
-        f"| panda-gym `PandaReach-v3` (20 × 1/500 s substeps) | {m['panda']:.0f} |",
-        f"| Kuka `stepSimulation` only (the physical limit) | {m['kuka_physics_only']:.0f} |",
-        *(
-            f"| `{env_id}` ({m[f'{arm}_ratio']:.1f}x PandaReach-v3) | {m[arm]:.0f} |"
-            for arm, env_id in (("franka", "FrankaReach-v0"), ("xarm6", "XArm6Reach-v0"))
-            if arm in m
-        ),
-        "",
-        f"Median per-repeat ratio KukaReach-v0 / PandaReach-v3: **{m['ratio']:.1f}x** (target ≥ 5x). "
-        "The commanded joint motion is simulated by PyBullet's position controller, not teleported.",
-        "",
-        "![env throughput](img/env_throughput.png)",
-        "",
-    ]
-
-
-def _ratio(row: dict[str, Any], key: str) -> str:
-    """A median ratio, with its range over repeats where the run had several."""
-    if key not in row:
-        return "—"
-    low, high = row.get(f"{key}_range", (None, None))
-    return f"{row[key]:.3f}x" + (f" ({low:.2f}–{high:.2f})" if low is not None and low != high else "")
-
-
-def per_section(answers: Summary) -> list[str]:
-    """PER's buffer work per training step against SB3's and the ranked buffer's (issue #40's cost bar)."""
-    path = RESULTS / "per_throughput.json"
-    if not path.exists():
-        return []
-    data = json.loads(path.read_text())
-    shutil.copy(RESULTS / "per_throughput.png", IMG / "per_throughput.png")
-    lines = [
-        "## Prioritized replay's cost (per_throughput)",
-        "",
-        f"`python benchmarks/per_throughput.py --steps {data['steps']} --repeats {data['repeats']}` (commit "
-        f"`{data['commit']}`): per step one `add`, one `sample({data['batch_size']})` and, for PER, the batch's "
-        "priority update; CPU time of the process, medians over blocks, ratios medians over the repeats (range).",
-        "",
-        "| size | n_envs | SB3 (µs) | PER (µs) | PER / SB3 | ranked / SB3 |",
-        "| --- | --- | --- | --- | --- | --- |",
-        *(
-            f"| {r['size']:.0e} | {int(r['n_envs'])} | {r['stock_step_us']:.0f} | {r['per_step_us']:.0f} | "
-            f"{_ratio(r, 'per_ratio')} | {_ratio(r, 'ranked_ratio')} |"
-            for r in data["results"]
-        ),
-    ]
-    at_million = [r["per_ratio"] for r in data["results"] if r["size"] == 1_000_000]
-    met = all(ratio <= data["target"] for ratio in at_million)
-    answers.append(
-        (
-            f"Does PER's add + sample + update cost ≤ {data['target']}× SB3's add + sample at 1e6?",
-            f"{'yes' if met else 'no'}: {min(at_million):.2f}–{max(at_million):.2f}× (medians)",
-            "Prioritized replay's cost (per_throughput)",
-        )
-    )
-    return [*lines, "", "![PER throughput](img/per_throughput.png)", ""]
-
-
-def her_throughput_section(answers: Summary) -> list[str]:
-    """The episode-ranked HER buffer's add + sample against SB3's HerReplayBuffer at 1e6 (issue #43's goal: <= 0.5x)."""
-    path = RESULTS / "her_throughput.json"
-    if not path.exists():
-        return []
-    data = json.loads(path.read_text())
-    shutil.copy(RESULTS / "her_throughput.png", IMG / "her_throughput.png")
-    stock, ranked = (np.median(data["ms_per_step"][name]) for name in ("stock", "ranked"))
-    low, high = data["ratio_range"]
-    answers.append(
-        (
-            f"Does the episode-ranked HER buffer's add + sample cost ≤ 0.5× SB3's HerReplayBuffer at {data['size']:,} stored?",
-            f"{'yes' if data['ratio_median'] <= 0.5 else 'no'}: {data['ratio_median']:.2f}× ({low:.2f}–{high:.2f})",
-            "The episode-ranked HER buffer's cost (her_throughput)",
-        )
-    )
-    return [
-        "## The episode-ranked HER buffer's cost (her_throughput)",
-        "",
-        f"`python benchmarks/her_throughput.py --size {data['size']} --blocks {data['blocks']} --block {data['block']} "
-        f"--repeats {data['repeats']}` (commit `{data['commit']}`{' with uncommitted edits' * data['dirty']}): one "
-        "`add` and one `sample(256)` per step of "
-        f"50-step episodes, {data['size']:,} stored, the two buffers interleaved in a random order per block; "
-        f"SB3's HerReplayBuffer {stock:.2f} ms, EpisodeRankedHerReplayBuffer {ranked:.2f} ms per step (medians), "
-        f"ratio {data['ratio_median']:.2f}× (median over the repeats, range {low:.2f}–{high:.2f}).",
-        "",
-        "![HER buffer throughput](img/her_throughput.png)",
-        "",
-    ]
-
-
-def buffer_section(answers: Summary) -> list[str]:
-    path = RESULTS / "buffer_throughput.json"
-    if not path.exists():
-        return []
-    data = json.loads(path.read_text())
-    shutil.copy(RESULTS / "buffer_throughput.png", IMG / "buffer_throughput.png")
-    lines = [
-        "## Replay buffer",
-        "",
-        f"`python benchmarks/buffer_throughput.py` — one `add` + one `sample({data['batch_size']})` per step, "
-        f"{data['steps']} steps per buffer in blocks of {data['block']} after {data.get('warmup', 0)} untimed "
-        "steps each, medians over blocks; "
-        f"{data.get('repeats', 1)} repeat(s) of the whole measurement: medians over them, their range in brackets "
-        f"(commit `{data['commit']}`). Obs dim 20, action dim 7, buffers start full.",
-        "",
-        "| size | n_envs | add stock → ranked (µs) | add, between samples | add, adds alone | "
-        "sample stock → ranked (µs) | sample | add + sample | ranking alone: sample / add | "
-        "twin stock: add / add alone / sample | busy stock: add / sample | memory | full re-rank | max misplaced |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    for r in data["results"]:
-        lines.append(
-            f"| {r['size']:.0e} | {int(r['n_envs'])} | {r['stock_add_us']:.1f} → {r['ranked_add_us']:.1f} | "
-            f"{_ratio(r, 'add_ratio')} | {_ratio(r, 'add_alone_ratio')} | "
-            f"{r['stock_sample_us']:.0f} → {r['ranked_sample_us']:.0f} | {_ratio(r, 'sample_ratio')} | "
-            f"{_ratio(r, 'step_ratio')} | {_ratio(r, 'ranking_sample_ratio')} / {_ratio(r, 'ranking_add_ratio')} | "
-            f"{_ratio(r, 'twin_add_ratio')} / {_ratio(r, 'twin_add_alone_ratio')} / {_ratio(r, 'twin_sample_ratio')} | "
-            f"{_ratio(r, 'busy_add_ratio')} / {_ratio(r, 'busy_sample_ratio')} | "
-            f"{r['memory_ratio']:.4f}x | {r['rerank_ms']:.1f} ms | {r['max_misplaced_share']:.2%} |"
-        )
-    checks = [
-        ("sample ≤ 1.15x", "sample_ratio", 1.15),
-        ("add between samples ≤ 1.05x", "add_ratio", 1.05),
-        ("add, adds alone ≤ 1.05x", "add_alone_ratio", 1.05),
-        ("memory ≤ 1.05x", "memory_ratio", 1.05),
-        ("the ranking alone, sample ≤ 1.15x", "ranking_sample_ratio", 1.15),
-        ("the ranking alone, add between samples ≤ 1.05x", "ranking_add_ratio", 1.05),
-    ]
-    steps = [r["step_ratio"] for r in data["results"]]
-    answers.append(
-        (
-            "What does the ranked buffer cost per add + sample against SB3's?",
-            f"{min(steps):.2f}–{max(steps):.2f}× over {len(steps)} sizes (medians)",
-            "Replay buffer",
-        )
-    )
-    verdicts = []
-    for label, key, target in checks:
-        met = sum(r[key] <= target for r in data["results"])
-        every = sum(r.get(f"{key}_range", [r[key]] * 2)[1] <= target for r in data["results"])
-        verdicts.append(f"{label}: {met} of {len(data['results'])} sizes by the median, {every} in every repeat")
-    lines += [
-        "",
-        "Targets as measured: " + "; ".join(verdicts) + ".",
-        "",
-        "Targets: sample ≤ 1.15x, add ≤ 1.05x, memory ≤ +5 %. Ratios are ranked / stock per call. *add, between "
-        "samples*: in the add + sample schedule; *adds alone*: blocks of adds with no sample in between (`add` is "
-        "SB3's own code in both buffers); *add + sample*: the amortised cost of one training step's buffer work; "
-        "*ranking alone*: against a stock buffer that hands its batches to torch without a second copy, as the ranked "
-        "buffer does (its fancy-indexed batches are fresh arrays): the cost of the ranking by itself; *twin stock*: "
-        "a second stock `ReplayBuffer` against the first, what the measurement reads for identical code; *busy "
-        "stock*: a stock `ReplayBuffer` that draws two arrays of batch-size random floats before each sample, work "
-        "that touches nothing `add` uses: its add ratio is how much of a sample's extra work the timing of the next "
-        "`add` picks up. All five buffers run in a random order per block, and every block starts with untimed "
-        "warm-up steps, so that CPython's per-type bytecode specialisation settles on the buffer being timed. "
-        "*max misplaced* is the largest share of stored "
-        "transitions whose priority-set membership differed from an exact ranking at a probe between two "
-        "re-rankings, with rewards drifting upwards; the bound is 2 × `rerank_fraction` (2 %): the new transitions plus "
-        "as many old ones that the exact thresholds moved past. The stock buffer's own times vary by tens of percent "
-        "between runs on this machine; compare ratios from one run.",
-        "",
-        "![buffer throughput](img/buffer_throughput.png)",
-        "",
-    ]
-    for path in sorted(RESULTS.glob("buffer_throughput_against_*.json")):  # a change to the buffer, before/after
-        other = json.loads(path.read_text())
-        lines += [
-            f"Against commit `{other['against']}`: `python benchmarks/buffer_throughput.py --against {other['against']} "
-            f"--repeats {other['repeats']}` (commit `{other['commit']}`): this commit's ranked buffer / that commit's, "
-            "interleaved with the others in one run; the twin control reads what identical code does.",
-            "",
-            "| size | n_envs | sample | add + sample | twin: sample | twin: add + sample |",
-            "| --- | --- | --- | --- | --- | --- |",
-            *(
-                f"| {r['size']:.0e} | {int(r['n_envs'])} | {_ratio(r, 'reference_sample_ratio')} | "
-                f"{_ratio(r, 'reference_step_ratio')} | {_ratio(r, 'twin_sample_ratio')} | {_ratio(r, 'twin_step_ratio')} |"
-                for r in other["results"]
-            ),
-            "",
-        ]
-    return lines
-
-
-def tune_section() -> list[str]:
-    path = RESULTS / "tune_scaling.json"
-    if not path.exists():
-        return []
-    data = json.loads(path.read_text())
-    shutil.copy(RESULTS / "tune_scaling.png", IMG / "tune_scaling.png")
-    m = data["median"]
-    return [
-        "## Tuning scaling",
-        "",
-        f"`python benchmarks/tune_scaling.py --trials-per-worker {data['trials_per_worker']} --repeats {len(data['repeats'])} "
-        f"--timesteps {data['timesteps']}` — `tune` workers on one SQLite study, {data['trials_per_worker']} trials "
-        f"per worker of {data['timesteps']} env steps each, {len(data['repeats'])} alternating repeats "
-        f"(commit `{data['commit']}`, {data['machine']['cpus']} CPUs).",
-        "",
-        "| workers | finished trials / hour, study span (median) | summed over the workers' own spans (median) |",
-        "| --- | --- | --- |",
-        f"| 1 | {m['study_1']:.0f} | {m['steady_1']:.0f} |",
-        f"| 2 | {m['study_2']:.0f} | {m['steady_2']:.0f} |",
-        "",
-        "| repeat | study ratio | steady-state ratio | two vs one: pure Python | two vs one: plain training |",
-        "| --- | --- | --- | --- | --- |",
-        *(
-            f"| {i} | {r['study_ratio']:.2f}x | {r['steady_ratio']:.2f}x | {r['cpu_ceiling']:.2f}x | "
-            f"{r['training_ceiling']:.2f}x |"
-            for i, r in enumerate(data["repeats"])
-        ),
-        "",
-        f"Median ratios: study **{m['study_ratio']:.2f}x**, steady state **{m['steady_ratio']:.2f}x** (target ≥ 1.8x: "
-        f"{'met' if m['steady_ratio'] >= 1.8 else 'not met'}). Two processes against one, in the same repeats: pure "
-        f"Python {m['cpu_ceiling']:.2f}x, plain training without Optuna {m['training_ceiling']:.2f}x, so the study "
-        f"gets {m['steady_ratio'] / m['training_ceiling']:.0%} of what this workload itself scales to here. The study "
-        "span includes the staggered start and the tail in which one worker has stopped and the other finishes the "
-        "last trial; the steady-state figure leaves them out.",
-        "",
-        "![tuning scaling](img/tune_scaling.png)",
-        "",
-    ]
 
 
 def load_runs(name: str) -> dict[str, list[dict[str, Any]]]:
@@ -354,136 +111,6 @@ def per_episode(runs: list[dict[str, Any]], key: str, window: int = WINDOW) -> n
 #: Issue #26's screens (benchmarks/studies/speed.sh): the shipped entry's sample-efficiency levers and DDPG + HER's own
 #: sweep; issue 15's earlier screens are in results/archive/.
 SPEED_RUNS = ["speed_sample", "speed_peers"]
-
-
-def step_cost_section(name: str = "step_cost") -> list[str]:
-    path = RESULTS / f"{name}.json"
-    if not path.exists():
-        return []
-    data = json.loads(path.read_text())
-    shutil.copy(RESULTS / f"{name}.png", IMG / f"{name}.png")
-    rows = [
-        f"| {config} | {m['whole_ms']:.2f} | {m['env_ms']:.2f} | {m['buffer_ms']:.2f} | {m['gradient_ms']:.2f} | "
-        f"{m['other_ms']:.2f} | {m['floor_ms']:.2f} |"
-        for config, m in data["medians"].items()
-    ]
-    configs = " ".join(data["medians"])
-    return [
-        f"## Where a training step's time goes ({name})",
-        "",
-        f"`python benchmarks/step_cost.py --name {name} --configs {configs} --steps {data['steps']} --repeats "
-        f"{data['repeats']}` (commit `{data['commit']}`, {data['machine']['cpus']} CPUs, torch "
-        f"{data['versions']['torch']}): DDPG with the ranked buffer on `KukaReach-v0`, ms per env step, medians over "
-        "the repeats; configurations interleaved in a random order per repeat. Configuration: hidden layers / batch "
-        "[/ env steps per gradient step (`train_freq`) [/ torch threads]], 1 and 1 where not given. *Floor*: the step "
-        "with free networks (everything but the gradient step). "
-        f"1-minute load average at the end: {data.get('load_average', float('nan')):.1f} on 2 cores (other training "
-        "ran beside it: compare rows, not absolute milliseconds).",
-        "",
-        "| configuration | whole step | predict + env step | buffer add + sample | gradient step | other | floor |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
-        *rows,
-        "",
-        f"![step cost](img/{name}.png)",
-        "",
-    ]
-
-
-def step_profile_section(answers: Summary) -> list[str]:
-    """Issue #43's profile: where a HER step goes on PandaPush-v3, per algorithm x backend x buffer, and its floor."""
-    path = RESULTS / "step_profile.json"
-    if not path.exists():
-        return []
-    data = json.loads(path.read_text())
-    shutil.copy(RESULTS / "step_profile.png", IMG / "step_profile.png")
-    parts = ["env", "act", "add", "sample", "gradient", "loop", "total"]
-    baseline, median = data["configs"][0], data["median_ms"]
-    rows = [
-        f"| `{config}` | " + " | ".join(f"{row[p]:.2f}" for p in parts)
-        + f" | {1000 / row['total']:.0f} | {row['total'] / median[baseline]['total']:.2f} | {row['gradient_floor']:.2f} |"
-        for config, row in median.items()
-    ]  # fmt: skip
-    best = min(median, key=lambda c: median[c]["total"])
-    # The least a step can cost with these networks: the env and acting as measured, the gradient at its floor.
-    floor = min((r["env"] + r["act"] + r["gradient_floor"]) / median[baseline]["total"] for r in median.values())
-    answers.append(
-        (
-            f"How fast can TD3 + HER on {data['env_id']} get on one core (issue #43: ≤ 0.35× today)?",
-            f"`{best}`: {median[best]['total'] / median[baseline]['total']:.2f}× `{baseline}`; the matrix products "
-            f"alone bound it at ≥ {floor:.2f}×",
-            "Where a HER step goes (step_profile)",
-        )
-    )
-    return [
-        "## Where a HER step goes (step_profile)",
-        "",
-        f"`python benchmarks/{data['command']}` (commit `{data['commit']}`{' with uncommitted edits' * data['dirty']}, "
-        f"{data['machine']['cpus']} CPUs, "
-        f"1-minute load average {min(data['load_average']):.1f}–{max(data['load_average']):.1f}): ms per env step, "
-        f"medians of {data['repeats']} repeats of {data['steps']} steps; *floor*: the gradient step's matrix products "
-        f"at this core's measured {np.median(data['matmul_gflops']):.0f} GFLOP/s.",
-        "",
-        "| config | env | act | add | sample | gradient | loop | total | env steps/s | / first | gradient floor |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
-        *rows,
-        "",
-        "![step profile](img/step_profile.png)",
-        "",
-    ]
-
-
-def critic_probe_section(name: str = "critic_probe") -> list[str]:
-    """Issue 13's mechanism: the critic's Q against Monte-Carlo returns, and the greedy action's margin in Q."""
-    path = RESULTS / f"{name}.json"
-    if not path.exists():
-        return []
-    data = json.loads(path.read_text())
-    shutil.copy(RESULTS / f"{name}.png", IMG / f"{name}.png")
-    keys = ["success_rate", "q_mean", "mc_mean", "q_error_abs", "q_mc_correlation", "action_gap", "q_spread"]
-    rows = []
-    args = data["args"]
-    # A probe of chosen seeds (a cross-task one: a failed seed against a succeeding one) shows each run; else medians.
-    groups = (
-        [[r] for r in sorted(data["runs"], key=lambda r: (r["method"], r["seed"]))]
-        if args.get("task")
-        else [[r for r in data["runs"] if r["method"] == m] for m in dict.fromkeys(r["method"] for r in data["runs"])]
-    )
-    for mine in groups:
-        medians = [float(np.median([r[k] for r in mine])) for k in keys]
-        ratio = float(np.median([r["gap_over_spread"] for r in mine]))
-        # Older probes did not measure saturation.
-        by_dim: list[float] = (
-            np.median([r["saturation"] for r in mine], axis=0).tolist() if "saturation" in mine[0] else []
-        )
-        saturation = " / ".join(f"{share:.0%}" for share in by_dim) or "—"
-        rows.append(
-            f"| `{mine[0]['method']}` | {sorted(r['seed'] for r in mine)} | {medians[0]:.0%} | {medians[1]:.2f} | "
-            f"{medians[2]:.2f} | {medians[3]:.2f} | {medians[4]:.2f} | {medians[5]:.4f} | {medians[6]:.3f} | {ratio:.3f} | {saturation} |"
-        )
-    return [
-        f"## What the critic learns under each reward ({name})",
-        "",
-        f"`python benchmarks/critic_probe.py{' --task ' + args['task'] if args.get('task') else ''} --methods "
-        f"{' '.join(args['methods'])} --seeds {' '.join(map(str, args['seeds']))} --timesteps {args['timesteps']} "
-        f"--episodes {args['episodes']} --name {name}` (commit `{data['commit']}`): "
-        + (
-            f"the `{args['task']}` methods of `benchmarks/cross_task.py`, as that study trains them"
-            if args.get("task")
-            else "DDPG with the shipped `KukaReach-v0` entry and the method's reward"
-        )
-        + ", then deterministic test episodes (up to 1,000 steps) on the training reward. "
-        "Q: the critic's Q(s, π(s)); MC: the discounted return actually collected from s (steps within 5/(1 − γ) of a "
-        "truncation left out); action gap: Q(s, π(s)) minus the mean Q of 16 exploration-noise perturbations of π(s); "
-        "Q spread: the std of Q over the visited states; saturated: per action dimension, the share of steps whose greedy "
-        "action sits at the bound of [-1, 1] (|a| ≥ 0.99; — where a probe did not measure it). Medians over seeds.",
-        "",
-        "| method | seeds | test success | Q mean | MC mean | mean abs(Q − MC) | corr(Q, MC) | action gap | Q spread | gap / spread | saturated |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
-        *rows,
-        "",
-        f"![critic probe](img/{name}.png)",
-        "",
-    ]
 
 
 def speed_section() -> list[str]:
@@ -1185,6 +812,10 @@ def main() -> None:
         *arms_section(answers),
         *replay_section(answers),
     ]
+    # The measurements' own figures (the training studies' are drawn into IMG by their sections).
+    for figure in sorted(set(re.findall(r"\]\(img/([\w.-]+\.png)\)", "\n".join(sections)))):
+        if (RESULTS / figure).is_file():
+            shutil.copy(RESULTS / figure, IMG / figure)
     lines = [
         "# Benchmarks",
         "",

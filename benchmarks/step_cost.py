@@ -13,6 +13,7 @@ are reported (the machine is noisy). Results: ``results/<name>.json`` and ``.png
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import random
 import time
@@ -25,7 +26,7 @@ import torch
 from sb3_hybrid_ddpg.config import load_hyperparams
 from sb3_hybrid_ddpg.factory import build_model, make_env
 
-from common import save
+from common import RESULTS, save
 
 CONFIGS = ["256x256/256", "128x128/256", "64x64/256", "64x64/128", "64x64/64", "64x64/256/2", "64x64/256/1/2"]
 
@@ -115,6 +116,38 @@ def main() -> None:
     for config, median in medians.items():
         print(f"{config}: " + ", ".join(f"{k} {v:.2f}" for k, v in median.items()))
     print(f"wrote {path}")
+
+
+def step_cost_section(name: str = "step_cost") -> list[str]:
+    path = RESULTS / f"{name}.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    rows = [
+        f"| {config} | {m['whole_ms']:.2f} | {m['env_ms']:.2f} | {m['buffer_ms']:.2f} | {m['gradient_ms']:.2f} | "
+        f"{m['other_ms']:.2f} | {m['floor_ms']:.2f} |"
+        for config, m in data["medians"].items()
+    ]
+    configs = " ".join(data["medians"])
+    return [
+        f"## Where a training step's time goes ({name})",
+        "",
+        f"`python benchmarks/step_cost.py --name {name} --configs {configs} --steps {data['steps']} --repeats "
+        f"{data['repeats']}` (commit `{data['commit']}`, {data['machine']['cpus']} CPUs, torch "
+        f"{data['versions']['torch']}): DDPG with the ranked buffer on `KukaReach-v0`, ms per env step, medians over "
+        "the repeats; configurations interleaved in a random order per repeat. Configuration: hidden layers / batch "
+        "[/ env steps per gradient step (`train_freq`) [/ torch threads]], 1 and 1 where not given. *Floor*: the step "
+        "with free networks (everything but the gradient step). "
+        f"1-minute load average at the end: {data.get('load_average', float('nan')):.1f} on 2 cores (other training "
+        "ran beside it: compare rows, not absolute milliseconds).",
+        "",
+        "| configuration | whole step | predict + env step | buffer add + sample | gradient step | other | floor |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+        *rows,
+        "",
+        f"![step cost](img/{name}.png)",
+        "",
+    ]
 
 
 if __name__ == "__main__":

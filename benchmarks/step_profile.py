@@ -22,6 +22,7 @@ the target, the actor's update every ``policy_delay`` steps; forward and backwar
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -40,7 +41,7 @@ from tasks import TASKS
 from sb3_hybrid_ddpg.config import load_hyperparams
 from sb3_hybrid_ddpg.factory import build_model, make_env
 
-from common import save
+from common import RESULTS, Summary, save
 
 ENV_ID = "PandaPush-v3"
 PARTS = ("env", "act", "add", "sample", "gradient", "loop")
@@ -189,6 +190,48 @@ def main(argv: list[str] | None = None) -> None:
         "xla_flags": os.environ.get("XLA_FLAGS"),
     }
     print(f"wrote {save(args.name, data, figure)}")
+
+
+def step_profile_section(answers: Summary) -> list[str]:
+    """Issue #43's profile: where a HER step goes on PandaPush-v3, per algorithm x backend x buffer, and its floor."""
+    path = RESULTS / "step_profile.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    parts = ["env", "act", "add", "sample", "gradient", "loop", "total"]
+    baseline, median = data["configs"][0], data["median_ms"]
+    rows = [
+        f"| `{config}` | " + " | ".join(f"{row[p]:.2f}" for p in parts)
+        + f" | {1000 / row['total']:.0f} | {row['total'] / median[baseline]['total']:.2f} | {row['gradient_floor']:.2f} |"
+        for config, row in median.items()
+    ]  # fmt: skip
+    best = min(median, key=lambda c: median[c]["total"])
+    # The least a step can cost with these networks: the env and acting as measured, the gradient at its floor.
+    floor = min((r["env"] + r["act"] + r["gradient_floor"]) / median[baseline]["total"] for r in median.values())
+    answers.append(
+        (
+            f"How fast can TD3 + HER on {data['env_id']} get on one core (issue #43: ≤ 0.35× today)?",
+            f"`{best}`: {median[best]['total'] / median[baseline]['total']:.2f}× `{baseline}`; the matrix products "
+            f"alone bound it at ≥ {floor:.2f}×",
+            "Where a HER step goes (step_profile)",
+        )
+    )
+    return [
+        "## Where a HER step goes (step_profile)",
+        "",
+        f"`python benchmarks/{data['command']}` (commit `{data['commit']}`{' with uncommitted edits' * data['dirty']}, "
+        f"{data['machine']['cpus']} CPUs, "
+        f"1-minute load average {min(data['load_average']):.1f}–{max(data['load_average']):.1f}): ms per env step, "
+        f"medians of {data['repeats']} repeats of {data['steps']} steps; *floor*: the gradient step's matrix products "
+        f"at this core's measured {np.median(data['matmul_gflops']):.0f} GFLOP/s.",
+        "",
+        "| config | env | act | add | sample | gradient | loop | total | env steps/s | / first | gradient floor |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        *rows,
+        "",
+        "![step profile](img/step_profile.png)",
+        "",
+    ]
 
 
 if __name__ == "__main__":

@@ -28,7 +28,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from optuna.trial import FrozenTrial
 
-from common import save
+from common import RESULTS, save
 
 SMALL = {"learning_starts": 300, "env_kwargs": {"max_episode_steps": 100}}
 TRAIN_STEPS = 1500  # as many as one trial of the default --timesteps
@@ -172,6 +172,45 @@ def main() -> None:
         {"trials_per_worker": args.trials_per_worker, "timesteps": args.timesteps, "repeats": rows, "median": median},
         figure,
     )
+
+
+def tune_section() -> list[str]:
+    path = RESULTS / "tune_scaling.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    m = data["median"]
+    return [
+        "## Tuning scaling",
+        "",
+        f"`python benchmarks/tune_scaling.py --trials-per-worker {data['trials_per_worker']} --repeats {len(data['repeats'])} "
+        f"--timesteps {data['timesteps']}` — `tune` workers on one SQLite study, {data['trials_per_worker']} trials "
+        f"per worker of {data['timesteps']} env steps each, {len(data['repeats'])} alternating repeats "
+        f"(commit `{data['commit']}`, {data['machine']['cpus']} CPUs).",
+        "",
+        "| workers | finished trials / hour, study span (median) | summed over the workers' own spans (median) |",
+        "| --- | --- | --- |",
+        f"| 1 | {m['study_1']:.0f} | {m['steady_1']:.0f} |",
+        f"| 2 | {m['study_2']:.0f} | {m['steady_2']:.0f} |",
+        "",
+        "| repeat | study ratio | steady-state ratio | two vs one: pure Python | two vs one: plain training |",
+        "| --- | --- | --- | --- | --- |",
+        *(
+            f"| {i} | {r['study_ratio']:.2f}x | {r['steady_ratio']:.2f}x | {r['cpu_ceiling']:.2f}x | "
+            f"{r['training_ceiling']:.2f}x |"
+            for i, r in enumerate(data["repeats"])
+        ),
+        "",
+        f"Median ratios: study **{m['study_ratio']:.2f}x**, steady state **{m['steady_ratio']:.2f}x** (target ≥ 1.8x: "
+        f"{'met' if m['steady_ratio'] >= 1.8 else 'not met'}). Two processes against one, in the same repeats: pure "
+        f"Python {m['cpu_ceiling']:.2f}x, plain training without Optuna {m['training_ceiling']:.2f}x, so the study "
+        f"gets {m['steady_ratio'] / m['training_ceiling']:.0%} of what this workload itself scales to here. The study "
+        "span includes the staggered start and the tail in which one worker has stopped and the other finishes the "
+        "last trial; the steady-state figure leaves them out.",
+        "",
+        "![tuning scaling](img/tune_scaling.png)",
+        "",
+    ]
 
 
 if __name__ == "__main__":

@@ -367,15 +367,18 @@ def test_the_speed_screens_and_the_critic_probe_pages_report_their_records(tmp_p
     }  # fmt: skip
     (tmp_path / "probe.json").write_text(json.dumps(probe))
     plt.figure().savefig(tmp_path / "probe.png")
+    import critic_probe
+
     for name, value in (("RESULTS", tmp_path), ("IMG", tmp_path / "img"), ("SPEED_RUNS", ["screen"])):
         monkeypatch.setattr(report, name, value)
+    monkeypatch.setattr(critic_probe, "RESULTS", tmp_path)
     (tmp_path / "img").mkdir()
     speed = "\n".join(report.speed_section())
     # 5 ms per step (train_s = steps / 200); both seeds reach 95 % (2,000 and 3,000 steps: median 2,500, 12 s); final
     # 100 % and 97 %.
     assert "| screen | `ranked` | [0, 1] | 5.0 | 2/2 | 2500 | 12 s | 98.5% ± 1.5% @ 3000 |" in speed
     assert "- `python benchmarks/ablation.py --name screen` at commit `abc1234`: 2 runs" in speed
-    critic = "\n".join(report.critic_probe_section("probe"))
+    critic = "\n".join(critic_probe.critic_probe_section("probe"))
     assert "--seeds 0 1 --timesteps 300 --episodes 2 --name probe` (commit `def5678`)" in critic
     assert (
         "| `original` | [0, 1] | 75% | -0.40 | -0.50 | 0.10 | 0.90 | 0.0100 | 0.400 | 0.025 | — |" in critic
@@ -384,8 +387,8 @@ def test_the_speed_screens_and_the_critic_probe_pages_report_their_records(tmp_p
     for run, shares in zip(probe["runs"], ([0.0, 1.0], [0.5, 1.0]), strict=True):
         run["saturation"] = shares
     (tmp_path / "probe.json").write_text(json.dumps(probe))
-    assert "| 0.025 | 25% / 100% |" in "\n".join(report.critic_probe_section("probe"))
-    assert (tmp_path / "img" / "probe.png").is_file()
+    critic = "\n".join(critic_probe.critic_probe_section("probe"))
+    assert "| 0.025 | 25% / 100% |" in critic and "](img/probe.png)" in critic  # report.py copies what a page shows
 
 
 def test_the_pages_reproduce_from_the_stored_records(tmp_path: Path, monkeypatch) -> None:

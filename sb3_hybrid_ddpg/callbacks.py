@@ -4,13 +4,50 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from .evaluation import evaluate
 from .wrappers import TERM_NAMES
+
+
+class StopAtStep(BaseCallback):
+    """Raise a stop signal's exception at the model's next env step, not wherever the signal fell.
+
+    A ``KeyboardInterrupt`` raised by a signal handler lands inside whatever the process was doing: a TensorBoard
+    write (its writer thread and queue), an Optuna storage transaction, a checkpoint's zip. While a model trains
+    under this callback (``with StopAtStep() as stop: model.learn(..., callback=stop)``), a handler calls
+    :meth:`hand_over` instead of raising, and the stop is raised at the next step, where nothing is half-done.
+    """
+
+    _training: ClassVar[StopAtStep | None] = None
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.stop: BaseException | None = None
+
+    def __enter__(self) -> StopAtStep:
+        StopAtStep._training = self
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        StopAtStep._training = None
+
+    @classmethod
+    def hand_over(cls, stop: BaseException) -> bool:
+        """Keep ``stop`` for the next env step of the model training now; False when none is."""
+        if cls._training is None:
+            return False
+        cls._training.stop = stop
+        return True
+
+    def _on_step(self) -> bool:
+        if self.stop is not None:
+            stop, self.stop = self.stop, None
+            raise stop
+        return True
 
 
 class RewardTermsCallback(BaseCallback):

@@ -19,6 +19,7 @@ import gymnasium as gym
 import yaml
 
 from . import __version__
+from .callbacks import StopAtStep
 from .config import (
     ALGOS,
     BACKENDS,
@@ -757,7 +758,9 @@ def _stop(signum: int, frame: Any) -> None:
     # One stop: a second signal while the checkpoint is written (docker stop's grace period) must not cut it short.
     for name in STOP_SIGNALS:
         signal.signal(name, signal.SIG_IGN)  # (restored when main returns)
-    raise Stopped(signum) if signum != signal.SIGINT else KeyboardInterrupt
+    stop = Stopped(signum) if signum != signal.SIGINT else KeyboardInterrupt()
+    if not StopAtStep.hand_over(stop):  # while a model trains: raised at its next env step
+        raise stop
 
 
 #: The signals that stop a command cleanly: a run writes its checkpoint, a study queues its running trial again.

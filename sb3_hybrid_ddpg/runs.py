@@ -32,7 +32,7 @@ from stable_baselines3.common.logger import CSVOutputFormat, Logger, TensorBoard
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from .callbacks import RewardTermsCallback
+from .callbacks import RewardTermsCallback, StopAtStep
 from .config import ALGOS, NORMALIZATION, VARIANTS, load_hyperparams, normalize_kwargs, resolve_env_id, reward_kwargs_of
 from .evaluation import evaluate
 from .factory import algo_class, build_model, make_env, policy_name
@@ -319,12 +319,13 @@ def _train_claimed(
         if VARIANTS[variant]["zone_shaping"] is not None:
             hooks.append(RewardTermsCallback())
         try:
-            model.learn(
-                max(0, timesteps - model.num_timesteps),
-                callback=CallbackList(hooks),
-                progress_bar=progress_bar,
-                reset_num_timesteps=checkpoint is None,
-            )
+            with StopAtStep() as stop:  # a stop signal lands at a step, not inside a TensorBoard or storage write
+                model.learn(
+                    max(0, timesteps - model.num_timesteps),
+                    callback=CallbackList([stop, *hooks]),
+                    progress_bar=progress_bar,
+                    reset_num_timesteps=checkpoint is None,
+                )
         except KeyboardInterrupt:
             write_checkpoint(out, model, episodes)
             raise

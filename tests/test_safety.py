@@ -256,3 +256,38 @@ def test_sighup_under_nohup_is_still_ignored(tmp_path):
     process.send_signal(signal.SIGTERM)
     _, err = process.communicate(timeout=120)
     assert process.returncode == 143 and "checkpoint saved" in err, err
+
+
+def test_a_stop_signal_in_training_lands_at_the_next_env_step(tmp_path, monkeypatch):
+    """The handler raises nothing inside what the process was doing (a TensorBoard write, an Optuna transaction):
+    what a callback had begun when the signal came is finished, and the stop comes at the next step."""
+    from sb3_hybrid_ddpg import cli
+
+    class SignalMidWrite(BaseCallback):
+        finished_writes = 0
+
+        def _on_step(self):
+            if self.num_timesteps == 120:
+                os.kill(os.getpid(), signal.SIGTERM)  # the handler runs here, at once
+                time.sleep(0.01)
+                SignalMidWrite.finished_writes += 1  # the rest of the "write"
+            return True
+
+    steps = []
+
+    class Steps(BaseCallback):
+        def _on_step(self):
+            steps.append(self.num_timesteps)
+            return True
+
+    previous = {number: signal.getsignal(number) for number in cli.STOP_SIGNALS}  # the handler ignores them all
+    signal.signal(signal.SIGTERM, cli._stop)
+    try:
+        with pytest.raises(cli.Stopped, match="SIGTERM"):
+            hooks = [SignalMidWrite(), Steps()]
+            train_run(tmp_path / "run", timesteps=1000, entry=TINY, eval_episodes=0, callbacks=hooks, verbose=0)
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+    assert SignalMidWrite.finished_writes == 1 and steps[-1] == 120  # stopped before step 121's callbacks
+    assert runs._steps_of(runs._latest_checkpoint(tmp_path / "run")) == 121

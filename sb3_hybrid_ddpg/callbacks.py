@@ -14,39 +14,49 @@ from .wrappers import TERM_NAMES
 
 
 class StopAtStep(BaseCallback):
-    """Raise a stop signal's exception at the model's next env step, not wherever the signal fell.
+    """Raise a stop signal's exception at a safe point, not wherever the signal fell.
 
     A ``KeyboardInterrupt`` raised by a signal handler lands inside whatever the process was doing: a TensorBoard
-    write (its writer thread and queue), an Optuna storage transaction, a checkpoint's zip. While a model trains
-    under this callback (``with StopAtStep() as stop: model.learn(..., callback=stop)``), a handler calls
-    :meth:`hand_over` instead of raising, and the stop is raised at the next step, where nothing is half-done.
+    write (its writer thread and queue), an Optuna storage transaction, a trial being asked for, a checkpoint's zip.
+    Within ``with StopAtStep():`` a handler calls :meth:`hand_over` instead of raising, and the stop is raised by
+    :meth:`check`: at the next env step of a model that trains with this callback, or where the code that opened the
+    block checks (between two tuning trials, after the last step).
     """
 
-    _training: ClassVar[StopAtStep | None] = None
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.stop: BaseException | None = None
+    _depth: ClassVar[int] = 0
+    _pending: ClassVar[BaseException | None] = None
 
     def __enter__(self) -> StopAtStep:
-        StopAtStep._training = self
+        StopAtStep._depth += 1
         return self
 
     def __exit__(self, *exc_info: object) -> None:
-        StopAtStep._training = None
+        StopAtStep._depth -= 1
+        if StopAtStep._depth == 0:
+            StopAtStep._pending = None
 
     @classmethod
     def hand_over(cls, stop: BaseException) -> bool:
-        """Keep ``stop`` for the next env step of the model training now; False when none is."""
-        if cls._training is None:
+        """Keep ``stop`` for the next :meth:`check`; False outside every ``with StopAtStep()`` block."""
+        if cls._depth == 0:
             return False
-        cls._training.stop = stop
+        cls._pending = stop
         return True
 
-    def _on_step(self) -> bool:
-        if self.stop is not None:
-            stop, self.stop = self.stop, None
+    @classmethod
+    def pending(cls) -> bool:
+        """Whether a stop was handed over and not raised yet."""
+        return cls._pending is not None
+
+    @classmethod
+    def check(cls) -> None:
+        """Raise the stop handed over, if any."""
+        if cls._pending is not None:
+            stop, cls._pending = cls._pending, None
             raise stop
+
+    def _on_step(self) -> bool:
+        self.check()
         return True
 
 

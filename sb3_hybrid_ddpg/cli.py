@@ -759,7 +759,7 @@ def _stop(signum: int, frame: Any) -> None:
     for name in STOP_SIGNALS:
         signal.signal(name, signal.SIG_IGN)  # (restored when main returns)
     stop = Stopped(signum) if signum != signal.SIGINT else KeyboardInterrupt()
-    if not StopAtStep.hand_over(stop):  # while a model trains: raised at its next env step
+    if not StopAtStep.hand_over(stop):  # while a model trains or a study runs: raised at a safe point
         raise stop
 
 

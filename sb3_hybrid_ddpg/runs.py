@@ -326,6 +326,7 @@ def _train_claimed(
                     progress_bar=progress_bar,
                     reset_num_timesteps=checkpoint is None,
                 )
+                stop.check()  # one that came in the last step's callbacks
         except KeyboardInterrupt:
             write_checkpoint(out, model, episodes)
             raise

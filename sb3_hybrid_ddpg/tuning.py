@@ -24,7 +24,7 @@ from optuna.storages.journal import JournalFileBackend
 from optuna.trial import TrialState
 from stable_baselines3.common.callbacks import BaseCallback
 
-from .callbacks import PeriodicEvaluation
+from .callbacks import PeriodicEvaluation, StopAtStep
 from .config import VARIANTS, load_hyperparams, reward_kwargs_of, zoo_dict
 from .evaluation import evaluate
 from .factory import build_model, make_env
@@ -421,12 +421,13 @@ def run_study(
     failures: list[optuna.trial.FrozenTrial] = []
 
     def stop_after_repeated_failures(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+        running.clear()  # it ended: nothing to queue again
         if SURPLUS in trial.user_attrs:  # not run: the study was full
             study.stop()
             return
         # A trial that fails is retried by the next one; the same failure three times in a row is a set-up error.
         failures[:] = [*failures, trial] if trial.state == TrialState.FAIL else []
-        if len(failures) >= MAX_FAILURES_IN_A_ROW:
+        if len(failures) >= MAX_FAILURES_IN_A_ROW or StopAtStep.pending():  # a stop after the trial's training
             study.stop()
 
     if sum(t.state in finished for t in study.trials) >= n_trials:  # n_trials counts finished trials: none to add
@@ -436,12 +437,16 @@ def run_study(
     for handler in handlers:
         handler.addFilter(quiet)
     try:
-        study.optimize(
-            run_trial,
-            callbacks=[optuna.study.MaxTrialsCallback(n_trials, states=finished), stop_after_repeated_failures],
-            catch=(Exception,),
-            gc_after_trial=True,
-        )
+        # A stop signal lands at a training step (the trial fails and is queued again) or between two trials, never
+        # inside Optuna's bookkeeping (a trial asked for and not yet run would be left running).
+        with StopAtStep():
+            study.optimize(
+                run_trial,
+                callbacks=[optuna.study.MaxTrialsCallback(n_trials, states=finished), stop_after_repeated_failures],
+                catch=(Exception,),
+                gc_after_trial=True,
+            )
+            StopAtStep.check()
     except KeyboardInterrupt:
         # Optuna has marked the running trial failed: queue its parameters so that a rerun trains them.
         if running and running[0].params:
@@ -483,7 +488,9 @@ def _wait_for_room(
             trial.set_user_attr(SURPLUS, f"not run: the study already held {n_trials} finished trials")
             study.stop()
             raise _StudyFull
-        time.sleep(min(poll, 5.0))
+        for _ in range(max(1, int(min(poll, 5.0) / 0.5))):
+            StopAtStep.check()  # a stop while waiting: the trial fails before it samples anything
+            time.sleep(0.5)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             optuna.storages.fail_stale_trials(study)  # a killed worker's trial frees its place (heartbeat storages)

@@ -98,6 +98,44 @@ def test_a_failing_trial_is_recorded_and_the_study_goes_on(tmp_path, monkeypatch
     assert states.count(TrialState.FAIL) == 1 and len(finished(study)) == 2
 
 
+@pytest.mark.parametrize("when", ["training", "after training"])
+def test_a_stop_signal_lands_at_a_training_step_or_between_trials(tmp_path, monkeypatch, when):
+    """The handler hands the stop over (cli._stop, StopAtStep) instead of raising inside Optuna's bookkeeping: in
+    training the trial fails and its parameters are queued again; after its training the trial finishes, none is
+    queued, and the study stops before asking for another."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from sb3_hybrid_ddpg import runs
+    from sb3_hybrid_ddpg.callbacks import StopAtStep
+
+    class Signal(BaseCallback):  # what cli._stop does when the signal comes
+        def _on_step(self):
+            if self.num_timesteps == 40:
+                assert StopAtStep.hand_over(KeyboardInterrupt())
+            return True
+
+    real = runs.train_run  # what a trial trains with (tuning._train_seed imports it at each seed)
+
+    def train_run(*args, callbacks, **kwargs):
+        if when == "training":
+            return real(*args, callbacks=[*callbacks, Signal()], **kwargs)
+        result = real(*args, callbacks=callbacks, **kwargs)
+        assert StopAtStep.hand_over(KeyboardInterrupt())  # the run has ended: the trial is scored
+        return result
+
+    monkeypatch.setattr(runs, "train_run", train_run)
+    storage = f"sqlite:///{tmp_path / 'tune.db'}"
+    with pytest.raises(KeyboardInterrupt):
+        run_study(CONFIG, 3, storage, "s")
+    trials = optuna.load_study(study_name="s", storage=storage).trials
+    if when == "training":  # failed, and its parameters queued for the rerun
+        assert [t.state for t in trials] == [TrialState.FAIL, TrialState.WAITING]
+        assert trials[1].system_attrs["fixed_params"] == trials[0].params and trials[0].params
+    else:
+        assert [t.state for t in trials] == [TrialState.COMPLETE]
+    assert not StopAtStep.pending()
+
+
 def test_bad_variant_for_tuning():
     with pytest.raises(ValueError, match="hybrid reward"):
         run_study(TuneConfig(variant="original"), 1, "sqlite:///:memory:", "s")

@@ -234,7 +234,8 @@ def sbx_section(answers: Summary, name: str = SBX) -> list[str]:
         "",
         "Each method with SB3 and with SBX (`:backend=sbx`), identical settings and seeds; the final test's success "
         "(IQM [95 % bootstrap CI] over seeds), P(SBX > SB3) with the two-sided Mann-Whitney p, and the median "
-        "training seconds of SBX over SB3's, as the runs ran (one or two at a time on 2 cores). Commands (`benchmarks/studies/sbx.sh`):",
+        "training seconds of SBX over SB3's, as the runs ran (`--workers` in each command: runs at a time). Commands "
+        "(`benchmarks/studies/sbx.sh`):",
         "",
         *provenance(records),
         "",

@@ -318,14 +318,26 @@ def arms_section(answers: Summary, name: str = ARMS) -> list[str]:
 
 
 #: Issue #40's "which replay, when": each task's uniform baseline, which every other replay is compared with.
-REPLAY, REPLAY_BASELINES = "replay", {"KukaReach-v0": "original", "KukaReachGoal-v0": "her"}
+REPLAY = "replay"
+REPLAY_BASELINES = {"KukaReach-v0": "original", "KukaReachGoal-v0": "her", "KukaReachPrecise": "ddpg_her"}
+
+
+def task_runs(name: str) -> dict[tuple[str, str], list[dict[str, Any]]]:
+    """(task, method) -> finished records of a study: its own records (the task: their env id) and its task folders'
+    (``benchmarks/run.py --task``)."""
+    runs: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for path in [*sorted((RESULTS / name).glob("*_seed*.json")), *sorted((RESULTS / name).glob("*/*_seed*.json"))]:
+        record = load_record(path)
+        if record.get("finished"):
+            runs.setdefault((record.get("task") or record["env_id"], record["method"]), []).append(record)
+    return runs
 
 
 def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
     """Uniform, reward-ranked, PER and LAP side by side per task: env steps to 95 %, final success, training seconds,
     and P(improvement) with the Mann-Whitney p against the task's uniform replay; curves as median and IQR band."""
-    runs = load_runs(name)
-    tasks = sorted({records[0]["env_id"] for records in runs.values()})
+    by_task = task_runs(name)
+    tasks = sorted({task for task, _ in by_task})
     if not tasks:
         return []
     lines = [
@@ -343,7 +355,8 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
     verdicts: list[str] = []
     figure, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.2), sharey=True, squeeze=False)
     for axis, task in zip(axes[0], tasks, strict=True):
-        methods = sorted(m for m, records in runs.items() if records[0]["env_id"] == task)
+        runs = {m: records for (t, m), records in by_task.items() if t == task}
+        methods = sorted(runs)
         base = REPLAY_BASELINES.get(task, methods[0])
         measured: dict[str, dict[str, Any]] = {
             m: {
@@ -390,7 +403,7 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
         "",
         f"![which replay](img/{name}.png)",
         "",
-        *provenance([r for rs in runs.values() for r in rs]),
+        *provenance([r for rs in by_task.values() for r in rs]),
         "",
     ]
 

@@ -66,9 +66,14 @@ def variant_spec(name: str) -> dict[str, Any]:
     return VARIANTS[name]
 
 
+#: The variant the measurements support as default (docs/benchmarks.md): the ranked buffer on the native reward.
+DEFAULT_VARIANT = "ranked"
+
+
 def variant_of(reward: str | None = None, buffer: str | None = None, variant: str | None = None) -> str:
-    """The variant named by its axes, the others as in ``variant`` (default ``ranked``); refused if they disagree."""
-    base = variant_spec(variant or "ranked")
+    """The variant named by its axes, the others as in ``variant`` (default :data:`DEFAULT_VARIANT`); refused if
+    they disagree."""
+    base = variant_spec(variant or DEFAULT_VARIANT)
     axes = {
         "zone_shaping": base["zone_shaping"] if reward is None else REWARDS[reward],
         "buffer": base["buffer"] if buffer is None else buffer,

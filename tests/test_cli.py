@@ -610,10 +610,10 @@ def test_an_interrupt_in_the_final_evaluation_leaves_a_run_that_resume_finishes(
 
 
 def test_a_command_that_needs_an_extra_names_it(monkeypatch, capsys):
-    from sb3_hybrid_ddpg import cli as cli_module
+    import importlib.util
 
-    real = cli_module.importlib.util.find_spec
-    monkeypatch.setattr(cli_module.importlib.util, "find_spec", lambda name: None if name == "optuna" else real(name))
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name: None if name == "optuna" else real(name))
     with pytest.raises(SystemExit) as stopped:
         main(["tune", "--n-trials", "1"])
     err = capsys.readouterr().err
@@ -816,14 +816,17 @@ def test_tune_warns_when_no_gradient_step_would_come(tmp_path, capsys):
 
 
 def test_evaluate_gif_refuses_an_env_that_cannot_render_before_the_episodes(tmp_path, monkeypatch):
-    from sb3_hybrid_ddpg import cli as cli_module
+    import gymnasium as gym
+
+    from sb3_hybrid_ddpg.commands.common import UsageError
+    from sb3_hybrid_ddpg.commands.evaluate import check_rendering
 
     def no_gl(*args, **kwargs):
         raise RuntimeError("mujoco: could not initialize OpenGL context (no display)")
 
-    monkeypatch.setattr(cli_module.gym, "make", no_gl)
-    with pytest.raises(cli_module.UsageError, match="MUJOCO_GL=egl"):
-        cli_module.check_rendering("KukaReach-v0")
+    monkeypatch.setattr(gym, "make", no_gl)
+    with pytest.raises(UsageError, match="MUJOCO_GL=egl"):
+        check_rendering("KukaReach-v0")
 
 
 @pytest.mark.parametrize(
@@ -865,7 +868,8 @@ def test_a_mujoco_env_without_a_display_is_refused_naming_mujoco_gl():
     pytest.importorskip("gymnasium_robotics")
     code = (
         "import gymnasium as gym, gymnasium_robotics; gym.register_envs(gymnasium_robotics)\n"
-        "from sb3_hybrid_ddpg.cli import UsageError, check_rendering\n"
+        "from sb3_hybrid_ddpg.commands.common import UsageError\n"
+        "from sb3_hybrid_ddpg.commands.evaluate import check_rendering\n"
         "try:\n    check_rendering('FetchReach-v4')\nexcept UsageError as error:\n    print(error)\n"
     )
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "MUJOCO_GL", "PYOPENGL_PLATFORM")}

@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from sb3_hybrid_ddpg.cli import DEFAULT_VARIANT
-from sb3_hybrid_ddpg.config import load_hyperparams, reward_kwargs_of
+from sb3_hybrid_ddpg.config import DEFAULT_VARIANT, load_hyperparams, reward_kwargs_of
 from sb3_hybrid_ddpg.evaluation import evaluate
 from sb3_hybrid_ddpg.factory import build_model, make_env
 

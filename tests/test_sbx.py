@@ -159,7 +159,7 @@ def test_a_run_with_the_hybrid_reward_on_sbx_records_and_resumes_on_it(tmp_path)
 
 
 def test_threads_flag_is_set_for_jax_only_where_the_user_left_it(monkeypatch):
-    from sb3_hybrid_ddpg.cli import use_backend
+    from sb3_hybrid_ddpg.commands.common import use_backend
 
     monkeypatch.delenv("XLA_FLAGS", raising=False)
     use_backend("sbx", 1)

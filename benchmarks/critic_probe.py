@@ -34,10 +34,10 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
+from jobs import KUKA
+from jobs import job as study_job
 from tasks import TASKS
 
-import cross_task
-from ablation import configure
 from common import RESULTS, save
 
 #: A scaled action component this close to the bound of [-1, 1] counts as saturated.
@@ -45,16 +45,12 @@ SATURATED = 0.99
 
 
 def setup(method: str, seed: int, task: str | None) -> dict[str, Any]:
-    """A method's run as ablation.py trains it on KukaReach-v0, or as cross_task.py does on ``task``."""
-    if task is None:
-        algo, variant, env_id, hp, env_kwargs, reward_kwargs = configure(method)
-        return {"algo": algo, "variant": variant, "env_id": env_id, "hyperparams": hp, "env_kwargs": env_kwargs,
-                "reward_kwargs": reward_kwargs, "her": False, "gym_packages": []}  # fmt: skip
-    return cross_task.job(task, method, seed)
+    """A method's run as the ablation trains it on KukaReach-v0, or as the cross-task study does on ``task``."""
+    return {"her": False, "gym_packages": [], **study_job(task or KUKA, method, seed)}
 
 
 def probe(method: str, seed: int, timesteps: int, episodes: int, perturbations: int, task: str | None = None) -> dict:
-    from sb3_hybrid_ddpg.config import ALGOS
+    from sb3_hybrid_ddpg.config import ALGOS, shaping_kwargs
     from sb3_hybrid_ddpg.factory import make_env
     from sb3_hybrid_ddpg.runs import train_run
 
@@ -70,7 +66,8 @@ def probe(method: str, seed: int, timesteps: int, episodes: int, perturbations: 
     # 1,000-step test episodes (KukaReach-v0's registered limit): long enough to compare Q with the return where an
     # env's own limit is shorter than the 5 / (1 - gamma) steps a comparison needs (FetchReach-v4: 50).
     test_kwargs = {**job["env_kwargs"], "max_episode_steps": 1000}
-    test = make_env(env_id, variant, seed=10_000 + seed, env_kwargs=test_kwargs, reward_kwargs=reward_kwargs)
+    shaping = shaping_kwargs(algo, entry)  # as the run trains: its discount the algorithm's
+    test = make_env(env_id, variant, seed=10_000 + seed, env_kwargs=test_kwargs, reward_kwargs=shaping)
     with tempfile.TemporaryDirectory() as folder:  # trained by the package's run path, then read back
         run = Path(folder) / "run"
         train_run(run, algo, env_id, variant, timesteps, seed, her=job["her"], entry=entry, eval_episodes=0, verbose=0)

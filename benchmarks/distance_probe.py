@@ -26,10 +26,10 @@ import gymnasium as gym
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
+from jobs import job as task_job
 from records import load
 from tasks import TASKS, file_stem
 
-import cross_task
 from common import RESULTS, save
 
 FOLDER = RESULTS / "cross_task"
@@ -41,7 +41,7 @@ def play(method: str, seed: int, task: str, episodes: int) -> dict[str, Any] | N
 
     from sb3_hybrid_ddpg.config import ALGOS
 
-    job = cross_task.job(task, method, seed)
+    job = task_job(task, method, seed)
     path = FOLDER / f"{job['name']}.json"
     model_path = FOLDER / "runs" / job["name"] / "model.zip"
     record = load(path) if path.is_file() else {}

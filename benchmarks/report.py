@@ -20,16 +20,16 @@ from buffer_throughput import buffer_section
 from critic_probe import critic_probe_section
 from env_throughput import env_section
 from her_throughput import her_throughput_section
+from jobs import KUKA, KUKA_METHODS, job
 from per_throughput import per_section
 from records import load as load_record
 from step_cost import step_cost_section
 from step_profile import step_profile_section
+from tasks import split_method
 from tune_scaling import tune_section
 
 from sb3_hybrid_ddpg.tuning import convergence_episode
 
-from ablation import job as ablation_job
-from ablation import parse_method
 from common import RESULTS, Summary, compare, iqm_ci, provenance, verdict
 from grid import stored_hyperparams
 
@@ -186,7 +186,7 @@ def _median_to95(values: list[float], unit: str = "") -> str:
 
 def shipped_entry(method: str) -> dict[str, Any]:
     """The hyperparameters a method trains with today (its YAML entry), as a record stores them."""
-    return stored_hyperparams(ablation_job(method, 0, {})["hyperparams"])
+    return stored_hyperparams(job(KUKA, method, 0)["hyperparams"])
 
 
 #: Issue #39's goal: every seed of each arm's shipped entry at >= 95 % test success within the study's budget.
@@ -681,7 +681,8 @@ TERM_ROWS = [
 
 def term_cell(method: str) -> tuple[str, float, bool]:
     """A term-study method's row label, gamma and whether it uses the ranked buffer."""
-    _, variant, _, kwargs = parse_method(method)
+    name, kwargs = split_method(method)
+    variant = KUKA_METHODS[name][1]
     on = tuple(kwargs.get(f"use_{term}", True) for term in ("sparse", "direction", "zone"))
     shaping = "paper" if variant in ("hybrid", "paper") else "potential"
     label = next(row for row, terms, rule in TERM_ROWS if terms == on and rule in (None, shaping))

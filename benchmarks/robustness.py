@@ -91,9 +91,9 @@ def evaluate_model(job: dict[str, Any]) -> dict[str, Any]:
 
 def observation_of(method: str) -> dict[str, Any]:
     """The keywords that shape what a method's policy observes (``observe_actions``, from its env's settings)."""
-    import ablation
+    from jobs import KUKA, job, observation_kwargs
 
-    return ablation.observation_kwargs(ablation.configure(method)[4])
+    return observation_kwargs(job(KUKA, method, 0)["env_kwargs"])
 
 
 def jobs(study: str, episodes: int) -> list[dict[str, Any]]:

@@ -28,13 +28,14 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 import optuna
+from jobs import KUKA, KUKA_METHODS, job, protocol
+from tasks import BUFFER_KEYS, split_method
 
 from sb3_hybrid_ddpg.config import VARIANTS
 from sb3_hybrid_ddpg.rundir import save_json
 from sb3_hybrid_ddpg.tuning import SWEEP_VALUES, TPE_STARTUP_TRIALS, apply_params, plot_sweep, sample_params
 from sb3_hybrid_ddpg.wrappers import PRESETS
 
-import ablation
 import grid
 from common import ALPHA, RESULTS, compare, iqm_ci, run_metadata
 
@@ -142,20 +143,19 @@ def heldout(args: argparse.Namespace) -> None:
     methods[args.variant] = f"{args.variant}, paper constants"
     # The control: the best trial's discount and buffer constants on -d, so that only the reward differs.
     best = picks[0][1].params
-    control = {k: best[k] for k in ("gamma", *ablation.BUFFER_KEYS) if k in best}
+    control = {k: best[k] for k in ("gamma", *BUFFER_KEYS) if k in best}
     methods[f"ranked:{_overrides(control)}"] = (
         f"-d + ranked with {picks[0][0]} trial {picks[0][1].number}'s γ and buffer"
     )
     methods.update(TABLE_1_METHODS)
-    config = dict(ablation.CONFIGS["default"])
-    config.update(timesteps=args.timesteps, eval_every=args.timesteps // 5, eval_episodes=args.eval_episodes)
+    config = protocol(KUKA, timesteps=args.timesteps, eval_every=args.timesteps // 5, eval_episodes=args.eval_episodes)
     config["checkpoint_episodes"] = args.heldout_episodes
     config["checkpoints"] = [args.timesteps]  # 1,000 test episodes at the end, the curve's tests on eval_episodes
     folder = Path(args.folder) / "heldout"
     folder.mkdir(parents=True, exist_ok=True)
     save_json(folder / "methods.json", methods)
-    jobs = [ablation.job(method, seed, config) for seed in HELD_OUT_SEEDS for method in methods]
-    if grid.run_grid(grid.train_curve, jobs, folder, address=args.address, workers=args.workers):
+    runs = [job(KUKA, method, seed, config) for seed in HELD_OUT_SEEDS for method in methods]
+    if grid.run_grid(grid.train_curve, runs, folder, address=args.address, workers=args.workers):
         raise SystemExit(1)
 
 
@@ -268,7 +268,7 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
         )
         worse = p_value < ALPHA and probability < 0.5
         met = len(values) == len(HELD_OUT_SEEDS) and np.mean(values) >= GOAL and not worse
-        variant = VARIANTS[ablation.METHODS[method.partition(":")[0]][1]]
+        variant = VARIANTS[KUKA_METHODS[method.partition(":")[0]][1]]
         if variant["zone_shaping"] and variant["buffer"] == "ranked":  # the goal is about hybrid reward + ranked buffer
             goal_rows.append(
                 f"| {methods[method]} | {_pct(np.mean(values))} | {'yes' if np.mean(values) >= GOAL else 'no'} |"
@@ -285,7 +285,7 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
     figure.savefig(images / "tuning_heldout.png", dpi=110, bbox_inches="tight")
     plt.close(figure)
     tuned = [m for m in methods if ":" in m and m not in TABLE_1_METHODS]
-    keys = sorted({k for m in tuned for k in ablation.parse_method(m)[3]})
+    keys = sorted({k for m in tuned for k in split_method(m)[1]})
     lines = [
         f"| method | seeds | test success at {timesteps:,} steps, per seed | IQM [95 % CI] | mean ± std | "
         "vs -d + ranked: P(improvement), p |",
@@ -298,7 +298,7 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
         "",
         f"| trial | {' | '.join(keys)} |",
         f"|---|{'---|' * len(keys)}",
-        *(f"| {methods[m]} | {' | '.join(_value(ablation.parse_method(m)[3].get(k)) for k in keys)} |" for m in tuned),
+        *(f"| {methods[m]} | {' | '.join(_value(split_method(m)[1].get(k)) for k in keys)} |" for m in tuned),
         "",
         f"**Goal** (issue 13): the hybrid reward + ranked buffer at ≥ {_pct(GOAL)} mean test success on the"
         f" {len(HELD_OUT_SEEDS)} held-out seeds and not worse than -d + ranked (Mann-Whitney p < {ALPHA}):",

@@ -149,6 +149,13 @@ def reward_kwargs_of(hyperparams: dict[str, Any]) -> dict[str, Any]:
     return {}
 
 
+def shaping_kwargs(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """The ``HybridRewardWrapper`` kwargs a run trains with: the entry's, the potential shaping discounting with the
+    algorithm's ``gamma`` (the entry's, else the algorithm's default) unless the entry's wrapper sets its own."""
+    default = inspect.signature(ALGOS[algo].__init__).parameters["gamma"].default
+    return {"gamma": hyperparams.get("gamma", default), **reward_kwargs_of(hyperparams)}
+
+
 #: The file of a run's observation statistics (``VecNormalize.save``), beside ``model.zip``: rl-zoo3's name.
 NORMALIZATION = "vecnormalize.pkl"
 

@@ -33,7 +33,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from .callbacks import RewardTermsCallback, StopAtStep
-from .config import ALGOS, NORMALIZATION, VARIANTS, load_hyperparams, normalize_kwargs, resolve_env_id, reward_kwargs_of
+from .config import ALGOS, NORMALIZATION, VARIANTS, load_hyperparams, normalize_kwargs, resolve_env_id, shaping_kwargs
 from .evaluation import evaluate
 from .factory import algo_class, build_model, make_env, policy_name
 from .plots import plot_learning_curve
@@ -255,8 +255,7 @@ def _train_claimed(
             n_envs,
             seed,
             hyperparams.get("env_kwargs"),
-            # One discount: the potential shaping's is the algorithm's unless the entry's wrapper sets its own.
-            {"gamma": hyperparams.get("gamma", _default_gamma(algo)), **reward_kwargs_of(hyperparams)},
+            shaping_kwargs(algo, hyperparams),
             monitor_dir=out,
             append_monitor=checkpoint is not None,
         )
@@ -432,10 +431,6 @@ def check_overrides(overrides: dict[str, Any], variant: str, n_envs: int) -> Non
         refused.append(f"env_wrapper HybridRewardWrapper with variant {variant!r}, which trains on the native reward")
     if refused:
         raise ValueError(f"hyperparams not taken by this run: {'; '.join(refused)}")
-
-
-def _default_gamma(algo: str) -> float:
-    return float(inspect.signature(ALGOS[algo].__init__).parameters["gamma"].default)
 
 
 def _check_buffer_overrides(overrides: dict[str, Any], model: OffPolicyAlgorithm) -> None:

@@ -44,11 +44,11 @@ def test_changed_hyperparams_names_each_key_the_job_now_resolves_otherwise(tmp_p
 
 
 def test_a_grid_run_stopped_mid_run_resumes_from_its_checkpoint(tmp_path: Path, monkeypatch) -> None:
+    import jobs
+
     from sb3_hybrid_ddpg import callbacks
 
-    import cross_task
-
-    job = {**cross_task.job("Pendulum-v1", "ddpg_ranked", 0, smoke=True), "folder": str(tmp_path)}
+    job = {**jobs.job("Pendulum-v1", "ddpg_ranked", 0, smoke=True), "folder": str(tmp_path)}
     (tmp_path / "Pendulum-v1").mkdir()
     real, calls = callbacks.evaluate, []
 
@@ -72,9 +72,9 @@ def test_a_grid_run_stopped_mid_run_resumes_from_its_checkpoint(tmp_path: Path, 
 
 
 def test_a_grid_run_records_every_constant_of_the_ranked_her_buffer_it_built(tmp_path: Path) -> None:
-    import cross_task
+    import jobs
 
-    job = cross_task.job("KukaReachGoal-v0", "ddpg_her_ranked:priority_weight=0.25", 0, smoke=True)
+    job = jobs.job("KukaReachGoal-v0", "ddpg_her_ranked:priority_weight=0.25", 0, smoke=True)
     (tmp_path / "KukaReachGoal-v0").mkdir()
     record = grid.train_curve({**job, "folder": str(tmp_path)})
     assert record["buffer_class"] == "EpisodeRankedHerReplayBuffer"
@@ -167,12 +167,15 @@ def test_the_matched_comparison_reports_steps_seconds_and_the_goals(tmp_path: Pa
 
 
 def test_an_override_of_gamma_under_the_native_reward_sets_the_algorithms_gamma_and_no_wrapper() -> None:
-    import ablation
+    import jobs
 
-    job = ablation.job("ranked:gamma=0.92,priority_weight=0.7", 0, {})
+    from sb3_hybrid_ddpg.config import shaping_kwargs
+
+    job = jobs.job("KukaReach-v0", "ranked:gamma=0.92,priority_weight=0.7", 0)
     assert job["hyperparams"]["gamma"] == 0.92 and job["reward_kwargs"] == {}
     assert job["hyperparams"]["replay_buffer_kwargs"]["priority_weight"] == 0.7
-    assert ablation.job("potential:gamma=0.9", 0, {})["reward_kwargs"]["gamma"] == 0.9  # the shaping's too
+    potential = jobs.job("KukaReach-v0", "potential:gamma=0.9", 0)
+    assert shaping_kwargs("ddpg", potential["hyperparams"])["gamma"] == 0.9  # the shaping's too (the run path's)
 
 
 def test_the_summary_links_to_the_headings_mkdocs_makes() -> None:
@@ -204,30 +207,31 @@ def test_a_record_keeps_its_episodes_in_a_compressed_side_file_and_reads_back_wh
 
 
 def test_one_method_registry_keeps_the_ablations_names_as_aliases() -> None:
+    import jobs
     import tasks
-
-    import ablation
 
     # A method is algorithm x variant (reward x buffer) x HER; the ablation's task is KukaReach-v0 or, with HER, its
     # goal form.
     assert tasks.METHODS["td3_her_ranked"] == ("td3", "ranked", True)
     assert tasks.METHODS["sac"] == ("sac", "original", False)
-    assert ablation.METHODS["ranked"] == ablation.METHODS["ddpg_ranked"] == ("ddpg", "ranked", "KukaReach-v0")
-    assert ablation.METHODS["her"] == ("ddpg", "original", "KukaReachGoal-v0")
-    assert ablation.METHODS["td3_her"] == ("td3", "original", "KukaReachGoal-v0")
-    assert ablation.METHODS["potential"] == ("ddpg", "potential", "KukaReach-v0")
-    assert "ddpg_her_safe" not in ablation.METHODS and "ddpg_her_hybrid_tuned" not in ablation.METHODS
-    assert ablation.job("her", 0, {})["env_id"] == "KukaReachGoal-v0"
+    kuka = jobs.registry("KukaReach-v0")
+    assert kuka["ranked"] == kuka["ddpg_ranked"] == ("ddpg", "ranked", False)
+    assert kuka["her"] == kuka["ddpg_her"] == ("ddpg", "original", True) and kuka["potential"][1] == "potential"
+    assert "ddpg_her_safe" not in kuka and "ddpg_her_hybrid_tuned" not in kuka
+    assert [jobs.job("KukaReach-v0", m, 0)["env_id"] for m in ("her", "td3_her", "ranked")] == [
+        "KukaReachGoal-v0",
+        "KukaReachGoal-v0",
+        "KukaReach-v0",
+    ]
 
 
 def test_the_matched_comparisons_shipped_entry_is_the_arm_trained_as_the_yaml_entry_is_today(tmp_path, monkeypatch):
+    import jobs
     import report
-
-    import ablation
 
     folder = tmp_path / "matched"
     folder.mkdir()
-    today = grid.stored_hyperparams(ablation.job("ranked", 0, {})["hyperparams"])
+    today = grid.stored_hyperparams(jobs.job("KukaReach-v0", "ranked", 0)["hyperparams"])
     older = {**today, "gamma": 0.5}  # the entry as it was when "ranked" ran
     for method, hyperparams in (("ranked", older), ("ranked:gamma=0.5", today), ("her", today | {"policy": "x"})):
         record = _record(method, 0, [0.5, 0.96, 1.0, 1.0], hyperparams=hyperparams)
@@ -526,7 +530,6 @@ def test_one_runner_builds_the_jobs_the_studies_own_commands_build(monkeypatch) 
     ablation.main()
     push = ["--methods", "ddpg_her", "ddpg_her_ranked:priority_weight=0.25", "--seeds", "10"]
     run.main(["--task", "PandaPush-v3", "--study", "push", *push])
-    # (not the cross_task study: its command also writes docs/generalization.md)
     monkeypatch.setattr(sys, "argv", ["cross_task.py", "--tasks", "PandaPush-v3", "--name", "push", *push])
     cross_task.main()
     (study, jobs), again, (task_study, task_jobs), task_again = launched
@@ -550,9 +553,9 @@ def test_one_runner_builds_the_jobs_the_studies_own_commands_build(monkeypatch) 
 
 
 def test_a_task_methods_overrides_reach_the_hyperparameters_the_buffer_and_the_budget() -> None:
-    import cross_task
+    import jobs
 
-    job = cross_task.job("FetchReach-v4", "ddpg_her_safe:learning_rate=0.0005,n_sampled_goal=8,timesteps=3000", 0)
+    job = jobs.job("FetchReach-v4", "ddpg_her_safe:learning_rate=0.0005,n_sampled_goal=8,timesteps=3000", 0)
     assert job["hyperparams"]["learning_rate"] == 0.0005 and job["config"]["timesteps"] == 3000
     assert job["hyperparams"]["replay_buffer_kwargs"] == {
         "goal_selection_strategy": "future",
@@ -563,17 +566,16 @@ def test_a_task_methods_overrides_reach_the_hyperparameters_the_buffer_and_the_b
 
 
 def test_the_studies_episode_ranked_her_methods_keep_counting_episodes_unless_told() -> None:
-    import ablation
-    import cross_task
+    import jobs
 
     def fractions(job: dict) -> str | None:
         return job["hyperparams"].get("replay_buffer_kwargs", {}).get("fractions_of")
 
-    assert fractions(cross_task.job("KukaReachPrecise", "td3_her_ranked", 10)) == "episodes"  # as its records ran
-    assert fractions(cross_task.job("PandaPush-v3", "ddpg_her_ranked:fractions_of=transitions", 10)) == "transitions"
-    assert fractions(cross_task.job("PandaPush-v3", "ddpg_her", 10)) is None  # the stock buffer takes no such key
-    assert fractions(ablation.job("her_ranked", 0, {})) == "episodes"
-    assert fractions(ablation.job("ranked", 0, {})) is None  # the transition-ranked buffer: not an HER method
+    assert fractions(jobs.job("KukaReachPrecise", "td3_her_ranked", 10)) == "episodes"  # as its records ran
+    assert fractions(jobs.job("PandaPush-v3", "ddpg_her_ranked:fractions_of=transitions", 10)) == "transitions"
+    assert fractions(jobs.job("PandaPush-v3", "ddpg_her", 10)) is None  # the stock buffer takes no such key
+    assert fractions(jobs.job("KukaReach-v0", "her_ranked", 0)) == "episodes"
+    assert fractions(jobs.job("KukaReach-v0", "ranked", 0)) is None  # the transition-ranked buffer: not an HER method
 
 
 def test_the_runner_refuses_an_unknown_method_naming_it(monkeypatch) -> None:
@@ -590,30 +592,31 @@ def test_the_runner_refuses_an_unknown_method_naming_it(monkeypatch) -> None:
 
 
 def test_a_kuka_her_methods_buffer_overrides_join_the_yamls_string_kwargs() -> None:
-    import ablation
+    import jobs
 
-    kwargs = ablation.job("her:n_sampled_goal=8", 0, {})["hyperparams"]["replay_buffer_kwargs"]
+    kwargs = jobs.job("KukaReach-v0", "her:n_sampled_goal=8", 0)["hyperparams"]["replay_buffer_kwargs"]
     assert kwargs == {"goal_selection_strategy": "future", "n_sampled_goal": 8}
 
 
 def test_a_methods_reward_constants_reach_the_wrapper_or_are_refused_naming_them() -> None:
+    import jobs
     import pytest
 
-    import ablation
-    import cross_task
-
-    job = cross_task.job("FetchReach-v4", "ddpg_her_hybrid_tuned_safe:sparse_reward=0.5", 0)
+    job = jobs.job("FetchReach-v4", "ddpg_her_hybrid_tuned_safe:sparse_reward=0.5", 0)
     assert job["reward_kwargs"]["sparse_reward"] == 0.5 and job["reward_kwargs"]["preset"] == "kuka-tuned"
     assert "sparse_reward" not in job["hyperparams"]
-    # Every potential shaping discounts with the algorithm's gamma, with the ranked buffer too.
-    assert cross_task.job("PandaReach-v3", "ddpg_potential", 0)["reward_kwargs"]["gamma"] == 0.95
-    assert ablation.job("hybrid:zone1_reward=2", 0, {})["reward_kwargs"] == {"zone1_reward": 2}
+    # The env's keys are the package's envs' (end_on_success is the Kuka task's); elsewhere the hybrid reward's.
+    fetch = jobs.job("FetchReach-v4", "ddpg_her_hybrid_tuned_safe:end_on_success=true", 0)
+    assert fetch["reward_kwargs"]["end_on_success"] is True and "end_on_success" not in fetch["env_kwargs"]
+    kuka = jobs.job("KukaReach-v0", "potential:end_on_success=false", 0)
+    assert kuka["env_kwargs"]["end_on_success"] is False and "end_on_success" not in kuka["reward_kwargs"]
+    assert jobs.job("KukaReach-v0", "hybrid:zone1_reward=2", 0)["reward_kwargs"] == {"zone1_reward": 2}
     with pytest.raises(
         SystemExit, match="'ddpg_her:sparse_reward=1' trains on the env's own reward, which takes no sparse_reward"
     ):
-        cross_task.job("FetchReach-v4", "ddpg_her:sparse_reward=1", 0)
+        jobs.job("FetchReach-v4", "ddpg_her:sparse_reward=1", 0)
     with pytest.raises(SystemExit, match="takes no zone1_reward"):
-        ablation.job("original:zone1_reward=1", 0, {})
+        jobs.job("KukaReach-v0", "original:zone1_reward=1", 0)
 
 
 def test_the_priority_share_rebuilt_from_a_runs_episodes_is_what_the_buffer_reports(tmp_path: Path) -> None:

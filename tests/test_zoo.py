@@ -199,15 +199,17 @@ def test_the_hold_entry_is_the_robustness_studys_method_and_trains(tmp_path):
     """hyperparams/ddpg_kuka_hold.yml is what the robustness study trains as HOLD_METHOD (issue #44), and rl-zoo3
     trains it with its normalisation (vecnormalize.pkl beside the model, as export reads it)."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
+    import jobs
     import robustness_page
 
     from sb3_hybrid_ddpg.config import reward_kwargs_of, zoo_dict
 
-    import ablation
-
     shipped = ROOT / "hyperparams" / "ddpg_kuka_hold.yml"
     entry = yaml.safe_load(shipped.read_text())["KukaReach-v0"]
-    algo, variant, env_id, hp, env_kwargs, reward_kwargs = ablation.configure(robustness_page.HOLD_METHOD)
+    job = jobs.job("KukaReach-v0", robustness_page.HOLD_METHOD, 0)
+    algo, variant, env_id, hp, env_kwargs, reward_kwargs = (
+        job[k] for k in ("algo", "variant", "env_id", "hyperparams", "env_kwargs", "reward_kwargs")
+    )
     assert (algo, variant, env_id) == ("ddpg", "paper", "KukaReach-v0")
     assert entry["env_kwargs"] == env_kwargs and reward_kwargs_of(entry) == reward_kwargs
     assert zoo_dict(entry["normalize"]) == zoo_dict(hp["normalize"]) == {"norm_obs": True, "norm_reward": False}

@@ -202,7 +202,8 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
     import torch
 
     from sb3_hybrid_ddpg.callbacks import PeriodicEvaluation
-    from sb3_hybrid_ddpg.runs import has_checkpoint, train_run
+    from sb3_hybrid_ddpg.checkpoints import has_checkpoint
+    from sb3_hybrid_ddpg.runs import train_run
 
     torch.set_num_threads(1)  # two threads per process collapse as soon as anything else runs
     os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")  # SBX's

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # as a module too: the benchmarks import each other by name
 
@@ -73,7 +74,8 @@ def run(args: argparse.Namespace, preset: str = "default") -> None:
         jobs = [job(KUKA, method, seed, config) for seed in config["seeds"] for method in methods]
         # One folder, many invocations: the methods accumulate; the config is the latest's (each record keeps its
         # own command, commit and config).
-        latest, accumulated = {"config": config}, {"methods": list(methods)}
+        latest: dict[str, Any] = {"config": config}
+        accumulated: dict[str, Any] = {"methods": list(methods)}
         folder = RESULTS / (args.study or "ablation")
     else:
         refuse_unknown(args.methods or [], registry(args.tasks[0]))

@@ -10,12 +10,10 @@ at any moment, to the same total, losing at most one checkpoint interval.
 
 from __future__ import annotations
 
-import csv
 import importlib
 import importlib.util
 import inspect
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -24,15 +22,27 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch as th
 from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.logger import CSVOutputFormat, Logger, TensorBoardOutputFormat
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from .callbacks import RewardTermsCallback, StopAtStep
+from .checkpoints import (
+    Checkpoints,
+    ContinuedClock,
+    EpisodeLog,
+    elapsed_before,
+    latest_checkpoint,
+    load_checkpoint,
+    restore_logs,
+    run_logger,
+    save_model,
+    save_normalization,
+    steps_of,
+    write_checkpoint,
+)
 from .config import ALGOS, NORMALIZATION, VARIANTS, load_hyperparams, normalize_kwargs, resolve_env_id, shaping_kwargs
 from .evaluation import evaluate
 from .factory import algo_class, build_model, make_env, policy_name
@@ -188,23 +198,17 @@ def _train_claimed(
     conf_file: str | Path | None,
     backend: str,
 ) -> dict[str, Any]:
-    """:func:`train_run`'s body, in a folder this process holds."""
-    leftovers = None if resume else abandoned_start(out, lock)
-    if leftovers is not None:  # a start killed before run.json (SIGKILL, OOM): what it wrote is ours to clear
-        for path in leftovers:
-            remove(path)
-        if (out / REPLACED).is_dir():  # it was an overwrite: the old run comes back
-            restore(out / REPLACED)
-        if verbose and leftovers:
-            names = ", ".join(p.name for p in leftovers)
-            print(f"removed what a start killed before it began left in {out}: {names}", file=sys.stderr)
+    """:func:`train_run`'s body, in a folder this process holds: the run's settings (its run.json's on resume), its
+    env and model (built, or loaded from its checkpoint), then :func:`_learn` and :func:`_finish`."""
+    if not resume:
+        _clear_abandoned_start(out, lock, verbose)
     user_overrides: dict[str, Any] = {}
     extends = False  # resume a finished run: train it on to a larger timesteps
     if resume:
         if entry is not None:
             raise ValueError("entry (--conf-file) starts a run; resume continues with the hyperparameters in run.json")
         run = _resumable_run(out, timesteps)
-        extends = _latest_checkpoint(out) is None
+        extends = latest_checkpoint(out) is None
         given = {
             "algo": algo, "env_id": env_id, "variant": variant, "seed": seed, "n_envs": n_envs, "her": her,
             "checkpoint_every": checkpoint_every, "eval_episodes": eval_episodes, "gym_packages": list(gym_packages),
@@ -241,14 +245,14 @@ def _train_claimed(
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {sorted(VARIANTS)}, got {variant!r}")
     # A finished run's folder holds what a checkpoint does (model.zip, episodes.json, maybe replay_buffer.pkl).
-    checkpoint = (out if extends else _latest_checkpoint(out)) if resume else None
+    checkpoint = (out if extends else latest_checkpoint(out)) if resume else None
     # --overwrite: the old run is set aside, and deleted only once the new one is built; restored if it fails.
     replaced = set_aside(out) if not resume and _entries(out) else None
     env = None
     try:
         if checkpoint is not None:
             episodes = json.loads((checkpoint / "episodes.json").read_text())
-            _restore_logs(out, episodes, run["trained_timesteps"] if extends else _steps_of(checkpoint), n_envs)
+            restore_logs(out, episodes, run["trained_timesteps"] if extends else steps_of(checkpoint), n_envs)
         env = make_env(
             env_id,
             variant,
@@ -261,7 +265,7 @@ def _train_claimed(
         )
         env = _normalized(env, hyperparams, checkpoint)
         if checkpoint is not None:
-            model = _load_checkpoint(algo_class(algo, variant, backend), checkpoint, env)
+            model = load_checkpoint(algo_class(algo, variant, backend), checkpoint, env)
             if not extends and timesteps != run["timesteps"]:  # run.json says the total the run now trains to
                 save_json(out / "run.json", {**run, "timesteps": timesteps})
             if extends:  # running again until _finish: an interrupt from here on leaves checkpoints to resume from
@@ -304,26 +308,59 @@ def _train_claimed(
     learning_starts = int(hyperparams.get("learning_starts", 100))
     if verbose and timesteps <= learning_starts:  # once the run is built: a refused run says only why
         print(f"warning: timesteps {timesteps} <= learning_starts {learning_starts}: no gradient step", file=sys.stderr)
-    logger = _logger(out, resumed=checkpoint is not None)
+    hooks: list[BaseCallback] = [
+        EpisodeLog(episodes),
+        # The caller's callbacks before the checkpoint: what they record at a step is in the checkpoint of that step.
+        *(callbacks or []),
+        Checkpoints(out, checkpoint_every, episodes),
+        *([ContinuedClock(elapsed_before(out))] if checkpoint is not None else []),
+        *([RewardTermsCallback()] if VARIANTS[variant]["zone_shaping"] is not None else []),
+    ]
+    try:
+        rate = hyperparams.get("learning_rate", "the algorithm's default")  # named if it diverges
+        _learn(out, model, timesteps, episodes, hooks, checkpoint is not None, progress_bar, rate)
+    finally:
+        env.close()
+    return _finish(out, model, env_id, hyperparams, episodes, eval_episodes, save_replay_buffer)
+
+
+def _clear_abandoned_start(out: Path, lock: RunLock, verbose: int) -> None:
+    """What a start killed before its run.json (SIGKILL, OOM) wrote is ours to clear; an overwrite's old run comes
+    back."""
+    leftovers = abandoned_start(out, lock)
+    if leftovers is None:
+        return
+    for path in leftovers:
+        remove(path)
+    if (out / REPLACED).is_dir():
+        restore(out / REPLACED)
+    if verbose and leftovers:
+        names = ", ".join(p.name for p in leftovers)
+        print(f"removed what a start killed before it began left in {out}: {names}", file=sys.stderr)
+
+
+def _learn(
+    out: Path,
+    model: OffPolicyAlgorithm,
+    timesteps: int,
+    episodes: list[dict[str, Any]],
+    hooks: list[BaseCallback],
+    resumed: bool,
+    progress_bar: bool,
+    learning_rate: Any,
+) -> None:
+    """Train ``model`` on to ``timesteps``, logging to ``out``; a checkpoint at a stop and at the end, a run whose
+    weights went non-finite marked diverged."""
+    logger = run_logger(out, resumed=resumed)
     try:
         model.set_logger(logger)
-        # The caller's callbacks before the checkpoint: what they record at a step is in the checkpoint of that step.
-        hooks: list[BaseCallback] = [
-            _EpisodeLog(episodes),
-            *(callbacks or []),
-            _Checkpoints(out, checkpoint_every, episodes),
-        ]
-        if checkpoint is not None:
-            hooks.append(_ContinuedClock(_elapsed_before(out)))
-        if VARIANTS[variant]["zone_shaping"] is not None:
-            hooks.append(RewardTermsCallback())
         try:
             with StopAtStep() as stop:  # a stop signal lands at a step, not inside a TensorBoard or storage write
                 model.learn(
                     max(0, timesteps - model.num_timesteps),
                     callback=CallbackList([stop, *hooks]),
                     progress_bar=progress_bar,
-                    reset_num_timesteps=checkpoint is None,
+                    reset_num_timesteps=not resumed,
                 )
                 stop.check()  # one that came in the last step's callbacks
         except KeyboardInterrupt:
@@ -334,18 +371,15 @@ def _train_claimed(
                 raise
             run = json.loads((out / "run.json").read_text())
             save_json(out / "run.json", {**run, "status": "diverged", "diverged_at": model.num_timesteps})
-            rate = hyperparams.get("learning_rate", "the algorithm's default")
             raise RunError(
                 f"training diverged at step {model.num_timesteps}: the networks' weights are not finite (NaN or inf), "
-                f"which ended in: {error}; lower learning_rate ({rate})"
+                f"which ended in: {error}; lower learning_rate ({learning_rate})"
             ) from error
         # The trained model as a checkpoint too: an interrupt in the final evaluation or plot leaves a run that
         # --resume finishes, whatever checkpoint_every was.
         write_checkpoint(out, model, episodes)
     finally:
-        env.close()
         logger.close()  # progress.csv and the TensorBoard writer: closed, not left to the garbage collector
-    return _finish(out, model, env_id, hyperparams, episodes, eval_episodes, save_replay_buffer)
 
 
 def _normalized(env: VecEnv, hyperparams: dict[str, Any], checkpoint: Path | None) -> VecEnv:
@@ -356,12 +390,6 @@ def _normalized(env: VecEnv, hyperparams: dict[str, Any], checkpoint: Path | Non
         return env
     saved = None if checkpoint is None else checkpoint / NORMALIZATION
     return VecNormalize.load(str(saved), env) if saved is not None and saved.is_file() else VecNormalize(env, **kwargs)
-
-
-def _save_normalization(model: OffPolicyAlgorithm, folder: Path) -> None:
-    normalizer = model.get_vec_normalize_env()
-    if normalizer is not None:  # beside model.zip, where rl-zoo3 and this package's export read it
-        normalizer.save(str(folder / NORMALIZATION))
 
 
 def _normalization(env: VecEnv) -> dict[str, Any] | None:
@@ -454,8 +482,8 @@ def _finish(
     save_replay_buffer: bool,
 ) -> dict[str, Any]:
     """The final files, each written whole; the checkpoints go last, so a crash in here can still be resumed."""
-    _save_model(model, out / "model.zip")
-    _save_normalization(model, out)
+    save_model(model, out / "model.zip")
+    save_normalization(model, out)
     save_json(out / "episodes.json", episodes)
     if save_replay_buffer:
         model.save_replay_buffer(out / "replay_buffer.pkl")
@@ -491,175 +519,13 @@ def _resumable_run(out: Path, timesteps: int | None) -> dict[str, Any]:
         raise RunError(f"no checkpoint to resume from in {out}")
     run = json.loads((out / "run.json").read_text())
     # An extension stopped before its first checkpoint: the finished run's files are still there to start from.
-    checkpoint = _latest_checkpoint(out)
+    checkpoint = latest_checkpoint(out)
     if checkpoint is None and not ("extended_from" in run and (out / "model.zip").is_file()):
         raise RunError(f"no checkpoint to resume from in {out}")
-    at = _steps_of(checkpoint) if checkpoint is not None else run["trained_timesteps"]
+    at = steps_of(checkpoint) if checkpoint is not None else run["trained_timesteps"]
     if timesteps is not None and timesteps < at:  # it would end short, marked finished, its buffer deleted
         raise RunError(f"{out}: the run is at {at} steps, above --timesteps {timesteps}: resume with at least {at}")
     return run
-
-
-# --- checkpoints ---------------------------------------------------------------------------------------------
-
-
-def write_checkpoint(out: Path, model: OffPolicyAlgorithm, episodes: list[dict[str, Any]]) -> Path:
-    """Write ``checkpoints/step_<n>/`` atomically (a hidden folder, synced, then renamed) and drop older ones."""
-    folder = out / "checkpoints"
-    final = folder / f"step_{model.num_timesteps}"
-    partial = folder / f".step_{model.num_timesteps}.partial"
-    shutil.rmtree(partial, ignore_errors=True)
-    partial.mkdir(parents=True)
-    try:
-        model.save(partial / "model.zip")
-        model.save_replay_buffer(partial / "replay_buffer.pkl")
-        _save_normalization(model, partial)
-        save_json(partial / "episodes.json", episodes)
-        for path in partial.iterdir():  # survive a lost machine, not only a killed process
-            with open(path, "rb") as file:
-                os.fsync(file.fileno())
-    except BaseException:  # a full disk, an interrupt: the half-written copy does not hold on to the space
-        shutil.rmtree(partial, ignore_errors=True)
-        raise
-    shutil.rmtree(final, ignore_errors=True)
-    os.replace(partial, final)
-    for old in folder.iterdir():
-        if old != final:
-            shutil.rmtree(old, ignore_errors=True)
-    return final
-
-
-def has_checkpoint(out: str | Path) -> bool:
-    """Whether ``out`` holds a checkpoint that :func:`train_run` with ``resume=True`` continues from."""
-    return _latest_checkpoint(Path(out)) is not None
-
-
-def _latest_checkpoint(out: Path) -> Path | None:
-    """The newest whole checkpoint: a folder named ``step_<n>`` (half-written ones are still hidden)."""
-    complete = [p for p in (out / "checkpoints").glob("step_*") if (p / "replay_buffer.pkl").is_file()]
-    return max(complete, key=_steps_of, default=None)
-
-
-def _steps_of(checkpoint: Path) -> int:
-    return int(checkpoint.name.removeprefix("step_"))
-
-
-def _load_checkpoint(cls: type[OffPolicyAlgorithm], checkpoint: Path, env: VecEnv) -> OffPolicyAlgorithm:
-    try:
-        model = cls.load(checkpoint / "model.zip", env=env)
-        if (checkpoint / "replay_buffer.pkl").is_file():  # always in a checkpoint; in a finished run if it kept one
-            model.load_replay_buffer(checkpoint / "replay_buffer.pkl")
-    except Exception as error:
-        raise RunError(f"damaged checkpoint {checkpoint}: {error}") from error
-    model._last_obs = None  # start a fresh episode: the envs are new
-    return model
-
-
-def _restore_logs(out: Path, episodes: list[dict[str, Any]], steps: int, n_envs: int) -> None:
-    """Cut ``monitor.csv`` and ``progress.csv`` back to the checkpoint, so no row is counted twice after a resume."""
-    for rank in range(n_envs):
-        path = out / f"{rank}.monitor.csv"
-        if path.is_file():
-            lines = path.read_text().splitlines(keepends=True)
-            kept = 2 + sum(1 for e in episodes if e["env"] == rank)  # the JSON header and the column names first
-            path.write_text("".join(lines[:kept]))
-    progress = out / "progress.csv"
-    if progress.is_file():
-        with open(progress, newline="") as file:
-            rows = list(csv.reader(file))
-        if rows:
-            column = rows[0].index("time/total_timesteps") if "time/total_timesteps" in rows[0] else None
-            kept_rows = [r for r in rows[1:] if column is None or (r[column] and float(r[column]) <= steps)]
-            with open(progress, "w", newline="") as file:
-                csv.writer(file).writerows([rows[0], *kept_rows])
-
-
-class _ContinuedCSV(CSVOutputFormat):
-    """SB3's ``progress.csv`` writer, continuing the rows of an earlier part of the run instead of starting anew."""
-
-    def __init__(self, filename: str) -> None:
-        with open(filename, newline="") as file:
-            rows = list(csv.reader(file))
-        super().__init__(filename)  # truncates
-        if rows:
-            self.keys = list(rows[0])
-            csv.writer(self.file, lineterminator="\n").writerows(rows)
-            self.file.flush()
-
-
-def _logger(out: Path, resumed: bool) -> Logger:
-    progress = str(out / "progress.csv")
-    table = _ContinuedCSV(progress) if resumed and os.path.isfile(progress) else CSVOutputFormat(progress)
-    # TensorBoard where it is installed (the [extra] that `train` needs; a tune trial or an API call may lack it).
-    has_tensorboard = importlib.util.find_spec("tensorboard") is not None
-    return Logger(str(out), [table, *([TensorBoardOutputFormat(str(out / "tb"))] if has_tensorboard else [])])
-
-
-def _elapsed_before(out: Path) -> float:
-    """The last ``time/time_elapsed`` of ``progress.csv``: the seconds the run had trained before a resume."""
-    try:
-        with open(out / "progress.csv", newline="") as file:
-            rows = list(csv.DictReader(file))
-        return max((float(r["time/time_elapsed"]) for r in rows if r.get("time/time_elapsed")), default=0.0)
-    except (OSError, ValueError, KeyError):
-        return 0.0
-
-
-class _ContinuedClock(BaseCallback):
-    """SB3's ``time/time_elapsed`` continuing across a resume instead of restarting at 0."""
-
-    def __init__(self, elapsed_s: float) -> None:
-        super().__init__()
-        self.elapsed_ns = int(elapsed_s * 1e9)
-
-    def _on_training_start(self) -> None:
-        self.model.start_time -= self.elapsed_ns
-
-    def _on_step(self) -> bool:
-        return True
-
-
-class _EpisodeLog(BaseCallback):
-    """Append one dict per finished training episode: env steps so far, env index, length, return, success."""
-
-    def __init__(self, episodes: list[dict[str, Any]]) -> None:
-        super().__init__()
-        self.episodes = episodes
-
-    def _on_step(self) -> bool:
-        if not np.isfinite(self.locals["actions"]).all():  # an env that takes NaN actions: stop at the first one
-            raise FloatingPointError(f"the policy's actions are not finite: {self.locals['actions']}")
-        for rank, info in enumerate(self.locals["infos"]):
-            if "episode" in info:
-                episode = {
-                    "timesteps": self.num_timesteps,
-                    "env": rank,
-                    "length": int(info["episode"]["l"]),
-                    "return": float(info["episode"]["r"]),
-                }
-                if "is_success" in info:
-                    episode["is_success"] = float(info["is_success"])
-                self.episodes.append(episode)
-        return True
-
-
-class _Checkpoints(BaseCallback):
-    def __init__(self, out: Path, every: int, episodes: list[dict[str, Any]]) -> None:
-        super().__init__()
-        self.out, self.every, self.episodes = out, every, episodes
-        self.last = 0
-
-    def _on_training_start(self) -> None:
-        self.last = self.num_timesteps
-
-    def _on_step(self) -> bool:
-        return True
-
-    def _on_rollout_end(self) -> None:
-        # Here, not in _on_step: SB3 stores a step's transition after the step's callbacks, before the rollout ends.
-        if self.num_timesteps - self.last >= self.every:
-            write_checkpoint(self.out, self.model, self.episodes)  # type: ignore[arg-type]
-            self.last = self.num_timesteps
 
 
 def _entries(out: Path) -> list[Path]:
@@ -680,12 +546,6 @@ def _check_ours(out: Path) -> None:
     if foreign:
         shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
         raise RunError(f"{out} holds files that are not the run's ({shown}): overwrite refused")
-
-
-def _save_model(model: OffPolicyAlgorithm, path: Path) -> None:
-    partial = path.with_name(f".{path.stem}.partial.zip")
-    model.save(partial)
-    os.replace(partial, path)
 
 
 # --- what the run records --------------------------------------------------------------------------------------

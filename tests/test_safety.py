@@ -13,7 +13,7 @@ import torch
 from stable_baselines3 import DDPG
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_hybrid_ddpg import runs
+from sb3_hybrid_ddpg import checkpoints
 from sb3_hybrid_ddpg.rundir import LOCK, RunBusyError, RunLock, foreign_files
 from sb3_hybrid_ddpg.runs import RunError, train_run
 
@@ -99,7 +99,7 @@ def test_sigterm_in_training_writes_a_checkpoint_that_resume_continues(tmp_path)
     _, err = process.communicate(timeout=120)
     assert process.returncode == 143, err
     assert "stopped by SIGTERM: checkpoint saved" in err and "--resume" in err
-    at = runs._steps_of(runs._latest_checkpoint(out))
+    at = checkpoints.steps_of(checkpoints.latest_checkpoint(out))
     code, stdout, err = run(*command(out, "--resume", "--timesteps", str(at + 100)))
     assert code == 0, err
     assert f"at {at} steps, 100 to go" in stdout
@@ -189,11 +189,11 @@ def test_a_link_in_a_run_folder_is_not_the_runs(tmp_path):
 def test_resume_below_the_checkpoint_is_refused_and_keeps_the_checkpoint(tmp_path):
     out = tmp_path / "run"
     process = start(out, "--timesteps", "100000", "--checkpoint-every", "200")
-    wait_for(lambda: runs._latest_checkpoint(out) is not None, process)
+    wait_for(lambda: checkpoints.latest_checkpoint(out) is not None, process)
     process.kill()
     process.wait(timeout=30)
-    checkpoint = runs._latest_checkpoint(out)
-    at = runs._steps_of(checkpoint)
+    checkpoint = checkpoints.latest_checkpoint(out)
+    at = checkpoints.steps_of(checkpoint)
     code, _, err = run(*command(out, "--resume", "--timesteps", str(at - 1)))
     assert code == 1 and f"the run is at {at} steps" in err, err
     assert (checkpoint / "replay_buffer.pkl").is_file() and read(out / "run.json")["status"] == "running"
@@ -208,7 +208,7 @@ def test_a_checkpoint_that_cannot_be_written_leaves_no_partial_copy(tmp_path, mo
     out = tmp_path / "run"
     model = DDPG("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}, learning_starts=10, seed=0)
     model.learn(20)
-    first = runs.write_checkpoint(out, model, [])
+    first = checkpoints.write_checkpoint(out, model, [])
 
     def full_disk(path):
         raise OSError(errno.ENOSPC, "No space left on device")
@@ -216,7 +216,7 @@ def test_a_checkpoint_that_cannot_be_written_leaves_no_partial_copy(tmp_path, mo
     model.num_timesteps += 10
     monkeypatch.setattr(model, "save_replay_buffer", full_disk)
     with pytest.raises(OSError, match="No space"):
-        runs.write_checkpoint(out, model, [])
+        checkpoints.write_checkpoint(out, model, [])
     assert sorted(p.name for p in (out / "checkpoints").iterdir()) == [first.name]  # the older one is kept whole
 
 
@@ -290,4 +290,4 @@ def test_a_stop_signal_in_training_lands_at_the_next_env_step(tmp_path, monkeypa
         for number, handler in previous.items():
             signal.signal(number, handler)
     assert SignalMidWrite.finished_writes == 1 and steps[-1] == 120  # stopped before step 121's callbacks
-    assert runs._steps_of(runs._latest_checkpoint(tmp_path / "run")) == 121
+    assert checkpoints.steps_of(checkpoints.latest_checkpoint(tmp_path / "run")) == 121

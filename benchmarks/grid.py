@@ -21,7 +21,6 @@ this folder travels to the workers as Ray's ``working_dir``.
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import os
 import shlex
@@ -201,6 +200,7 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
 
     import torch
 
+    from sb3_hybrid_ddpg.buffers import own_constants
     from sb3_hybrid_ddpg.callbacks import PeriodicEvaluation
     from sb3_hybrid_ddpg.checkpoints import has_checkpoint
     from sb3_hybrid_ddpg.runs import train_run
@@ -256,10 +256,8 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
                 k: v for k, v in (model.replay_buffer_kwargs or {}).items() if isinstance(v, (bool, int, float, str))
             }
             if hasattr(model.replay_buffer, "fractions_of"):  # EpisodeRankedHerReplayBuffer: its own constants too
-                own = inspect.signature(type(model.replay_buffer)).parameters.values()
-                record["buffer_kwargs"].update(
-                    {p.name: getattr(model.replay_buffer, p.name) for p in own if p.default is not p.empty}
-                )
+                own = own_constants(type(model.replay_buffer))
+                record["buffer_kwargs"].update({name: getattr(model.replay_buffer, name) for name in own})
 
         def on_result(self, steps: int, result: dict[str, float]) -> None:
             wall = time.perf_counter() - start

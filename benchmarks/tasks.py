@@ -9,7 +9,9 @@ from typing import Any
 
 import yaml
 
+from sb3_hybrid_ddpg.buffers import RewardRankedReplayBuffer, own_constants
 from sb3_hybrid_ddpg.config import VARIANTS
+from sb3_hybrid_ddpg.her import EpisodeRankedHerReplayBuffer, SuccessTerminalHerReplayBuffer
 from sb3_hybrid_ddpg.prioritized import PrioritizedReplayBuffer
 from sb3_hybrid_ddpg.wrappers import HybridRewardWrapper
 
@@ -188,19 +190,11 @@ BASELINES = {
     **{name: "ddpg_her" for name in REWARD_PROBES},
     "td3_her_hybrid_tuned_safe": "td3_her",
 }
-#: Overrides (``method:key=value``) that go to the replay buffer's kwargs: the ranked buffers' constants and HER's.
-BUFFER_KEYS = {
-    "priority_weight",
-    "priority_fraction",
-    "drop_fraction",
-    "rerank_fraction",
-    "score",
-    "fractions_of",
-    "trivial_steps",
-}
-BUFFER_KEYS |= {"n_sampled_goal", "goal_selection_strategy", "terminate_on_success"}
-# Prioritized replay's constants (alpha, beta, epsilon, loss_adjusted), read from its signature.
-BUFFER_KEYS |= set(inspect.signature(PrioritizedReplayBuffer).parameters) - {"args", "kwargs"}
+#: Overrides (``method:key=value``) that go to the replay buffer's kwargs: the package's buffers' constants (read
+#: from their signatures) and HER's.
+BUFFER_KEYS = {"n_sampled_goal", "goal_selection_strategy"}
+BUFFER_KEYS |= {k for cls in (RewardRankedReplayBuffer, EpisodeRankedHerReplayBuffer, SuccessTerminalHerReplayBuffer,
+                              PrioritizedReplayBuffer) for k in own_constants(cls)}  # fmt: skip
 #: The studies' episode-ranked HER methods count their fractions in episodes, as every record made before the
 #: buffer's default became ``"transitions"`` did (those records store no ``fractions_of``): a name keeps its meaning,
 #: and ``<method>:fractions_of=transitions`` names the buffer's default.

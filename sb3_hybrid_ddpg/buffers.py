@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable
 from enum import IntEnum
 from functools import partial
@@ -47,6 +48,15 @@ FRACTION_RANGES = {
     "drop_fraction": (0, 1, True, False),
     "rerank_fraction": (0, 1, False, True),
 }
+
+
+def own_constants(buffer_class: type) -> list[str]:
+    """The constants a buffer class adds to SB3's buffers: its keyword arguments with a default that no SB3 class it
+    derives from takes (``priority_weight``, ``alpha``, ``terminate_on_success``), read from its signature."""
+    sb3 = [c for c in buffer_class.__mro__ if c.__module__.startswith("stable_baselines3")]
+    taken = {name for c in sb3 for name in inspect.signature(c).parameters}
+    own = inspect.signature(buffer_class).parameters.values()
+    return [p.name for p in own if p.default is not p.empty and p.name not in taken]
 
 
 def check_fractions(**values: Any) -> None:

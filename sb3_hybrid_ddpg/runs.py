@@ -28,6 +28,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from .buffers import own_constants
 from .callbacks import RewardTermsCallback, StopAtStep
 from .checkpoints import (
     Checkpoints,
@@ -567,7 +568,7 @@ def _describe(
     wrapper = _hybrid_wrapper(env)
     buffer = model.replay_buffer
     buffer_kwargs = dict(model.replay_buffer_kwargs or {})
-    for name in ("priority_weight", "priority_fraction", "drop_fraction", "rerank_fraction"):
+    for name in own_constants(type(buffer)):  # the package's buffers' constants as built (SB3's take none)
         if hasattr(buffer, name):
             buffer_kwargs[name] = getattr(buffer, name)
     # What was trained: a native-reward run does not list the entry's HybridRewardWrapper.

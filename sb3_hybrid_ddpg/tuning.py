@@ -24,6 +24,7 @@ from optuna.storages.journal import JournalFileBackend
 from optuna.trial import TrialState
 from stable_baselines3.common.callbacks import BaseCallback
 
+from .buffers import RewardRankedReplayBuffer, own_constants
 from .callbacks import PeriodicEvaluation, StopAtStep
 from .config import VARIANTS, load_hyperparams, reward_kwargs_of, zoo_dict
 from .evaluation import evaluate
@@ -117,7 +118,7 @@ def sweep_params(trial: optuna.Trial) -> dict[str, Any]:
 def apply_params(hyperparams: dict[str, Any], params: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     """Split sampled params into (hyperparams with buffer kwargs and learning rate, reward kwargs)."""
     hp = dict(hyperparams)
-    buffer_keys = {"priority_weight", "priority_fraction", "drop_fraction"}
+    buffer_keys = set(own_constants(RewardRankedReplayBuffer))
     hp["replay_buffer_kwargs"] = {
         **zoo_dict(hp.get("replay_buffer_kwargs")),
         **{k: v for k, v in params.items() if k in buffer_keys},

@@ -412,3 +412,21 @@ def test_n_step_returns_are_refused_in_one_line():
     with pytest.raises(ValueError, match="n_steps must be 1"):
         make(n_steps=3, gamma=0.99)
     make(n_steps=1)  # the value SB3 would pass for single steps is accepted
+
+
+def test_a_buffers_own_constants_are_read_from_its_signature():
+    from stable_baselines3 import HerReplayBuffer
+
+    from sb3_hybrid_ddpg.buffers import own_constants
+    from sb3_hybrid_ddpg.her import EpisodeRankedHerReplayBuffer
+    from sb3_hybrid_ddpg.prioritized import PrioritizedHerReplayBuffer
+
+    assert own_constants(RewardRankedReplayBuffer) == [
+        "priority_weight",
+        "priority_fraction",
+        "drop_fraction",
+        "rerank_fraction",
+    ]
+    assert own_constants(PrioritizedHerReplayBuffer) == ["alpha", "beta", "epsilon", "loss_adjusted"]
+    assert "n_sampled_goal" not in own_constants(EpisodeRankedHerReplayBuffer)  # SB3's HER's own, not the package's
+    assert own_constants(HerReplayBuffer) == own_constants(ReplayBuffer) == []

@@ -28,7 +28,7 @@ from step_profile import step_profile_section
 from tasks import split_method
 from tune_scaling import tune_section
 
-from sb3_hybrid_ddpg.tuning import convergence_episode
+from sb3_hybrid_ddpg.trials import convergence_episode
 
 from common import RESULTS, Summary, compare, iqm_ci, provenance, verdict
 from grid import stored_hyperparams

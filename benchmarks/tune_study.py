@@ -33,7 +33,8 @@ from tasks import BUFFER_KEYS, split_method
 
 from sb3_hybrid_ddpg.config import VARIANTS
 from sb3_hybrid_ddpg.rundir import save_json
-from sb3_hybrid_ddpg.tuning import SWEEP_VALUES, TPE_STARTUP_TRIALS, apply_params, plot_sweep, sample_params
+from sb3_hybrid_ddpg.trials import SWEEP_VALUES, apply_params, sample_params
+from sb3_hybrid_ddpg.tuning import TPE_STARTUP_TRIALS, plot_sweep
 from sb3_hybrid_ddpg.wrappers import PRESETS
 
 import grid

@@ -28,7 +28,7 @@ except ImportError as error:  # a command-line module: one line naming the extra
 
 import sb3_hybrid_ddpg  # noqa: F401  (registers KukaReach-v0 and KukaReachGoal-v0)
 
-from .tuning import sample_reward_params
+from .trials import sample_reward_params
 from .wrappers import HybridRewardWrapper
 
 SCRIPTS = ("train", "enjoy", "record_video", "record_training", "tune_reward", "plot_train")
@@ -39,7 +39,7 @@ class RewardTuningExperimentManager(ExperimentManager):
 
     rl-zoo3 has no sampler hook for env-wrapper kwargs. Each trial trains on the env wrapped in
     ``HybridRewardWrapper(zone_shaping="potential", gamma=<the trial's gamma>, **sampled)``, with the
-    constants of :func:`sb3_hybrid_ddpg.tuning.sample_reward_params` next to rl-zoo3's own
+    constants of :func:`sb3_hybrid_ddpg.trials.sample_reward_params` next to rl-zoo3's own
     hyperparameters in the trial; the shaping discounts with the gamma the trial's algorithm uses (rl-zoo3's
     sampled one, else the entry's), so it stays policy-invariant. Its evaluation env is the native one (no
     ``env_wrapper``), so every trial is scored on the same reward, whatever constants it trained with.

@@ -11,7 +11,8 @@ import yaml
 from optuna.trial import TrialState
 
 from sb3_hybrid_ddpg import tuning
-from sb3_hybrid_ddpg.tuning import SWEEP_VALUES, TuneConfig, plot_sweep, prune_after, run_study, write_best
+from sb3_hybrid_ddpg.trials import SWEEP_VALUES, TuneConfig, prune_after
+from sb3_hybrid_ddpg.tuning import plot_sweep, run_study, write_best
 
 TINY = {
     "learning_starts": 30,
@@ -114,7 +115,7 @@ def test_a_stop_signal_lands_at_a_training_step_or_between_trials(tmp_path, monk
                 assert StopAtStep.hand_over(KeyboardInterrupt())
             return True
 
-    real = runs.train_run  # what a trial trains with (tuning._train_seed imports it at each seed)
+    real = runs.train_run  # what a trial trains with (trials._train_seed imports it at each seed)
 
     def train_run(*args, callbacks, **kwargs):
         if when == "training":

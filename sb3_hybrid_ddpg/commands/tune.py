@@ -24,7 +24,8 @@ DEFAULT_STORAGE = "sqlite:///runs/tune.db"
 
 def tune_command(args: argparse.Namespace) -> None:
     require_extra("tune", "tune")
-    from ..tuning import TuneConfig, check_config, make_storage, plot_sweep, run_study, write_best
+    from ..trials import TuneConfig, check_config
+    from ..tuning import make_storage, plot_sweep, run_study, write_best
 
     use_backend(args.backend, args.threads)
     import_packages(args.gym_packages)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import json
 import os
 import shutil
 from pathlib import Path
@@ -190,3 +191,33 @@ def save_model(model: OffPolicyAlgorithm, path: Path) -> None:
     partial = path.with_name(f".{path.stem}.partial.zip")
     model.save(partial)
     os.replace(partial, path)
+
+
+def is_finished(out: str | Path) -> bool:
+    """Whether ``out`` holds a finished run."""
+    run_file = Path(out) / "run.json"
+    return run_file.is_file() and json.loads(run_file.read_text()).get("status") == "finished"
+
+
+def resumable_run(out: Path, timesteps: int | None) -> dict[str, Any]:
+    """The run.json of a run that ``resume`` continues: one with a checkpoint, or a finished one to extend."""
+    if is_finished(out):
+        run = json.loads((out / "run.json").read_text())
+        trained = run["trained_timesteps"]
+        if timesteps is None or timesteps <= trained:
+            raise RunError(
+                f"{out} holds a finished run of {trained} steps: to train it further, resume it with timesteps above "
+                f"{trained} (--resume --timesteps), or train into another folder"
+            )
+        return run
+    if not (out / "run.json").is_file():
+        raise RunError(f"no checkpoint to resume from in {out}")
+    run = json.loads((out / "run.json").read_text())
+    # An extension stopped before its first checkpoint: the finished run's files are still there to start from.
+    checkpoint = latest_checkpoint(out)
+    if checkpoint is None and not ("extended_from" in run and (out / "model.zip").is_file()):
+        raise RunError(f"no checkpoint to resume from in {out}")
+    at = steps_of(checkpoint) if checkpoint is not None else run["trained_timesteps"]
+    if timesteps is not None and timesteps < at:  # it would end short, marked finished, its buffer deleted
+        raise RunError(f"{out}: the run is at {at} steps, above --timesteps {timesteps}: resume with at least {at}")
+    return run

@@ -176,3 +176,23 @@ def save_json(path: Path, data: Any) -> None:
     partial = path.with_name(f".{path.name}.partial")
     partial.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
     os.replace(partial, path)
+
+
+def entries(out: Path) -> list[Path]:
+    """What ``out`` holds besides this process's lock."""
+    return [p for p in out.iterdir() if p.name != LOCK]
+
+
+def check_ours(out: Path) -> None:
+    """Refuse to overwrite ``out`` unless it holds a run of this package and nothing else, at any depth."""
+    try:
+        run = json.loads((out / "run.json").read_text())
+        ours = isinstance(run, dict) and {"algo", "env_id", "status"} <= set(run)
+    except (OSError, ValueError):
+        ours = False
+    if not ours:
+        raise RunError(f"{out} holds no run of sb3-hybrid-ddpg (no run.json of ours): overwrite refused")
+    foreign = foreign_files(out)
+    if foreign:
+        shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
+        raise RunError(f"{out} holds files that are not the run's ({shown}): overwrite refused")

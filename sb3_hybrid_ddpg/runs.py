@@ -15,20 +15,15 @@ import importlib.util
 import inspect
 import json
 import shutil
-import subprocess
 import sys
-import time
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import torch as th
-from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from .buffers import own_constants
 from .callbacks import RewardTermsCallback, StopAtStep
 from .checkpoints import (
     Checkpoints,
@@ -38,6 +33,7 @@ from .checkpoints import (
     latest_checkpoint,
     load_checkpoint,
     restore_logs,
+    resumable_run,
     run_logger,
     save_model,
     save_normalization,
@@ -46,35 +42,24 @@ from .checkpoints import (
 )
 from .config import ALGOS, NORMALIZATION, VARIANTS, load_hyperparams, normalize_kwargs, resolve_env_id, shaping_kwargs
 from .evaluation import evaluate
-from .factory import algo_class, build_model, make_env, policy_name
+from .factory import algo_class, build_model, make_env
 from .plots import plot_learning_curve
 from .rundir import (
-    LOCK,
     REPLACED,
     RunError,
     RunLock,
     abandoned_start,
-    foreign_files,
+    check_ours,
+    entries,
     remove,
     restore,
     save_json,
     set_aside,
 )
-from .wrappers import HybridRewardWrapper
+from .runinfo import describe
 
 #: Env steps between two checkpoints: about a minute of DDPG training on one core here, and a few seconds to write.
 DEFAULT_CHECKPOINT_EVERY = 5_000
-_PACKAGES = (
-    "sb3-hybrid-ddpg",
-    "stable-baselines3",
-    "sbx-rl",
-    "jax",
-    "gymnasium",
-    "torch",
-    "numpy",
-    "pybullet",
-    "optuna",
-)
 
 
 class RunExistsError(FileExistsError):
@@ -208,7 +193,7 @@ def _train_claimed(
     if resume:
         if entry is not None:
             raise ValueError("entry (--conf-file) starts a run; resume continues with the hyperparameters in run.json")
-        run = _resumable_run(out, timesteps)
+        run = resumable_run(out, timesteps)
         extends = latest_checkpoint(out) is None
         given = {
             "algo": algo, "env_id": env_id, "variant": variant, "seed": seed, "n_envs": n_envs, "her": her,
@@ -229,9 +214,9 @@ def _train_claimed(
             importlib.import_module(package)
         hyperparams, timesteps = run["hyperparams"], timesteps or run["timesteps"]
     else:
-        if overwrite and _entries(out):
-            _check_ours(out)  # before anything else: a folder that is not a run of ours is never touched
-        elif _entries(out):
+        if overwrite and entries(out):
+            check_ours(out)  # before anything else: a folder that is not a run of ours is never touched
+        elif entries(out):
             raise RunExistsError(out)
         if algo not in ALGOS:
             raise ValueError(f"algo must be one of {sorted(ALGOS)}, got {algo!r}")
@@ -248,7 +233,7 @@ def _train_claimed(
     # A finished run's folder holds what a checkpoint does (model.zip, episodes.json, maybe replay_buffer.pkl).
     checkpoint = (out if extends else latest_checkpoint(out)) if resume else None
     # --overwrite: the old run is set aside, and deleted only once the new one is built; restored if it fails.
-    replaced = set_aside(out) if not resume and _entries(out) else None
+    replaced = set_aside(out) if not resume and entries(out) else None
     env = None
     try:
         if checkpoint is not None:
@@ -286,7 +271,7 @@ def _train_claimed(
             save_json(
                 out / "run.json",
                 {
-                    **_describe(algo, env_id, variant, seed, n_envs, her, timesteps, hyperparams, model, env),
+                    **describe(algo, env_id, variant, seed, n_envs, her, timesteps, hyperparams, model, env),
                     "checkpoint_every": checkpoint_every,
                     "eval_episodes": eval_episodes,
                     "save_replay_buffer": save_replay_buffer,
@@ -298,7 +283,7 @@ def _train_claimed(
         if env is not None:
             env.close()
         if checkpoint is None:  # a run that never started leaves nothing behind, and the replaced run comes back
-            for path in _entries(out):
+            for path in entries(out):
                 if path != replaced:
                     remove(path)
             if replaced is not None:
@@ -391,14 +376,6 @@ def _normalized(env: VecEnv, hyperparams: dict[str, Any], checkpoint: Path | Non
         return env
     saved = None if checkpoint is None else checkpoint / NORMALIZATION
     return VecNormalize.load(str(saved), env) if saved is not None and saved.is_file() else VecNormalize(env, **kwargs)
-
-
-def _normalization(env: VecEnv) -> dict[str, Any] | None:
-    """What ``VecNormalize`` was built with (None: no normalisation)."""
-    if not isinstance(env, VecNormalize):
-        return None
-    names = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon")
-    return {name: getattr(env, name) for name in names}
 
 
 def _diverged(model: OffPolicyAlgorithm) -> bool:
@@ -497,129 +474,3 @@ def _finish(
     save_json(out / "run.json", {**run, "status": "finished", "trained_timesteps": model.num_timesteps})
     shutil.rmtree(out / "checkpoints", ignore_errors=True)
     return result
-
-
-def is_finished(out: str | Path) -> bool:
-    """Whether ``out`` holds a finished run."""
-    run_file = Path(out) / "run.json"
-    return run_file.is_file() and json.loads(run_file.read_text()).get("status") == "finished"
-
-
-def _resumable_run(out: Path, timesteps: int | None) -> dict[str, Any]:
-    """The run.json of a run that ``resume`` continues: one with a checkpoint, or a finished one to extend."""
-    if is_finished(out):
-        run = json.loads((out / "run.json").read_text())
-        trained = run["trained_timesteps"]
-        if timesteps is None or timesteps <= trained:
-            raise RunError(
-                f"{out} holds a finished run of {trained} steps: to train it further, resume it with timesteps above "
-                f"{trained} (--resume --timesteps), or train into another folder"
-            )
-        return run
-    if not (out / "run.json").is_file():
-        raise RunError(f"no checkpoint to resume from in {out}")
-    run = json.loads((out / "run.json").read_text())
-    # An extension stopped before its first checkpoint: the finished run's files are still there to start from.
-    checkpoint = latest_checkpoint(out)
-    if checkpoint is None and not ("extended_from" in run and (out / "model.zip").is_file()):
-        raise RunError(f"no checkpoint to resume from in {out}")
-    at = steps_of(checkpoint) if checkpoint is not None else run["trained_timesteps"]
-    if timesteps is not None and timesteps < at:  # it would end short, marked finished, its buffer deleted
-        raise RunError(f"{out}: the run is at {at} steps, above --timesteps {timesteps}: resume with at least {at}")
-    return run
-
-
-def _entries(out: Path) -> list[Path]:
-    """What ``out`` holds besides this process's lock."""
-    return [p for p in out.iterdir() if p.name != LOCK]
-
-
-def _check_ours(out: Path) -> None:
-    """Refuse to overwrite ``out`` unless it holds a run of this package and nothing else, at any depth."""
-    try:
-        run = json.loads((out / "run.json").read_text())
-        ours = isinstance(run, dict) and {"algo", "env_id", "status"} <= set(run)
-    except (OSError, ValueError):
-        ours = False
-    if not ours:
-        raise RunError(f"{out} holds no run of sb3-hybrid-ddpg (no run.json of ours): overwrite refused")
-    foreign = foreign_files(out)
-    if foreign:
-        shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
-        raise RunError(f"{out} holds files that are not the run's ({shown}): overwrite refused")
-
-
-# --- what the run records --------------------------------------------------------------------------------------
-
-
-def _describe(
-    algo: str,
-    env_id: str,
-    variant: str,
-    seed: int,
-    n_envs: int,
-    her: bool,
-    timesteps: int,
-    hyperparams: dict[str, Any],
-    model: OffPolicyAlgorithm,
-    env: VecEnv,
-) -> dict[str, Any]:
-    """``run.json``: what is actually trained, with the reward's and the buffer's constants as built."""
-    wrapper = _hybrid_wrapper(env)
-    buffer = model.replay_buffer
-    buffer_kwargs = dict(model.replay_buffer_kwargs or {})
-    for name in own_constants(type(buffer)):  # the package's buffers' constants as built (SB3's take none)
-        if hasattr(buffer, name):
-            buffer_kwargs[name] = getattr(buffer, name)
-    # What was trained: a native-reward run does not list the entry's HybridRewardWrapper.
-    recorded = {k: v for k, v in hyperparams.items() if k != "env_wrapper" or wrapper is not None}
-    recorded["policy"] = policy_name(hyperparams, env)
-    return {
-        "status": "running",
-        "algo": algo,
-        "env_id": env_id,
-        "variant": variant,
-        "seed": seed,
-        "n_envs": n_envs,
-        # What was built: HER whether --her asked for it or the entry's buffer is HER's; the policy SB3 was given.
-        "her": isinstance(buffer, HerReplayBuffer),
-        "timesteps": timesteps,
-        "reward": {"wrapper": "HybridRewardWrapper", **wrapper.constants()} if wrapper else "native",
-        "buffer": {"class": f"{type(buffer).__module__}.{type(buffer).__qualname__}", "kwargs": buffer_kwargs},
-        "policy_class": f"{type(model.policy).__module__}.{type(model.policy).__qualname__}",
-        "backend": "sbx" if type(model).__module__.startswith("sbx.") else "sb3",
-        # What was built: the observation (and reward) normalisation, as VecNormalize holds it.
-        "normalization": _normalization(env),
-        "hyperparams": json.loads(json.dumps(recorded, default=str)),
-        "versions": {name: _version(name) for name in _PACKAGES},
-        "commit": _commit(),
-        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-    }
-
-
-def _hybrid_wrapper(env: VecEnv) -> HybridRewardWrapper | None:
-    layer = env.envs[0]  # type: ignore[attr-defined]
-    while hasattr(layer, "env"):
-        if isinstance(layer, HybridRewardWrapper):
-            return layer
-        layer = layer.env
-    return None
-
-
-def _version(name: str) -> str | None:
-    try:
-        return metadata.version(name)
-    except metadata.PackageNotFoundError:
-        return None
-
-
-def _commit() -> str | None:
-    """The project's git commit when it runs from a checkout (an editable install), else None."""
-    root = Path(__file__).resolve().parents[1]
-    try:
-        found = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "--show-toplevel", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.split()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return found[1] if Path(found[0]).resolve() == root else None

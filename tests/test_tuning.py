@@ -404,8 +404,8 @@ def test_best_yaml_builds_what_the_best_trial_trained(tmp_path, monkeypatch):
     from sb3_hybrid_ddpg import runs
 
     built = []
-    describe = runs._describe
-    monkeypatch.setattr(runs, "_describe", lambda *args: built.append(describe(*args)) or built[-1])
+    describe = runs.describe
+    monkeypatch.setattr(runs, "describe", lambda *args: built.append(describe(*args)) or built[-1])
     study = run_study(CONFIG, 1, f"sqlite:///{tmp_path / 'tune.db'}", "s")
     _, yaml_path = write_best(study, CONFIG, tmp_path)
     (entry,) = yaml.safe_load(yaml_path.read_text()).values()

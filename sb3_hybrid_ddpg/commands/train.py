@@ -10,9 +10,9 @@ from typing import Any
 
 import yaml
 
-from ..checkpoints import has_checkpoint
+from ..checkpoints import has_checkpoint, is_finished
 from ..config import resolve_env_id, variant_of
-from ..runs import RunExistsError, is_finished, train_run
+from ..runs import RunExistsError, train_run
 from .common import (
     UsageError,
     exit_status,

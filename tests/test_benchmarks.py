@@ -98,7 +98,8 @@ def _record(method: str, seed: int, successes: list[float], **extra) -> dict:
 
 
 def test_the_ablation_page_reports_the_records_and_their_commands(tmp_path: Path, monkeypatch) -> None:
-    import report
+    import ablation_pages
+    import page_kit
 
     folder = tmp_path / "study"
     folder.mkdir()
@@ -113,9 +114,9 @@ def test_the_ablation_page_reports_the_records_and_their_commands(tmp_path: Path
     ]
     for record in runs:
         records.save((folder / f"{record['method']}_seed{record['seed']}.json"), record)
-    monkeypatch.setattr(report, "RESULTS", tmp_path)
-    monkeypatch.setattr(report, "IMG", tmp_path)
-    text = "\n".join(report.ablation_section([], "study"))
+    monkeypatch.setattr(page_kit, "RESULTS", tmp_path)
+    monkeypatch.setattr(page_kit, "IMG", tmp_path)
+    text = "\n".join(ablation_pages.ablation_section([], "study"))
     # Means ± std over the seeds at the three checkpoints; the final column's IQM; reaching 95 % and its medians.
     assert "| ranked | " in text and "| 80.0% ± 20.0% | 98.0% ± 2.0% | 95.0% ± 5.0% |" in text
     assert "| 2/2, 2500 steps, 12 s |" in text  # first at >= 95 %: 2,000 and 3,000 steps, 10 s and 15 s
@@ -129,14 +130,16 @@ def test_the_ablation_page_reports_the_records_and_their_commands(tmp_path: Path
 
 
 def test_the_matched_comparison_reports_steps_seconds_and_the_goals(tmp_path: Path, monkeypatch) -> None:
+    import page_kit
     import report
+    import speed_pages
 
     folder = tmp_path / "matched"
     folder.mkdir()
     stored = {"command": "python benchmarks/ablation.py --name matched", "commit": "abc1234"}
     curves = {
         "ranked": [[0.5, 0.96, 1.0, 1.0], [0.2, 0.6, 0.97, 0.99], [0.1, 0.96, 0.98, 1.0]],
-        report.TUNED_GAMMA: [[0.96, 1.0, 1.0, 1.0], [0.3, 0.96, 1.0, 1.0], [0.2, 0.5, 0.96, 1.0]],
+        speed_pages.TUNED_GAMMA: [[0.96, 1.0, 1.0, 1.0], [0.3, 0.96, 1.0, 1.0], [0.2, 0.5, 0.96, 1.0]],
         "her:learning_rate=0.001": [[0.97, 1.0, 1.0, 1.0], [0.1, 0.2, 0.3, 0.4], [0.1, 0.2, 0.3, 0.5]],
         "her:train_freq=2": [[0.1, 0.96, 1.0, 1.0], [0.1, 0.2, 0.95, 1.0], [0.1, 0.96, 1.0, 1.0]],
     }
@@ -145,9 +148,9 @@ def test_the_matched_comparison_reports_steps_seconds_and_the_goals(tmp_path: Pa
             record = _record(method, seed, successes, **stored)
             records.save((folder / f"{method.replace(':', '_')}_seed{seed}.json"), record)
     for name, value in (("RESULTS", tmp_path), ("IMG", tmp_path), ("DOCS", tmp_path)):
-        monkeypatch.setattr(report, name, value)
-    summary: report.Summary = []
-    text = "\n".join(report.matched_section(summary, "matched"))
+        monkeypatch.setattr(page_kit, name, value)
+    summary: common.Summary = []
+    text = "\n".join(speed_pages.matched_section(summary, "matched"))
     # ranked: 95 % first at 2k, 3k, 2k steps (train_s = steps / 200); the fastest HER by median seconds is train_freq=2
     # (2k, 3k, 2k: 10 s) - learning_rate=0.001 reached it once in three, so its median is never.
     assert "| `ranked` | 3 | 3/3 | 2,000 | " in text and "| 10 s | " in text
@@ -161,7 +164,7 @@ def test_the_matched_comparison_reports_steps_seconds_and_the_goals(tmp_path: Pa
     assert "- `python benchmarks/ablation.py --name matched` at commit `abc1234`: 12 runs" in text
     assert (tmp_path / "matched.png").is_file()
     assert [row[2] for row in summary] == ["Against the strongest peer (matched)"] * 2
-    report.write_fragments(report.matched_section([], "matched"))  # the body, for a page that includes it
+    report.write_fragments(speed_pages.matched_section([], "matched"))  # the body, for a page that includes it
     fragment = (tmp_path / "generated" / "matched.md").read_text()
     assert fragment.strip() in text and not fragment.startswith("#")
 
@@ -179,11 +182,11 @@ def test_an_override_of_gamma_under_the_native_reward_sets_the_algorithms_gamma_
 
 
 def test_the_summary_links_to_the_headings_mkdocs_makes() -> None:
-    import report
+    import page_kit
 
-    assert report.anchor("Ablation (speed_final)") == "#ablation-speed_final"
-    assert report.anchor("Training speed (screens)") == "#training-speed-screens"
-    assert report.anchor("Env throughput") == "#env-throughput"
+    assert page_kit.anchor("Ablation (speed_final)") == "#ablation-speed_final"
+    assert page_kit.anchor("Training speed (screens)") == "#training-speed-screens"
+    assert page_kit.anchor("Env throughput") == "#env-throughput"
 
 
 def test_a_record_keeps_its_episodes_in_a_compressed_side_file_and_reads_back_whole(tmp_path: Path) -> None:
@@ -227,7 +230,8 @@ def test_one_method_registry_keeps_the_ablations_names_as_aliases() -> None:
 
 def test_the_matched_comparisons_shipped_entry_is_the_arm_trained_as_the_yaml_entry_is_today(tmp_path, monkeypatch):
     import jobs
-    import report
+    import page_kit
+    import speed_pages
 
     folder = tmp_path / "matched"
     folder.mkdir()
@@ -237,8 +241,8 @@ def test_the_matched_comparisons_shipped_entry_is_the_arm_trained_as_the_yaml_en
         record = _record(method, 0, [0.5, 0.96, 1.0, 1.0], hyperparams=hyperparams)
         records.save((folder / f"{method.replace(':', '_')}_seed0.json"), record)
     for name, value in (("RESULTS", tmp_path), ("IMG", tmp_path), ("DOCS", tmp_path)):
-        monkeypatch.setattr(report, name, value)
-    text = "\n".join(report.matched_section([], "matched"))
+        monkeypatch.setattr(page_kit, name, value)
+    text = "\n".join(speed_pages.matched_section([], "matched"))
     assert "the shipped entry (`ranked:gamma=0.5`) reaches 95 %" in text
     assert "The shipped entry: `ranked:gamma=0.5`, the arm trained with what" in text
 
@@ -352,7 +356,8 @@ def test_the_distance_probe_replays_a_runs_model_on_the_test_starts_and_the_page
 
 def test_the_speed_screens_and_the_critic_probe_pages_report_their_records(tmp_path: Path, monkeypatch) -> None:
     import matplotlib.pyplot as plt
-    import report
+    import page_kit
+    import speed_pages
 
     folder = tmp_path / "screen"
     folder.mkdir()
@@ -373,11 +378,12 @@ def test_the_speed_screens_and_the_critic_probe_pages_report_their_records(tmp_p
     plt.figure().savefig(tmp_path / "probe.png")
     import critic_probe
 
-    for name, value in (("RESULTS", tmp_path), ("IMG", tmp_path / "img"), ("SPEED_RUNS", ["screen"])):
-        monkeypatch.setattr(report, name, value)
+    for name, value in (("RESULTS", tmp_path), ("IMG", tmp_path / "img")):
+        monkeypatch.setattr(page_kit, name, value)
+    monkeypatch.setattr(speed_pages, "SPEED_RUNS", ["screen"])
     monkeypatch.setattr(critic_probe, "RESULTS", tmp_path)
     (tmp_path / "img").mkdir()
-    speed = "\n".join(report.speed_section())
+    speed = "\n".join(speed_pages.speed_section())
     # 5 ms per step (train_s = steps / 200); both seeds reach 95 % (2,000 and 3,000 steps: median 2,500, 12 s); final
     # 100 % and 97 %.
     assert "| screen | `ranked` | [0, 1] | 5.0 | 2/2 | 2500 | 12 s | 98.5% ± 1.5% @ 3000 |" in speed
@@ -398,13 +404,14 @@ def test_the_speed_screens_and_the_critic_probe_pages_report_their_records(tmp_p
 def test_the_pages_reproduce_from_the_stored_records(tmp_path: Path, monkeypatch) -> None:
     """docs/benchmarks.md, its fragments and docs/generalization.md are what report.py makes of the records in
     benchmarks/results/ as committed: no figure on them is typed by hand or left behind by a study that moved on."""
+    import page_kit
     import report
     import robustness_page
 
     docs = BENCHMARKS.parent / "docs"
-    monkeypatch.setattr(report, "DOCS", tmp_path)
+    monkeypatch.setattr(page_kit, "DOCS", tmp_path)
     monkeypatch.setattr(robustness_page, "DOCS", tmp_path / "elsewhere")  # report.py passes its own folder
-    monkeypatch.setattr(report, "IMG", tmp_path / "img")
+    monkeypatch.setattr(page_kit, "IMG", tmp_path / "img")
     report.main()
     assert (tmp_path / "benchmarks.md").read_text() == (docs / "benchmarks.md").read_text()
     for fragment in sorted((tmp_path / "generated").glob("*.md")):

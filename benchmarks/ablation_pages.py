@@ -1,0 +1,297 @@
+"""The ablation sections of docs/benchmarks.md: the paper's Table 1 arms and the reward-term ablations."""
+
+from __future__ import annotations
+
+import json
+
+import matplotlib.pyplot as plt
+import numpy as np
+import page_kit
+from jobs import KUKA_METHODS
+from page_kit import (
+    checkpoint_points,
+    collapsed,
+    converged_at,
+    first_reaching,
+    load_runs,
+    median_or_dash,
+    per_episode,
+)
+from tasks import split_method
+
+from common import Summary, compare, iqm_ci, provenance
+
+#: Paper, Table 1: average test success rate (%) and convergence episode (Fig. 11).
+PAPER = {"original": (43.76, 2200), "hybrid": (61.34, 1100), "ranked": (70.96, 1400), "paper": (91.27, 200)}
+
+
+LABELS = {
+    "original": "native −d, stock buffer (paper: original DDPG)",
+    "hybrid": "paper reward, stock buffer (paper: improved reward)",
+    "ranked": "native −d, ranked buffer (paper: improved pool)",
+    "paper": "paper reward, ranked buffer (paper: both)",
+    "potential": "hover-trap-free reward, ranked buffer",
+    "her": "DDPG + HER on KukaReachGoal-v0, native −d",
+    "td3": "TD3, native −d, stock buffer",
+    "td3_ranked": "TD3, native −d, ranked buffer",
+    "sac": "SAC, native −d, stock buffer",
+}
+
+
+#: The run settings a record keeps that ablation.py takes as flags.
+RUN_FLAGS = ("timesteps", "eval_every", "eval_episodes", "checkpoint_episodes")
+
+
+def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
+    runs = load_runs(name)
+    if not runs:
+        return []
+    meta = json.loads((page_kit.RESULTS / name / "meta.json").read_text())
+    config = meta["config"]
+    figure, axes = plt.subplots(2, 3, figsize=(15, 8))
+    rows: list[str] = []
+    final_iqm: dict[str, float] = {}
+    steps_at = [c["timesteps"] for c in checkpoint_points(next(iter(runs.values()))[0])]
+    for index, (method, records) in enumerate(runs.items()):
+        steps = np.array([c["timesteps"] for c in records[0]["curve"]])
+        success = np.array([[c["success_rate"] for c in r["curve"]] for r in records])
+        color = f"C{index}"
+        axes[0, 0].plot(steps, success.mean(0), label=method, color=color)
+        axes[0, 0].fill_between(
+            steps, success.mean(0) - success.std(0), success.mean(0) + success.std(0), alpha=0.15, color=color
+        )
+        table = np.array([[c["success_rate"] for c in checkpoint_points(r)] for r in records])
+        for key, panel, scale in (("l", axes[0, 1], 1), ("r", axes[0, 2], 1), ("success", axes[1, 1], 100)):
+            values = per_episode(records, key) * scale
+            if len(values):
+                panel.plot(np.arange(1, len(values) + 1), values, label=method, color=color)
+        width = 0.8 / len(runs)
+        axes[1, 0].bar(
+            np.arange(3) + index * width, table.mean(0), width, yerr=table.std(0), label=method, capsize=2, color=color
+        )
+        iqm, low, high = iqm_ci(list(table[:, -1]))
+        convergence = [converged_at(r) for r in records]
+        n_episodes = [len(r["episodes"]) for r in records]
+        reached = [first_reaching(r) for r in records]
+        to95 = [c.get("train_s", c["wall_s"]) for c in reached if c is not None]
+        steps95 = [c["timesteps"] for c in reached if c is not None]
+        collapses = sum(collapsed(r) for r in records)
+        final_iqm[method] = iqm
+        paper = PAPER.get(method)
+        rows.append(
+            f"| {method} | {LABELS.get(method, method)} | "
+            + " | ".join(f"{v.mean():.1%} ± {v.std():.1%}" for v in table.T)
+            + f" | {iqm:.1%} [{low:.1%}, {high:.1%}] | {min(n_episodes)}–{max(n_episodes)} | "
+            f"{median_or_dash(convergence)} | {len(to95)}/{len(records)}, "
+            f"{median_or_dash(steps95)} steps, {median_or_dash(to95, '{:.0f} s')} | {collapses} | "
+            f"{f'{paper[0]:.1f} % / {paper[1]}' if paper else '—'} |"
+        )
+    titles = [
+        ("env steps", "test success, mean ± std over seeds"),
+        ("training episode", "steps per episode, last-100-episode mean (Fig. 11)"),
+        ("training episode", "return per episode, last-100-episode mean (Fig. 12)"),
+        ("checkpoint", "test success at the checkpoints (Fig. 13)"),
+        ("training episode", "successes in the last 100 training episodes, % (Fig. 14)"),
+    ]
+    for panel, (xlabel, title) in zip(axes.flat, titles, strict=False):
+        panel.set_xlabel(xlabel)
+        panel.set_title(title, fontsize=9)
+        if panel.get_legend_handles_labels()[0]:
+            panel.legend(fontsize=7)
+    axes[1, 0].set_xticks(np.arange(3) + 0.4 - width / 2, [f"{s // 1000}k" for s in steps_at])
+    axes[1, 2].axis("off")
+    figure.tight_layout()
+    figure.savefig(page_kit.IMG / f"{name}.png", dpi=100)
+    plt.close(figure)
+    seeds = sorted({r["seed"] for records in runs.values() for r in records})
+    record = next(iter(runs.values()))[0]
+    episodes = record["curve"][-1]["episodes"]
+    learning_rates = ", ".join(
+        sorted(
+            {
+                f"{r['algo']} {r.get('hyperparams', {}).get('learning_rate', 'from the YAML')}"
+                for rs in runs.values()
+                for r in rs
+            }
+        )
+    )
+    if name == "ablation":
+        answer = ", ".join(f"`{m}` {final_iqm[m]:.0%}" for m in sorted(final_iqm, key=lambda m: -final_iqm[m]))
+        answers.append(
+            ("Which of the paper's parts helps on KukaReach-v0 (IQM final test success)?", answer, f"Ablation ({name})")
+        )
+    all_records = [r for records in runs.values() for r in records]
+    if any("command" not in r for r in all_records):  # records from before commands were stored: rebuilt, and said so
+        # From each record's own settings: meta.json holds the last invocation's only.
+        flags = sorted(
+            {
+                " ".join(f"--{k.replace('_', '-')} {r['config'][k]}" for k in RUN_FLAGS if k in r["config"])
+                for r in all_records
+            }
+        )
+        base = f"python benchmarks/ablation.py --name {name} --methods {' '.join(runs)} --seeds {' '.join(map(str, seeds))}"
+        command = "Rebuilt from the records: " + " and ".join(f"`{base} {f}`" for f in flags)
+    else:
+        command = "Commands stored with the runs"
+    return [
+        f"## Ablation ({name})",
+        "",
+        f"{command}, then `python benchmarks/report.py` (meta.json: commit `{meta['commit']}`, "
+        f"{meta['machine']['cpus']} CPUs, stable-baselines3 {meta['versions']['stable-baselines3']}, "
+        f"torch {meta['versions']['torch']}). Hyperparameters from `hyperparams/<algo>.yml` "
+        f"(learning rate: {learning_rates}), {config['timesteps']} env steps, training "
+        f"episodes of at most 200 steps; test: deterministic episodes on the native env, "
+        f"at most {config.get('test_max_steps', 1000)} steps, {episodes} at each checkpoint "
+        f"and {config['eval_episodes']} every {config['eval_every']} steps in between. Seeds: {seeds}.",
+        "",
+        *provenance(all_records),
+        "",
+        f"| method | what | success @ {steps_at[0]} | @ {steps_at[1]} | @ {steps_at[2]} | IQM @ end [95 % CI] | "
+        "training episodes | convergence episode (median) | runs reaching 95 %, env steps and training wall-clock to it (medians) | "
+        "collapses | "
+        "paper: success / convergence |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        *rows,
+        "",
+        "Success: mean ± std over seeds of the test success rate at each checkpoint; IQM: interquartile mean over "
+        "seeds with a percentile-bootstrap 95 % interval. Convergence episode (the paper's rule, made exact): the "
+        "first training episode after which the 100-episode mean episode length stays within 10 % of its final "
+        "value (—: fewer than 200 training episodes, too few to tell, or settled at the episode limit). Training "
+        "episodes: their number in the run, min–max over seeds. Steps and wall-clock to 95 %: env steps and "
+        "training seconds (test episodes left out) until the "
+        "first evaluation at ≥ 95 %. The methods of one `ablation.py` invocation ran side by side, seed by seed; "
+        "methods added by a later invocation ran at another time, and the machine's speed varied by up to 2x over "
+        "the hours, so wall-clock compares only within one invocation (the steps are machine-independent). "
+        "Collapses: runs that reached 95 % test "
+        "success and later fell below 80 %. Returns are each method's own reward, so they compare only within a "
+        "reward. Per-episode panels: the mean over the last 100 training episodes (fewer before the 100th), "
+        "averaged over seeds up to the shortest seed's episode count.",
+        "",
+        f"![ablation curves](img/{name}.png)",
+        "",
+    ]
+
+
+#: The term-by-term study's rows: which of r2, r3, r4 are on (r1 always is), and whether the zone shaping matters.
+TERM_ROWS = [
+    ("r1 (distance) alone", (False, False, False), None),
+    ("r1 + r2 (success bonus)", (True, False, False), None),
+    ("r1 + r3 (direction)", (False, True, False), None),
+    ("r1 + r4 (zones), paper shaping", (False, False, True), "paper"),
+    ("r1 + r4 (zones), potential shaping", (False, False, True), "potential"),
+    ("all four, paper shaping", (True, True, True), "paper"),
+    ("all four, potential shaping", (True, True, True), "potential"),
+]
+
+
+def term_cell(method: str) -> tuple[str, float, bool]:
+    """A term-study method's row label, gamma and whether it uses the ranked buffer."""
+    name, kwargs = split_method(method)
+    variant = KUKA_METHODS[name][1]
+    on = tuple(kwargs.get(f"use_{term}", True) for term in ("sparse", "direction", "zone"))
+    shaping = "paper" if variant in ("hybrid", "paper") else "potential"
+    label = next(row for row, terms, rule in TERM_ROWS if terms == on and rule in (None, shaping))
+    return label, float(kwargs["gamma"]), variant in ("paper", "potential")
+
+
+def terms_section(name: str = "terms5") -> list[str]:
+    """The term-by-term study: test success at the end per term set, gamma and buffer, each against r1 alone."""
+    runs = load_runs(name)
+    if not runs:
+        return []
+    meta = json.loads((page_kit.RESULTS / name / "meta.json").read_text())
+    final = {term_cell(m): [r["curve"][-1]["success_rate"] for r in records] for m, records in runs.items()}
+    columns = sorted({(gamma, ranked) for _, gamma, ranked in final})
+    heads = [f"γ {gamma}, {'ranked' if ranked else 'SB3'} buffer" for gamma, ranked in columns]
+    cells, tests, factors = [], [], []
+    for label, _, _ in TERM_ROWS:
+        row, test = [], []
+        for gamma, ranked in columns:
+            values = final.get((label, gamma, ranked))
+            base = final.get((TERM_ROWS[0][0], gamma, ranked))
+            if not values:
+                row.append("—")
+                test.append("—")
+                continue
+            iqm, low, high = iqm_ci(values)
+            row.append(
+                f"{np.mean(values):.1%} ± {np.std(values):.1%} ({len(values)}); IQM {iqm:.1%} [{low:.1%}, {high:.1%}]"
+            )
+            test.append(
+                "—" if label == TERM_ROWS[0][0] or not base else "{:.2f}, {:.3f}".format(*compare(values, base))
+            )
+        cells.append(f"| {label} | " + " | ".join(row) + " |")
+        tests.append(f"| {label} | " + " | ".join(test) + " |")
+        pairs = [((0.95, ranked), (0.98, ranked)) for ranked in (False, True)]
+        pairs += [((gamma, True), (gamma, False)) for gamma in (0.95, 0.98)]
+        found = [(final.get((label, *a)), final.get((label, *b))) for a, b in pairs]
+        factors.append(
+            f"| {label} | "
+            + " | ".join("{:.2f}, {:.3f}".format(*compare(a, b)) if a and b else "—" for a, b in found)
+            + " |"
+        )
+    figure, axis = plt.subplots(figsize=(12, 4.5))
+    width = 0.8 / len(columns)
+    for index, (gamma, ranked) in enumerate(columns):
+        for position, (label, _, _) in enumerate(TERM_ROWS):
+            values = final.get((label, gamma, ranked), [])
+            x = position + index * width
+            axis.bar(
+                x,
+                np.mean(values) if values else 0,
+                width,
+                color=f"C{index}",
+                label=heads[index] if position == 0 else None,
+            )
+            axis.scatter([x] * len(values), values, s=8, color="k", zorder=3)
+    axis.set_xticks(np.arange(len(TERM_ROWS)) + 0.4 - width / 2, [r[0] for r in TERM_ROWS], rotation=15, fontsize=8)
+    axis.set_ylabel("test success at the end (dots: seeds)")
+    axis.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(page_kit.IMG / f"{name}.png", dpi=100)
+    plt.close(figure)
+    config = meta["config"]
+    seeds = sorted({r["seed"] for records in runs.values() for r in records})
+    algo = next(iter(runs.values()))[0]["algo"]
+    factor_lines = [
+        "γ and buffer, per reward: probability of improvement and p of γ 0.95 against γ 0.98 (same buffer) and of the "
+        "ranked buffer against SB3's (same γ).",
+        "",
+        "| reward | γ 0.95 vs 0.98, SB3 buffer | γ 0.95 vs 0.98, ranked buffer | ranked vs SB3, γ 0.95 | ranked vs SB3, γ 0.98 |",
+        "| --- | --- | --- | --- | --- |",
+        *factors,
+        "",
+    ]
+    return [
+        f"## Term by term ({name})",
+        "",
+        f"`python benchmarks/ablation.py --name {name} --seeds {' '.join(map(str, seeds))} --timesteps "
+        f"{config['timesteps']} --eval-every {config['eval_every']} --eval-episodes {config['eval_episodes']} "
+        f"--checkpoint-episodes {config['checkpoint_episodes']} --methods"
+        + (
+            f" {' '.join(runs)}`"
+            if len(runs) <= 4
+            else f"` with the {len(runs)} methods `<variant>:use_sparse=false,...,gamma=<γ>` listed in "
+            f"`benchmarks/results/{name}/meta.json`"
+        )
+        + " (variant `hybrid` / `hybrid_potential`: SB3's buffer, `paper` / `potential`: the ranked buffer; `td3_`: "
+        f"TD3), then `python benchmarks/report.py` (commit `{meta['commit']}`, {meta['machine']['cpus']} CPUs). "
+        f"{algo.upper()}, `hyperparams/{algo}.yml`'s KukaReach-v0 entry (overrides in the method), the paper's "
+        "constants, γ for the algorithm and the potential shaping alike; test success at "
+        f"{config['timesteps']} steps on {config['checkpoint_episodes']} deterministic test episodes per seed "
+        "(mean ± std over seeds (number of seeds); IQM with a percentile-bootstrap 95 % interval).",
+        "",
+        "| reward | " + " | ".join(heads) + " |",
+        "| --- |" + " --- |" * len(heads),
+        *cells,
+        "",
+        "Against r1 alone in the same column (same γ and buffer): probability of improvement, two-sided Mann-Whitney p.",
+        "",
+        "| reward | " + " | ".join(heads) + " |",
+        "| --- |" + " --- |" * len(heads),
+        *tests,
+        "",
+        *(factor_lines if len(columns) > 1 else []),
+        f"![term by term](img/{name}.png)",
+        "",
+    ]

@@ -1,0 +1,111 @@
+"""What the pages of docs/ read from the studies' records: runs by study and task, their checkpoints, 95 % points and
+convergence; where the pages and their figures go (``DOCS``, ``IMG``: one place, which the tests redirect)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from jobs import KUKA, job
+from records import load as load_record
+
+from sb3_hybrid_ddpg.trials import convergence_episode
+
+from common import RESULTS
+from grid import stored_hyperparams
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+IMG = DOCS / "img"
+
+#: Episodes per moving window: the paper's 100-episode averages (Figs. 11, 14 and its convergence rule).
+WINDOW = 100
+
+
+def anchor(heading: str) -> str:
+    """The link mkdocs' table of contents gives a ``## heading``."""
+    return "#" + re.sub(r"[\s]+", "-", re.sub(r"[^\w\s-]", "", heading).strip().lower())
+
+
+def load_runs(name: str) -> dict[str, list[dict[str, Any]]]:
+    runs: dict[str, list[dict[str, Any]]] = {}
+    for path in sorted((RESULTS / name).glob("*_seed*.json")):
+        record = load_record(path)
+        if record.get("finished"):
+            runs.setdefault(record["method"], []).append(record)
+    return runs
+
+
+def checkpoint_points(record: dict[str, Any]) -> list[dict[str, Any]]:
+    """The Table 1 evaluations of a run: its three checkpoints (older runs: a third, two thirds, the end)."""
+    curve = record["curve"]
+    if "checkpoints" in record["config"]:
+        wanted = set(record["config"]["checkpoints"])
+        return [c for c in curve if c["timesteps"] in wanted][-3:]
+    return [curve[len(curve) // 3 - 1], curve[2 * len(curve) // 3 - 1], curve[-1]]
+
+
+def first_reaching(record: dict[str, Any], level: float = 0.95) -> dict[str, Any] | None:
+    return next((c for c in record["curve"] if c["success_rate"] >= level), None)
+
+
+def converged_at(record: dict[str, Any]) -> int | None:
+    """The convergence episode; None with under two windows of episodes or lengths settled at the episode limit."""
+    lengths = [e["l"] for e in record["episodes"]]
+    limit = (record.get("hyperparams", {}).get("env_kwargs") or {}).get("max_episode_steps", 1000)
+    if len(lengths) < 2 * WINDOW or np.mean(lengths[-WINDOW:]) >= 0.95 * limit:
+        return None
+    return convergence_episode(lengths, WINDOW)
+
+
+def collapsed(record: dict[str, Any]) -> bool:
+    """Reached 95 % test success and later fell below 80 %."""
+    rates = [c["success_rate"] for c in record["curve"]]
+    first = next((i for i, r in enumerate(rates) if r >= 0.95), None)
+    return first is not None and min(rates[first:]) < 0.8
+
+
+def per_episode(runs: list[dict[str, Any]], key: str, window: int = WINDOW) -> np.ndarray:
+    """Mean over seeds of a training-episode column, averaged over the last ``window`` episodes (fewer at
+    the start), cut to the shortest seed."""
+    series = []
+    for record in runs:
+        x = np.array([e[key] for e in record["episodes"] if e[key] is not None], dtype=float)  # older runs: no returns
+        sums = np.cumsum(x)
+        sums[window:] -= sums[:-window].copy()  # a sum over the last ``window`` episodes
+        series.append(sums / np.minimum(np.arange(1, len(x) + 1), window))
+    shortest = min(len(x) for x in series)
+    return np.mean([x[:shortest] for x in series], axis=0)
+
+
+def to95(record: dict[str, Any], key: str) -> float:
+    """Env steps (``timesteps``) or training seconds (``train_s``) to the first test at ≥ 95 %; inf: not reached."""
+    first = first_reaching(record)
+    return float(first[key]) if first else np.inf
+
+
+def median_to95(values: list[float], unit: str = "") -> str:
+    median = float(np.median(values))
+    return f"{median:,.0f}{unit}" if np.isfinite(median) else "not reached by half"
+
+
+def shipped_entry(method: str) -> dict[str, Any]:
+    """The hyperparameters a method trains with today (its YAML entry), as a record stores them."""
+    return stored_hyperparams(job(KUKA, method, 0)["hyperparams"])
+
+
+def task_runs(name: str) -> dict[tuple[str, str], list[dict[str, Any]]]:
+    """(task, method) -> finished records of a study: its own records (the task: their env id) and its task folders'
+    (``benchmarks/run.py --task``)."""
+    runs: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for path in [*sorted((RESULTS / name).glob("*_seed*.json")), *sorted((RESULTS / name).glob("*/*_seed*.json"))]:
+        record = load_record(path)
+        if record.get("finished"):
+            runs.setdefault((record.get("task") or record["env_id"], record["method"]), []).append(record)
+    return runs
+
+
+def median_or_dash(values: list[Any], fmt: str = "{:.0f}") -> str:
+    present = [v for v in values if v is not None]
+    return fmt.format(float(np.median(present))) if present else "—"

@@ -1,0 +1,169 @@
+"""The replay sections of docs/benchmarks.md: the arms study (any arm from its URDF) and the replay study (PER and
+the paper's ranking, issue #40)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+import page_kit
+from page_kit import (
+    load_runs,
+    median_to95,
+    task_runs,
+    to95,
+)
+
+from common import Summary, compare, iqm_ci, provenance, verdict
+
+ARMS = "arms"
+
+
+def arms_section(answers: Summary, name: str = ARMS) -> list[str]:
+    """The shipped KukaReach-v0 entry (ranked) and DDPG + HER on every other arm, no retuning: env steps to 95 %, final
+    success, the goal, and the curves (median and interquartile band over seeds)."""
+    runs = load_runs(name)
+    if not runs:
+        return []
+    arms = sorted({method.partition("robot=")[2] for method in runs})
+    rows, goal = [], []
+    figure, axes = plt.subplots(1, len(arms), figsize=(4.5 * len(arms), 3.2), sharey=True, squeeze=False)
+    for axis, arm in zip(axes[0], arms, strict=True):
+        for method in sorted(m for m in runs if m.endswith(f"robot={arm}")):
+            records = runs[method]
+            steps = [to95(r, "timesteps") for r in records]
+            final = [r["curve"][-1]["success_rate"] for r in records]
+            reached = [v for v in steps if np.isfinite(v)]
+            steps_ci = "{:,.0f} [{:,.0f}, {:,.0f}]".format(*iqm_ci(reached)) if len(reached) == len(steps) else "—"
+            budget = records[0]["curve"][-1]["timesteps"]
+            base = method.partition(":")[0]
+            rows.append(
+                f"| {arm} | `{base}` | {len(records)} | {len(reached)}/{len(records)} | {median_to95(steps)} | "
+                f"{steps_ci} | {'{:.1%} [{:.1%}, {:.1%}]'.format(*iqm_ci(final))} |"
+            )
+            if base == "ranked":
+                met = len(reached) == len(steps) == 10
+                goal.append(
+                    f"{arm}: {'met' if met else 'not met'} ({len(reached)} of {len(steps)} seeds within "
+                    f"{budget:,}, IQM {steps_ci} env steps)"
+                )
+            grid = sorted({c["timesteps"] for r in records for c in r["curve"]})
+            curves = np.array(
+                [
+                    [next((c["success_rate"] for c in r["curve"] if c["timesteps"] == t), np.nan) for t in grid]
+                    for r in records
+                ]
+            )
+            low, median, high = np.nanpercentile(curves, [25, 50, 75], axis=0)
+            axis.plot(grid, median, label=base)
+            axis.fill_between(grid, low, high, alpha=0.25)
+        axis.set_title(arm)
+        axis.set_xlabel("env steps")
+    axes[0][0].set_ylabel("test success (median, IQR band)")
+    axes[0][-1].legend(loc="lower right", fontsize=8)
+    figure.savefig(page_kit.IMG / f"{name}.png", dpi=120, bbox_inches="tight")
+    plt.close(figure)
+    answers.append(
+        ("Does the shipped entry transfer to other arms, untuned?", "; ".join(goal) or "—", f"Other arms ({name})")
+    )
+    return [
+        f"## Other arms ({name})",
+        "",
+        "The shipped `KukaReach-v0` entry (`ranked`: −d reward, ranked buffer) and DDPG + HER with the shipped "
+        "`KukaReachGoal-v0` entry (`her`) on each arm, no retuning; env steps to the first test at ≥ 95 % success "
+        "(IQM [95 % bootstrap CI], when every seed got there) and the final test's success.",
+        "",
+        "Goal (issue #39): " + ("; ".join(goal) if goal else "no runs of the shipped entry yet") + ".",
+        "",
+        "| arm | method | seeds | reached 95 % | env steps to 95 % (median) | IQM [CI] | final success IQM [CI] |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+        *rows,
+        "",
+        f"![arms](img/{name}.png)",
+        "",
+        *provenance([r for records in runs.values() for r in records]),
+        "",
+    ]
+
+
+#: Issue #40's "which replay, when": each task's uniform baseline, which every other replay is compared with.
+REPLAY = "replay"
+
+
+REPLAY_BASELINES = {"KukaReach-v0": "original", "KukaReachGoal-v0": "her", "KukaReachPrecise": "ddpg_her"}
+
+
+def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
+    """Uniform, reward-ranked, PER and LAP side by side per task: env steps to 95 %, final success, training seconds,
+    and P(improvement) with the Mann-Whitney p against the task's uniform replay; curves as median and IQR band."""
+    by_task = task_runs(name)
+    tasks = sorted({task for task, _ in by_task})
+    if not tasks:
+        return []
+    lines = [
+        f"## Which replay, when ({name})",
+        "",
+        "Each task's shipped entry with only the buffer changed: SB3's uniform replay, the paper's reward-ranked "
+        "replay, PER and LAP (`benchmarks/studies/replay.sh`). Env steps to the first test at ≥ 95 % (IQM [CI] when "
+        "every seed got there), the final test's success, the training seconds to the end of the run; P(better) "
+        "and Mann-Whitney p against the uniform replay (fewer steps to 95 %; higher final success).",
+        "",
+        "| task | replay | seeds | reached 95 % | env steps to 95 % (median) | IQM [CI] | final success IQM [CI] | "
+        "training s (median) | P(fewer steps), p | P(higher final), p |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    verdicts: list[str] = []
+    figure, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.2), sharey=True, squeeze=False)
+    for axis, task in zip(axes[0], tasks, strict=True):
+        runs = {m: records for (t, m), records in by_task.items() if t == task}
+        methods = sorted(runs)
+        base = REPLAY_BASELINES.get(task, methods[0])
+        measured: dict[str, dict[str, Any]] = {
+            m: {
+                "steps": [to95(r, "timesteps") for r in runs[m]],
+                "final": [r["curve"][-1]["success_rate"] for r in runs[m]],
+                "seconds": float(np.median([r["curve"][-1]["train_s"] for r in runs[m]])),
+            }
+            for m in methods
+        }
+        for method in sorted(methods, key=lambda m: m != base):
+            m = measured[method]
+            reached = [v for v in m["steps"] if np.isfinite(v)]
+            steps_ci = "{:,.0f} [{:,.0f}, {:,.0f}]".format(*iqm_ci(reached)) if len(reached) == len(m["steps"]) else "—"
+            versus = "— | —"
+            if method != base and base in measured:
+                fewer, p_steps = compare(measured[base]["steps"], m["steps"])
+                higher, p_final = compare(m["final"], measured[base]["final"])
+                versus = f"{fewer:.2f}, p = {p_steps:.2g} | {higher:.2f}, p = {p_final:.2g}"
+                verdicts.append(f"{task}, `{method}`: {verdict(fewer, p_steps)} in env steps to 95 %")
+            lines.append(
+                f"| {task} | `{method}` | {len(m['final'])} | {len(reached)}/{len(m['final'])} | "
+                f"{median_to95(m['steps'])} | {steps_ci} | {'{:.1%} [{:.1%}, {:.1%}]'.format(*iqm_ci(m['final']))} | "
+                f"{m['seconds']:,.0f} | {versus} |"
+            )
+            grid = sorted({c["timesteps"] for r in runs[method] for c in r["curve"]})
+            curves = np.array(
+                [[next((c["success_rate"] for c in r["curve"] if c["timesteps"] == t), np.nan) for t in grid]
+                 for r in runs[method]]
+            )  # fmt: skip
+            low, median, high = np.nanpercentile(curves, [25, 50, 75], axis=0)
+            axis.plot(grid, median, label=method)
+            axis.fill_between(grid, low, high, alpha=0.2)
+        axis.set_title(task)
+        axis.set_xlabel("env steps")
+        axis.legend(loc="lower right", fontsize=7)
+    axes[0][0].set_ylabel("test success (median, IQR band)")
+    figure.savefig(page_kit.IMG / f"{name}.png", dpi=120, bbox_inches="tight")
+    plt.close(figure)
+    answers.append(
+        ("Which replay beats SB3's uniform replay, and where?", "; ".join(verdicts), f"Which replay, when ({name})")
+    )
+    return [
+        *lines,
+        "",
+        f"![which replay](img/{name}.png)",
+        "",
+        *provenance([r for rs in by_task.values() for r in rs]),
+        "",
+    ]

@@ -11,6 +11,7 @@ DQN, ``quantile_huber_loss`` for TQC) is the per-sample weighted one, and every 
 release that computes its loss otherwise raises instead of training on uniform replay. Compared with the designs of
 SB3 issue #1242: PR #1622 copies DQN's ``train()`` (one per algorithm, drifting from SB3), sb3-contrib PR #127 needs
 each algorithm edited to call the buffer; this needs neither and follows SB3 releases as long as the check passes.
+The priority tree is :mod:`sb3_hybrid_ddpg.priority_tree`, the weighted losses :mod:`sb3_hybrid_ddpg.weighted_loss`.
 """
 
 from __future__ import annotations
@@ -18,9 +19,6 @@ from __future__ import annotations
 import functools
 import importlib
 import sys
-import threading
-from collections.abc import Callable
-from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -32,20 +30,11 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
-from torch.nn import functional
 
 from .buffers import gather_samples
 from .her import her_samples
-
-#: Children per node of the priority tree below its top level.
-BRANCHING = 32
-#: The top level has at most this many nodes and is scanned whole (one cumsum per batch): a million leaves are then
-#: a top of 977 nodes over two levels of 32 children, a handful of NumPy calls per batch where a binary tree makes
-#: twenty levels of them (the calls, not the arithmetic, cost most at a batch of 256). Chosen by CPU time per update
-#: and per batch against tops of 1,024 and 32,768 at 1e5 and 1e6 leaves (issue #40's note).
-TOP = 4096
-_ONES = np.ones(BRANCHING)
-_UPPER = np.triu(np.ones((BRANCHING, BRANCHING)))  # rows @ _UPPER: the running sums along each row
+from .priority_tree import PriorityTree
+from .weighted_loss import LOSSES, STATE, batch_out, install, write_back
 
 
 class PrioritizedReplayBufferSamples(ReplayBufferSamples):
@@ -64,87 +53,6 @@ class PrioritizedDictReplayBufferSamples(DictReplayBufferSamples):
 
 
 Samples = PrioritizedReplayBufferSamples | PrioritizedDictReplayBufferSamples
-
-
-class PriorityTree:
-    """Sums of ``capacity`` non-negative leaves, and their smallest positive leaf: a top level of at most :data:`TOP`
-    nodes over levels of :data:`BRANCHING` children per node.
-
-    ``update`` writes leaves (the last of repeated ones wins, as if written one by one) and recomputes their
-    ancestors from their children, so the sums never drift; ``find`` descends for a batch of prefix sums at once.
-    The leaves are one float32 array (at a million leaves a batch's cost is the cache misses of its random leaves),
-    the levels above float64. The minimum (a leaf of 0, never written or of priority 0, is not counted) is kept with
-    the leaf that holds it, and found again over all leaves only when that leaf is raised or cleared: the lowest
-    priority is the one least often drawn, so that is rare, and no tree of minima is updated at every batch.
-    """
-
-    def __init__(self, capacity: int) -> None:
-        levels = 0  # levels of BRANCHING children below the top
-        while TOP * BRANCHING**levels < capacity:
-            levels += 1
-        top = -(-capacity // BRANCHING**levels)
-        self.capacity = capacity
-        self.leaf = np.zeros(top * BRANCHING**levels, dtype=np.float32)
-        #: The levels above the leaves, the top first (none when the leaves are the top).
-        self.sums = [np.zeros(top * BRANCHING**level) for level in range(levels)]
-        self._minimum, self._minimum_at = np.inf, -1  # the smallest positive leaf and where; -2: to be found again
-
-    @property
-    def total(self) -> float:
-        return float(self.sums[0].sum() if self.sums else self.leaf.sum(dtype=np.float64))
-
-    @property
-    def minimum(self) -> float:
-        if self._minimum_at == -2:
-            positive = np.flatnonzero(self.leaf > 0)
-            at = positive[np.argmin(self.leaf[positive])] if len(positive) else -1
-            self._minimum, self._minimum_at = (float(self.leaf[at]), int(at)) if at >= 0 else (np.inf, -1)
-        return self._minimum
-
-    def leaves(self, indices: np.ndarray) -> np.ndarray:
-        return self.leaf[indices].astype(np.float64)
-
-    def update(self, indices: np.ndarray, values: np.ndarray) -> None:
-        # The last occurrence of each index: a stable sort keeps their order, the last of each run is kept.
-        order = np.argsort(indices, kind="stable")
-        indices, values = indices[order], values[order]
-        last = np.append(indices[1:] != indices[:-1], True)
-        nodes, values = indices[last], values[last].astype(np.float32)
-        self.leaf[nodes] = values
-        self._track_minimum(nodes, values)
-        # Siblings share a parent: it is recomputed once per child, to the same value (cheaper than np.unique).
-        for level in range(len(self.sums), 0, -1):
-            nodes = nodes // BRANCHING
-            below = self.leaf if level == len(self.sums) else self.sums[level]
-            self.sums[level - 1][nodes] = below.reshape(-1, BRANCHING)[nodes] @ _ONES
-
-    def _track_minimum(self, nodes: np.ndarray, values: np.ndarray) -> None:
-        positive = values > 0
-        if positive.any():
-            at = int(np.argmin(np.where(positive, values, np.inf)))
-            if values[at] <= self._minimum:  # at or below every other leaf: the minimum, wherever it was
-                self._minimum, self._minimum_at = float(values[at]), int(nodes[at])
-                return
-        if self._minimum_at >= 0 and np.any(nodes == self._minimum_at):  # the minimum's leaf raised or cleared
-            self._minimum_at = -2
-
-    def find(self, prefixes: np.ndarray) -> np.ndarray:
-        """The leaf where each prefix sum in ``[0, total)`` falls: leaf i for prefixes in [sum of leaves < i,
-        sum of leaves <= i); a leaf of zero is never returned but at the far end of the tree."""
-        prefixes = np.asarray(prefixes, dtype=np.float64)
-        top, *below = [*self.sums, self.leaf]
-        cumulative = np.cumsum(top, dtype=np.float64)
-        nodes = np.minimum(np.searchsorted(cumulative, prefixes, side="right"), len(top) - 1)
-        prefixes = prefixes - (cumulative[nodes] - top[nodes])
-        rows = np.arange(len(prefixes))
-        for level in below:
-            children = level.reshape(-1, BRANCHING)[nodes]
-            cumulative = children @ _UPPER  # NumPy's cumsum along short rows is several times slower
-            passed = ((cumulative <= prefixes[:, None]) @ _ONES).astype(np.intp)
-            child = np.minimum(passed, BRANCHING - 1)
-            prefixes = prefixes - (cumulative[rows, child] - children[rows, child])
-            nodes = nodes * BRANCHING + child
-        return nodes
 
 
 def _check_positive(name: str, value: Any, upper: float | None = None) -> None:
@@ -283,7 +191,7 @@ class _Prioritized:
         batch: Samples = (kind or PrioritizedReplayBufferSamples)(*samples)
         batch.weights = self.to_torch(self.importance_weights(indices).reshape(-1, 1))  # type: ignore[attr-defined]
         batch.indices = indices
-        _batch_out(self, batch)
+        batch_out(self, batch)
         return batch
 
 
@@ -353,118 +261,6 @@ class PrioritizedHerReplayBuffer(_Prioritized, HerReplayBuffer):
         return her_samples(self, indices, env), np.roll(indices, -int(self.her_ratio * len(indices)))
 
 
-# --- the algorithms' side -------------------------------------------------------------------------------------------
-
-_STATE = threading.local()  # the buffer of the prioritized train() running on this thread, and its batch out
-
-
-class _Batch:
-    """A batch out of a prioritized buffer: its weights, and the largest |TD error| of each sample over the loss
-    calls (the critics) it met."""
-
-    def __init__(self, samples: Samples) -> None:
-        self.weights, self.indices = samples.weights, samples.indices
-        self.td_errors: th.Tensor | None = None
-
-    def record(self, td_errors: th.Tensor) -> None:
-        td_errors = td_errors.detach().reshape(len(self.indices), -1).abs().amax(dim=1)
-        self.td_errors = td_errors if self.td_errors is None else th.maximum(self.td_errors, td_errors)
-
-
-def _batch_out(buffer: _Prioritized, samples: Samples) -> None:
-    if getattr(_STATE, "buffer", None) is buffer:
-        _write_back()
-        _STATE.batch = _Batch(samples)
-
-
-def _write_back() -> None:
-    """The new priorities of the batch out (its TD errors), or the refusal of a train() that never met the loss."""
-    batch = getattr(_STATE, "batch", None)
-    if batch is None:
-        return
-    _STATE.batch = None
-    if batch.td_errors is None:
-        raise RuntimeError(
-            "prioritized replay: the algorithm's train() sampled a batch but computed no loss through the function "
-            f"this package weights ({', '.join(sorted(set(_LOSSES.values())))}): this release of it is not supported"
-        )
-    _STATE.buffer.update_priorities(batch.indices, batch.td_errors.cpu().numpy())
-
-
-def _weighted(elementwise: Callable[..., th.Tensor], huber: Callable[..., th.Tensor] | None = None) -> Callable:
-    """``elementwise(input, target, reduction=...)``'s mean weighted per sample by the batch out's importance weights,
-    recording each sample's TD error (``huber`` replaces it under LAP); the function itself with no batch out."""
-
-    @functools.wraps(elementwise)
-    def loss(input: th.Tensor, target: th.Tensor, *args: Any, **kwargs: Any) -> th.Tensor:
-        batch = getattr(_STATE, "batch", None)
-        if batch is None or args or kwargs or len(input) != len(batch.indices):
-            return elementwise(input, target, *args, **kwargs)
-        batch.record(target - input)
-        if _STATE.buffer.loss_adjusted:
-            return (huber or elementwise)(input, target)
-        per_sample = elementwise(input, target, reduction="none").reshape(len(input), -1).mean(dim=1, keepdim=True)
-        return (batch.weights * per_sample).mean()
-
-    return loss
-
-
-class _WeightedFunctional(ModuleType):
-    """``torch.nn.functional`` with the two critic losses SB3 uses weighted: installed as ``F`` in the algorithms'
-    modules; every other name is torch's own."""
-
-    def __init__(self) -> None:
-        super().__init__("torch.nn.functional")
-        self.mse_loss = _weighted(functional.mse_loss, huber=functional.smooth_l1_loss)
-        self.smooth_l1_loss = _weighted(functional.smooth_l1_loss)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(functional, name)
-
-
-def _quantile_huber_per_sample(current: th.Tensor, target: th.Tensor) -> th.Tensor:
-    """sb3-contrib's ``quantile_huber_loss`` in TQC's form (critics x quantiles against target quantiles), kept per
-    sample: the mean over all but the batch dimension."""
-    n_quantiles = current.shape[-1]
-    cum_prob = ((th.arange(n_quantiles, device=current.device, dtype=th.float) + 0.5) / n_quantiles).view(1, 1, -1, 1)
-    delta = target.unsqueeze(-2) - current.unsqueeze(-1)
-    huber = th.where(delta.abs() > 1, delta.abs() - 0.5, delta**2 * 0.5)
-    return (th.abs(cum_prob - (delta.detach() < 0).float()) * huber).reshape(len(current), -1).mean(dim=1)
-
-
-def _tqc_loss(current: th.Tensor, target: th.Tensor, sum_over_quantiles: bool = True, **kwargs: Any) -> th.Tensor:
-    """TQC's ``quantile_huber_loss``, weighted per sample while a prioritized batch is out."""
-    from sb3_contrib.common.utils import quantile_huber_loss
-
-    batch = getattr(_STATE, "batch", None)
-    if batch is None or sum_over_quantiles or kwargs or current.ndim != 3 or len(current) != len(batch.indices):
-        return quantile_huber_loss(current, target, sum_over_quantiles=sum_over_quantiles, **kwargs)
-    # The TD error of the mean: the target's mean quantile against the mean of the critics' quantiles.
-    batch.record(target.mean(dim=-1) - current.mean(dim=(-2, -1)))
-    if _STATE.buffer.loss_adjusted:  # the quantile loss is already a Huber loss: LAP leaves it unweighted
-        return quantile_huber_loss(current, target, sum_over_quantiles=False)
-    return (batch.weights.reshape(-1) * _quantile_huber_per_sample(current, target)).mean()
-
-
-#: The module of each supported algorithm's ``train()`` and the name of the loss it calls there.
-_LOSSES = {
-    "stable_baselines3.td3.td3": "F.mse_loss",  # DDPG and TD3
-    "stable_baselines3.sac.sac": "F.mse_loss",
-    "stable_baselines3.dqn.dqn": "F.smooth_l1_loss",
-    "sb3_contrib.crossq.crossq": "F.mse_loss",
-    "sb3_contrib.tqc.tqc": "quantile_huber_loss",
-}
-
-
-def _install(module_name: str) -> None:
-    """Put the weighted loss into ``module_name`` once (it is the stock loss whenever no prioritized batch is out)."""
-    module = importlib.import_module(module_name)
-    if _LOSSES[module_name] == "quantile_huber_loss":
-        module.quantile_huber_loss = _tqc_loss  # type: ignore[attr-defined]
-    elif not isinstance(module.F, _WeightedFunctional):
-        module.F = _WeightedFunctional()  # type: ignore[attr-defined]
-
-
 @functools.cache
 def prioritized(algo_class: type[OffPolicyAlgorithm]) -> type[OffPolicyAlgorithm]:
     """``algo_class`` (SB3's DDPG, TD3, SAC or DQN, sb3-contrib's TQC or CrossQ, or a subclass whose ``train()`` is
@@ -475,22 +271,22 @@ def prioritized(algo_class: type[OffPolicyAlgorithm]) -> type[OffPolicyAlgorithm
     if not (isinstance(algo_class, type) and issubclass(algo_class, OffPolicyAlgorithm)):
         raise TypeError(f"prioritized() takes an SB3 off-policy algorithm class, got {algo_class!r}")
     module_name = algo_class.train.__module__
-    if module_name not in _LOSSES:
+    if module_name not in LOSSES:
         supported = "DDPG, TD3, SAC, DQN, TQC, CrossQ"
         raise TypeError(f"prioritized replay supports {supported}; {algo_class.__name__}.train() is not theirs")
-    _install(module_name)
+    install(module_name)
 
     def train(self: OffPolicyAlgorithm, gradient_steps: int, batch_size: int = 100) -> None:
         buffer = self.replay_buffer
         if not isinstance(buffer, _Prioritized):
             return algo_class.train(self, gradient_steps, batch_size)
         buffer.progress = 1.0 - self._current_progress_remaining
-        _STATE.buffer, _STATE.batch = buffer, None
+        STATE.buffer, STATE.batch = buffer, None
         try:
             algo_class.train(self, gradient_steps, batch_size)
-            _write_back()
+            write_back()
         finally:
-            _STATE.buffer = _STATE.batch = None
+            STATE.buffer = STATE.batch = None
 
     name = f"Prioritized{algo_class.__name__}"
     cls = type(name, (algo_class,), {"train": train, "updates_priorities": True, "__qualname__": name})

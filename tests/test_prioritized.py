@@ -20,15 +20,13 @@ from stable_baselines3.common.type_aliases import DictReplayBufferSamples, Repla
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_hybrid_ddpg.prioritized import (
-    _STATE,
     PrioritizedDictReplayBuffer,
     PrioritizedHerReplayBuffer,
     PrioritizedReplayBuffer,
-    PriorityTree,
-    _Batch,
-    _weighted,
     prioritized,
 )
+from sb3_hybrid_ddpg.priority_tree import PriorityTree
+from sb3_hybrid_ddpg.weighted_loss import STATE, Batch, weighted
 
 BOX = gym.spaces.Box(-1, 1, (3,), dtype=np.float32)
 ACTION = gym.spaces.Box(-1, 1, (2,), dtype=np.float32)
@@ -169,17 +167,17 @@ def test_timeouts_are_not_terminal_and_vecnormalize_normalises():
 
 def test_the_weighted_loss_is_the_naive_weighted_mean_and_records_the_td_errors():
     weights = th.tensor([[1.0], [0.5], [0.25]])
-    _STATE.buffer = filled(3)
-    _STATE.batch = _Batch(type("Samples", (), {"weights": weights, "indices": np.arange(3)})())
+    STATE.buffer = filled(3)
+    STATE.batch = Batch(type("Samples", (), {"weights": weights, "indices": np.arange(3)})())
     try:
         q, target = th.tensor([[1.0], [2.0], [3.0]], requires_grad=True), th.tensor([[2.0], [0.0], [3.5]])
-        loss = _weighted(th.nn.functional.mse_loss)(q, target)
+        loss = weighted(th.nn.functional.mse_loss)(q, target)
         assert loss.item() == pytest.approx(((weights * (q - target) ** 2).mean()).item())
-        assert np.allclose(_STATE.batch.td_errors.numpy(), [1.0, 2.0, 0.5])
+        assert np.allclose(STATE.batch.td_errors.numpy(), [1.0, 2.0, 0.5])
     finally:
-        _STATE.buffer = _STATE.batch = None
+        STATE.buffer = STATE.batch = None
     # No batch out: the stock loss.
-    assert _weighted(th.nn.functional.mse_loss)(q, target).item() == pytest.approx(((q - target) ** 2).mean().item())
+    assert weighted(th.nn.functional.mse_loss)(q, target).item() == pytest.approx(((q - target) ** 2).mean().item())
 
 
 def test_each_gradient_step_writes_the_new_td_errors_back():

@@ -18,27 +18,21 @@ far of both samplers, the held-out table with the goal check and the sweeps.
 from __future__ import annotations
 
 import argparse
-import itertools
-import json
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
-import matplotlib.pyplot as plt
 import numpy as np
 import optuna
-from jobs import KUKA, KUKA_METHODS, job, protocol
-from tasks import BUFFER_KEYS, split_method
+from jobs import KUKA, job, protocol
+from tasks import BUFFER_KEYS
 
-from sb3_hybrid_ddpg.config import VARIANTS
 from sb3_hybrid_ddpg.rundir import save_json
 from sb3_hybrid_ddpg.trials import SWEEP_VALUES, apply_params, sample_params
-from sb3_hybrid_ddpg.tuning import TPE_STARTUP_TRIALS, plot_sweep
-from sb3_hybrid_ddpg.wrappers import PRESETS
 
 import grid
-from common import ALPHA, RESULTS, compare, iqm_ci, run_metadata
+from common import RESULTS, run_metadata
 
 FOLDER = RESULTS / "tune_study"
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -160,68 +154,6 @@ def heldout(args: argparse.Namespace) -> None:
         raise SystemExit(1)
 
 
-def _value(value: float | None) -> str:
-    return "—" if value is None else f"{value:.4g}"
-
-
-def _pct(value: float) -> str:
-    return f"{100 * value:.1f} %"
-
-
-def study_section(studies: dict[str, optuna.Study], images: Path) -> tuple[list[str], dict[str, Any]]:
-    """Both samplers' trials, their best so far, and TPE against random after TPE's start-up trials."""
-    figure, axis = plt.subplots(figsize=(6, 3.5))
-    summary: dict[str, Any] = {}
-    rows, after_startup = [], {}
-    for sampler, study in studies.items():
-        finished = [t for t in study.trials if t.state.is_finished()]
-        complete = [t for t in finished if t.state == optuna.trial.TrialState.COMPLETE]
-        pruned = sum(t.state == optuna.trial.TrialState.PRUNED for t in finished)
-        best_so_far = np.maximum.accumulate([t.value if t.value is not None else 0.0 for t in finished])
-        axis.plot(np.arange(1, len(finished) + 1), best_so_far, label=f"{sampler} ({len(finished)} trials)")
-        best = study.best_trial
-        after_startup[sampler] = [float(t.values[0]) for t in complete if t.number >= TPE_STARTUP_TRIALS]
-        marks = [f"{best_so_far[n - 1]:.3f}" if len(best_so_far) >= n else "—" for n in (5, 10, 15, 20, 25)]
-        rows.append(
-            f"| {sampler} | {len(finished)} | {len(complete)} / {pruned} | {' / '.join(marks)} | {best.value:.3f} "
-            f"(trial {best.number}; seeds {_pcts(best.user_attrs.get('seed_scores', []))}) |"
-        )
-        summary[sampler] = {"trials": len(finished), "pruned": pruned, "best": best.value, "best_trial": best.number}
-        summary[sampler]["best_params"] = best.params
-        for name, plot in (("history", "plot_optimization_history"), ("importances", "plot_param_importances")):
-            if name == "importances" and len(complete) < 2:
-                continue
-            getattr(optuna.visualization.matplotlib, plot)(study).figure.savefig(
-                images / f"tuning_{sampler}_{name}.png", dpi=110, bbox_inches="tight"
-            )
-            plt.close("all")
-    axis.set(xlabel="finished trial", ylabel="best score so far (mean of 3 seeds)")
-    axis.legend()
-    figure.savefig(images / "tuning_tpe_vs_random.png", dpi=110, bbox_inches="tight")
-    plt.close(figure)
-    lines = [
-        "| sampler | finished trials | complete / pruned | best so far after 5 / 10 / 15 / 20 / 25 trials | best score |",
-        "|---|---|---|---|---|",
-        *rows,
-        "",
-    ]
-    if all(len(v) >= 2 for v in after_startup.values()):
-        probability, p_value = compare(after_startup["tpe"], after_startup["random"])
-        summary["tpe_vs_random"] = {"probability_of_improvement": probability, "p": p_value}
-        lines += [
-            f"Complete trials from trial {TPE_STARTUP_TRIALS} on (TPE's first {TPE_STARTUP_TRIALS} are random draws): TPE"
-            f" {len(after_startup['tpe'])}, median score {np.median(after_startup['tpe']):.3f}; random"
-            f" {len(after_startup['random'])}, median {np.median(after_startup['random']):.3f}. P(a TPE trial scores"
-            f" above a random one) = {probability:.2f}, Mann-Whitney p = {p_value:.3f}.",
-            "",
-        ]
-    return lines, summary
-
-
-def _pcts(values: list[float]) -> str:
-    return " / ".join(_pct(v) for v in values)
-
-
 #: The Table 1 analogue on the held-out seeds, with both readings of the paper's "original" reward: the paper's
 #: reward x buffer grid (Table 1: original 43.76 % < reward 61.34 % < buffer 70.96 % < both 91.27 %).
 TABLE_1_METHODS = {
@@ -238,212 +170,13 @@ TABLE_1_READINGS = {
     "sparse -1 / 0": ("original:reward_type=sparse", "ranked:reward_type=sparse"),
 }
 PAPER_TABLE_1 = (0.4376, 0.6134, 0.7096, 0.9127)
-#: The issue-13 goal: the hybrid reward + ranked buffer at this mean test success on the held-out seeds, and no worse
-#: than -d + ranked side by side (Mann-Whitney, two-sided, at ALPHA).
-GOAL = 0.98
-
-
-def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, Any]]:
-    methods = json.loads((folder / "methods.json").read_text())
-    runs: dict[str, list[dict[str, Any]]] = {m: [] for m in methods}
-    for path in sorted(folder.glob("*_seed*.json")):
-        record = json.loads(path.read_text())
-        if record.get("finished") and record["method"] in runs:
-            runs[record["method"]].append(record)
-    reference = [r["curve"][-1]["success_rate"] for r in runs["ranked"]]
-    rows, goal_rows, summary = [], [], {}
-    figure, axis = plt.subplots(figsize=(7, 4))
-    for method, records in runs.items():
-        if not records:
-            continue
-        records.sort(key=lambda r: r["seed"])
-        values = [r["curve"][-1]["success_rate"] for r in records]
-        iqm, low, high = iqm_ci(values)
-        versus, probability, p_value = "—", 0.5, 1.0
-        if method != "ranked" and len(reference) >= 2 and len(values) >= 2:
-            probability, p_value = compare(values, reference)
-            versus = f"{probability:.2f}, {p_value:.3f}"
-        rows.append(
-            f"| {methods[method]} | {len(values)} | {_pcts(values)} | {_pct(iqm)} [{_pct(low)}, {_pct(high)}] | "
-            f"{_pct(np.mean(values))} ± {_pct(np.std(values))} | {versus} |"
-        )
-        worse = p_value < ALPHA and probability < 0.5
-        met = len(values) == len(HELD_OUT_SEEDS) and np.mean(values) >= GOAL and not worse
-        variant = VARIANTS[KUKA_METHODS[method.partition(":")[0]][1]]
-        if variant["zone_shaping"] and variant["buffer"] == "ranked":  # the goal is about hybrid reward + ranked buffer
-            goal_rows.append(
-                f"| {methods[method]} | {_pct(np.mean(values))} | {'yes' if np.mean(values) >= GOAL else 'no'} |"
-                f" {'yes' if worse else 'no'} | **{'met' if met else 'not met'}** |"
-            )
-        summary[method] = {"label": methods[method], "seeds": [r["seed"] for r in records], "success": values}
-        summary[method].update(iqm_ci=[iqm, low, high], mean=float(np.mean(values)), goal_met=bool(met))
-        steps = [p["timesteps"] for p in records[0]["curve"]]
-        curves = np.array([[p["success_rate"] for p in r["curve"]] for r in records if len(r["curve"]) == len(steps)])
-        axis.plot(steps, curves.mean(axis=0), marker=".", label=f"{methods[method]} ({len(curves)} seeds)")
-    timesteps = next(r for rs in runs.values() for r in rs)["curve"][-1]["timesteps"]
-    axis.set(xlabel="env steps", ylabel="test success (mean over seeds)", title="held-out seeds 1000-1004")
-    axis.legend(fontsize=7, loc="lower right")
-    figure.savefig(images / "tuning_heldout.png", dpi=110, bbox_inches="tight")
-    plt.close(figure)
-    tuned = [m for m in methods if ":" in m and m not in TABLE_1_METHODS]
-    keys = sorted({k for m in tuned for k in split_method(m)[1]})
-    lines = [
-        f"| method | seeds | test success at {timesteps:,} steps, per seed | IQM [95 % CI] | mean ± std | "
-        "vs -d + ranked: P(improvement), p |",
-        "|---|---|---|---|---|---|",
-        *rows,
-        "",
-        "![held-out learning curves](img/tuning_heldout.png)",
-        "",
-        "The tuned trials' constants (as trained: γ is DDPG's and the shaping's):",
-        "",
-        f"| trial | {' | '.join(keys)} |",
-        f"|---|{'---|' * len(keys)}",
-        *(f"| {methods[m]} | {' | '.join(_value(split_method(m)[1].get(k)) for k in keys)} |" for m in tuned),
-        "",
-        f"**Goal** (issue 13): the hybrid reward + ranked buffer at ≥ {_pct(GOAL)} mean test success on the"
-        f" {len(HELD_OUT_SEEDS)} held-out seeds and not worse than -d + ranked (Mann-Whitney p < {ALPHA}):",
-        "",
-        f"| method | mean | ≥ {_pct(GOAL)} | worse than -d + ranked | goal |",
-        "|---|---|---|---|---|",
-        *goal_rows,
-        "",
-        *table_1(summary),
-    ]
-    return lines, summary
-
-
-def table_1(summary: dict[str, Any]) -> list[str]:
-    """Table 1's rows (original, reward, buffer, both) for each reading of "original", and whether its order holds."""
-    lines = [
-        "### Table 1 analogue",
-        "",
-        'The paper\'s grid of reward x buffer on the same held-out seeds, for each reading of its "original" reward'
-        f" (the paper: {' < '.join(_pct(v) for v in PAPER_TABLE_1)}, averaged over its three test sizes):",
-        "",
-        "| original reward | original | + hybrid reward | + ranked buffer | both (the paper's method) |"
-        " paper's order original < reward < buffer < both | reward vs original: P(impr.), p | both vs buffer |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for reading, (baseline, ranked) in TABLE_1_READINGS.items():
-        cells = [baseline, "hybrid", ranked, "paper"]
-        if not all(c in summary for c in cells):
-            continue
-        means = [summary[c]["mean"] for c in cells]
-        holds = all(a < b for a, b in itertools.pairwise(means))
-        shown = " | ".join(
-            f"{_pct(m)} ± {_pct(float(np.std(summary[c]['success'])))}" for c, m in zip(cells, means, strict=True)
-        )
-        pairs = [compare(summary[a]["success"], summary[b]["success"]) for a, b in ((cells[1], cells[0]), cells[:1:-1])]
-        tests = " | ".join(f"{probability:.2f}, {p_value:.3f}" for probability, p_value in pairs)
-        lines.append(f"| {reading} | {shown} | {'holds' if holds else 'does not hold'} | {tests} |")
-    return [*lines, ""]
-
-
-def sweep_section(study: optuna.Study, images: Path) -> tuple[list[str], dict[str, Any]]:
-    """One constant at a time away from the paper's value, the others at it; the paper's value in bold."""
-    plot_sweep(study, images / "tuning_sweep.png")
-    paper = PRESETS["paper"]
-    done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    lines = [
-        f"`tune --sweep` on the paper's method (`--variant paper`: paper shaping + ranked buffer), "
-        f"{len(done[0].user_attrs['seeds']) if done else '?'} seeds per value, the study's budget and tests; the"
-        " paper's value in bold (orange in the plot). Test success is the mean over the seeds; training successes"
-        " and the convergence episode are the paper's own measures (Figs. 7-10).",
-        "",
-        "| constant | value | test success (mean); score per seed | training successes | convergence episode |",
-        "|---|---|---|---|---|",
-    ]
-    summary: dict[str, Any] = {}
-    for name in SWEEP_VALUES:
-        # Two workers on one grid can both take a point (Optuna's GridSampler): such repeats are averaged.
-        points: dict[float, list[optuna.trial.FrozenTrial]] = {}
-        for trial in (t for t in done if t.params["constant"] == name):
-            points.setdefault(trial.user_attrs["value"], []).append(trial)
-        for value, trials in sorted(points.items()):
-            success = float(np.mean([t.user_attrs["success_rate"] for t in trials]))
-            scores = [score for t in trials for score in t.user_attrs["seed_scores"]]
-            episodes = [t.user_attrs["convergence_episode"] for t in trials if t.user_attrs.get("convergence_episode")]
-            shown = f"**{value:g}**" if value == paper[name] else f"{value:g}"
-            lines.append(
-                f"| {name} | {shown} | {_pct(success)}; {' / '.join(f'{v:.3f}' for v in scores)} | "
-                f"{np.mean([t.user_attrs['training_successes'] for t in trials]):.0f} | "
-                f"{f'{np.mean(episodes):.0f}' if episodes else '—'} |"
-            )
-            summary.setdefault(name, {})[f"{value:g}"] = success
-    return [*lines, "", "![the sweeps](img/tuning_sweep.png)", ""], summary
 
 
 def report(args: argparse.Namespace) -> None:
-    folder = Path(args.folder)
-    images = Path(args.page).parent / "img"
-    images.mkdir(parents=True, exist_ok=True)
-    meta = json.loads((folder / "meta.json").read_text())
-    studies = {s: optuna.load_study(study_name=s, storage=args.storage) for s in SAMPLERS}
-    study_lines, study_summary = study_section(studies, images)
-    summary: dict[str, Any] = {**run_metadata(), "studies": study_summary}
-    held_lines: list[str] = ["Not run yet: `python benchmarks/tune_study.py heldout`.", ""]
-    if (folder / "heldout" / "methods.json").exists():
-        held_lines, summary["heldout"] = heldout_section(folder / "heldout", images)
-    sweep_lines = ["Not run yet: `python benchmarks/tune_study.py sweep`.", ""]
-    if "sweep" in optuna.get_all_study_names(args.storage):
-        sweep_lines, summary["sweep"] = sweep_section(
-            optuna.load_study(study_name="sweep", storage=args.storage), images
-        )
-    save_json(folder / "summary.json", summary)
-    run_args = meta["args"]
-    page = [
-        "# The reward-constant study",
-        "",
-        "<!-- Generated by `python benchmarks/tune_study.py report` from benchmarks/results/tune_study/: do not edit."
-        " -->",
-        "",
-        f"Two Optuna studies of the same size on one storage, run side by side with the shipped `tune` command: TPE"
-        f" and random search over `sample_params` (reward constants, zone radii, γ, the buffer's constants), variant"
-        f" `{run_args['variant']}` (hybrid reward + ranked buffer), the shipped `KukaReach-v0` DDPG entry,"
-        f" {run_args['timesteps']:,} env steps per seed, k = {run_args['seeds_per_trial']} seeds per trial (trial n:"
-        f" seeds kn to kn + k - 1, the same in both studies), score = mean test success over them ({run_args['eval_episodes']}"
-        f" deterministic episodes at the end, minus 0.001 x relative episode length), median pruner.",
-        "",
-        "```bash",
-        f"python benchmarks/tune_study.py run --n-trials {run_args['n_trials']}   # both studies, resumable",
-        "python benchmarks/tune_study.py heldout --top 3     # best trials + references on seeds 1000-1004",
-        "python benchmarks/tune_study.py report              # this page",
-        "```",
-        "",
-        f"Commit {meta['commit']}, versions {json.dumps(meta['versions'])}, machine {json.dumps(meta['machine'])};"
-        " 2 processes on 2 cores, one torch thread each.",
-        "",
-        "## TPE against random search",
-        "",
-        *study_lines,
-        "![best score so far](img/tuning_tpe_vs_random.png)",
-        "",
-        "Optuna's optimisation history and parameter importances (its default evaluator) of the TPE study:",
-        "",
-        "![TPE history](img/tuning_tpe_history.png)",
-        "![TPE importances](img/tuning_tpe_importances.png)",
-        "",
-        "Best parameters: "
-        + "; ".join(
-            f"{sampler}: {json.dumps({k: round(v, 4) for k, v in s['best_params'].items()})}"
-            for sampler, s in ((k, study_summary[k]) for k in SAMPLERS)
-        ),
-        "",
-        "## Held-out seeds",
-        "",
-        "The best TPE trials, the best random trial, the tuned variant with the paper's constants and Table 1's"
-        " reward x buffer grid (both readings of its original reward) retrained on seeds"
-        " 1000-1004, which no trial saw, side by side, through `benchmarks/grid.py`: tested on the trials' 50"
-        " deterministic episodes every fifth of the budget and on 1,000 at the end (200 steps at most each).",
-        "",
-        *held_lines,
-        "## The paper's sweeps (Figs. 7-10)",
-        "",
-        *sweep_lines,
-    ]
-    Path(args.page).write_text("\n".join(page))
-    print(json.dumps(summary, indent=2, default=str))
+    """docs/tuning_study.md and results/tune_study/summary.json (:func:`tune_study_page.write`)."""
+    import tune_study_page  # the page imports this module's constants
+
+    tune_study_page.write(args)
 
 
 def main() -> None:

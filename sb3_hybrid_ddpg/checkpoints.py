@@ -16,9 +16,9 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import CSVOutputFormat, Logger, TensorBoardOutputFormat
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from .config import NORMALIZATION
+from .config import NORMALIZATION, normalize_kwargs
 from .rundir import RunError, save_json
 
 
@@ -221,3 +221,13 @@ def resumable_run(out: Path, timesteps: int | None) -> dict[str, Any]:
     if timesteps is not None and timesteps < at:  # it would end short, marked finished, its buffer deleted
         raise RunError(f"{out}: the run is at {at} steps, above --timesteps {timesteps}: resume with at least {at}")
     return run
+
+
+def normalized(env: VecEnv, hyperparams: dict[str, Any], checkpoint: Path | None) -> VecEnv:
+    """``env`` in rl-zoo3's ``VecNormalize`` where the entry asks for it (``normalize``), with the statistics of the
+    checkpoint a resumed run continues from."""
+    kwargs = normalize_kwargs(hyperparams)
+    if kwargs is None:
+        return env
+    saved = None if checkpoint is None else checkpoint / NORMALIZATION
+    return VecNormalize.load(str(saved), env) if saved is not None and saved.is_file() else VecNormalize(env, **kwargs)

@@ -22,7 +22,8 @@ from .commands.export import export_command
 from .commands.train import hyperparams_command, train_command
 from .commands.tune import DEFAULT_STORAGE, tune_command
 from .config import ALGOS, BACKENDS, BUFFER_KINDS, DEFAULT_VARIANT, REWARDS, VARIANTS
-from .runs import DEFAULT_CHECKPOINT_EVERY, RunError
+from .rundir import RunError
+from .runs import DEFAULT_CHECKPOINT_EVERY
 
 DESCRIPTION = (
     "The improved DDPG of Dong et al. (2023) for Stable-Baselines3. 'train' trains DDPG (or TD3, SAC) with the "

@@ -15,6 +15,7 @@ import json
 import os
 import shutil
 import socket
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -196,3 +197,18 @@ def check_ours(out: Path) -> None:
     if foreign:
         shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
         raise RunError(f"{out} holds files that are not the run's ({shown}): overwrite refused")
+
+
+def clear_abandoned_start(out: Path, lock: RunLock, verbose: int) -> None:
+    """What a start killed before its run.json (SIGKILL, OOM) wrote is ours to clear; an overwrite's old run comes
+    back."""
+    leftovers = abandoned_start(out, lock)
+    if leftovers is None:
+        return
+    for path in leftovers:
+        remove(path)
+    if (out / REPLACED).is_dir():
+        restore(out / REPLACED)
+    if verbose and leftovers:
+        names = ", ".join(p.name for p in leftovers)
+        print(f"removed what a start killed before it began left in {out}: {names}", file=sys.stderr)

@@ -168,7 +168,7 @@ def check_config(config: TuneConfig, sweep: bool = False) -> None:
         raise ValueError(f"seeds_per_trial must be an integer >= 1, got {config.seeds_per_trial!r}")
     # The env and the reward on it, built once before any trial: a bad id or a flat env without a distance is one
     # error here, not a traceback per trial written into the study.
-    from .runs import check_overrides
+    from .settings import check_overrides
 
     entry = {**load_hyperparams(config.algo, config.env_id), **config.hyperparams}
     check_overrides(entry, config.variant, 1)

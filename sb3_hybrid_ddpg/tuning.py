@@ -22,8 +22,7 @@ from optuna.trial import TrialState
 from .callbacks import StopAtStep
 from .config import VARIANTS, load_hyperparams
 from .factory import build_model, make_env
-from .rundir import save_json
-from .runs import RunError
+from .rundir import RunError, save_json
 from .trials import (
     SWEEP_VALUES,
     TuneConfig,

@@ -585,7 +585,7 @@ def test_overwrite_restores_the_old_run_when_the_new_one_cannot_start(tmp_path):
 
 
 def test_an_interrupt_in_the_final_evaluation_leaves_a_run_that_resume_finishes(tmp_path, monkeypatch, capsys):
-    from sb3_hybrid_ddpg import runs
+    from sb3_hybrid_ddpg import learning
 
     run = tmp_path / "run"
 
@@ -593,7 +593,7 @@ def test_an_interrupt_in_the_final_evaluation_leaves_a_run_that_resume_finishes(
         raise KeyboardInterrupt
 
     # checkpoint_every above the run's length: before the fix no checkpoint existed to resume from.
-    monkeypatch.setattr(runs, "evaluate", interrupted)
+    monkeypatch.setattr(learning, "evaluate", interrupted)
     with pytest.raises(SystemExit) as stopped:
         main(["train", "--output-dir", str(run), "--checkpoint-every", "100000", *FAST])
     assert stopped.value.code == 130 and "--resume" in capsys.readouterr().err

@@ -14,8 +14,8 @@ from stable_baselines3 import DDPG
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_hybrid_ddpg import checkpoints
-from sb3_hybrid_ddpg.rundir import LOCK, RunBusyError, RunLock, foreign_files
-from sb3_hybrid_ddpg.runs import RunError, train_run
+from sb3_hybrid_ddpg.rundir import LOCK, RunBusyError, RunError, RunLock, foreign_files
+from sb3_hybrid_ddpg.runs import train_run
 
 TINY = {
     "policy_kwargs": {"net_arch": [16]},

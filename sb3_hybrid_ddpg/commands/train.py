@@ -12,7 +12,8 @@ import yaml
 
 from ..checkpoints import has_checkpoint, is_finished
 from ..config import resolve_env_id, variant_of
-from ..runs import RunExistsError, train_run
+from ..runs import train_run
+from ..settings import RunExistsError
 from .common import (
     UsageError,
     exit_status,

@@ -17,6 +17,7 @@ nav:
   - The reward-constant study: tuning_study.md
   - Benchmarks: benchmarks.md
   - Beyond the paper's task: generalization.md
+  - Running a study: grid.md
   - Robustness: robustness.md
   - Export and control loop: export.md
   - Packaging: packaging.md

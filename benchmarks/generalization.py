@@ -9,7 +9,6 @@ Mann-Whitney U statistic with its two-sided p-value.
 from __future__ import annotations
 
 import inspect
-import itertools
 import json
 from pathlib import Path
 from typing import Any
@@ -65,34 +64,11 @@ PARTS = {
 }
 
 
+#: The last section: where running the grid is described (a hand-written page).
 ENGINE = [
-    "## Running the grid: one laptop or many machines",
+    "## Running the grid",
     "",
-    "`benchmarks/grid.py` runs every run as a Ray task. With no `--address` it starts Ray on this machine"
-    " (`--workers` runs at a time, default: one per core); nothing needs to be started first. The same command"
-    " fans out over a Ray cluster:",
-    "",
-    "```bash",
-    "# every machine: a checkout with `make install` (or pip install '.[bench]'), then",
-    "RAY_worker_niceness=0 ray start --head --port 6379          # on the head",
-    "RAY_worker_niceness=0 ray start --address <head-ip>:6379    # on each other machine",
-    "python benchmarks/cross_task.py --address auto               # on the head: the grid over all of them",
-    "```",
-    "",
-    "On Slurm, start the head and the workers inside one allocation (Ray's guide, *Deploying on Slurm*) and run the"
-    " same last line. `benchmarks/ablation.py` takes the same `--address` and `--workers`.",
-    "",
-    "- Results: the driver writes each run's record to `benchmarks/results/<name>/<task>/<method>_seed<seed>.json`"
-    " when the run ends (atomically), so they land in one folder however many machines ran them; a worker that"
-    " shares that folder also writes the record after every test (`finished: false`), to watch a long run.",
-    "- Resumable: finished records are skipped when the command runs again. A run whose worker dies (killed, out of"
-    " memory, machine lost) is re-run by Ray, up to 3 times (`tests/test_grid.py` kills one mid-run and checks that"
-    " every record is there once); where the worker shares the folder, the run trains in"
-    " `benchmarks/results/<name>/runs/` through the package's run path and resumes from its last test, also when the"
-    " whole command is stopped and run again. A run that raises is reported and the command exits non-zero.",
-    "- Progress: a line per finished run with runs done, running and waiting, and an ETA from the rate so far.",
-    "- Ray runs its workers at niceness 15, which starves them beside anything else on the machine; the local"
-    " cluster sets 0, and `RAY_worker_niceness=0` does it for a cluster's machines.",
+    "One laptop or many machines, resumable, a killed worker's run re-run: [Running a study](grid.md).",
     "",
 ]
 
@@ -307,101 +283,13 @@ def summary(verdicts: dict[str, dict[str, tuple[str, str]]]) -> list[str]:
     return [*lines, *table, ""]
 
 
-#: Issue #23's goals: pushing (median final success of ranked HER against stock HER), the precise reach (median env
-#: steps to the threshold, unreached seeds counting as never) and the HER-safe hybrid reward (points of final success
-#: short of stock HER's at most).
-PUSH_RATIO, PUSH_P_IMPROVEMENT, PRECISE_RATIO, HYBRID_POINTS = 1.5, 0.75, 0.7, 2.0
-
-
-def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
-    """Issue #23's goals, each as measured so far: met or not, with the figures it is judged on."""
-
-    def steps(record: dict[str, Any]) -> float:
-        hit = to_threshold(record)
-        return float(hit["timesteps"]) if hit else np.inf
-
-    lines = ["## Issue #23's goals, as measured", ""]
-    push = runs.get("PandaPush-v3", {})
-    for form in (m for m in push if split_method(m)[0] == "ddpg_her_ranked" and "ddpg_her" in push):
-        ranked, stock = ([final(r) for r in push[m]] for m in (form, "ddpg_her"))
-        with np.errstate(invalid="ignore"):  # never against never: no ratio
-            ratio = float(np.median(ranked) / np.median(stock)) if np.median(stock) > 0 else np.inf
-        pi, p = compare(ranked, stock)
-        met = ratio >= PUSH_RATIO and pi >= PUSH_P_IMPROVEMENT and p < ALPHA
-        lines.append(
-            f"- PandaPush-v3, DDPG + ranked HER (`{form}`) against stock DDPG + HER ({len(ranked)} and {len(stock)} "
-            f"seeds): median final success {100 * np.median(ranked):.1f} % against {100 * np.median(stock):.1f} % "
-            f"({ratio:.2f}×, goal ≥ {PUSH_RATIO}×), P(improvement) {pi:.2f} (goal ≥ {PUSH_P_IMPROVEMENT}), p = {p:.3f} "
-            f"(goal < {ALPHA}): {_status(met, min(len(ranked), len(stock)))}."
-        )
-    precise = runs.get("KukaReachPrecise", {})
-    for form in (m for m in precise if split_method(m)[0] == "ddpg_her_ranked" and "ddpg_her" in precise):
-        ranked, stock = ([steps(r) for r in precise[m]] for m in (form, "ddpg_her"))
-        budget = precise["ddpg_her"][0]["config"]["timesteps"]
-        # A median beyond the budget ("never") is at least the budget: against it the ratio is an upper bound.
-        bound = np.isinf(np.median(stock)) and np.isfinite(np.median(ranked))
-        with np.errstate(invalid="ignore"):  # never against never: no ratio
-            ratio = float(np.median(ranked) / (budget if bound else np.median(stock)))
-        fewer, p = compare(stock, ranked)  # fewer steps is better: P(stock needs more)
-        met = bool(np.isfinite(ratio) and ratio <= PRECISE_RATIO)
-        shown = f"{'< ' if bound else ''}{ratio:.2f}×" if np.isfinite(ratio) else "none: a median is never"
-        lines.append(
-            f"- KukaReachPrecise, median env steps to {100 * TASKS['KukaReachPrecise']['threshold']:.0f} % test success"
-            f" (unreached seeds count as never), DDPG + ranked HER (`{form}`) against stock DDPG + HER ({len(ranked)} "
-            f"and {len(stock)} seeds): {_steps(ranked)} against {_steps(stock)} (ratio "
-            f"{shown}{f', against the {budget:,}-step budget' if bound else ''}, goal ≤ {PRECISE_RATIO}×), "
-            f"P(fewer steps) {fewer:.2f}, p = {p:.3f}: {_status(met, min(len(ranked), len(stock)))}."
-        )
-    for task in ("PandaReach-v3", "FetchReach-v4"):
-        methods = runs.get(task, {})
-        hybrid = [m for m in methods if m.startswith("ddpg_her_") and "hybrid" in m]
-        if "ddpg_her" not in methods or not hybrid:
-            continue
-        iqm = {m: iqm_ci([final(r) for r in methods[m]])[0] for m in ["ddpg_her", *hybrid]}
-        cells = [f"`{m}` {100 * (iqm[m] - iqm['ddpg_her']):+.1f} points ({len(methods[m])} seeds)" for m in hybrid]
-        best = max((iqm[m] for m in hybrid if len(methods[m]) >= 5), default=-np.inf)
-        met = 100 * (iqm["ddpg_her"] - best) <= HYBRID_POINTS
-        lines.append(
-            f"- {task}, the hybrid reward with HER (each form run) against stock DDPG + HER's final IQM "
-            f"({100 * iqm['ddpg_her']:.1f} %): {'; '.join(cells)}; goal (within {HYBRID_POINTS:.0f} points, ≥ 5 seeds) for its"
-            f" best form: **{'met' if met else 'not met'}**."
-        )
-    for task in ("PandaReach-v3", "FetchReach-v4", "KukaReachGoal-v0"):  # standard reach: ranked HER no worse
-        methods = runs.get(task, {})
-        cells, worse, seeds = [], False, []
-        for form in (m for m in STANDARD_FORMS if m in methods and BASELINES[split_method(m)[0]] in methods):
-            base = BASELINES[split_method(form)[0]]
-            pi, p = compare([final(r) for r in methods[form]], [final(r) for r in methods[base]])
-            worse |= pi < 0.5 and p < ALPHA
-            seeds += [len(methods[form]), len(methods[base])]
-            cells.append(f"`{form}` against `{base}` P(improvement) {pi:.2f}, p = {p:.3f} ({len(methods[form])} seeds)")
-        if cells:  # the issue's 5 seeds for these rows
-            lines.append(
-                f"- {task}, episode-ranked HER no worse than stock HER (p ≥ {ALPHA} or better): {'; '.join(cells)}: "
-                f"{_status(not worse, min(seeds), 5)}."
-            )
-    return [*lines, ""] if len(lines) > 2 else []
-
-
-#: The episode-ranked forms judged on the standard reach tasks: the studies' two and the buffer's default.
-STANDARD_FORMS = ("ddpg_her_ranked", "ddpg_her_ranked:fractions_of=transitions", "td3_her_ranked")
-
-
-def _status(met: bool, seeds: int, wanted: int = 10) -> str:
-    """A goal's verdict, which is final only once both arms have the seeds the issue asks for."""
-    return f"**{'met' if met else 'not met'}**" if seeds >= wanted else f"open ({seeds} of {wanted} seeds so far)"
-
-
-def _steps(values: list[float]) -> str:
-    median = float(np.median(values))
-    return f"{median:,.0f}" if np.isfinite(median) else "never (half the seeds or more did not reach it)"
-
-
 #: Where the commands of the runs recorded before each record stored its own are written down.
 LEGACY_COMMANDS = "the Reproduce line above and `benchmarks/studies/her.sh`"
 
 
 def write(folder: Path, page: Path) -> Path:
+    from her_pages import distance_section, goal_section, pilot_section  # they read this module's records
+
     runs = load(folder)
     meta = json.loads((folder / "meta.json").read_text()) if (folder / "meta.json").exists() else {}
     image_dir = page.parent / "img"
@@ -457,75 +345,3 @@ def write(folder: Path, page: Path) -> Path:
     ]
     page.write_text("\n".join(text))
     return page
-
-
-def pilot_section(folder: Path, task: str) -> list[str]:
-    """A pilot that chose a task's budget (issue #23): stock DDPG + HER's test success per seed and step."""
-    records = [json.loads(p.read_text()) for p in sorted((folder / task).glob("*.json"))]
-    if not records:
-        return []
-    steps = sorted({c["timesteps"] for r in records for c in r["curve"]})
-    by_step = {r["seed"]: {c["timesteps"]: c["success_rate"] for c in r["curve"]} for r in records}
-    lines = [
-        f"## The {task} pilot ({folder.name})",
-        "",
-        f"The budget of {task} is the step count at which stock DDPG + HER's median test success lies inside 10-70 %"
-        " (runs stopped once it had chosen show their tests so far).",
-        "",
-        *provenance(records, "`benchmarks/studies/her.sh`"),
-        "",
-        f"| env steps | {' | '.join(f'seed {seed}' for seed in sorted(by_step))} | median |",
-        f"|---|{'---|' * len(by_step)}---|",
-    ]
-    for step in steps:
-        values = [by_step[seed].get(step) for seed in sorted(by_step)]
-        seen = [v for v in values if v is not None]
-        cells = " | ".join("—" if v is None else f"{100 * v:.0f} %" for v in values)
-        lines.append(f"| {step:,} | {cells} | {100 * float(np.median(seen)):.0f} % ({len(seen)} seeds) |")
-    return [*lines, ""]
-
-
-def distance_section(path: Path, image_dir: Path) -> list[str]:
-    """``benchmarks/distance_probe.py``'s results: each method's test success per start-distance bin (median and IQR
-    over seeds) and, against the method without its part, P(improvement) and p per bin."""
-    if not path.is_file():
-        return []
-    data = json.loads(path.read_text())
-    args, edges, rates = data["args"], data["edges"], data["rates"]
-    bins = [f"{100 * a:.1f}-{100 * b:.1f} cm" for a, b in itertools.pairwise(edges)]
-    rows = []
-    for method, seeds in rates.items():
-        low, median, high = np.percentile(seeds, [25, 50, 75], axis=0)
-        cells = [
-            f"{100 * m:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]" for lo, m, hi in zip(low, median, high, strict=True)
-        ]
-        baseline = BASELINES.get(split_method(method)[0])
-        if baseline in rates:
-            tests = [compare([s[b] for s in seeds], [s[b] for s in rates[baseline]]) for b in range(len(bins))]
-            against = f"`{baseline}`: " + ", ".join(f"{pr:.2f} (p = {pv:.2g})" for pr, pv in tests)
-        else:
-            against = "—"
-        rows.append(f"| `{method}` | {len(seeds)} | {' | '.join(cells)} | {against} |")
-    (image_dir / f"{path.stem}.png").write_bytes(path.with_suffix(".png").read_bytes())
-    runs = data["runs"]
-    return [
-        f"## Which starts are solved ({path.stem})",
-        "",
-        f"`python benchmarks/distance_probe.py --task {args['task']} --methods {' '.join(args['methods'])} --seeds "
-        f"{' '.join(map(str, args['seeds']))} --episodes {args['episodes']} --bins {args['bins']}` (commit "
-        f"`{data['commit']}`): each finished {args['task']} run's final model on the same {args['episodes']}"
-        " deterministic test starts (the first ones its final test played), test success per bin of the start's"
-        " distance from the goal (equal-count bins); median [IQR] over seeds, and per bin P(improvement) with the"
-        " Mann-Whitney p against the method without the part. Final success over the record's final test starts,"
-        " replayed here / as recorded (the saved model is one gradient step past the recorded test, and the tests"
-        " query the policy for several episodes at once): "
-        + ", ".join(f"`{r['method']}` seed {r['seed']} {r['probe_final']:.0%}/{r['record_final']:.0%}" for r in runs)
-        + ".",
-        "",
-        f"| method | seeds | {' | '.join(bins)} | P(improvement) per bin |",
-        f"|---|---|{'---|' * len(bins)}---|",
-        *rows,
-        "",
-        f"![{path.stem}](img/{path.stem}.png)",
-        "",
-    ]

@@ -298,11 +298,10 @@ def test_the_generalization_page_judges_each_part_against_the_method_without_it(
 def test_the_distance_probe_replays_a_runs_model_on_the_test_starts_and_the_page_bins_them(tmp_path, monkeypatch):
     import distance_probe
     import gymnasium as gym
+    import her_pages
     import panda_gym  # noqa: F401
     import pytest
     from stable_baselines3 import DDPG, HerReplayBuffer
-
-    import generalization
 
     monkeypatch.setattr(distance_probe, "FOLDER", tmp_path)
     run = tmp_path / "runs" / "PandaReach-v3" / "ddpg_her_seed0"
@@ -345,7 +344,7 @@ def test_the_distance_probe_replays_a_runs_model_on_the_test_starts_and_the_page
     path = tmp_path / "distance_probe.json"
     path.write_text(json.dumps(data))
     path.with_suffix(".png").write_bytes(b"png")
-    text = "\n".join(generalization.distance_section(path, tmp_path))
+    text = "\n".join(her_pages.distance_section(path, tmp_path))
     assert "| `ddpg_her` | 5 | 100 % [100, 100] | 0 % [0, 0] | — |" in text
     assert (
         "| `ddpg_her_ranked` | 5 | 100 % [100, 100] | 100 % [100, 100] | `ddpg_her`: 0.50 (p = 1), 1.00 (p = 0.0"
@@ -458,7 +457,7 @@ def test_a_record_is_dirty_for_uncommitted_code_not_for_what_studies_write(tmp_p
 
 
 def test_issue_23s_goals_are_judged_from_the_records_and_stay_open_until_ten_seeds() -> None:
-    import generalization
+    import her_pages
 
     def runs(task: str, curves: dict[str, list[list[float]]]) -> dict[str, list[dict]]:
         return {m: [_task_record(task, m, s, c) for s, c in enumerate(cs)] for m, cs in curves.items()}
@@ -470,7 +469,7 @@ def test_issue_23s_goals_are_judged_from_the_records_and_stay_open_until_ten_see
     push["ddpg_her_ranked:fractions_of=transitions"] = push["ddpg_her"][:2]  # each ranked form: a line of its own
     reach = runs("FetchReach-v4", {"ddpg_her": [[1.0]] * 5, "ddpg_her_hybrid_tuned": [[0.99]] * 5})
     text = "\n".join(
-        generalization.goal_section({"KukaReachPrecise": precise, "PandaPush-v3": push, "FetchReach-v4": reach})
+        her_pages.goal_section({"KukaReachPrecise": precise, "PandaPush-v3": push, "FetchReach-v4": reach})
     )
     assert "2,000 against 4,000 (ratio 0.50×, goal ≤ 0.7×), P(fewer steps) 1.00" in text  # noqa: RUF001
     assert "(ratio 0.50×, goal ≤ 0.7×), P(fewer steps) 1.00, p = 0.000: **met**." in text  # noqa: RUF001
@@ -484,23 +483,23 @@ def test_issue_23s_goals_are_judged_from_the_records_and_stay_open_until_ten_see
     )
     # Stock HER never at 90 % within the 4,000-step budget, ranked HER at 2,000: the ratio is bounded by the budget.
     never = runs("KukaReachPrecise", {"ddpg_her": [[0, 0, 0, 0.5]] * 10, "ddpg_her_ranked": [[0, 0.95, 1, 1]] * 10})
-    text = "\n".join(generalization.goal_section({"KukaReachPrecise": never}))
+    text = "\n".join(her_pages.goal_section({"KukaReachPrecise": never}))
     assert "2,000 against never (half the seeds or more did not reach it) (ratio < 0.50×" in text  # noqa: RUF001
     assert "against the 4,000-step budget" in text
     assert text.rstrip().endswith("**met**.")
     # The standard reach tasks: ranked HER below stock HER on every seed (p < 0.05) is worse; one seed apart is not.
     worse = runs("PandaReach-v3", {"ddpg_her": [[1.0]] * 5, "ddpg_her_ranked": [[0.5]] * 5})
     same = runs("FetchReach-v4", {"td3_her": [[1.0]] * 5, "td3_her_ranked": [[1.0]] * 4 + [[0.5]]})
-    lines = generalization.goal_section({"PandaReach-v3": worse, "FetchReach-v4": same})
+    lines = her_pages.goal_section({"PandaReach-v3": worse, "FetchReach-v4": same})
     assert lines[2].startswith("- PandaReach-v3, episode-ranked HER no worse than stock HER (p ≥ 0.05 or better): `dd")
     assert lines[2].endswith("P(improvement) 0.00, p = 0.004 (5 seeds): **not met**.")
     assert lines[3].endswith("`td3_her_ranked` against `td3_her` P(improvement) 0.40, p = 0.424 (5 seeds): **met**.")
     # Fewer than the issue's 5 seeds on either side: no verdict yet.
     partial = runs("KukaReachGoal-v0", {"ddpg_her": [[1.0]] * 5, "ddpg_her_ranked": [[1.0]] * 4})
-    assert generalization.goal_section({"KukaReachGoal-v0": partial})[2].endswith(": open (4 of 5 seeds so far).")
+    assert her_pages.goal_section({"KukaReachGoal-v0": partial})[2].endswith(": open (4 of 5 seeds so far).")
     # The buffer's default form is judged beside the studies' pinned one.
     default = runs("PandaReach-v3", {"ddpg_her": [[1.0]] * 5, "ddpg_her_ranked:fractions_of=transitions": [[0.5]] * 5})
-    line = generalization.goal_section({"PandaReach-v3": default})[2]
+    line = her_pages.goal_section({"PandaReach-v3": default})[2]
     assert "`ddpg_her_ranked:fractions_of=transitions` against `ddpg_her` P(improvement) 0.00" in line
     assert line.endswith("**not met**.")
 

@@ -11,8 +11,9 @@ import yaml
 
 from sb3_hybrid_ddpg.buffers import RewardRankedReplayBuffer, own_constants
 from sb3_hybrid_ddpg.config import VARIANTS
-from sb3_hybrid_ddpg.her import EpisodeRankedHerReplayBuffer, SuccessTerminalHerReplayBuffer
+from sb3_hybrid_ddpg.her import EpisodeRankedHerReplayBuffer
 from sb3_hybrid_ddpg.prioritized import PrioritizedReplayBuffer
+from sb3_hybrid_ddpg.success_terminal import SuccessTerminalHerReplayBuffer
 from sb3_hybrid_ddpg.wrappers import HybridRewardWrapper
 
 #: Hyperparameters for the goal-conditioned reach tasks. rl-zoo3 has none for DDPG or TD3 there; these are its

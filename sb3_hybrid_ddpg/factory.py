@@ -33,13 +33,14 @@ from .config import (
     zoo_dict,
 )
 from .envs.quiet import quiet_output
-from .her import EpisodeRankedHerReplayBuffer, SuccessTerminalHerReplayBuffer, check_her_kwargs
+from .her import EpisodeRankedHerReplayBuffer
 from .prioritized import (
     PrioritizedDictReplayBuffer,
     PrioritizedHerReplayBuffer,
     PrioritizedReplayBuffer,
     prioritized,
 )
+from .success_terminal import SuccessTerminalHerReplayBuffer, check_her_kwargs
 from .wrappers import HybridRewardWrapper
 
 
@@ -114,9 +115,10 @@ def build_model(
     """Stock SB3 ``algo`` configured from an rl-zoo3 entry, with the variant's buffer.
 
     :param her: HER (goal-conditioned envs): SB3's ``HerReplayBuffer`` for the variants with the stock buffer
-        (:class:`~sb3_hybrid_ddpg.her.SuccessTerminalHerReplayBuffer` when the entry's ``replay_buffer_kwargs``
-        set ``terminate_on_success``), :class:`~sb3_hybrid_ddpg.her.EpisodeRankedHerReplayBuffer` for the ranked
-        ones; an entry whose ``replay_buffer_class`` is ``HerReplayBuffer`` uses HER too
+        (:class:`~sb3_hybrid_ddpg.success_terminal.SuccessTerminalHerReplayBuffer` when the entry's
+        ``replay_buffer_kwargs`` set ``terminate_on_success``),
+        :class:`~sb3_hybrid_ddpg.her.EpisodeRankedHerReplayBuffer` for the ranked ones; an entry whose
+        ``replay_buffer_class`` is ``HerReplayBuffer`` uses HER too
     :param backend: ``sb3``, or ``sbx``: SBX's class of ``algo`` (JAX) with the same buffer and entry
     """
     check_values(hyperparams)

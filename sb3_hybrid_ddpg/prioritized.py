@@ -32,8 +32,8 @@ from stable_baselines3.common.type_aliases import DictReplayBufferSamples, Repla
 from stable_baselines3.common.vec_env import VecNormalize
 
 from .buffers import gather_samples
-from .her import her_samples
 from .priority_tree import PriorityTree
+from .success_terminal import her_samples
 from .weighted_loss import LOSSES, STATE, batch_out, install, write_back
 
 

@@ -29,10 +29,15 @@ with their range.
 from __future__ import annotations
 
 import argparse
+import importlib
+import io
 import json
 import subprocess
+import sys
+import tarfile
+import tempfile
 import time
-import types
+from pathlib import Path
 from typing import Any
 
 import matplotlib.pyplot as plt
@@ -45,7 +50,7 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_hybrid_ddpg import RewardRankedReplayBuffer
-from sb3_hybrid_ddpg.buffers import PRIORITY
+from sb3_hybrid_ddpg.ranking import PRIORITY
 
 from common import RESULTS, Summary, ratio_cell, save
 
@@ -180,13 +185,18 @@ def measure(
 
 
 def reference_buffer(ref: str) -> type:
-    """``RewardRankedReplayBuffer`` as ``sb3_hybrid_ddpg/buffers.py`` was at git ``ref`` (it imports only SB3)."""
-    source = subprocess.run(
-        ["git", "show", f"{ref}:sb3_hybrid_ddpg/buffers.py"], capture_output=True, text=True, check=True
-    ).stdout
-    module = types.ModuleType(f"buffers_at_{ref}")
-    exec(compile(source, f"{ref}:sb3_hybrid_ddpg/buffers.py", "exec"), module.__dict__)
-    return module.RewardRankedReplayBuffer
+    """``RewardRankedReplayBuffer`` as the package was at git ``ref``: its tree, extracted under another package name
+    (so that it imports its own modules, not today's), imported beside today's."""
+    root = Path(__file__).resolve().parents[1]
+    commit = subprocess.run(["git", "rev-parse", "--short", ref], cwd=root, capture_output=True, text=True, check=True)
+    name = f"sb3_hybrid_ddpg_at_{commit.stdout.strip()}"
+    folder = Path(tempfile.mkdtemp())
+    archive = subprocess.run(["git", "archive", ref, "sb3_hybrid_ddpg"], cwd=root, capture_output=True, check=True)
+    with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as tar:
+        tar.extractall(folder, filter="data")
+    (folder / "sb3_hybrid_ddpg").rename(folder / name)
+    sys.path.insert(0, str(folder))
+    return importlib.import_module(f"{name}.buffers").RewardRankedReplayBuffer
 
 
 def plot(results: list[dict[str, Any]]) -> Figure:

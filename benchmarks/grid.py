@@ -200,9 +200,9 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
 
     import torch
 
-    from sb3_hybrid_ddpg.buffers import own_constants
     from sb3_hybrid_ddpg.callbacks import PeriodicEvaluation
     from sb3_hybrid_ddpg.checkpoints import has_checkpoint
+    from sb3_hybrid_ddpg.ranking import own_constants
     from sb3_hybrid_ddpg.runs import train_run
 
     torch.set_num_threads(1)  # two threads per process collapse as soon as anything else runs

@@ -9,10 +9,11 @@ from typing import Any
 
 import yaml
 
-from sb3_hybrid_ddpg.buffers import RewardRankedReplayBuffer, own_constants
+from sb3_hybrid_ddpg.buffers import RewardRankedReplayBuffer
 from sb3_hybrid_ddpg.config import VARIANTS
 from sb3_hybrid_ddpg.her import EpisodeRankedHerReplayBuffer
 from sb3_hybrid_ddpg.prioritized import PrioritizedReplayBuffer
+from sb3_hybrid_ddpg.ranking import own_constants
 from sb3_hybrid_ddpg.success_terminal import SuccessTerminalHerReplayBuffer
 from sb3_hybrid_ddpg.wrappers import HybridRewardWrapper
 

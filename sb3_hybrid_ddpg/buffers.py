@@ -2,33 +2,21 @@
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Callable
-from enum import IntEnum
-from functools import partial
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
-from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
+from .gather import gather_samples
+from .ranking import EMPTY, PRIORITY, UNIFORM, Tier, check_fractions
 
-class Tier(IntEnum):
-    """A stored transition's label: never sampled, in the uniform set, in the priority set, or no transition yet.
+# The structures under the names that pickles of earlier buffers hold (sb3_hybrid_ddpg.buffers._IndexPool).
+from .ranking import BandedSelect as _BandedSelect
+from .ranking import IndexPool as _IndexPool
 
-    The order matters: a reward's tier is the number of ranking thresholds strictly below it.
-    """
-
-    DROPPED = 0
-    UNIFORM = 1
-    PRIORITY = 2
-    EMPTY = 3
-
-
-#: The tiers as plain ints, which the code uses: NumPy compares an array with an IntEnum member ~5 us slower per call.
-DROPPED, UNIFORM, PRIORITY, EMPTY = (int(tier) for tier in Tier)
 #: Below this share of the valid transitions the uniform set is sampled from its index list, not by rejection.
 _REJECTION_MIN_SHARE = 0.05
 #: Rejection sampling draws this many times the candidates it needs (the set's expected hit rate is inside:
@@ -39,97 +27,6 @@ _REDRAW_ROUNDS = 3
 #: The band kept around each threshold, in ranks: twice the ranks a threshold can move between two re-rankings,
 #: plus this many.
 _BAND_SLACK = 16
-
-
-#: The constants' allowed ranges: (low, high, low included, high included).
-FRACTION_RANGES = {
-    "priority_weight": (0, 1, True, True),
-    "priority_fraction": (0, 1, True, False),
-    "drop_fraction": (0, 1, True, False),
-    "rerank_fraction": (0, 1, False, True),
-}
-
-
-def own_constants(buffer_class: type) -> list[str]:
-    """The constants a buffer class adds to SB3's buffers: its keyword arguments with a default that no SB3 class it
-    derives from takes (``priority_weight``, ``alpha``, ``terminate_on_success``), read from its signature."""
-    sb3 = [c for c in buffer_class.__mro__ if c.__module__.startswith("stable_baselines3")]
-    taken = {name for c in sb3 for name in inspect.signature(c).parameters}
-    own = inspect.signature(buffer_class).parameters.values()
-    return [p.name for p in own if p.default is not p.empty and p.name not in taken]
-
-
-def check_fractions(**values: Any) -> None:
-    """Refuse, naming it, a constant that is not a real number in its range of :data:`FRACTION_RANGES`."""
-    for name, value in values.items():
-        low, high, low_in, high_in = FRACTION_RANGES[name]
-        allowed = f"{'[' if low_in else '('}{low}, {high}{']' if high_in else ')'}"
-        number = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
-        if not number:
-            raise TypeError(f"{name} must be a number in {allowed}, got {value!r} ({type(value).__name__})")
-        if not ((low <= value if low_in else low < value) and (value <= high if high_in else value < high)):
-            raise ValueError(f"{name} must be in {allowed}, got {value!r}")
-
-
-class _BandedSelect:
-    """The k-th largest of an array, searched first in the band of values around the previous call's answer.
-
-    Between two re-rankings at most ``rerank_fraction`` of the transitions changed, so the answer's rank moved by at
-    most that much: partitioning the few values in the band is exact and touches fewer values than partitioning all
-    of them (benchmarks/buffer_throughput.py measures the whole sample, not this part alone).
-    """
-
-    def __init__(self) -> None:
-        self.band: tuple[Any, Any] | None = None  # (low, high]: the values around the last answer
-
-    def kth_largest(self, values: np.ndarray, k: int, margin: int) -> np.float32:
-        n = values.size
-        if self.band is not None:
-            low, high = self.band
-            above = int(np.count_nonzero(values > high))
-            inside = values[(values > low) & (values <= high)]
-            index = inside.size - (k - above)  # ascending position of the answer within the band
-            if 0 <= index < inside.size:
-                edges = [i for i in (index - margin, index + margin) if 0 <= i < inside.size]
-                ordered = np.partition(inside, [index, *edges])
-                self.band = (
-                    ordered[index - margin] if index - margin >= 0 else low,
-                    ordered[index + margin] if index + margin < inside.size else high,
-                )
-                return ordered[index]
-        index = n - k
-        kth = sorted({i for i in (index - margin, index, index + margin) if 0 <= i < n})
-        ordered = np.partition(values, kth)
-        low = ordered[index - margin] if index - margin >= 0 else -np.inf
-        high = ordered[index + margin] if index + margin < n else np.inf
-        self.band = (low, high)
-        return ordered[index]
-
-
-class _IndexPool:
-    """A growable list of flat indices (the priority set's members), read as one array view."""
-
-    def __init__(self) -> None:
-        self._array = np.zeros(0, dtype=np.intp)
-        self.size = 0
-
-    def reset(self, members: np.ndarray, room: int) -> None:
-        """List ``members``, with room for ``room`` more before the array has to grow."""
-        self._array = np.empty(len(members) + room, dtype=np.intp)
-        self._array[: len(members)] = members
-        self.size = len(members)
-
-    def append(self, flat: np.ndarray | list[int]) -> None:
-        end = self.size + len(flat)
-        if end > len(self._array):
-            grown = np.empty(max(end, 2 * len(self._array) + 16), dtype=np.intp)
-            grown[: self.size] = self._array[: self.size]
-            self._array = grown
-        self._array[self.size : end] = flat
-        self.size = end
-
-    def view(self) -> np.ndarray:
-        return self._array[: self.size]
 
 
 class _RewardRanking:
@@ -384,39 +281,6 @@ class _RewardRanking:
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> Any:
         """``round(batch_size * priority_weight)`` transitions from the priority set, the rest from the uniform set."""
         return gather_samples(self, self._sample_indices(batch_size), env)
-
-
-def take(buffer: Any, array: Any, flat: np.ndarray) -> Any:
-    """``array`` (or each array of a dict) of ``buffer`` at flat indices ``row * n_envs + env``: one fancy index on a
-    ``(buffer_size * n_envs, ...)`` view is cheaper than ``(rows, envs)`` on the array."""
-    if isinstance(array, dict):
-        return {key: take(buffer, value, flat) for key, value in array.items()}
-    return array.reshape(buffer.buffer_size * buffer.n_envs, *array.shape[2:])[flat]
-
-
-def gather_samples(buffer: Any, flat: np.ndarray, env: VecNormalize | None = None) -> Any:
-    """The batch of ``buffer``'s transitions at flat indices ``row * n_envs + env``, as its own ``sample`` returns it
-    (observations and rewards normalised by ``env``; dones without the timeouts, as ``ReplayBuffer._get_samples``)."""
-    if buffer.optimize_memory_usage:  # the next observation is the same env's in the next row (flat buffers only)
-        next_obs = take(buffer, buffer.observations, (flat + buffer.n_envs) % (buffer.buffer_size * buffer.n_envs))
-    else:
-        next_obs = take(buffer, buffer.next_observations, flat)
-    obs = buffer._normalize_obs(take(buffer, buffer.observations, flat), env)
-    next_obs = buffer._normalize_obs(next_obs, env)
-    dones = (take(buffer, buffer.dones, flat) * (1 - take(buffer, buffer.timeouts, flat))).reshape(-1, 1)
-    rewards = buffer._normalize_reward(take(buffer, buffer.rewards, flat).reshape(-1, 1), env)
-    # Fancy indexing gathered fresh arrays, not views of the buffer: torch may take them without a second copy.
-    tensor = partial(buffer.to_torch, copy=False)
-    actions, dones, rewards = tensor(take(buffer, buffer.actions, flat)), tensor(dones), tensor(rewards)
-    if isinstance(obs, dict):
-        return DictReplayBufferSamples(
-            {k: tensor(v) for k, v in obs.items()},
-            actions,
-            {k: tensor(v) for k, v in next_obs.items()},
-            dones,
-            rewards,
-        )
-    return ReplayBufferSamples(tensor(obs), actions, tensor(next_obs), dones, rewards)
 
 
 class RewardRankedReplayBuffer(_RewardRanking, ReplayBuffer):

@@ -18,7 +18,7 @@ import numpy as np
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
-from .buffers import Tier, check_fractions
+from .ranking import Tier, check_fractions
 from .success_terminal import SuccessTerminalHerReplayBuffer, her_samples
 from .wrappers import goal_distance
 

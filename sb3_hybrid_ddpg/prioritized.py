@@ -31,7 +31,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
-from .buffers import gather_samples
+from .gather import gather_samples
 from .priority_tree import PriorityTree
 from .success_terminal import her_samples
 from .weighted_loss import LOSSES, STATE, batch_out, install, write_back

@@ -14,8 +14,8 @@ from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from .buffers import own_constants
 from .factory import policy_name
+from .ranking import own_constants
 from .wrappers import HybridRewardWrapper
 
 _PACKAGES = (

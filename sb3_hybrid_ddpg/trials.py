@@ -14,11 +14,12 @@ import numpy as np
 import optuna
 from stable_baselines3.common.callbacks import BaseCallback
 
-from .buffers import RewardRankedReplayBuffer, own_constants
+from .buffers import RewardRankedReplayBuffer
 from .callbacks import PeriodicEvaluation
 from .config import VARIANTS, load_hyperparams, reward_kwargs_of, zoo_dict
 from .evaluation import evaluate
 from .factory import build_model, make_env
+from .ranking import own_constants
 
 #: The paper's one-at-a-time sweeps (Figs. 7-10): values around its choice (the middle one).
 SWEEP_VALUES: dict[str, list[float]] = {

@@ -13,7 +13,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import sb3_hybrid_ddpg  # noqa: F401
 from sb3_hybrid_ddpg import RewardRankedDictReplayBuffer, RewardRankedReplayBuffer
-from sb3_hybrid_ddpg.buffers import DROPPED, EMPTY, PRIORITY, UNIFORM
+from sb3_hybrid_ddpg.ranking import DROPPED, EMPTY, PRIORITY, UNIFORM
 
 OBS = spaces.Box(-np.inf, np.inf, (20,), np.float32)
 ACT = spaces.Box(-1, 1, (7,), np.float32)
@@ -417,9 +417,9 @@ def test_n_step_returns_are_refused_in_one_line():
 def test_a_buffers_own_constants_are_read_from_its_signature():
     from stable_baselines3 import HerReplayBuffer
 
-    from sb3_hybrid_ddpg.buffers import own_constants
     from sb3_hybrid_ddpg.her import EpisodeRankedHerReplayBuffer
     from sb3_hybrid_ddpg.prioritized import PrioritizedHerReplayBuffer
+    from sb3_hybrid_ddpg.ranking import own_constants
 
     assert own_constants(RewardRankedReplayBuffer) == [
         "priority_weight",

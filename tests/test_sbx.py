@@ -19,7 +19,6 @@ from stable_baselines3.common.utils import set_random_seed  # noqa: E402
 
 import sb3_hybrid_ddpg  # noqa: E402, F401
 from sb3_hybrid_ddpg import RewardRankedDictReplayBuffer, RewardRankedReplayBuffer  # noqa: E402
-from sb3_hybrid_ddpg.buffers import EMPTY  # noqa: E402
 from sb3_hybrid_ddpg.factory import build_model, make_env  # noqa: E402
 from sb3_hybrid_ddpg.her import EpisodeRankedHerReplayBuffer, SuccessTerminalHerReplayBuffer  # noqa: E402
 from sb3_hybrid_ddpg.prioritized import (  # noqa: E402
@@ -27,6 +26,7 @@ from sb3_hybrid_ddpg.prioritized import (  # noqa: E402
     PrioritizedHerReplayBuffer,
     PrioritizedReplayBuffer,
 )
+from sb3_hybrid_ddpg.ranking import EMPTY  # noqa: E402
 from sb3_hybrid_ddpg.runs import train_run  # noqa: E402
 
 #: SBX's off-policy algorithms for continuous actions (its DQN takes discrete ones, which no part here serves).

@@ -56,19 +56,16 @@ def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
         steps = np.array([c["timesteps"] for c in records[0]["curve"]])
         success = np.array([[c["success_rate"] for c in r["curve"]] for r in records])
         color = f"C{index}"
-        axes[0, 0].plot(steps, success.mean(0), label=method, color=color)
-        axes[0, 0].fill_between(
-            steps, success.mean(0) - success.std(0), success.mean(0) + success.std(0), alpha=0.15, color=color
-        )
+        page_kit.median_band(axes[0, 0], steps, success, label=method, color=color)
         table = np.array([[c["success_rate"] for c in checkpoint_points(r)] for r in records])
         for key, panel, scale in (("l", axes[0, 1], 1), ("r", axes[0, 2], 1), ("success", axes[1, 1], 100)):
             values = per_episode(records, key) * scale
             if len(values):
                 panel.plot(np.arange(1, len(values) + 1), values, label=method, color=color)
         width = 0.8 / len(runs)
-        axes[1, 0].bar(
-            np.arange(3) + index * width, table.mean(0), width, yerr=table.std(0), label=method, capsize=2, color=color
-        )
+        low_q, median_q, high_q = np.percentile(table, [25, 50, 75], axis=0)
+        spread = [median_q - low_q, high_q - median_q]
+        axes[1, 0].bar(np.arange(3) + index * width, median_q, width, yerr=spread, capsize=2, color=color)
         iqm, low, high = iqm_ci(list(table[:, -1]))
         convergence = [converged_at(r) for r in records]
         n_episodes = [len(r["episodes"]) for r in records]
@@ -87,19 +84,18 @@ def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
             f"{f'{paper[0]:.1f} % / {paper[1]}' if paper else '—'} |"
         )
     titles = [
-        ("env steps", "test success, mean ± std over seeds"),
+        ("env steps", "test success, median and IQR over seeds"),
         ("training episode", "steps per episode, last-100-episode mean (Fig. 11)"),
         ("training episode", "return per episode, last-100-episode mean (Fig. 12)"),
-        ("checkpoint", "test success at the checkpoints (Fig. 13)"),
+        ("checkpoint", "test success at the checkpoints, median and IQR (Fig. 13)"),
         ("training episode", "successes in the last 100 training episodes, % (Fig. 14)"),
     ]
     for panel, (xlabel, title) in zip(axes.flat, titles, strict=False):
         panel.set_xlabel(xlabel)
         panel.set_title(title, fontsize=9)
-        if panel.get_legend_handles_labels()[0]:
-            panel.legend(fontsize=7)
     axes[1, 0].set_xticks(np.arange(3) + 0.4 - width / 2, [f"{s // 1000}k" for s in steps_at])
     axes[1, 2].axis("off")
+    axes[1, 2].legend(*axes[0, 0].get_legend_handles_labels(), loc="center", fontsize=8, frameon=False)  # the one
     figure.tight_layout()
     figure.savefig(page_kit.IMG / f"{name}.png", dpi=100)
     plt.close(figure)

@@ -15,6 +15,7 @@ from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
+from page_kit import legend_beside, median_band
 from records import load as load_record
 from tasks import BASELINES, SEEDS, TASKS, methods_of, split_method
 
@@ -137,12 +138,10 @@ def plot_curves(task: str, methods: dict[str, list[dict[str, Any]]], path: Path)
     for method, records in methods.items():
         steps = [p["timesteps"] for p in records[0]["curve"]]
         values = np.array([[p[metric] for p in r["curve"]] for r in records if len(r["curve"]) == len(steps)])
-        mean = values.mean(axis=0)
-        (line,) = axis.plot(steps, mean, label=f"{method} ({len(values)} seeds)")
-        axis.fill_between(steps, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.12)
+        median_band(axis, steps, values, label=f"{method} ({len(values)} seeds)")
     axis.axhline(TASKS[task]["threshold"], color="grey", linestyle=":", linewidth=1)
-    axis.set(xlabel="env steps", ylabel=metric.replace("_", " "), title=f"{task}: mean over seeds, band = min-max")
-    axis.legend(fontsize=7, loc="lower right")
+    axis.set(xlabel="env steps", ylabel=metric.replace("_", " "), title=f"{task}: median over seeds, IQR band")
+    legend_beside(figure, axis)
     figure.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(figure)
 

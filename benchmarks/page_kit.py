@@ -109,3 +109,17 @@ def task_runs(name: str) -> dict[tuple[str, str], list[dict[str, Any]]]:
 def median_or_dash(values: list[Any], fmt: str = "{:.0f}") -> str:
     present = [v for v in values if v is not None]
     return fmt.format(float(np.median(present))) if present else "—"
+
+
+def median_band(axis: Any, steps: Any, curves: Any, **style: Any) -> None:
+    """One learning curve as every page draws it: the median over seeds (rows of ``curves``) with the interquartile
+    band; a seed not tested at a step is left out there."""
+    low, median, high = np.nanpercentile(np.asarray(curves, dtype=float), [25, 50, 75], axis=0)
+    (line,) = axis.plot(steps, median, **style)
+    axis.fill_between(steps, low, high, color=line.get_color(), alpha=0.15)
+
+
+def legend_beside(figure: Any, axis: Any) -> None:
+    """The figure's one legend, right of the plots and off the data (``axis``'s entries)."""
+    handles, labels = axis.get_legend_handles_labels()
+    figure.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.0, 0.95), fontsize=7, frameon=False)

@@ -55,13 +55,11 @@ def arms_section(answers: Summary, name: str = ARMS) -> list[str]:
                     for r in records
                 ]
             )
-            low, median, high = np.nanpercentile(curves, [25, 50, 75], axis=0)
-            axis.plot(grid, median, label=base)
-            axis.fill_between(grid, low, high, alpha=0.25)
+            page_kit.median_band(axis, grid, curves, label=base)
         axis.set_title(arm)
         axis.set_xlabel("env steps")
     axes[0][0].set_ylabel("test success (median, IQR band)")
-    axes[0][-1].legend(loc="lower right", fontsize=8)
+    page_kit.legend_beside(figure, axes[0][-1])
     figure.savefig(page_kit.IMG / f"{name}.png", dpi=120, bbox_inches="tight")
     plt.close(figure)
     answers.append(
@@ -147,9 +145,7 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
                 [[next((c["success_rate"] for c in r["curve"] if c["timesteps"] == t), np.nan) for t in grid]
                  for r in runs[method]]
             )  # fmt: skip
-            low, median, high = np.nanpercentile(curves, [25, 50, 75], axis=0)
-            axis.plot(grid, median, label=method)
-            axis.fill_between(grid, low, high, alpha=0.2)
+            page_kit.median_band(axis, grid, curves, label=method)
         axis.set_title(task)
         axis.set_xlabel("env steps")
         axis.legend(loc="lower right", fontsize=7)

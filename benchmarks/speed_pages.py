@@ -50,9 +50,9 @@ def speed_section() -> list[str]:
             axis.scatter(seconds, final, color=f"C{index % 10}", label=f"{name}: {method}")
     axis.set_xlabel("training wall-clock to 95 % test success, s (median; only where every seed got there)")
     axis.set_ylabel("final test success (mean over seeds)")
-    axis.legend(fontsize=6, loc="lower right")
+    page_kit.legend_beside(figure, axis)
     figure.tight_layout()
-    figure.savefig(page_kit.IMG / "speed.png", dpi=110)
+    figure.savefig(page_kit.IMG / "speed.png", dpi=110, bbox_inches="tight")
     plt.close(figure)
     return [
         "## Training speed (screens)",
@@ -230,15 +230,13 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
     for index, (method, records) in enumerate(runs.items()):
         steps = [c["timesteps"] for c in records[0]["curve"]]
         success = np.array([[c["success_rate"] for c in r["curve"]] for r in records])
-        low, median, high = np.percentile(success, [25, 50, 75], axis=0)
-        axis.plot(steps, median, color=f"C{index}", label=method)
-        axis.fill_between(steps, low, high, color=f"C{index}", alpha=0.12)
+        page_kit.median_band(axis, steps, success, color=f"C{index}", label=method)
     axis.axhline(0.95, color="k", lw=0.6, ls=":")
     axis.set_xlabel("env steps")
     axis.set_ylabel("test success (median, IQR over seeds)")
-    axis.legend(fontsize=6, loc="lower right")
+    page_kit.legend_beside(figure, axis)
     figure.tight_layout()
-    figure.savefig(page_kit.IMG / f"{name}.png", dpi=110)
+    figure.savefig(page_kit.IMG / f"{name}.png", dpi=110, bbox_inches="tight")
     plt.close(figure)
     records = [r for rs in runs.values() for r in rs]
     config = records[0]["config"]

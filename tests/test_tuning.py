@@ -286,11 +286,13 @@ def test_postgresql_storage():
 
 def test_postgresql_url_goes_to_the_installed_driver(monkeypatch):
     """postgresql:// works with psycopg 3 (SQLAlchemy's choice) and, where only psycopg2 is installed, with it."""
+    from sb3_hybrid_ddpg import storage
+
     urls = []
-    monkeypatch.setattr(tuning, "RDBStorage", lambda url, **kwargs: urls.append(url))
-    tuning.make_storage("postgresql://u:p@127.0.0.1/db")
-    monkeypatch.setattr(tuning.importlib.util, "find_spec", lambda name: None)
-    tuning.make_storage("postgresql://u:p@127.0.0.1/db")
+    monkeypatch.setattr(storage, "RDBStorage", lambda url, **kwargs: urls.append(url))
+    storage.make_storage("postgresql://u:p@127.0.0.1/db")
+    monkeypatch.setattr(storage.importlib.util, "find_spec", lambda name: None)
+    storage.make_storage("postgresql://u:p@127.0.0.1/db")
     assert urls == ["postgresql://u:p@127.0.0.1/db", "postgresql+psycopg2://u:p@127.0.0.1/db"]
 
 

@@ -18,6 +18,7 @@ nav:
   - Benchmarks: benchmarks.md
   - Beyond the paper's task: generalization.md
   - Running a study: grid.md
+  - Reading the tables: reading.md
   - Robustness: robustness.md
   - Export and control loop: export.md
   - Packaging: packaging.md

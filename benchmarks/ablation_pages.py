@@ -129,14 +129,20 @@ def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
         command = "Rebuilt from the records: " + " and ".join(f"`{base} {f}`" for f in flags)
     else:
         command = "Commands stored with the runs"
+    limits = {(r.get("hyperparams", {}).get("env_kwargs") or {}).get("max_episode_steps") for r in all_records}
+    episode_limit = (
+        f"training episodes of at most {next(iter(limits))} steps"
+        if len(limits) == 1 and None not in limits
+        else "training episodes' step limit: not in every record"
+    )
     return [
         f"## Ablation ({name})",
         "",
         f"{command}, then `python benchmarks/report.py` (meta.json: commit `{meta['commit']}`, "
         f"{meta['machine']['cpus']} CPUs, stable-baselines3 {meta['versions']['stable-baselines3']}, "
         f"torch {meta['versions']['torch']}). Hyperparameters from `hyperparams/<algo>.yml` "
-        f"(learning rate: {learning_rates}), {config['timesteps']} env steps, training "
-        f"episodes of at most 200 steps; test: deterministic episodes on the native env, "
+        f"(learning rate: {learning_rates}), {config['timesteps']} env steps, {episode_limit}; test: "
+        "deterministic episodes on the native env, "
         f"at most {config.get('test_max_steps', 1000)} steps, {episodes} at each checkpoint "
         f"and {config['eval_episodes']} every {config['eval_every']} steps in between. Seeds: {seeds}.",
         "",
@@ -149,19 +155,7 @@ def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         *rows,
         "",
-        "Success: mean ± std over seeds of the test success rate at each checkpoint; IQM: interquartile mean over "
-        "seeds with a percentile-bootstrap 95 % interval. Convergence episode (the paper's rule, made exact): the "
-        "first training episode after which the 100-episode mean episode length stays within 10 % of its final "
-        "value (—: fewer than 200 training episodes, too few to tell, or settled at the episode limit). Training "
-        "episodes: their number in the run, min–max over seeds. Steps and wall-clock to 95 %: env steps and "
-        "training seconds (test episodes left out) until the "
-        "first evaluation at ≥ 95 %. The methods of one `ablation.py` invocation ran side by side, seed by seed; "
-        "methods added by a later invocation ran at another time, and the machine's speed varied by up to 2x over "
-        "the hours, so wall-clock compares only within one invocation (the steps are machine-independent). "
-        "Collapses: runs that reached 95 % test "
-        "success and later fell below 80 %. Returns are each method's own reward, so they compare only within a "
-        "reward. Per-episode panels: the mean over the last 100 training episodes (fewer before the 100th), "
-        "averaged over seeds up to the shortest seed's episode count.",
+        "How to read the table and the figure: [the ablation tables](reading.md#the-ablation-tables).",
         "",
         f"![ablation curves](img/{name}.png)",
         "",

@@ -3,6 +3,7 @@ trains through the package's run path and the score it reports."""
 
 from __future__ import annotations
 
+import json
 import os
 import socket
 import tempfile
@@ -216,13 +217,9 @@ def _train_seed(
     from .runs import train_run
 
     callback = _ReportEvaluations(trial, config, offset)
-    episodes: list[tuple[float, float]] = []
 
-    class Episodes(BaseCallback):
+    class LastTest(BaseCallback):
         def _on_step(self) -> bool:
-            episodes.extend(
-                (i["episode"]["l"], float(i.get("is_success", 0.0))) for i in self.locals["infos"] if "episode" in i
-            )
             return True
 
         def _on_training_end(self) -> None:
@@ -250,10 +247,12 @@ def _train_seed(
             checkpoint_every=config.timesteps,  # a trial is short: the final checkpoint only
             eval_episodes=0,  # the trial's own tests, above
             verbose=0,
-            callbacks=[callback, Episodes()],
+            callbacks=[callback, LastTest()],
             backend=config.backend,
         )
-    return callback.last, episodes
+        # The training episodes as the run logged them (its episodes.json), not a second log of our own.
+        logged = json.loads((Path(folder) / "run" / "episodes.json").read_text())
+    return callback.last, [(e["length"], float(e.get("is_success", 0.0))) for e in logged]
 
 
 def _finite(model: Any) -> bool:

@@ -178,8 +178,9 @@ def task_section(
             pi, p = compare(values, base)
             against, probability, p_value, judged = baseline, f"{pi:.2f}", f"{p:.3f}", verdict(pi, p)
             change = iqm - iqm_ci(base)[0]
-            difference = f"{100 * change:+.1f} points" if metric == "success_rate" else f"{change:+.0f}"
-            verdicts[method] = (judged, difference)
+            short = f"{100 * change:+.1f}" if metric == "success_rate" else f"{change:+.0f}"
+            difference = f"{short} points" if metric == "success_rate" else short
+            verdicts[method] = (judged, short)
         lines.append(
             f"| {method} | {len(records)} | {_fmt(iqm, metric)} [{_fmt(low, metric)}, {_fmt(high, metric)}] | "
             f"{' / '.join(_fmt(v, metric) for v in values)} | {len(reached)}/{len(records)} | {steps} | {seconds} | "
@@ -253,33 +254,35 @@ def advice(by_verdict: dict[str, list[str]]) -> str:
     return "no task here gives a measured reason to add it"
 
 
+#: A verdict as the matrix writes it.
+SHORT = {"helped": "helped", "hurt": "hurt", "no clear difference": "≈"}
+
+
 def summary(verdicts: dict[str, dict[str, tuple[str, str]]]) -> list[str]:
-    lines = ["## Summary for users", ""]
+    """The page's opening: part x task, each cell the part's verdict there, and a reading of the row."""
+    tasks = list(verdicts)
+    lines = [
+        "## Which part, when",
+        "",
+        "Each cell: the verdict against the same method without the part (helped, hurt, or ≈: no clear difference),"
+        " then the difference of the final IQM, in points of success (in return where the task's metric is a return);"
+        " empty where the part was not run there. The last column reads the row.",
+        "",
+        "| part | " + " | ".join(f"{t} ({TASKS[t]['reward']})" for t in tasks) + " | reading |",
+        f"|---|{'---|' * (len(tasks) + 1)}",
+    ]
     for method, part in PARTS.items():
         by_verdict: dict[str, list[str]] = {}
         for task, judged in verdicts.items():
             if method in judged:
                 by_verdict.setdefault(judged[method][0], []).append(task)
         if by_verdict:
-            named = {v: ", ".join(f"{t} ({TASKS[t]['reward']})" for t in tasks) for v, tasks in by_verdict.items()}
-            said = "; ".join(f"{v} on {tasks}" for v, tasks in sorted(named.items()))
-            lines.append(f"- **{part}** against the same method without it: {said} — {advice(by_verdict)}.")
-    tasks = list(verdicts)
-    table = [
-        "",
-        "### Which part, when",
-        "",
-        "Each cell: the verdict against the same method without the part, with the difference of the final IQM; empty"
-        " where the part was not run there.",
-        "",
-        "| part | " + " | ".join(f"{t} ({TASKS[t]['reward']})" for t in tasks) + " |",
-        f"|---|{'---|' * len(tasks)}",
-    ]
-    for method, part in PARTS.items():
-        cells = [f"{verdicts[t][method][0]} ({verdicts[t][method][1]})" if method in verdicts[t] else "" for t in tasks]
-        if any(cells):
-            table.append(f"| {part} | {' | '.join(cells)} |")
-    return [*lines, *table, ""]
+            cells = [
+                f"{SHORT[verdicts[t][method][0]]} {verdicts[t][method][1]}" if method in verdicts[t] else ""
+                for t in tasks
+            ]
+            lines.append(f"| {part} | {' | '.join(cells)} | {advice(by_verdict)} |")
+    return [*lines, ""]
 
 
 #: Where the commands of the runs recorded before each record stored its own are written down.

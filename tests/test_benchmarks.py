@@ -277,9 +277,9 @@ def test_the_generalization_page_judges_each_part_against_the_method_without_it(
     # threshold (0.9) first at the third test, 3,000 steps and 15 s.
     row = next(line for line in text.splitlines() if line.startswith("| ddpg_her | 5 |"))
     assert "| 5/5 | 3,000 | 15 |" in row and "| ddpg | +" in row and "| 1.00 | 0.009 | helped |" in row
-    assert "| HER (DDPG) | helped (+" in text  # the "which part, when" cell
-    said = "- **HER (DDPG)** against the same method without it: helped on PandaReach-v3 (sparse)"
-    assert f"{said} — use it on tasks like PandaReach-v3." in text  # the summary names the task, not a reward type
+    row = next(line for line in text.splitlines() if line.startswith("| HER (DDPG) |"))  # the "which part, when" row
+    assert row.startswith("| HER (DDPG) | helped +")
+    assert row.endswith("| use it on tasks like PandaReach-v3 |")  # its reading names the task, not a reward type
     assert generalization.advice({"helped": ["A"], "no clear difference": ["B"]}) == (
         "use it on tasks like A; elsewhere here it made no clear difference"
     )

@@ -299,20 +299,31 @@ def buffer_section(answers: Summary) -> list[str]:
         f"(commit `{data['commit']}`). Obs dim 20, action dim 7, buffers start full.",
         "",
         "| size | n_envs | add stock → ranked (µs) | add, between samples | add, adds alone | "
-        "sample stock → ranked (µs) | sample | add + sample | ranking alone: sample / add | "
-        "twin stock: add / add alone / sample | busy stock: add / sample | memory | full re-rank | max misplaced |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "sample stock → ranked (µs) | sample | add + sample | memory | full re-rank | max misplaced |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    controls = [
+        "",
+        "The controls, at the same sizes (ratios against the stock buffer, explained below):",
+        "",
+        "| size | n_envs | ranking alone: sample / add | twin stock: add / add alone / sample | busy stock: add / sample |",
+        "| --- | --- | --- | --- | --- |",
     ]
     for r in data["results"]:
+        size = f"| {r['size']:.0e} | {int(r['n_envs'])} |"
         lines.append(
-            f"| {r['size']:.0e} | {int(r['n_envs'])} | {r['stock_add_us']:.1f} → {r['ranked_add_us']:.1f} | "
+            f"{size} {r['stock_add_us']:.1f} → {r['ranked_add_us']:.1f} | "
             f"{ratio_cell(r, 'add_ratio')} | {ratio_cell(r, 'add_alone_ratio')} | "
             f"{r['stock_sample_us']:.0f} → {r['ranked_sample_us']:.0f} | {ratio_cell(r, 'sample_ratio')} | "
-            f"{ratio_cell(r, 'step_ratio')} | {ratio_cell(r, 'ranking_sample_ratio')} / {ratio_cell(r, 'ranking_add_ratio')} | "
-            f"{ratio_cell(r, 'twin_add_ratio')} / {ratio_cell(r, 'twin_add_alone_ratio')} / {ratio_cell(r, 'twin_sample_ratio')} | "
-            f"{ratio_cell(r, 'busy_add_ratio')} / {ratio_cell(r, 'busy_sample_ratio')} | "
-            f"{r['memory_ratio']:.4f}x | {r['rerank_ms']:.1f} ms | {r['max_misplaced_share']:.2%} |"
+            f"{ratio_cell(r, 'step_ratio')} | {r['memory_ratio']:.4f}x | {r['rerank_ms']:.1f} ms | "
+            f"{r['max_misplaced_share']:.2%} |"
         )
+        controls.append(
+            f"{size} {ratio_cell(r, 'ranking_sample_ratio')} / {ratio_cell(r, 'ranking_add_ratio')} | "
+            f"{ratio_cell(r, 'twin_add_ratio')} / {ratio_cell(r, 'twin_add_alone_ratio')} / "
+            f"{ratio_cell(r, 'twin_sample_ratio')} | {ratio_cell(r, 'busy_add_ratio')} / {ratio_cell(r, 'busy_sample_ratio')} |"
+        )
+    lines += controls
     checks = [
         ("sample ≤ 1.15x", "sample_ratio", 1.15),
         ("add between samples ≤ 1.05x", "add_ratio", 1.05),
@@ -338,21 +349,7 @@ def buffer_section(answers: Summary) -> list[str]:
         "",
         "Targets as measured: " + "; ".join(verdicts) + ".",
         "",
-        "Targets: sample ≤ 1.15x, add ≤ 1.05x, memory ≤ +5 %. Ratios are ranked / stock per call. *add, between "
-        "samples*: in the add + sample schedule; *adds alone*: blocks of adds with no sample in between (`add` is "
-        "SB3's own code in both buffers); *add + sample*: the amortised cost of one training step's buffer work; "
-        "*ranking alone*: against a stock buffer that hands its batches to torch without a second copy, as the ranked "
-        "buffer does (its fancy-indexed batches are fresh arrays): the cost of the ranking by itself; *twin stock*: "
-        "a second stock `ReplayBuffer` against the first, what the measurement reads for identical code; *busy "
-        "stock*: a stock `ReplayBuffer` that draws two arrays of batch-size random floats before each sample, work "
-        "that touches nothing `add` uses: its add ratio is how much of a sample's extra work the timing of the next "
-        "`add` picks up. All five buffers run in a random order per block, and every block starts with untimed "
-        "warm-up steps, so that CPython's per-type bytecode specialisation settles on the buffer being timed. "
-        "*max misplaced* is the largest share of stored "
-        "transitions whose priority-set membership differed from an exact ranking at a probe between two "
-        "re-rankings, with rewards drifting upwards; the bound is 2 × `rerank_fraction` (2 %): the new transitions plus "
-        "as many old ones that the exact thresholds moved past. The stock buffer's own times vary by tens of percent "
-        "between runs on this machine; compare ratios from one run.",
+        "Ratios are ranked / stock per call; the columns and the controls: [the replay buffer tables](reading.md#the-replay-buffer-tables).",
         "",
         "![buffer throughput](img/buffer_throughput.png)",
         "",

@@ -140,7 +140,9 @@ def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
         "",
         f"{command}, then `python benchmarks/report.py` (meta.json: commit `{meta['commit']}`, "
         f"{meta['machine']['cpus']} CPUs, stable-baselines3 {meta['versions']['stable-baselines3']}, "
-        f"torch {meta['versions']['torch']}). Hyperparameters from `hyperparams/<algo>.yml` "
+        f"torch {meta['versions']['torch']}).",
+        "",
+        "Hyperparameters from `hyperparams/<algo>.yml` "
         f"(learning rate: {learning_rates}), {config['timesteps']} env steps, {episode_limit}; test: "
         "deterministic episodes on the native env, "
         f"at most {config.get('test_max_steps', 1000)} steps, {episodes} at each checkpoint "
@@ -265,7 +267,8 @@ def terms_section(name: str = "terms5") -> list[str]:
             f"`benchmarks/results/{name}/meta.json`"
         )
         + " (variant `hybrid` / `hybrid_potential`: SB3's buffer, `paper` / `potential`: the ranked buffer; `td3_`: "
-        f"TD3), then `python benchmarks/report.py` (commit `{meta['commit']}`, {meta['machine']['cpus']} CPUs). "
+        f"TD3), then `python benchmarks/report.py` (commit `{meta['commit']}`, {meta['machine']['cpus']} CPUs).",
+        "",
         f"{algo.upper()}, `hyperparams/{algo}.yml`'s KukaReach-v0 entry (overrides in the method), the paper's "
         "constants, γ for the algorithm and the potential shaping alike; test success at "
         f"{config['timesteps']} steps on {config['checkpoint_episodes']} deterministic test episodes per seed "

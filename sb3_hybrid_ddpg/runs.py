@@ -37,6 +37,7 @@ from .config import VARIANTS, shaping_kwargs
 from .factory import algo_class, build_model, make_env
 from .learning import finish, learn
 from .rundir import (
+    RunError,
     RunLock,
     clear_abandoned_start,
     entries,
@@ -46,7 +47,10 @@ from .rundir import (
     set_aside,
 )
 from .runinfo import describe
-from .settings import RunSettings, check_buffer_overrides, new_run, resumed_run
+from .settings import RunExistsError, RunSettings, check_buffer_overrides, new_run, resumed_run
+
+# The errors a caller of train_run catches import from here too, as before they moved.
+__all__ = ["DEFAULT_CHECKPOINT_EVERY", "RunError", "RunExistsError", "train_run"]
 
 #: Env steps between two checkpoints: about a minute of DDPG training on one core here, and a few seconds to write.
 DEFAULT_CHECKPOINT_EVERY = 5_000

@@ -111,10 +111,18 @@ def median_or_dash(values: list[Any], fmt: str = "{:.0f}") -> str:
     return fmt.format(float(np.median(present))) if present else "—"
 
 
+def label(method: str) -> str:
+    """A method as a figure's legend names it: the long numbers of its overrides to 3 significant digits
+    (``ranked:priority_weight=0.71298898`` -> ``ranked:priority_weight=0.713``)."""
+    return re.sub(r"\d+\.\d{4,}", lambda number: f"{float(number.group()):.3g}", method)
+
+
 def median_band(axis: Any, steps: Any, curves: Any, **style: Any) -> None:
     """One learning curve as every page draws it: the median over seeds (rows of ``curves``) with the interquartile
     band; a seed not tested at a step is left out there."""
     low, median, high = np.nanpercentile(np.asarray(curves, dtype=float), [25, 50, 75], axis=0)
+    if "label" in style:
+        style["label"] = label(style["label"])
     (line,) = axis.plot(steps, median, **style)
     axis.fill_between(steps, low, high, color=line.get_color(), alpha=0.15)
 

@@ -47,7 +47,7 @@ def speed_section() -> list[str]:
     figure, axis = plt.subplots(figsize=(8, 4.5))
     for index, (method, name, seconds, final) in enumerate(points):
         if np.isfinite(seconds):
-            axis.scatter(seconds, final, color=f"C{index % 10}", label=f"{name}: {method}")
+            axis.scatter(seconds, final, color=f"C{index % 10}", label=f"{name}: {page_kit.label(method)}")
     axis.set_xlabel("training wall-clock to 95 % test success, s (median; only where every seed got there)")
     axis.set_ylabel("final test success (mean over seeds)")
     page_kit.legend_beside(figure, axis)

@@ -720,3 +720,13 @@ def test_the_arm_pages_reproduce_from_their_records(tmp_path: Path, monkeypatch)
     robustness_page.write()
     for name in ("robustness.md", "actor_latency.md"):
         assert (tmp_path / "generated" / name).read_text() == (docs / "generated" / name).read_text(), name
+
+
+def test_a_figure_labels_a_method_with_its_long_numbers_shortened() -> None:
+    import page_kit
+    import speed_pages
+
+    assert page_kit.label(speed_pages.TUNED_GAMMA) == (
+        "ranked:gamma=0.92,priority_weight=0.713,priority_fraction=0.302,drop_fraction=0.00628"
+    )
+    assert page_kit.label("her:learning_rate=0.001,train_freq=2") == "her:learning_rate=0.001,train_freq=2"

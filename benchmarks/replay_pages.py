@@ -134,7 +134,15 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
                 fewer, p_steps = compare(measured[base]["steps"], m["steps"])
                 higher, p_final = compare(m["final"], measured[base]["final"])
                 versus = f"{fewer:.2f}, p = {p_steps:.2g} | {higher:.2f}, p = {p_final:.2g}"
-                verdicts.append(f"{task}, `{method}`: {verdict(fewer, p_steps)} in env steps to 95 %")
+                said = [
+                    f"{judged} ({what})"
+                    for what, judged in (
+                        ("env steps to 95 %", verdict(fewer, p_steps)),
+                        ("final success", verdict(higher, p_final)),
+                    )
+                    if judged != "no clear difference"
+                ]
+                verdicts.append(f"`{method}` on {task}: {', '.join(said)}" if said else "")
             lines.append(
                 f"| {task} | `{method}` | {len(m['final'])} | {len(reached)}/{len(m['final'])} | "
                 f"{median_to95(m['steps'])} | {steps_ci} | {'{:.1%} [{:.1%}, {:.1%}]'.format(*iqm_ci(m['final']))} | "
@@ -152,9 +160,15 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
     axes[0][0].set_ylabel("test success (median, IQR band)")
     figure.savefig(page_kit.IMG / f"{name}.png", dpi=120, bbox_inches="tight")
     plt.close(figure)
-    answers.append(
-        ("Which replay beats SB3's uniform replay, and where?", "; ".join(verdicts), f"Which replay, when ({name})")
-    )
+    found = [v for v in verdicts if v]
+    others = len(verdicts) - len(found)
+    rest = [
+        f"no clear difference in the other {others} of {len(verdicts)} comparisons"
+        if found
+        else f"no clear difference in any of the {len(verdicts)} comparisons"
+    ]
+    answer = "; ".join([*found, *(rest if others else [])])
+    answers.append(("Which replay beats SB3's uniform replay, and where?", answer, f"Which replay, when ({name})"))
     return [
         *lines,
         "",

@@ -730,3 +730,41 @@ def test_a_figure_labels_a_method_with_its_long_numbers_shortened() -> None:
         "ranked:gamma=0.92,priority_weight=0.713,priority_fraction=0.302,drop_fraction=0.00628"
     )
     assert page_kit.label("her:learning_rate=0.001,train_freq=2") == "her:learning_rate=0.001,train_freq=2"
+
+
+def test_the_replay_page_says_which_replay_helped_on_which_measure(tmp_path: Path, monkeypatch) -> None:
+    import page_kit
+    import replay_pages
+
+    folder = tmp_path / "replay"
+    folder.mkdir()
+    curves = {  # ranked: at 95 % a test earlier on every seed; per: no faster, lower at the end on every seed
+        "original": [[0.2, 0.5, 0.96, 1.0]] * 5,
+        "ranked": [[0.3, 0.96, 1.0, 1.0]] * 5,
+        "ddpg_per": [[0.2, 0.5, 0.96, 0.6]] * 5,
+    }
+    for method, runs in curves.items():
+        for seed, successes in enumerate(runs):
+            record = _record(method, seed, successes, env_id="KukaReach-v0", task="KukaReach-v0")
+            records.save(folder / f"{method}_seed{seed}.json", record)
+    monkeypatch.setattr(page_kit, "RESULTS", tmp_path)
+    monkeypatch.setattr(page_kit, "IMG", tmp_path)
+    answers: list = []
+    text = "\n".join(replay_pages.replay_section(answers))
+    assert "| KukaReach-v0 | `ranked` | 5 | 5/5 | 2,000 |" in text
+    (question, answer, heading) = answers[0]
+    assert question == "Which replay beats SB3's uniform replay, and where?"
+    assert (
+        answer
+        == "`ddpg_per` on KukaReach-v0: hurt (final success); `ranked` on KukaReach-v0: helped (env steps to 95 %)"
+    )
+    assert heading == "Which replay, when (replay)" and (tmp_path / "replay.png").is_file()
+    # PER's last test as uniform replay's: nothing to say of it but that it made no clear difference.
+    for seed in range(5):
+        record = _record("ddpg_per", seed, [0.2, 0.5, 0.96, 1.0], env_id="KukaReach-v0", task="KukaReach-v0")
+        records.save(folder / f"ddpg_per_seed{seed}.json", record)
+    answers = []
+    replay_pages.replay_section(answers)
+    assert answers[0][1] == (
+        "`ranked` on KukaReach-v0: helped (env steps to 95 %); no clear difference in the other 1 of 2 comparisons"
+    )

@@ -131,3 +131,14 @@ def legend_beside(figure: Any, axis: Any) -> None:
     """The figure's one legend, right of the plots and off the data (``axis``'s entries)."""
     handles, labels = axis.get_legend_handles_labels()
     figure.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.0, 0.95), fontsize=7, frameon=False)
+
+
+def findings(found: list[str], compared: int) -> str:
+    """A question's answer on the summary table: what helped or hurt (``found``), then how many of the ``compared``
+    comparisons showed no clear difference."""
+    if not found:
+        return f"no clear difference in any of the {compared} comparisons"
+    others = compared - len(found)
+    return "; ".join(
+        [*found, *([f"no clear difference in the other {others} of {compared} comparisons"] * bool(others))]
+    )

@@ -160,14 +160,7 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
     axes[0][0].set_ylabel("test success (median, IQR band)")
     figure.savefig(page_kit.IMG / f"{name}.png", dpi=120, bbox_inches="tight")
     plt.close(figure)
-    found = [v for v in verdicts if v]
-    others = len(verdicts) - len(found)
-    rest = [
-        f"no clear difference in the other {others} of {len(verdicts)} comparisons"
-        if found
-        else f"no clear difference in any of the {len(verdicts)} comparisons"
-    ]
-    answer = "; ".join([*found, *(rest if others else [])])
+    answer = page_kit.findings([v for v in verdicts if v], len(verdicts))
     answers.append(("Which replay beats SB3's uniform replay, and where?", answer, f"Which replay, when ({name})"))
     return [
         *lines,

@@ -119,12 +119,12 @@ def sbx_section(answers: Summary, name: str = SBX) -> list[str]:
                 + " | ".join("{:.0%} [{:.0%}, {:.0%}]".format(*iqm_ci(v)) for v in (sb3_final, sbx_final))
                 + f" | {probability:.2f} (p = {p_value:.2f}) | {verdict(probability, p_value)} | {seconds:.2f}× |"
             )
-            verdicts.append(f"{task} `{method}`: {verdict(probability, p_value)}")
+            judged = verdict(probability, p_value)
+            verdicts.append(f"`{method}` on {task}: {judged}" if judged != "no clear difference" else "")
     if not rows:
         return []
-    answers.append(
-        ("Does SBX learn what SB3 does with the package's parts?", "; ".join(verdicts), f"SBX beside SB3 ({name})")
-    )
+    answer = page_kit.findings([v for v in verdicts if v], len(verdicts))
+    answers.append(("Does SBX learn what SB3 does with the package's parts?", answer, f"SBX beside SB3 ({name})"))
     records = [r for methods in runs.values() for rs in methods.values() for r in rs]
     return [
         f"## SBX beside SB3 ({name})",

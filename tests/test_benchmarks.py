@@ -768,3 +768,14 @@ def test_the_replay_page_says_which_replay_helped_on_which_measure(tmp_path: Pat
     assert answers[0][1] == (
         "`ranked` on KukaReach-v0: helped (env steps to 95 %); no clear difference in the other 1 of 2 comparisons"
     )
+
+
+def test_an_answer_names_what_helped_or_hurt_and_counts_the_rest() -> None:
+    import page_kit
+
+    assert (
+        page_kit.findings(["`a` on T: helped"], 3)
+        == "`a` on T: helped; no clear difference in the other 2 of 3 comparisons"
+    )
+    assert page_kit.findings(["`a` on T: helped"], 1) == "`a` on T: helped"
+    assert page_kit.findings([], 4) == "no clear difference in any of the 4 comparisons"

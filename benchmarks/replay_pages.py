@@ -17,6 +17,7 @@ from page_kit import (
 
 from common import Summary, compare, iqm_ci, provenance, verdict
 
+#: Issue #39's goal: every seed of each arm's shipped entry at >= 95 % test success within the study's budget.
 ARMS = "arms"
 
 

@@ -86,7 +86,7 @@ STEP_GOAL, TIME_GOAL = 5000, 0.5
 TUNED_GAMMA = "ranked:gamma=0.92,priority_weight=0.71298898,priority_fraction=0.30187264,drop_fraction=0.00627799"
 
 
-#: Issue #39's goal: every seed of each arm's shipped entry at >= 95 % test success within the study's budget.
+#: Issue #43's learning check (benchmarks/studies/sbx.sh): each method with SBX beside the same method with SB3.
 SBX = "sbx"
 
 

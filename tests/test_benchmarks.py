@@ -779,3 +779,29 @@ def test_an_answer_names_what_helped_or_hurt_and_counts_the_rest() -> None:
     )
     assert page_kit.findings(["`a` on T: helped"], 1) == "`a` on T: helped"
     assert page_kit.findings([], 4) == "no clear difference in any of the 4 comparisons"
+
+
+def test_the_sbx_page_judges_each_sbx_method_against_its_sb3_twin(tmp_path: Path, monkeypatch) -> None:
+    import page_kit
+    import speed_pages
+
+    folder = tmp_path / "sbx" / "PandaReach-v3"
+    folder.mkdir(parents=True)
+    finals = {"td3_her": [0.5, 0.6, 0.5, 0.6, 0.5], "td3_her:backend=sbx": [1.0] * 5}  # SBX above SB3 on every seed
+    finals |= {"td3_her_ranked": [1.0] * 5, "td3_her_ranked:backend=sbx": [1.0] * 5}
+    for method, values in finals.items():
+        for seed, value in enumerate(values):
+            record = _task_record("PandaReach-v3", method, seed, [0.0, 0.5 * value, value])
+            record["curve"][-1]["train_s"] = 10.0 if "sbx" in method else 20.0
+            records.save(folder / f"{method.replace(':', '_').replace('=', '')}_seed{seed}.json", record)
+    monkeypatch.setattr(page_kit, "RESULTS", tmp_path)
+    answers: list = []
+    text = "\n".join(speed_pages.sbx_section(answers))
+    row = next(line for line in text.splitlines() if "`td3_her:backend=sbx` against `td3_her`" in line)
+    assert row.endswith("| 1.00 (p = 0.01) | helped | 0.50\u00d7 |")
+    row = next(line for line in text.splitlines() if "`td3_her_ranked:backend=sbx` against `td3_her_ranked`" in line)
+    assert row.endswith("| no clear difference | 0.50\u00d7 |")
+    assert (
+        answers[0][1]
+        == "`td3_her:backend=sbx` on PandaReach-v3: helped; no clear difference in the other 1 of 2 comparisons"
+    )

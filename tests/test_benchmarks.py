@@ -805,3 +805,34 @@ def test_the_sbx_page_judges_each_sbx_method_against_its_sb3_twin(tmp_path: Path
         answers[0][1]
         == "`td3_her:backend=sbx` on PandaReach-v3: helped; no clear difference in the other 1 of 2 comparisons"
     )
+
+
+def test_the_arms_page_meets_its_goal_only_with_every_one_of_ten_seeds_at_95_percent(tmp_path, monkeypatch) -> None:
+    import page_kit
+    import replay_pages
+
+    folder = tmp_path / "arms"
+    folder.mkdir()
+    curves = {  # xarm6: every seed reaches 95 %; franka_panda: one of the ten does not
+        "ranked:robot=xarm6": [[0.3, 0.96, 1.0]] * 10,
+        "ranked:robot=franka_panda": [[0.3, 0.96, 1.0]] * 9 + [[0.1, 0.5, 0.9]],
+        "her:robot=xarm6": [[0.96, 1.0, 1.0]] * 3,
+    }
+    for method, runs in curves.items():
+        for seed, successes in enumerate(runs):
+            records.save(
+                folder / f"{method.replace(':', '_').replace('=', '')}_seed{seed}.json",
+                _record(method, seed, successes),
+            )
+    monkeypatch.setattr(page_kit, "RESULTS", tmp_path)
+    monkeypatch.setattr(page_kit, "IMG", tmp_path)
+    answers: list = []
+    text = "\n".join(replay_pages.arms_section(answers))
+    assert "| xarm6 | `ranked` | 10 | 10/10 | 2,000 | 2,000 [2,000, 2,000] | 100.0% [100.0%, 100.0%] |" in text
+    assert "| franka_panda | `ranked` | 10 | 9/10 | 2,000 | — |" in text  # no IQM of steps unless every seed got there
+    assert "| xarm6 | `her` | 3 | 3/3 | 1,000 |" in text
+    assert answers[0][1] == (
+        "franka_panda: not met (9 of 10 seeds within 3,000, IQM — env steps); "
+        "xarm6: met (10 of 10 seeds within 3,000, IQM 2,000 [2,000, 2,000] env steps)"
+    )
+    assert (tmp_path / "arms.png").is_file()

@@ -836,3 +836,21 @@ def test_the_arms_page_meets_its_goal_only_with_every_one_of_ten_seeds_at_95_per
         "xarm6: met (10 of 10 seeds within 3,000, IQM 2,000 [2,000, 2,000] env steps)"
     )
     assert (tmp_path / "arms.png").is_file()
+
+
+def test_the_per_cost_answer_is_met_only_when_every_size_at_a_million_is_within_the_target(tmp_path, monkeypatch):
+    import per_throughput
+
+    def row(size: float, per: float) -> dict:
+        return {"size": size, "n_envs": 1, "stock_step_us": 100.0, "per_step_us": 100 * per, "per_ratio": per,
+                "per_ratio_range": [per, per], "ranked_ratio": 1.0, "ranked_ratio_range": [1.0, 1.0]}  # fmt: skip
+
+    data = {"steps": 100, "repeats": 1, "commit": "abc1234", "batch_size": 256, "target": 1.5}
+    monkeypatch.setattr(per_throughput, "RESULTS", tmp_path)
+    for ratios, said in (((1.2, 1.4), "yes: 1.40\u20131.40\u00d7"), ((1.2, 1.4, 1.6), "no: 1.40\u20131.60\u00d7")):
+        rows = [row(1e5, ratios[0]), *(row(1e6, r) for r in ratios[1:])]
+        (tmp_path / "per_throughput.json").write_text(json.dumps({**data, "results": rows}))
+        answers: list = []
+        text = "\n".join(per_throughput.per_section(answers))
+        assert "| 1e+06 | 1 | 100 | 140 |" in text
+        assert answers[0][1] == f"{said} (medians)"  # the size below a million does not count

@@ -854,3 +854,29 @@ def test_the_per_cost_answer_is_met_only_when_every_size_at_a_million_is_within_
         text = "\n".join(per_throughput.per_section(answers))
         assert "| 1e+06 | 1 | 100 | 140 |" in text
         assert answers[0][1] == f"{said} (medians)"  # the size below a million does not count
+
+
+def test_the_step_profile_answers_with_the_fastest_config_and_the_floor_against_the_first(tmp_path, monkeypatch):
+    import step_profile
+
+    def row(env: float, gradient: float, floor: float) -> dict:
+        parts = {"env": env, "act": 0.5, "add": 0.1, "sample": 0.4, "gradient": gradient, "loop": 0.0}
+        return {**parts, "total": sum(parts.values()), "gradient_floor": floor}
+
+    data = {
+        "env_id": "PandaPush-v3", "configs": ["td3/sb3/her", "td3/sbx/her"], "command": "step_profile.py",
+        "commit": "abc1234", "dirty": False, "machine": {"cpus": 2}, "load_average": [1.0, 2.0], "repeats": 3,
+        "steps": 100, "matmul_gflops": [50.0],
+        # first: 10 ms a step (gradient 8); SBX: 5 ms (gradient 3); the floors of the gradient step: 1 and 2 ms.
+        "median_ms": {"td3/sb3/her": row(1.0, 8.0, 1.0), "td3/sbx/her": row(1.0, 3.0, 2.0)},
+    }  # fmt: skip
+    (tmp_path / "step_profile.json").write_text(json.dumps(data))
+    monkeypatch.setattr(step_profile, "RESULTS", tmp_path)
+    answers: list = []
+    text = "\n".join(step_profile.step_profile_section(answers))
+    assert "| `td3/sbx/her` | 1.00 | 0.50 | 0.10 | 0.40 | 3.00 | 0.00 | 5.00 | 200 | 0.50 | 2.00 |" in text
+    # The floor: env + act + the smallest gradient floor, (1 + 0.5 + 1) / 10.
+    assert (
+        answers[0][1]
+        == "`td3/sbx/her`: 0.50\u00d7 `td3/sb3/her`; the matrix products alone bound it at \u2265 0.25\u00d7"
+    )

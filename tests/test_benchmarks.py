@@ -880,3 +880,19 @@ def test_the_step_profile_answers_with_the_fastest_config_and_the_floor_against_
         answers[0][1]
         == "`td3/sbx/her`: 0.50\u00d7 `td3/sb3/her`; the matrix products alone bound it at \u2265 0.25\u00d7"
     )
+
+
+def test_the_her_buffer_cost_answer_is_judged_by_the_median_ratio(tmp_path, monkeypatch) -> None:
+    import her_throughput
+
+    monkeypatch.setattr(her_throughput, "RESULTS", tmp_path)
+    data = {"size": 1_000_000, "blocks": 4, "block": 100, "repeats": 3, "commit": "abc1234", "dirty": False}
+    for ratio, said in ((0.46, "yes"), (0.51, "no")):
+        times = {"stock": [1.0, 1.0], "ranked": [ratio, ratio]}
+        (tmp_path / "her_throughput.json").write_text(
+            json.dumps({**data, "ms_per_step": times, "ratio_median": ratio, "ratio_range": [ratio - 0.01, ratio]})
+        )
+        answers: list = []
+        text = "\n".join(her_throughput.her_throughput_section(answers))
+        assert f"EpisodeRankedHerReplayBuffer {ratio:.2f} ms per step" in text
+        assert answers[0][1] == f"{said}: {ratio:.2f}\u00d7 ({ratio - 0.01:.2f}\u2013{ratio:.2f})"

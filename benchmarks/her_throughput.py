@@ -141,7 +141,7 @@ def her_throughput_section(answers: Summary) -> list[str]:
         f"`python benchmarks/her_throughput.py --size {data['size']} --blocks {data['blocks']} --block {data['block']} "
         f"--repeats {data['repeats']}` (commit `{data['commit']}`{' with uncommitted edits' * data['dirty']}): one "
         "`add` and one `sample(256)` per step of "
-        f"50-step episodes, {data['size']:,} stored, the two buffers interleaved in a random order per block; "
+        f"{EPISODE}-step episodes, {data['size']:,} stored, the two buffers interleaved in a random order per block; "
         f"SB3's HerReplayBuffer {stock:.2f} ms, EpisodeRankedHerReplayBuffer {ranked:.2f} ms per step (medians), "
         f"ratio {data['ratio_median']:.2f}× (median over the repeats, range {low:.2f}–{high:.2f}).",
         "",

@@ -313,6 +313,8 @@ def write(folder: Path, page: Path) -> Path:
     expected = {task: len(methods_of(task)) * len(SEEDS) for task in TASKS}
     done = {task: sum(min(len(runs.get(task, {}).get(m, [])), len(SEEDS)) for m in methods_of(task)) for task in TASKS}
     pending = [f"{task} ({done[task]} of {n} runs)" for task, n in expected.items() if done[task] < n]
+    # Every seed of one method above every seed of the other: the strongest the test can say with these seeds.
+    smallest_p = compare(list(range(len(SEEDS))), list(range(len(SEEDS), 2 * len(SEEDS))))[1]
     text = [
         "# Beyond the paper's task",
         "",
@@ -334,7 +336,7 @@ def write(folder: Path, page: Path) -> Path:
         else f"Every task has {len(SEEDS)} seeds per method.",
         "",
         f"Verdict: the Mann-Whitney test of the final metric over seeds against the method without the part, at p < "
-        f"{ALPHA}; with 5 seeds against 5 the smallest possible p is 0.008, so small effects read as no clear"
+        f"{ALPHA}; with {len(SEEDS)} seeds against {len(SEEDS)} the smallest possible p is {smallest_p:.3f}, so small effects read as no clear"
         " difference.",
         "",
         *summary(verdicts),

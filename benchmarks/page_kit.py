@@ -133,12 +133,13 @@ def legend_beside(figure: Any, axis: Any) -> None:
     figure.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.0, 0.95), fontsize=7, frameon=False)
 
 
-def findings(found: list[str], compared: int) -> str:
-    """A question's answer on the summary table: what helped or hurt (``found``), then how many of the ``compared``
-    comparisons showed no clear difference."""
+def findings(judged: list[str | None]) -> str:
+    """A question's answer on the summary table: each comparison that helped or hurt (its line in ``judged``), then
+    how many showed no clear difference (None)."""
+    found = [line for line in judged if line is not None]
     if not found:
-        return f"no clear difference in any of the {compared} comparisons"
-    others = compared - len(found)
-    return "; ".join(
-        [*found, *([f"no clear difference in the other {others} of {compared} comparisons"] * bool(others))]
-    )
+        return f"no clear difference in any of the {len(judged)} comparisons"
+    others = len(judged) - len(found)
+    if others:
+        found.append(f"no clear difference in the other {others} of {len(judged)} comparisons")
+    return "; ".join(found)

@@ -112,7 +112,7 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
         "training s (median) | P(fewer steps), p | P(higher final), p |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    verdicts: list[str] = []
+    verdicts: list[str | None] = []
     figure, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.2), sharey=True, squeeze=False)
     for axis, task in zip(axes[0], tasks, strict=True):
         runs = {m: records for (t, m), records in by_task.items() if t == task}
@@ -143,7 +143,7 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
                     )
                     if judged != "no clear difference"
                 ]
-                verdicts.append(f"`{method}` on {task}: {', '.join(said)}" if said else "")
+                verdicts.append(f"`{method}` on {task}: {', '.join(said)}" if said else None)
             lines.append(
                 f"| {task} | `{method}` | {len(m['final'])} | {len(reached)}/{len(m['final'])} | "
                 f"{median_to95(m['steps'])} | {steps_ci} | {'{:.1%} [{:.1%}, {:.1%}]'.format(*iqm_ci(m['final']))} | "
@@ -161,7 +161,7 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
     axes[0][0].set_ylabel("test success (median, IQR band)")
     figure.savefig(page_kit.IMG / f"{name}.png", dpi=120, bbox_inches="tight")
     plt.close(figure)
-    answer = page_kit.findings([v for v in verdicts if v], len(verdicts))
+    answer = page_kit.findings(verdicts)
     answers.append(("Which replay beats SB3's uniform replay, and where?", answer, f"Which replay, when ({name})"))
     return [
         *lines,

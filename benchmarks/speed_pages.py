@@ -97,7 +97,8 @@ def sbx_section(answers: Summary, name: str = SBX) -> list[str]:
 
     folder = page_kit.RESULTS / name
     runs = generalization.load(folder) if folder.is_dir() else {}
-    rows, verdicts = [], []
+    rows: list[str] = []
+    verdicts: list[str | None] = []
     for task, methods in runs.items():
         for method, sbx_runs in methods.items():
             plain, _, text = method.partition(":")
@@ -120,10 +121,10 @@ def sbx_section(answers: Summary, name: str = SBX) -> list[str]:
                 + f" | {probability:.2f} (p = {p_value:.2f}) | {verdict(probability, p_value)} | {seconds:.2f}× |"
             )
             judged = verdict(probability, p_value)
-            verdicts.append(f"`{method}` on {task}: {judged}" if judged != "no clear difference" else "")
+            verdicts.append(f"`{method}` on {task}: {judged}" if judged != "no clear difference" else None)
     if not rows:
         return []
-    answer = page_kit.findings([v for v in verdicts if v], len(verdicts))
+    answer = page_kit.findings(verdicts)
     answers.append(("Does SBX learn what SB3 does with the package's parts?", answer, f"SBX beside SB3 ({name})"))
     records = [r for methods in runs.values() for rs in methods.values() for r in rs]
     return [

@@ -774,11 +774,11 @@ def test_an_answer_names_what_helped_or_hurt_and_counts_the_rest() -> None:
     import page_kit
 
     assert (
-        page_kit.findings(["`a` on T: helped"], 3)
+        page_kit.findings([None, "`a` on T: helped", None])
         == "`a` on T: helped; no clear difference in the other 2 of 3 comparisons"
     )
-    assert page_kit.findings(["`a` on T: helped"], 1) == "`a` on T: helped"
-    assert page_kit.findings([], 4) == "no clear difference in any of the 4 comparisons"
+    assert page_kit.findings(["`a` on T: helped"]) == "`a` on T: helped"
+    assert page_kit.findings([None] * 4) == "no clear difference in any of the 4 comparisons"
 
 
 def test_the_sbx_page_judges_each_sbx_method_against_its_sb3_twin(tmp_path: Path, monkeypatch) -> None:

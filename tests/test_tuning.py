@@ -144,9 +144,11 @@ def test_bad_variant_for_tuning():
 
 def test_two_workers_share_one_storage(tmp_path):
     storage = f"sqlite:///{tmp_path / 'tune.db'}"
+    # Trials long enough (600 steps, 4 of them) that one worker's slower start-up under CI load (the wheel's
+    # pip install beside it) cannot let the other finish the study alone: with 100-step trials it once did.
     workers = [
         subprocess.Popen(
-            tune_command(storage, 3, "--output-dir", str(tmp_path / f"w{i}")),
+            tune_command(storage, 4, "--output-dir", str(tmp_path / f"w{i}"), timesteps=600),
             cwd=tmp_path,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
@@ -162,7 +164,7 @@ def test_two_workers_share_one_storage(tmp_path):
     assert len({t.number for t in ran}) == len({t.user_attrs["seed"] for t in ran}) == len(ran)
     assert len({t.user_attrs["worker"] for t in ran}) == 2  # both did trials, each is named
     # Issue #41: both workers asked for a trial while the last ones ran; the one not needed is not run.
-    assert len(finished(study)) == 3
+    assert len(finished(study)) == 4
     assert all(t.state == TrialState.FAIL for t in study.trials if tuning.SURPLUS in t.user_attrs)
 
 

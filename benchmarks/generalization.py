@@ -15,7 +15,7 @@ from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
-from page_kit import legend_beside, median_band
+from page_kit import copy_figures, frozen, legend_beside, median_band
 from records import load as load_record
 from tasks import BASELINES, SEEDS, TASKS, methods_of, split_method
 
@@ -290,7 +290,7 @@ LEGACY_COMMANDS = "the Reproduce line above and `benchmarks/studies/her.sh`"
 
 
 def write(folder: Path, page: Path) -> Path:
-    from her_pages import distance_section, goal_section, pilot_section  # they read this module's records
+    from her_pages import goal_section, pilot_section  # they read this module's records
 
     runs = load(folder)
     meta = json.loads((folder / "meta.json").read_text()) if (folder / "meta.json").exists() else {}
@@ -342,10 +342,11 @@ def write(folder: Path, page: Path) -> Path:
         *summary(verdicts),
         *goal_section(runs),
         *sections,
-        *distance_section(folder.parent / "distance_probe.json", image_dir),
+        *frozen("distance_probe"),
         *pilot_section(folder.parent / "push_pilot", "PandaPush-v3"),
         *pilot_section(folder.parent / "precise_pilot", "KukaReachPrecise"),
         *ENGINE,
     ]
+    copy_figures(text, image_dir)
     page.write_text("\n".join(text))
     return page

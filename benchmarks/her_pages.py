@@ -3,7 +3,6 @@ tasks' budgets, and which starts are solved (the start-distance probe)."""
 
 from __future__ import annotations
 
-import itertools
 import json
 from pathlib import Path
 from typing import Any
@@ -128,49 +127,3 @@ def pilot_section(folder: Path, task: str) -> list[str]:
         cells = " | ".join("—" if v is None else f"{100 * v:.0f} %" for v in values)
         lines.append(f"| {step:,} | {cells} | {100 * float(np.median(seen)):.0f} % ({len(seen)} seeds) |")
     return [*lines, ""]
-
-
-def distance_section(path: Path, image_dir: Path) -> list[str]:
-    """``benchmarks/distance_probe.py``'s results: each method's test success per start-distance bin (median and IQR
-    over seeds) and, against the method without its part, P(improvement) and p per bin."""
-    if not path.is_file():
-        return []
-    data = json.loads(path.read_text())
-    args, edges, rates = data["args"], data["edges"], data["rates"]
-    bins = [f"{100 * a:.1f}-{100 * b:.1f} cm" for a, b in itertools.pairwise(edges)]
-    rows = []
-    for method, seeds in rates.items():
-        low, median, high = np.percentile(seeds, [25, 50, 75], axis=0)
-        cells = [
-            f"{100 * m:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]" for lo, m, hi in zip(low, median, high, strict=True)
-        ]
-        baseline = BASELINES.get(split_method(method)[0])
-        if baseline in rates:
-            tests = [compare([s[b] for s in seeds], [s[b] for s in rates[baseline]]) for b in range(len(bins))]
-            against = f"`{baseline}`: " + ", ".join(f"{pr:.2f} (p = {pv:.2g})" for pr, pv in tests)
-        else:
-            against = "—"
-        rows.append(f"| `{method}` | {len(seeds)} | {' | '.join(cells)} | {against} |")
-    (image_dir / f"{path.stem}.png").write_bytes(path.with_suffix(".png").read_bytes())
-    runs = data["runs"]
-    return [
-        f"## Which starts are solved ({path.stem})",
-        "",
-        f"`python benchmarks/distance_probe.py --task {args['task']} --methods {' '.join(args['methods'])} --seeds "
-        f"{' '.join(map(str, args['seeds']))} --episodes {args['episodes']} --bins {args['bins']}` (commit "
-        f"`{data['commit']}`): each finished {args['task']} run's final model on the same {args['episodes']}"
-        " deterministic test starts (the first ones its final test played), test success per bin of the start's"
-        " distance from the goal (equal-count bins); median [IQR] over seeds, and per bin P(improvement) with the"
-        " Mann-Whitney p against the method without the part. Final success over the record's final test starts,"
-        " replayed here / as recorded (the saved model is one gradient step past the recorded test, and the tests"
-        " query the policy for several episodes at once): "
-        + ", ".join(f"`{r['method']}` seed {r['seed']} {r['probe_final']:.0%}/{r['record_final']:.0%}" for r in runs)
-        + ".",
-        "",
-        f"| method | seeds | {' | '.join(bins)} | P(improvement) per bin |",
-        f"|---|---|{'---|' * len(bins)}---|",
-        *rows,
-        "",
-        f"![{path.stem}](img/{path.stem}.png)",
-        "",
-    ]

@@ -4,6 +4,7 @@ convergence; where the pages and their figures go (``DOCS``, ``IMG``: one place,
 from __future__ import annotations
 
 import re
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,24 @@ IMG = DOCS / "img"
 
 #: Episodes per moving window: the paper's 100-episode averages (Figs. 11, 14 and its convergence rule).
 WINDOW = 100
+
+
+FROZEN = RESULTS / "frozen"
+FROZEN_TAG = "diagnostics-frozen"
+
+
+def frozen(name: str) -> list[str]:
+    """A closed diagnostic's section as its generator last wrote it, before the script and the generator were frozen
+    at the tag :data:`FROZEN_TAG` (``results/frozen/<name>.md``; its figure stays in ``results/``)."""
+    return [*(FROZEN / f"{name}.md").read_text().splitlines(), ""]
+
+
+def copy_figures(lines: list[str], img: Path) -> None:
+    """The measurements' own figures that ``lines`` show (``results/<name>.png``) into the pages' ``img`` folder;
+    the training studies' figures are drawn there by their sections."""
+    for figure in sorted(set(re.findall(r"\]\(img/([\w.-]+\.png)\)", "\n".join(lines)))):
+        if (RESULTS / figure).is_file():
+            shutil.copy(RESULTS / figure, img / figure)
 
 
 def anchor(heading: str) -> str:

@@ -10,23 +10,19 @@ measurement's section is beside its script.
 from __future__ import annotations
 
 import re
-import shutil
 from itertools import pairwise
 from pathlib import Path
 
 import page_kit
 from ablation_pages import ablation_section, terms_section
 from buffer_throughput import buffer_section
-from critic_probe import critic_probe_section
 from env_throughput import env_section
 from her_throughput import her_throughput_section
-from page_kit import anchor
+from page_kit import anchor, copy_figures, frozen
 from per_throughput import per_section
 from replay_pages import arms_section, replay_section
 from speed_pages import matched_section, sbx_section, speed_section
-from step_cost import step_cost_section
 from step_profile import step_profile_section
-from tune_scaling import tune_section
 
 from common import Summary
 
@@ -39,7 +35,7 @@ def main() -> None:
         *buffer_section(answers),
         *her_throughput_section(answers),
         *per_section(answers),
-        *tune_section(),
+        *frozen("tune_scaling"),
         *ablation_section(answers, "ablation"),
         *ablation_section(answers, "ablation_50k"),
         *ablation_section(answers, "buffer_sweep"),
@@ -48,11 +44,11 @@ def main() -> None:
         *ablation_section(answers, "terms"),
         *terms_section(),
         *terms_section("terms5_td3"),
-        *critic_probe_section(),
-        *critic_probe_section("critic_probe_fetch"),
-        *critic_probe_section("critic_probe_fetch_saturation"),
-        *step_cost_section(),
-        *step_cost_section("step_cost_levers"),
+        *frozen("critic_probe"),
+        *frozen("critic_probe_fetch"),
+        *frozen("critic_probe_fetch_saturation"),
+        *frozen("step_cost"),
+        *frozen("step_cost_levers"),
         *step_profile_section(answers),
         *sbx_section(answers),
         *speed_section(),
@@ -61,10 +57,7 @@ def main() -> None:
         *arms_section(answers),
         *replay_section(answers),
     ]
-    # The measurements' own figures (the training studies' are drawn into IMG by their sections).
-    for figure in sorted(set(re.findall(r"\]\(img/([\w.-]+\.png)\)", "\n".join(sections)))):
-        if (page_kit.RESULTS / figure).is_file():
-            shutil.copy(page_kit.RESULTS / figure, page_kit.IMG / figure)
+    copy_figures(sections, page_kit.IMG)
     lines = [
         "# Benchmarks",
         "",

@@ -295,66 +295,7 @@ def test_the_generalization_page_judges_each_part_against_the_method_without_it(
     assert (tmp_path / "img" / "generalization_PandaReach-v3.png").is_file()
 
 
-def test_the_distance_probe_replays_a_runs_model_on_the_test_starts_and_the_page_bins_them(tmp_path, monkeypatch):
-    import distance_probe
-    import gymnasium as gym
-    import her_pages
-    import panda_gym  # noqa: F401
-    import pytest
-    from stable_baselines3 import DDPG, HerReplayBuffer
-
-    monkeypatch.setattr(distance_probe, "FOLDER", tmp_path)
-    run = tmp_path / "runs" / "PandaReach-v3" / "ddpg_her_seed0"
-    run.mkdir(parents=True)
-    env = gym.make("PandaReach-v3")
-    DDPG("MultiInputPolicy", env, buffer_size=100, replay_buffer_class=HerReplayBuffer).save(run / "model.zip")
-    record = _task_record("PandaReach-v3", "ddpg_her", 0, [0.0, 0.25])
-    record["config"]["checkpoint_episodes"] = 4
-    (tmp_path / "PandaReach-v3" / "ddpg_her_seed0.json").parent.mkdir()
-    records.save((tmp_path / "PandaReach-v3" / "ddpg_her_seed0.json"), {**record, "finished": True})
-    played = distance_probe.play("ddpg_her", 0, "PandaReach-v3", episodes=6)
-    assert played is not None and distance_probe.play("ddpg_her", 1, "PandaReach-v3", episodes=6) is None  # no run
-    starts = []
-    for i in range(6):  # the test starts: reset(seed=10_000 + i) of the native env
-        obs, _ = env.reset(seed=10_000 + i)
-        starts.append(float(((obs["achieved_goal"] - obs["desired_goal"]) ** 2).sum() ** 0.5))
-    assert played["start_distance"] == pytest.approx(starts, rel=1e-6) and set(played["success"]) <= {0.0, 1.0}
-    assert played["record_final"] == 0.25 and played["probe_final"] == sum(played["success"][:4]) / 4
-    # Two methods on four starts in two equal-count bins: the near starts solved by one, every start by the other.
-    runs = [
-        {
-            "method": m,
-            "seed": s,
-            "start_distance": [0.01, 0.02, 0.3, 0.4],
-            "success": ok,
-            "probe_final": 0.5,
-            "record_final": 0.5,
-        }
-        for m, ok in (("ddpg_her", [1, 1, 0, 0]), ("ddpg_her_ranked", [1, 1, 1, 1]))
-        for s in range(5)
-    ]
-    edges, rates = distance_probe.by_bin(runs, 2)
-    assert (
-        edges[0] == 0.01
-        and edges[-1] == 0.4
-        and rates == {"ddpg_her": [[1.0, 0.0]] * 5, "ddpg_her_ranked": [[1.0, 1.0]] * 5}
-    )
-    args = {"task": "PandaPush-v3", "methods": ["ddpg_her", "ddpg_her_ranked"], "seeds": [0], "episodes": 4, "bins": 2}
-    data = {"commit": "abc1234", "edges": edges, "rates": rates, "runs": runs, "args": args}
-    path = tmp_path / "distance_probe.json"
-    path.write_text(json.dumps(data))
-    path.with_suffix(".png").write_bytes(b"png")
-    text = "\n".join(her_pages.distance_section(path, tmp_path))
-    assert "| `ddpg_her` | 5 | 100 % [100, 100] | 0 % [0, 0] | — |" in text
-    assert (
-        "| `ddpg_her_ranked` | 5 | 100 % [100, 100] | 100 % [100, 100] | `ddpg_her`: 0.50 (p = 1), 1.00 (p = 0.0"
-        in text
-    )
-    assert "--episodes 4 --bins 2` (commit `abc1234`)" in text and (tmp_path / "distance_probe.png").is_file()
-
-
-def test_the_speed_screens_and_the_critic_probe_pages_report_their_records(tmp_path: Path, monkeypatch) -> None:
-    import matplotlib.pyplot as plt
+def test_the_speed_screens_report_their_records(tmp_path: Path, monkeypatch) -> None:
     import page_kit
     import speed_pages
 
@@ -364,45 +305,21 @@ def test_the_speed_screens_and_the_critic_probe_pages_report_their_records(tmp_p
     for seed, successes in enumerate([[0.5, 0.96, 1.0], [0.2, 0.5, 0.97]]):
         record = _record("ranked", seed, successes, **stored)
         records.save((folder / f"ranked_seed{seed}.json"), record)
-    probe = {
-        "args": {"methods": ["original"], "seeds": [0, 1], "timesteps": 300, "episodes": 2},
-        "commit": "def5678",
-        "runs": [
-            {"method": "original", "seed": seed, "success_rate": rate, "q_mean": -0.4, "mc_mean": -0.5,
-             "q_error_abs": 0.1, "q_mc_correlation": 0.9, "action_gap": 0.01, "q_spread": 0.4, "gap_over_spread": 0.025}
-            for seed, rate in ((0, 1.0), (1, 0.5))
-        ],
-    }  # fmt: skip
-    (tmp_path / "probe.json").write_text(json.dumps(probe))
-    plt.figure().savefig(tmp_path / "probe.png")
-    import critic_probe
-
     for name, value in (("RESULTS", tmp_path), ("IMG", tmp_path / "img")):
         monkeypatch.setattr(page_kit, name, value)
     monkeypatch.setattr(speed_pages, "SPEED_RUNS", ["screen"])
-    monkeypatch.setattr(critic_probe, "RESULTS", tmp_path)
     (tmp_path / "img").mkdir()
     speed = "\n".join(speed_pages.speed_section())
     # 5 ms per step (train_s = steps / 200); both seeds reach 95 % (2,000 and 3,000 steps: median 2,500, 12 s); final
     # 100 % and 97 %.
     assert "| screen | `ranked` | [0, 1] | 5.0 | 2/2 | 2500 | 12 s | 98.5% ± 1.5% @ 3000 |" in speed
     assert "- `python benchmarks/ablation.py --name screen` at commit `abc1234`: 2 runs" in speed
-    critic = "\n".join(critic_probe.critic_probe_section("probe"))
-    assert "--seeds 0 1 --timesteps 300 --episodes 2 --name probe` (commit `def5678`)" in critic
-    assert (
-        "| `original` | [0, 1] | 75% | -0.40 | -0.50 | 0.10 | 0.90 | 0.0100 | 0.400 | 0.025 | — |" in critic
-    )  # medians
-    # A probe that measured saturation: per action dimension, the median over seeds.
-    for run, shares in zip(probe["runs"], ([0.0, 1.0], [0.5, 1.0]), strict=True):
-        run["saturation"] = shares
-    (tmp_path / "probe.json").write_text(json.dumps(probe))
-    critic = "\n".join(critic_probe.critic_probe_section("probe"))
-    assert "| 0.025 | 25% / 100% |" in critic and "](img/probe.png)" in critic  # report.py copies what a page shows
 
 
 def test_the_pages_reproduce_from_the_stored_records(tmp_path: Path, monkeypatch) -> None:
     """docs/benchmarks.md, its fragments and docs/generalization.md are what report.py makes of the records in
-    benchmarks/results/ as committed: no figure on them is typed by hand or left behind by a study that moved on."""
+    benchmarks/results/ as committed: no figure on them is typed by hand or left behind by a study that moved on.
+    The frozen diagnostics' sections are their stored fragments, with their figures."""
     import page_kit
     import report
     import robustness_page
@@ -416,6 +333,9 @@ def test_the_pages_reproduce_from_the_stored_records(tmp_path: Path, monkeypatch
     for fragment in sorted((tmp_path / "generated").glob("*.md")):
         assert fragment.read_text() == (docs / "generated" / fragment.name).read_text(), fragment.name
     assert (tmp_path / "generalization.md").read_text() == (docs / "generalization.md").read_text()
+    for name in ("critic_probe", "step_cost", "tune_scaling"):
+        assert (tmp_path / "img" / f"{name}.png").read_bytes() == (docs / "img" / f"{name}.png").read_bytes()
+    assert (tmp_path / "img" / "distance_probe.png").is_file()
 
 
 def test_the_tuning_study_page_reproduces_from_its_storage(tmp_path: Path) -> None:

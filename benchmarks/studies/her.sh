@@ -2,6 +2,8 @@
 # Issue #23, the paper's idea with HER: the exact commands behind docs/generalization.md's HER rows, in the order
 # they ran (2 cores, one run per core, each command resumable: finished runs are skipped). Run from the repo root.
 set -euo pipefail
+# critic_probe.py and distance_probe.py, closed diagnostics, are frozen at the tag diagnostics-frozen (issue #42): their
+# commands below run in a worktree of it (git worktree add ../frozen diagnostics-frozen).
 HER_METHODS="ddpg_her_hybrid_safe ddpg_her_hybrid_potential_safe ddpg_her_ranked ddpg_her_safe td3_her_ranked"
 PROBES="ddpg_her_r1_safe ddpg_her_r1_sparse_safe ddpg_her_r1_zone_safe ddpg_her_hybrid_tuned_safe"
 

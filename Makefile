@@ -42,8 +42,8 @@ docs: install
 	$(VENV)/bin/mkdocs build --strict --quiet --site-dir site
 
 bench: install
-	$(PY) benchmarks/env_throughput.py
-	$(PY) benchmarks/buffer_throughput.py
+	$(PY) -m benchmarks.measure env_throughput
+	$(PY) -m benchmarks.measure buffer_throughput
 
 clean:
 	rm -rf $(VENV) site build dist *.egg-info

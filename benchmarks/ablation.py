@@ -13,7 +13,7 @@ steps, the training episodes' limit); at the ``checkpoints`` (the Table 1 analog
 (``jobs.PRESETS``). Its curve is written to ``results/<name>/<method>_seed<seed>.json`` after every evaluation; a
 finished run is skipped when the command is run again. The runs go through Ray (``grid.py``: ``--workers`` at a
 time here, or ``--address`` of a cluster). Jobs are ordered seed by seed, so that all methods share the machine's
-load alike. ``benchmarks/report.py`` turns the results into docs/benchmarks.md.
+load alike. ``python -m benchmarks.pages`` turns the results into docs/benchmarks.md.
 ``<method>:<key>=<value>,...`` runs a method with other buffer kwargs or hyperparameters (the sweeps).
 """
 

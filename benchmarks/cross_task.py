@@ -10,7 +10,7 @@ FetchReach-v4 (MuJoCo) and Gymnasium's Pendulum-v1. Methods: DDPG and TD3, each 
 ``RewardRankedReplayBuffer``; on the goal-conditioned tasks also HER, and the hybrid reward with the paper's and
 the potential shaping, with and without HER (DDPG only: the paper's algorithm). Each run is tested every
 ``eval_every`` steps and, at the end, on ``final_episodes`` test episodes. Results land in
-``results/cross_task/<task>/<method>_seed<seed>.json``; ``python benchmarks/report.py`` writes
+``results/cross_task/<task>/<method>_seed<seed>.json``; ``python -m benchmarks.pages`` writes
 docs/generalization.md from them (IQM and bootstrap intervals).
 """
 

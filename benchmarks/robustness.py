@@ -2,7 +2,7 @@
 
     python benchmarks/robustness.py evaluate            # every kept model x every cell, resumable (a record per model)
     python benchmarks/robustness.py evaluate --study robustness_randomized
-    python benchmarks/robustness.py report              # docs/robustness.md and its figure from the records
+    python -m benchmarks.pages                          # docs/robustness.md's fragment and figure (pages/robustness_page.py)
 
 The models are trained by ``benchmarks/run.py --study robustness`` (``studies/robustness.sh``) on the nominal env and
 kept in ``results/<study>/runs/<run>/model.zip``. Each is tested on every cell of :data:`CELLS`: the nominal env, each
@@ -118,24 +118,19 @@ def jobs(study: str, episodes: int) -> list[dict[str, Any]]:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("command", choices=["evaluate", "report"])
+    parser.add_argument("command", choices=["evaluate"])
     parser.add_argument("--study", default="robustness", help="the training study whose kept models to play")
     parser.add_argument("--episodes", type=int, default=EPISODES, help="test episodes per model and cell")
     grid.add_arguments(parser)
     args = parser.parse_args(argv)
-    if args.command == "evaluate":
-        todo = jobs(args.study, args.episodes)
-        if not todo:
-            raise SystemExit(f"no kept model in {RESULTS / args.study}/runs: train the study first")
-        failed = grid.run_grid(
-            evaluate_model, todo, RESULTS / f"{args.study}_grid", args.address, args.workers, save=save_evaluation
-        )
-        if failed:
-            raise SystemExit(f"{failed} models failed; run the command again to retry them")
-    else:
-        import robustness_page
-
-        print(f"wrote {robustness_page.write()}")
+    todo = jobs(args.study, args.episodes)
+    if not todo:
+        raise SystemExit(f"no kept model in {RESULTS / args.study}/runs: train the study first")
+    failed = grid.run_grid(
+        evaluate_model, todo, RESULTS / f"{args.study}_grid", args.address, args.workers, save=save_evaluation
+    )
+    if failed:
+        raise SystemExit(f"{failed} models failed; run the command again to retry them")
 
 
 if __name__ == "__main__":

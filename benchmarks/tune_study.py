@@ -3,7 +3,6 @@
     python benchmarks/tune_study.py run --n-trials 25       # both studies side by side, resumable (one SQLite file)
     python benchmarks/tune_study.py heldout --top 3         # the best trials + references on 5 unseen seeds
     python benchmarks/tune_study.py sweep                   # the paper's one-at-a-time sweeps (Figs. 7-10)
-    python benchmarks/tune_study.py report                  # docs/tuning_study.md and results/tune_study/summary.json
 
 ``run`` starts the shipped ``python -m sb3_hybrid_ddpg tune`` once per sampler, one process each, on one storage:
 each trial trains ``--seeds-per-trial`` seeds (trial n: seeds 3n, 3n + 1, 3n + 2) and scores their mean test
@@ -11,8 +10,7 @@ success. Running it again continues both studies to ``--n-trials`` finished tria
 ``--top`` trials of the TPE study, the best random one, the tuned variant with the paper's constants, the paper's
 method as printed and DDPG + -d + ranked (the shipped default), side by side on seeds 1000-1004, which no trial saw
 (grid.py, 1,000 test episodes at the end). ``sweep`` runs ``tune --sweep`` (two workers on one grid) on the paper's
-method. ``report`` writes the page with Optuna's optimisation history and parameter importances, the best score so
-far of both samplers, the held-out table with the goal check and the sweeps.
+method. ``python -m benchmarks.pages`` writes the page (``pages/tune_study_page.py``).
 """
 
 from __future__ import annotations
@@ -35,7 +33,6 @@ import grid
 from common import RESULTS, run_metadata
 
 FOLDER = RESULTS / "tune_study"
-DOCS = Path(__file__).resolve().parents[1] / "docs"
 SAMPLERS = ("tpe", "random")
 HELD_OUT_SEEDS = [1000, 1001, 1002, 1003, 1004]
 
@@ -172,16 +169,9 @@ TABLE_1_READINGS = {
 PAPER_TABLE_1 = (0.4376, 0.6134, 0.7096, 0.9127)
 
 
-def report(args: argparse.Namespace) -> None:
-    """docs/tuning_study.md and results/tune_study/summary.json (:func:`tune_study_page.write`)."""
-    import tune_study_page  # the page imports this module's constants
-
-    tune_study_page.write(args)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("step", choices=["run", "heldout", "sweep", "report"])
+    parser.add_argument("step", choices=["run", "heldout", "sweep"])
     parser.add_argument("--n-trials", type=int, default=25, help="finished trials per study")
     parser.add_argument("--seeds-per-trial", type=int, default=3)
     parser.add_argument("--timesteps", type=int, default=15000, help="env steps per seed")
@@ -192,11 +182,10 @@ def main() -> None:
     parser.add_argument("--heldout-episodes", type=int, default=1000, help="test episodes at the held-out checkpoints")
     parser.add_argument("--hyperparams", help="JSON overrides of the YAML entry (smoke runs)")
     parser.add_argument("--folder", default=str(FOLDER))
-    parser.add_argument("--page", default=str(DOCS / "tuning_study.md"), help="the page report writes")
     grid.add_arguments(parser)
     args = parser.parse_args()
     args.storage = f"sqlite:///{Path(args.folder).resolve() / 'tune.db'}"
-    {"run": run, "heldout": heldout, "sweep": sweep, "report": report}[args.step](args)
+    {"run": run, "heldout": heldout, "sweep": sweep}[args.step](args)
 
 
 if __name__ == "__main__":

@@ -61,7 +61,7 @@ class BandedSelect:
 
     Between two re-rankings at most ``rerank_fraction`` of the transitions changed, so the answer's rank moved by at
     most that much: partitioning the few values in the band is exact and touches fewer values than partitioning all
-    of them (benchmarks/buffer_throughput.py measures the whole sample, not this part alone).
+    of them (benchmarks/measure/buffer_throughput.py measures the whole sample, not this part alone).
     """
 
     def __init__(self) -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
-sys.path.insert(0, str(BENCHMARKS))
+sys.path[:0] = [str(BENCHMARKS / "pages"), str(BENCHMARKS / "measure"), str(BENCHMARKS)]  # the three wings
 
 import records  # noqa: E402
 
@@ -130,8 +130,8 @@ def test_the_ablation_page_reports_the_records_and_their_commands(tmp_path: Path
 
 
 def test_the_matched_comparison_reports_steps_seconds_and_the_goals(tmp_path: Path, monkeypatch) -> None:
+    import benchmarks_page
     import page_kit
-    import report
     import speed_pages
 
     folder = tmp_path / "matched"
@@ -164,7 +164,7 @@ def test_the_matched_comparison_reports_steps_seconds_and_the_goals(tmp_path: Pa
     assert "- `python benchmarks/ablation.py --name matched` at commit `abc1234`: 12 runs" in text
     assert (tmp_path / "matched.png").is_file()
     assert [row[2] for row in summary] == ["Against the strongest peer (matched)"] * 2
-    report.write_fragments(speed_pages.matched_section([], "matched"))  # the body, for a page that includes it
+    benchmarks_page.write_fragments(speed_pages.matched_section([], "matched"))  # the body, for a page that includes it
     fragment = (tmp_path / "generated" / "matched.md").read_text()
     assert fragment.strip() in text and not fragment.startswith("#")
 
@@ -317,42 +317,30 @@ def test_the_speed_screens_report_their_records(tmp_path: Path, monkeypatch) -> 
 
 
 def test_the_pages_reproduce_from_the_stored_records(tmp_path: Path, monkeypatch) -> None:
-    """docs/benchmarks.md, its fragments and docs/generalization.md are what report.py makes of the records in
+    """Every generated page and fragment of docs/ is what ``python -m benchmarks.pages`` makes of the records in
     benchmarks/results/ as committed: no figure on them is typed by hand or left behind by a study that moved on.
     The frozen diagnostics' sections are their stored fragments, with their figures."""
+    import runpy
+
     import page_kit
-    import report
     import robustness_page
 
     docs = BENCHMARKS.parent / "docs"
     monkeypatch.setattr(page_kit, "DOCS", tmp_path)
-    monkeypatch.setattr(robustness_page, "DOCS", tmp_path / "elsewhere")  # report.py passes its own folder
+    monkeypatch.setattr(robustness_page, "DOCS", tmp_path / "elsewhere")  # the door passes its own folder
     monkeypatch.setattr(page_kit, "IMG", tmp_path / "img")
-    report.main()
-    assert (tmp_path / "benchmarks.md").read_text() == (docs / "benchmarks.md").read_text()
-    for fragment in sorted((tmp_path / "generated").glob("*.md")):
+    runpy.run_path(str(BENCHMARKS / "pages" / "__main__.py"), run_name="door")["main"]()
+    for page in ("benchmarks.md", "generalization.md", "tuning_study.md"):
+        assert (tmp_path / page).read_text() == (docs / page).read_text(), page
+    written = sorted((tmp_path / "generated").glob("*.md"))
+    assert {"dependencies.md", "robustness.md", "actor_latency.md", "speed_matched.md"} <= {f.name for f in written}
+    for fragment in written:
         assert fragment.read_text() == (docs / "generated" / fragment.name).read_text(), fragment.name
-    assert (tmp_path / "generalization.md").read_text() == (docs / "generalization.md").read_text()
     for name in ("critic_probe", "step_cost", "tune_scaling"):
         assert (tmp_path / "img" / f"{name}.png").read_bytes() == (docs / "img" / f"{name}.png").read_bytes()
-    assert (tmp_path / "img" / "distance_probe.png").is_file()
-
-
-def test_the_tuning_study_page_reproduces_from_its_storage(tmp_path: Path) -> None:
-    """docs/tuning_study.md is what ``tune_study.py report`` makes of the stored Optuna storage and held-out runs (on a
-    copy: the report also writes the study's summary.json)."""
-    import argparse
-    import shutil
-
-    import tune_study
-
-    folder = shutil.copytree(tune_study.FOLDER, tmp_path / "tune_study")
-    page = tmp_path / "docs" / "tuning_study.md"
-    page.parent.mkdir()
-    args = argparse.Namespace(folder=str(folder), page=str(page), storage=f"sqlite:///{folder / 'tune.db'}")
-    tune_study.report(args)
-    assert page.read_text() == (BENCHMARKS.parent / "docs" / "tuning_study.md").read_text()
-    assert (page.parent / "img" / "tuning_tpe_vs_random.png").is_file()
+    assert (tmp_path / "img" / "distance_probe.png").is_file() and (
+        tmp_path / "img" / "tuning_tpe_vs_random.png"
+    ).is_file()
 
 
 def test_a_record_is_dirty_for_uncommitted_code_not_for_what_studies_write(tmp_path: Path) -> None:
@@ -816,3 +804,14 @@ def test_the_her_buffer_cost_answer_is_judged_by_the_median_ratio(tmp_path, monk
         text = "\n".join(her_throughput.her_throughput_section(answers))
         assert f"EpisodeRankedHerReplayBuffer {ratio:.2f} ms per step" in text
         assert answers[0][1] == f"{said}: {ratio:.2f}\u00d7 ({ratio - 0.01:.2f}\u2013{ratio:.2f})"
+
+
+def test_the_measure_door_names_its_measurements_and_runs_one() -> None:
+    import subprocess
+
+    door = [sys.executable, "-m", "benchmarks.measure"]
+    root = BENCHMARKS.parent
+    refused = subprocess.run([*door, "no_such"], cwd=root, capture_output=True, text=True)
+    assert refused.returncode == 1 and "NAME one of: actor_latency, buffer_throughput" in refused.stderr
+    shown = subprocess.run([*door, "env_throughput", "--help"], cwd=root, capture_output=True, text=True)
+    assert shown.returncode == 0 and shown.stdout.startswith("usage: benchmarks.measure env_throughput [-h]")

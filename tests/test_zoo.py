@@ -198,7 +198,7 @@ def test_tune_reward_shapes_with_the_gamma_the_trial_trains_with(monkeypatch):
 def test_the_hold_entry_is_the_robustness_studys_method_and_trains(tmp_path):
     """hyperparams/ddpg_kuka_hold.yml is what the robustness study trains as HOLD_METHOD (issue #44), and rl-zoo3
     trains it with its normalisation (vecnormalize.pkl beside the model, as export reads it)."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
+    sys.path[:0] = [str(ROOT / "benchmarks" / "pages"), str(ROOT / "benchmarks")]
     import jobs
     import robustness_page
 

@@ -80,8 +80,8 @@ python benchmarks/run.py --task KukaReachPrecise --methods ddpg_her_ranked:fract
 python benchmarks/run.py --task PandaPush-v3 --methods ddpg_her_ranked:score=progress --seeds 10 11 --workers 2
 
 # Costs: one add + sample(256) at 1e6 stored transitions against SB3's HerReplayBuffer, interleaved.
-python benchmarks/her_throughput.py
-python benchmarks/report.py
+python -m benchmarks.measure her_throughput
+python -m benchmarks.pages
 
 # Energy-based prioritization's quantity (Zhao & Tresp 2018) as the score: episodes ranked by how far the object moved,
 # towards any goal (HER relabels with where it went); a two-seed pilot as the progress score had.
@@ -95,7 +95,7 @@ python benchmarks/run.py --task KukaReachGoal-v0 --workers 2
 # the two DDPG arms and the two score pilots that kept its model, on the same 200 test starts, success by start distance.
 python benchmarks/distance_probe.py --task PandaPush-v3 --episodes 200 \
   --methods ddpg_her ddpg_her_ranked ddpg_her_ranked:score=progress ddpg_her_ranked:score=movement
-python benchmarks/report.py
+python -m benchmarks.pages
 
 # Sixteenth session: the last ranked pushing seeds, the distance probe over them (the commands above), the Kuka goal
 # reach's non-regression row (above). DDPG + ranked HER collapsed there on some seeds (docs/generalization.md), as on
@@ -104,14 +104,14 @@ python benchmarks/run.py --task KukaReachGoal-v0 --methods ddpg_her_ranked:fract
 # Next: the precise reach's 5-seed arms (resumable; seed by seed).
 python benchmarks/run.py --task KukaReachPrecise --methods td3_her td3_her_ranked ddpg_her_safe \
   --seeds 10 11 12 13 14 --workers 2
-python benchmarks/report.py
+python -m benchmarks.pages
 
 # Seventeenth session: EpisodeRankedHerReplayBuffer counts its fractions in transitions by default now (the studies'
 # *_her_ranked methods stay pinned to episodes, benchmarks/tasks.py). The new default on the two public reach tasks'
 # non-regression rows, 5 seeds each, and its cost against SB3's buffer.
 python benchmarks/run.py --task PandaReach-v3 FetchReach-v4 --methods ddpg_her_ranked:fractions_of=transitions \
   --workers 2
-python benchmarks/her_throughput.py
+python -m benchmarks.measure her_throughput
 # TD3 + ranked HER (counted in episodes) helped on the precise reach (docs/generalization.md): the new default with TD3.
 python benchmarks/run.py --task KukaReachPrecise --methods td3_her_ranked:fractions_of=transitions \
   --seeds 10 11 12 13 14 --workers 2
@@ -126,4 +126,4 @@ python benchmarks/distance_probe.py --task PandaPush-v3 --episodes 200 --methods
   ddpg_her_ranked:score=progress ddpg_her_ranked:score=movement td3_her td3_her_ranked ddpg_her_hybrid_tuned_safe
 # The dense reach's HER rows never run there (episode-ranked HER, DDPG and TD3, and the HER-safe success), 5 seeds.
 python benchmarks/run.py --task PandaReachDense-v3 --workers 2
-python benchmarks/report.py
+python -m benchmarks.pages

@@ -29,4 +29,4 @@ python benchmarks/run.py --study robustness $PROTOCOL --seeds 15 16 17 18 19 --w
 
 # Every kept model on the perturbation grid (one record per model), then the page.
 python benchmarks/robustness.py evaluate --workers 2
-python benchmarks/robustness.py report
+python -m benchmarks.pages

@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # Issue #43's learning check: SBX's TD3 with the package's parts beside SB3's TD3 (SBX's DDPG has no Dict policy),
 # identical settings and seeds, each task's protocol (tasks.py). Run from the repo root; resumable (finished runs
-# are skipped). Then: cd benchmarks && python report.py.
+# are skipped). Then: python -m benchmarks.pages.
 set -euo pipefail
 # 1. PandaReach-v3 (5k steps, about 2 minutes a run), 5 seeds.
 python benchmarks/run.py --task PandaReach-v3 --study sbx --seeds 0 1 2 3 4 --workers 2 \
   --methods td3_her td3_her:backend=sbx td3_her_ranked td3_her_ranked:backend=sbx
-# 1b. The lever of benchmarks/step_profile.py: SBX with 16 env steps per call (train_freq = gradient_steps = 16: the
+# 1b. The lever of benchmarks/measure/step_profile.py: SBX with 16 env steps per call (train_freq = gradient_steps = 16: the
 #     same updates per env step, in bursts), against SB3 as the studies run it.
 python benchmarks/run.py --task PandaReach-v3 --study sbx --seeds 0 1 2 3 4 --workers 2 \
   --methods td3_her_ranked:backend=sbx,train_freq=16,gradient_steps=16

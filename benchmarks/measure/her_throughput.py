@@ -1,6 +1,6 @@
 """EpisodeRankedHerReplayBuffer vs SB3's HerReplayBuffer: the cost of one add + one sample(256), interleaved.
 
-    python benchmarks/her_throughput.py [--size 1000000] [--blocks 20] [--block 500] [--repeats 3]
+    python -m benchmarks.measure her_throughput [--size 1000000] [--blocks 20] [--block 500] [--repeats 3]
 
 Both buffers start full (and wrapped) with ``--size`` transitions of 50-step episodes of a pushing-sized goal
 env (observation 18, goals 3, action 4, panda-gym's PandaPush-v3), with random episode scores, then run the
@@ -138,7 +138,7 @@ def her_throughput_section(answers: Summary) -> list[str]:
     return [
         "## The episode-ranked HER buffer's cost (her_throughput)",
         "",
-        f"`python benchmarks/her_throughput.py --size {data['size']} --blocks {data['blocks']} --block {data['block']} "
+        f"`python -m benchmarks.measure her_throughput --size {data['size']} --blocks {data['blocks']} --block {data['block']} "
         f"--repeats {data['repeats']}` (commit `{data['commit']}`{' with uncommitted edits' * data['dirty']}): one "
         "`add` and one `sample(256)` per step of "
         f"{EPISODE}-step episodes, {data['size']:,} stored, the two buffers interleaved in a random order per block; "

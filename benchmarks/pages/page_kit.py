@@ -17,7 +17,7 @@ from sb3_hybrid_ddpg.trials import convergence_episode
 from common import RESULTS
 from grid import stored_hyperparams
 
-DOCS = Path(__file__).resolve().parents[1] / "docs"
+DOCS = Path(__file__).resolve().parents[2] / "docs"
 IMG = DOCS / "img"
 
 #: Episodes per moving window: the paper's 100-episode averages (Figs. 11, 14 and its convergence rule).

@@ -138,7 +138,7 @@ def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
     return [
         f"## Ablation ({name})",
         "",
-        f"{command}, then `python benchmarks/report.py` (meta.json: commit `{meta['commit']}`, "
+        f"{command}, then `python -m benchmarks.pages` (meta.json: commit `{meta['commit']}`, "
         f"{meta['machine']['cpus']} CPUs, stable-baselines3 {meta['versions']['stable-baselines3']}, "
         f"torch {meta['versions']['torch']}).",
         "",
@@ -267,7 +267,7 @@ def terms_section(name: str = "terms5") -> list[str]:
             f"`benchmarks/results/{name}/meta.json`"
         )
         + " (variant `hybrid` / `hybrid_potential`: SB3's buffer, `paper` / `potential`: the ranked buffer; `td3_`: "
-        f"TD3), then `python benchmarks/report.py` (commit `{meta['commit']}`, {meta['machine']['cpus']} CPUs).",
+        f"TD3), then `python -m benchmarks.pages` (commit `{meta['commit']}`, {meta['machine']['cpus']} CPUs).",
         "",
         f"{algo.upper()}, `hyperparams/{algo}.yml`'s KukaReach-v0 entry (overrides in the method), the paper's "
         "constants, γ for the algorithm and the potential shaping alike; test success at "

@@ -1,7 +1,7 @@
 """Where an env step of HER training goes (issue #43): env, acting, the buffer's add and sample, the gradient step and
 the rest of the Python loop, per algorithm x backend (SB3, SBX) x buffer, on PandaPush-v3 with the studies' settings.
 
-    python benchmarks/step_profile.py [--steps 1500] [--repeats 3] [--configs td3/sb3/her td3/sbx/ranked ...]
+    python -m benchmarks.measure step_profile [--steps 1500] [--repeats 3] [--configs td3/sb3/her td3/sbx/ranked ...]
 
 A config is ``ALGO/BACKEND/BUFFER[/TRAIN_FREQ]``: BUFFER ``her`` is SB3's ``HerReplayBuffer`` (the study's ``*_her``
 methods), ``ranked`` the ``EpisodeRankedHerReplayBuffer``; TRAIN_FREQ n trains every n env steps with n gradient
@@ -177,7 +177,9 @@ def main(argv: list[str] | None = None) -> None:
     axis.set_xlabel(f"ms per env step on {ENV_ID} (median of {args.repeats} repeats)")
     axis.legend(ncol=len(PARTS), loc="lower center", bbox_to_anchor=(0.5, 1.0), frameon=False)
     data = {
-        "command": " ".join([os.path.basename(sys.argv[0]), *(argv if argv is not None else sys.argv[1:])]),
+        "command": " ".join(
+            ["python -m benchmarks.measure step_profile", *(argv if argv is not None else sys.argv[1:])]
+        ),
         "env_id": ENV_ID,
         "steps": args.steps,
         "repeats": args.repeats,
@@ -219,7 +221,7 @@ def step_profile_section(answers: Summary) -> list[str]:
     return [
         "## Where a HER step goes (step_profile)",
         "",
-        f"`python benchmarks/{data['command']}` (commit `{data['commit']}`{' with uncommitted edits' * data['dirty']}, "
+        f"`{data['command']}` (commit `{data['commit']}`{' with uncommitted edits' * data['dirty']}, "
         f"{data['machine']['cpus']} CPUs, "
         f"1-minute load average {min(data['load_average']):.1f}–{max(data['load_average']):.1f}): ms per env step, "
         f"medians of {data['repeats']} repeats of {data['steps']} steps; *floor*: the gradient step's matrix products "

@@ -57,7 +57,7 @@ def speed_section() -> list[str]:
     return [
         "## Training speed (screens)",
         "",
-        "The screens of `benchmarks/studies/speed.sh`, then `python benchmarks/report.py`; method syntax: "
+        "The screens of `benchmarks/studies/speed.sh`, then `python -m benchmarks.pages`; method syntax: "
         "`ranked:net_arch=64x64,learning_rate=0.001` overrides the YAML entry. Training wall-clock leaves the test "
         "episodes out; the methods of one study ran two at a time, seed by seed, with other work on the 2 cores: "
         "compare wall-clock only within a study, with ms per step for the load each saw. Steps and wall-clock to "
@@ -242,7 +242,7 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
     records = [r for rs in runs.values() for r in rs]
     config = records[0]["config"]
     body = [
-        f"The `{name}` command of `benchmarks/studies/speed.sh`, then `python benchmarks/report.py`. {budget:,} env steps, "
+        f"The `{name}` command of `benchmarks/studies/speed.sh`, then `python -m benchmarks.pages`. {budget:,} env steps, "
         f"{config['eval_episodes']} deterministic test episodes every {config['eval_every']} steps "
         f"({config['checkpoint_episodes']} at the checkpoints and at the end), held-out seeds "
         f"{sorted({r['seed'] for r in records})}, all arms two at a time seed by seed on the same machine. Training "

@@ -1,7 +1,7 @@
 """Single-process env steps/s with random actions: KukaReach-v0 and the other arms (FrankaReach-v0, XArm6Reach-v0)
 vs panda-gym PandaReach-v3, interleaved.
 
-    python benchmarks/env_throughput.py [--steps 3000] [--repeats 7]
+    python -m benchmarks.measure env_throughput [--steps 3000] [--repeats 7]
 
 Each repeat times every env back to back (the order turns each repeat), so machine noise hits them alike;
 the figure is the median over repeats of each arm's per-repeat ratio to PandaReach-v3. The raw ``stepSimulation`` rate of the
@@ -105,7 +105,7 @@ def env_section(answers: Summary) -> list[str]:
     return [
         "## Env throughput",
         "",
-        "`python benchmarks/env_throughput.py` — single process, random actions, "
+        "`python -m benchmarks.measure env_throughput` — single process, random actions, "
         f"{data['steps']} steps per env and repeat, {len(data['repeats'])} interleaved repeats (commit `{data['commit']}`, "
         f"{data['machine']['cpus']} CPUs, pybullet {data['versions']['pybullet']}, panda-gym {data['versions']['panda-gym']}).",
         "",

@@ -1,6 +1,6 @@
 """``make train``'s wall time at this commit against another (issue #44: "make train no slower than now").
 
-    python benchmarks/train_speed.py --against c15a450 [--timesteps 5000] [--repeats 5]
+    python -m benchmarks.measure train_speed --against c15a450 [--timesteps 5000] [--repeats 5]
 
 Each repeat runs ``python -m sb3_hybrid_ddpg train`` (the shipped KukaReach-v0 entry, seed 0, one thread) once in
 this checkout and once in a ``git worktree`` of REF, in alternating order, so that machine noise hits both alike;
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> None:
     path = save(
         "train_speed",
         {
-            "command": " ".join(["python", "benchmarks/train_speed.py", *(argv or sys.argv[1:])]),
+            "command": " ".join(["python -m benchmarks.measure train_speed", *(argv or sys.argv[1:])]),
             "against": args.against,
             "timesteps": args.timesteps,
             "repeats": args.repeats,

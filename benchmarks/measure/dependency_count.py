@@ -1,12 +1,13 @@
 """How many distributions ``pip install`` resolves for this package's core and extras, against SB3's own.
 
-    python benchmarks/dependency_count.py [--ref HEAD] [--ref 3f807b3]
+    python -m benchmarks.measure dependency_count [--ref HEAD] [--ref 3f807b3]
 
 For each git ref, the wheel is built from that commit (``git archive``), then ``pip install --dry-run --report``
 resolves it, and each extra, into an empty virtual environment from the package index, as ``pip install
 sb3-hybrid-ddpg`` would; ``stable-baselines3`` of the same index is the reference. torch's GPU libraries
 (``nvidia-*``, ``cuda-*``, ``triton``, which a CPU build of torch does not pull) are counted apart. Writes
-``results/dependency_count.json`` and the table ``docs/generated/dependencies.md`` that docs/install.md includes.
+``results/dependency_count.json``; its table (:func:`dependency_section`) is ``docs/generated/dependencies.md``, which
+docs/install.md includes.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from pathlib import Path
 
 from common import RESULTS, run_metadata
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 GPU_PREFIXES = ("nvidia", "cuda", "triton")
 EXTRAS = ["", "[extra]", "[tune]", "[zoo]", "[bench]"]
 
@@ -78,16 +79,25 @@ def main() -> None:
                 f"{name}{extra}: {count['all']} distributions, {count['without_gpu_libraries']} without torch's GPU libraries"
             )
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "dependency_count.json").write_text(json.dumps({**run_metadata(), "counts": counts}, indent=2) + "\n")
+    record = {**run_metadata(), "refs": refs, "counts": counts}
+    (RESULTS / "dependency_count.json").write_text(json.dumps(record, indent=2) + "\n")
+    print(f"wrote {RESULTS / 'dependency_count.json'}")
+
+
+def dependency_section() -> list[str]:
+    """docs/generated/dependencies.md (``python -m benchmarks.pages``): the counts of the stored record."""
+    data = json.loads((RESULTS / "dependency_count.json").read_text())
     rows = ["| what `pip install` resolves | distributions | without torch's GPU libraries |", "| --- | --- | --- |"]
-    for name, by_extra in counts.items():
+    for name, by_extra in data["counts"].items():
         for extra, count in by_extra.items():
             rows.append(f"| `{name}{extra}` | {count['all']} | {count['without_gpu_libraries']} |")
-    generated = ROOT / "docs" / "generated"
-    generated.mkdir(exist_ok=True)
-    note = f"Measured by `python benchmarks/dependency_count.py {' '.join(f'--ref {r}' for r in refs)}` at commit {run_metadata()['commit']}."
-    (generated / "dependencies.md").write_text("\n".join([*rows, "", note]) + "\n")
-    print(f"wrote {RESULTS / 'dependency_count.json'} and {generated / 'dependencies.md'}")
+    refs = " ".join(f"--ref {r}" for r in data["refs"])
+    return [
+        *rows,
+        "",
+        f"Measured by `python -m benchmarks.measure dependency_count {refs}` at commit {data['commit']}.",
+        "",
+    ]
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """One actor call on one CPU thread: the exported ONNX actor on onnxruntime against torch, p50 / p99 (issue #44).
 
-    python benchmarks/actor_latency.py            # the shipped entry's [64, 64] actor and a [256, 256] one
+    python -m benchmarks.measure actor_latency            # the shipped entry's [64, 64] actor and a [256, 256] one
 
 Per network: SB3's ``model.predict(obs, deterministic=True)`` (what a Python controller calls), the torch actor's
 forward alone under ``no_grad``, and onnxruntime's session on the exported graph (``OnnxPolicy``), each on one
@@ -12,15 +12,12 @@ calls and the median over repeats of their p99 ratio. Saves results/actor_latenc
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import save
 

@@ -1,7 +1,7 @@
 """PrioritizedReplayBuffer vs SB3's ReplayBuffer (and the ranked buffer): the cost of a training step's buffer work,
 interleaved in one run (issue #40's bar: PER's add + sample(256) + priority update <= 1.5x SB3's add + sample).
 
-    python benchmarks/per_throughput.py [--steps 12000] [--block 1000] [--warmup 200] [--repeats 3]
+    python -m benchmarks.measure per_throughput [--steps 12000] [--block 1000] [--warmup 200] [--repeats 3]
 
 The buffers start full (and wrapped) at 1e5 and 1e6 transitions (obs dim 20, action dim 7, n_envs 1 and 4: the
 buffers of ``buffer_throughput.py``), the prioritized one with a random priority per transition. Each step is what
@@ -141,7 +141,7 @@ def per_section(answers: Summary) -> list[str]:
     lines = [
         "## Prioritized replay's cost (per_throughput)",
         "",
-        f"`python benchmarks/per_throughput.py --steps {data['steps']} --repeats {data['repeats']}` (commit "
+        f"`python -m benchmarks.measure per_throughput --steps {data['steps']} --repeats {data['repeats']}` (commit "
         f"`{data['commit']}`): per step one `add`, one `sample({data['batch_size']})` and, for PER, the batch's "
         "priority update; CPU time of the process, medians over blocks, ratios medians over the repeats (range).",
         "",

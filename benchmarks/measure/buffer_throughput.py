@@ -1,6 +1,6 @@
 """RewardRankedReplayBuffer vs SB3's ReplayBuffer: add/sample cost and memory, interleaved in one run.
 
-    python benchmarks/buffer_throughput.py [--steps 24000] [--block 1000] [--warmup 200] [--repeats 3]
+    python -m benchmarks.measure buffer_throughput [--steps 24000] [--block 1000] [--warmup 200] [--repeats 3]
 
 The buffers start full (and wrapped) at 1e5 and 1e6 transitions (obs dim 20, action dim 7), with
 n_envs 1 and 4, then run the realistic schedule of one ``add`` + one ``sample(256)`` per step, in
@@ -187,7 +187,7 @@ def measure(
 def reference_buffer(ref: str) -> type:
     """``RewardRankedReplayBuffer`` as the package was at git ``ref``: its tree, extracted under another package name
     (so that it imports its own modules, not today's), imported beside today's."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     commit = subprocess.run(["git", "rev-parse", "--short", ref], cwd=root, capture_output=True, text=True, check=True)
     name = f"sb3_hybrid_ddpg_at_{commit.stdout.strip()}"
     folder = Path(tempfile.mkdtemp())
@@ -292,7 +292,7 @@ def buffer_section(answers: Summary) -> list[str]:
     lines = [
         "## Replay buffer",
         "",
-        f"`python benchmarks/buffer_throughput.py` — one `add` + one `sample({data['batch_size']})` per step, "
+        f"`python -m benchmarks.measure buffer_throughput` — one `add` + one `sample({data['batch_size']})` per step, "
         f"{data['steps']} steps per buffer in blocks of {data['block']} after {data.get('warmup', 0)} untimed "
         "steps each, medians over blocks; "
         f"{data.get('repeats', 1)} repeat(s) of the whole measurement: medians over them, their range in brackets "
@@ -357,7 +357,7 @@ def buffer_section(answers: Summary) -> list[str]:
     for path in sorted(RESULTS.glob("buffer_throughput_against_*.json")):  # a change to the buffer, before/after
         other = json.loads(path.read_text())
         lines += [
-            f"Against commit `{other['against']}`: `python benchmarks/buffer_throughput.py --against {other['against']} "
+            f"Against commit `{other['against']}`: `python -m benchmarks.measure buffer_throughput --against {other['against']} "
             f"--repeats {other['repeats']}` (commit `{other['commit']}`): this commit's ranked buffer / that commit's, "
             "interleaved with the others in one run; the twin control reads what identical code does.",
             "",

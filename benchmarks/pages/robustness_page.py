@@ -15,12 +15,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from page_kit import DOCS
 from records import load_evaluation
 from robustness import CELLS, FACTORS, RADII
 
 from common import RESULTS, compare, iqm_ci, provenance, verdict
 
-DOCS = Path(__file__).resolve().parents[1] / "docs"
 BASELINE = "original"
 #: The shipped reach-and-hold entry (hyperparams/ddpg_kuka_hold.yml, as the study's method) and issue #44's goal for
 #: it, over every held-out test episode of every seed: held 1 s within 2 cm under the realistic setting, the median
@@ -187,7 +187,7 @@ def latency_lines(name: str = "actor_latency") -> list[str]:
     """The actor-latency table: p50 / p99 of one call per network and way, and onnxruntime's p99 over torch's."""
     path = RESULTS / f"{name}.json"
     if not path.is_file():
-        return ["Not measured yet: `python benchmarks/actor_latency.py`."]
+        return ["Not measured yet: `python -m benchmarks.measure actor_latency`."]
     data = json.loads(path.read_text())
     ways = {"sb3_predict": "SB3 predict", "torch_forward": "torch actor forward", "onnxruntime": "onnxruntime"}
     lines = [

@@ -1,0 +1,36 @@
+"""Every generated page of docs/ and its figures, from the stored records: ``python -m benchmarks.pages``
+
+The pages wing's one door: no study or measurement writes a page. It writes docs/benchmarks.md and its fragments
+(``benchmarks_page``: the training studies' sections, and each measurement's section from beside its script in
+``benchmarks/measure/``), docs/generalization.md (``generalization``), the robustness and actor-latency fragments
+(``robustness_page``), docs/tuning_study.md from the tuning study's Optuna storage (``tune_study_page``) and the
+dependency count's fragment. Nothing on them is typed by hand: every number comes from ``benchmarks/results/``.
+"""
+
+import sys
+from pathlib import Path
+
+WINGS = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(WINGS / "pages"), str(WINGS / "measure"), str(WINGS)]  # the wings import each other by name
+
+
+def main() -> None:
+    import benchmarks_page
+    import page_kit
+    import robustness_page
+    import tune_study_page
+    from dependency_count import dependency_section
+
+    import generalization
+
+    benchmarks_page.write()
+    print(f"wrote {generalization.write(page_kit.RESULTS / 'cross_task', page_kit.DOCS / 'generalization.md')}")
+    print(f"wrote {robustness_page.write(docs=page_kit.DOCS)}")
+    print(f"wrote {tune_study_page.write(page=page_kit.DOCS / 'tuning_study.md')}")
+    fragment = page_kit.DOCS / "generated" / "dependencies.md"
+    fragment.write_text("\n".join(dependency_section()))
+    print(f"wrote {fragment}")
+
+
+if __name__ == "__main__":
+    main()

@@ -330,12 +330,14 @@ def test_the_pages_reproduce_from_the_stored_records(tmp_path: Path, monkeypatch
     monkeypatch.setattr(robustness_page, "DOCS", tmp_path / "elsewhere")  # the door passes its own folder
     monkeypatch.setattr(page_kit, "IMG", tmp_path / "img")
     runpy.run_path(str(BENCHMARKS / "pages" / "__main__.py"), run_name="door")["main"]()
-    for page in ("benchmarks.md", "generalization.md", "tuning_study.md"):
+    for page in ("benchmarks.md", "generalization.md"):
         assert (tmp_path / page).read_text() == (docs / page).read_text(), page
     written = sorted((tmp_path / "generated").glob("*.md"))
-    assert {"dependencies.md", "robustness.md", "actor_latency.md", "speed_matched.md"} <= {f.name for f in written}
+    assert {"dependencies.md", "robustness.md", "tuning_answers.md", "speed_matched.md"} <= {f.name for f in written}
     for fragment in written:
         assert fragment.read_text() == (docs / "generated" / fragment.name).read_text(), fragment.name
+    tuning = (docs / "tuning_study.md").read_text()  # hand-written: it includes every fragment of the study
+    assert all(f'--8<-- "generated/{f.name}"' in tuning for f in written if f.name.startswith("tuning_"))
     for name in ("critic_probe", "step_cost", "tune_scaling"):
         assert (tmp_path / "img" / f"{name}.png").read_bytes() == (docs / "img" / f"{name}.png").read_bytes()
     assert (tmp_path / "img" / "distance_probe.png").is_file() and (
@@ -815,3 +817,19 @@ def test_the_measure_door_names_its_measurements_and_runs_one() -> None:
     assert refused.returncode == 1 and "NAME one of: actor_latency, buffer_throughput" in refused.stderr
     shown = subprocess.run([*door, "env_throughput", "--help"], cwd=root, capture_output=True, text=True)
     assert shown.returncode == 0 and shown.stdout.startswith("usage: benchmarks.measure env_throughput [-h]")
+
+
+def test_the_tuning_study_answers_are_read_from_its_sections() -> None:
+    import tune_study_page
+
+    def held(mean: float, goal_met: bool = False) -> dict:
+        return {"label": f"m{mean}", "mean": mean, "goal_met": goal_met}
+
+    studies = {"tpe_vs_random": {"probability_of_improvement": 0.2, "p": 0.01}}
+    # The dense reading's order holds (0.1 < 0.2 < 0.3 < 0.4), the sparse one's does not.
+    heldout = {"original": held(0.1), "hybrid": held(0.2), "ranked": held(0.3), "paper": held(0.4, goal_met=True)}
+    heldout |= {"original:reward_type=sparse": held(0.5), "ranked:reward_type=sparse": held(0.6), "t": held(1, True)}
+    rows = tune_study_page.answers(studies, heldout)[2:-1]
+    assert "| no: random search did better (P = 0.20, p = 0.010) |" in rows[0]
+    assert "| yes: m0.4, m1 |" in rows[1] and "| for dense -d only |" in rows[2]
+    assert len(tune_study_page.answers({}, {})) == 3  # the header alone: nothing run

@@ -20,7 +20,7 @@ from sb3_hybrid_ddpg.trials import SWEEP_VALUES
 from sb3_hybrid_ddpg.tuning import TPE_STARTUP_TRIALS, plot_sweep
 from sb3_hybrid_ddpg.wrappers import PRESETS
 
-from common import ALPHA, compare, iqm_ci
+from common import ALPHA, compare, iqm_ci, verdict
 from tune_study import FOLDER, HELD_OUT_SEEDS, PAPER_TABLE_1, SAMPLERS, TABLE_1_METHODS, TABLE_1_READINGS
 
 
@@ -73,10 +73,10 @@ def study_section(studies: dict[str, optuna.Study], images: Path) -> tuple[list[
         probability, p_value = compare(after_startup["tpe"], after_startup["random"])
         summary["tpe_vs_random"] = {"probability_of_improvement": probability, "p": p_value}
         lines += [
-            f"Complete trials from trial {TPE_STARTUP_TRIALS} on (TPE's first {TPE_STARTUP_TRIALS} are random draws): TPE"
-            f" {len(after_startup['tpe'])}, median score {np.median(after_startup['tpe']):.3f}; random"
-            f" {len(after_startup['random'])}, median {np.median(after_startup['random']):.3f}. P(a TPE trial scores"
-            f" above a random one) = {probability:.2f}, Mann-Whitney p = {p_value:.3f}.",
+            f"Complete trials from trial {TPE_STARTUP_TRIALS} on: TPE {len(after_startup['tpe'])}, median score"
+            f" {np.median(after_startup['tpe']):.3f}; random {len(after_startup['random'])}, median"
+            f" {np.median(after_startup['random']):.3f}. P(a TPE trial scores above a random one) = {probability:.2f},"
+            f" Mann-Whitney p = {p_value:.3f}.",
             "",
         ]
     return lines, summary
@@ -118,13 +118,14 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
         worse = p_value < ALPHA and probability < 0.5
         met = len(values) == len(HELD_OUT_SEEDS) and np.mean(values) >= GOAL and not worse
         variant = VARIANTS[KUKA_METHODS[method.partition(":")[0]][1]]
-        if variant["zone_shaping"] and variant["buffer"] == "ranked":  # the goal is about hybrid reward + ranked buffer
+        applies = bool(variant["zone_shaping"]) and variant["buffer"] == "ranked"  # the goal: hybrid reward + ranked
+        if applies:
             goal_rows.append(
                 f"| {methods[method]} | {_pct(np.mean(values))} | {'yes' if np.mean(values) >= GOAL else 'no'} |"
                 f" {'yes' if worse else 'no'} | **{'met' if met else 'not met'}** |"
             )
         summary[method] = {"label": methods[method], "seeds": [r["seed"] for r in records], "success": values}
-        summary[method].update(iqm_ci=[iqm, low, high], mean=float(np.mean(values)), goal_met=bool(met))
+        summary[method].update(iqm_ci=[iqm, low, high], mean=float(np.mean(values)), goal_met=bool(met) and applies)
         steps = [p["timesteps"] for p in records[0]["curve"]]
         curves = np.array([[p["success_rate"] for p in r["curve"]] for r in records if len(r["curve"]) == len(steps)])
         axis.plot(steps, curves.mean(axis=0), marker=".", label=f"{methods[method]} ({len(curves)} seeds)")
@@ -135,7 +136,11 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
     plt.close(figure)
     tuned = [m for m in methods if ":" in m and m not in TABLE_1_METHODS]
     keys = sorted({k for m in tuned for k in split_method(m)[1]})
+    config = next(r for rs in runs.values() for r in rs)["config"]
     lines = [
+        f"Tested on {config['eval_episodes']} deterministic episodes every {config['eval_every']:,} env steps and on"
+        f" {config['checkpoint_episodes']:,} at the end, {config['test_max_steps']} steps at most each.",
+        "",
         f"| method | seeds | test success at {timesteps:,} steps, per seed | IQM [95 % CI] | mean ± std | "
         "vs -d + ranked: P(improvement), p |",
         "|---|---|---|---|---|---|",
@@ -156,7 +161,6 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
         "|---|---|---|---|---|",
         *goal_rows,
         "",
-        *table_1(summary),
     ]
     return lines, summary
 
@@ -164,21 +168,16 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
 def table_1(summary: dict[str, Any]) -> list[str]:
     """Table 1's rows (original, reward, buffer, both) for each reading of "original", and whether its order holds."""
     lines = [
-        "### Table 1 analogue",
-        "",
-        'The paper\'s grid of reward x buffer on the same held-out seeds, for each reading of its "original" reward'
-        f" (the paper: {' < '.join(_pct(v) for v in PAPER_TABLE_1)}, averaged over its three test sizes):",
+        f"The paper: {' < '.join(_pct(v) for v in PAPER_TABLE_1)}, averaged over its three test sizes.",
         "",
         "| original reward | original | + hybrid reward | + ranked buffer | both (the paper's method) |"
         " paper's order original < reward < buffer < both | reward vs original: P(impr.), p | both vs buffer |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for reading, (baseline, ranked) in TABLE_1_READINGS.items():
+    for reading, holds in table_1_orders(summary).items():
+        baseline, ranked = TABLE_1_READINGS[reading]
         cells = [baseline, "hybrid", ranked, "paper"]
-        if not all(c in summary for c in cells):
-            continue
         means = [summary[c]["mean"] for c in cells]
-        holds = all(a < b for a, b in itertools.pairwise(means))
         shown = " | ".join(
             f"{_pct(m)} ± {_pct(float(np.std(summary[c]['success'])))}" for c, m in zip(cells, means, strict=True)
         )
@@ -194,10 +193,7 @@ def sweep_section(study: optuna.Study, images: Path) -> tuple[list[str], dict[st
     paper = PRESETS["paper"]
     done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     lines = [
-        f"`tune --sweep` on the paper's method (`--variant paper`: paper shaping + ranked buffer), "
-        f"{len(done[0].user_attrs['seeds']) if done else '?'} seeds per value, the study's budget and tests; the"
-        " paper's value in bold (orange in the plot). Test success is the mean over the seeds; training successes"
-        " and the convergence episode are the paper's own measures (Figs. 7-10).",
+        f"{len(done[0].user_attrs['seeds']) if done else '?'} seeds per value.",
         "",
         "| constant | value | test success (mean); score per seed | training successes | convergence episode |",
         "|---|---|---|---|---|",
@@ -222,71 +218,95 @@ def sweep_section(study: optuna.Study, images: Path) -> tuple[list[str], dict[st
     return [*lines, "", "![the sweeps](img/tuning_sweep.png)", ""], summary
 
 
-def write(folder: Path | None = None, page: Path | None = None) -> Path:
-    """The page (default ``docs/tuning_study.md``) from the Optuna storage ``folder/tune.db`` (default
-    :data:`FOLDER`) and the held-out runs."""
-    folder, page = folder or FOLDER, page or DOCS / "tuning_study.md"
-    storage = f"sqlite:///{folder.resolve() / 'tune.db'}"
-    images = page.parent / "img"
-    images.mkdir(parents=True, exist_ok=True)
-    meta = json.loads((folder / "meta.json").read_text())
-    studies = {s: optuna.load_study(study_name=s, storage=storage) for s in SAMPLERS}
-    study_lines, study_summary = study_section(studies, images)
-    held_lines: list[str] = ["Not run yet: `python benchmarks/tune_study.py heldout`.", ""]
-    if (folder / "heldout" / "methods.json").exists():
-        held_lines, _ = heldout_section(folder / "heldout", images)
-    sweep_lines = ["Not run yet: `python benchmarks/tune_study.py sweep`.", ""]
-    if "sweep" in optuna.get_all_study_names(storage):
-        sweep_lines, _ = sweep_section(optuna.load_study(study_name="sweep", storage=storage), images)
+def answers(studies: dict[str, Any], heldout: dict[str, Any]) -> list[str]:
+    """The page's question -> answer table, from the sections' results."""
+    rows = []
+    if "tpe_vs_random" in studies:
+        found = studies["tpe_vs_random"]
+        said = verdict(found["probability_of_improvement"], found["p"])
+        shown = {"helped": "yes", "hurt": "no: random search did better", "no clear difference": "no clear difference"}
+        rows.append(
+            f"| Does TPE find better constants than random search? | {shown[said]} (P = "
+            f"{found['probability_of_improvement']:.2f}, p = {found['p']:.3f}) | [TPE against random search]"
+            "(#tpe-against-random-search) |"
+        )
+    if heldout:
+        met = [s["label"] for s in heldout.values() if s.get("goal_met")]
+        rows.append(
+            "| Do tuned constants bring the hybrid reward + ranked buffer to the goal on held-out seeds? | "
+            + (f"yes: {', '.join(met)}" if met else "no")
+            + " | [Held-out seeds](#held-out-seeds) |"
+        )
+        orders = table_1_orders(heldout)
+        if orders:
+            held = [reading for reading, holds in orders.items() if holds]
+            rows.append(
+                "| Does the paper's Table 1 order (original < reward < buffer < both) hold here? | "
+                + (f"for {', '.join(held)} only" if held and len(held) < len(orders) else "yes" if held else "no")
+                + " | [Table 1 analogue](#table-1-analogue) |"
+            )
+    return ["| question | answer, as measured | section |", "|---|---|---|", *rows, ""]
+
+
+def table_1_orders(summary: dict[str, Any]) -> dict[str, bool]:
+    """Whether the paper's order of mean success holds, per reading of its "original" reward that was run."""
+    orders = {}
+    for reading, (baseline, ranked) in TABLE_1_READINGS.items():
+        cells = [baseline, "hybrid", ranked, "paper"]
+        if all(c in summary for c in cells):
+            orders[reading] = all(summary[a]["mean"] < summary[b]["mean"] for a, b in itertools.pairwise(cells))
+    return orders
+
+
+def setup(meta: dict[str, Any]) -> list[str]:
+    """The study's settings and provenance, as its meta.json stored them."""
     run_args = meta["args"]
-    lines = [
-        "# The reward-constant study",
-        "",
-        "<!-- Generated by `python -m benchmarks.pages` from benchmarks/results/tune_study/: do not edit. -->",
-        "",
-        f"Two Optuna studies of the same size on one storage, run side by side with the shipped `tune` command: TPE"
-        f" and random search over `sample_params` (reward constants, zone radii, γ, the buffer's constants), variant"
-        f" `{run_args['variant']}` (hybrid reward + ranked buffer), the shipped `KukaReach-v0` DDPG entry,"
-        f" {run_args['timesteps']:,} env steps per seed, k = {run_args['seeds_per_trial']} seeds per trial (trial n:"
-        f" seeds kn to kn + k - 1, the same in both studies), score = mean test success over them ({run_args['eval_episodes']}"
-        f" deterministic episodes at the end, minus 0.001 x relative episode length), median pruner.",
+    return [
+        f"Variant `{run_args['variant']}`, {run_args['timesteps']:,} env steps per seed, k ="
+        f" {run_args['seeds_per_trial']} seeds per trial, {run_args['eval_episodes']} test episodes at the end of each"
+        f" seed, held-out seeds {HELD_OUT_SEEDS[0]}-{HELD_OUT_SEEDS[-1]}:",
         "",
         "```bash",
         f"python benchmarks/tune_study.py run --n-trials {run_args['n_trials']}   # both studies, resumable",
-        "python benchmarks/tune_study.py heldout --top 3     # best trials + references on seeds 1000-1004",
-        "python -m benchmarks.pages                          # this page (and every other)",
+        "python benchmarks/tune_study.py heldout --top 3     # the best trials + references on the held-out seeds",
+        "python benchmarks/tune_study.py sweep               # the paper's one-at-a-time sweeps",
+        "python -m benchmarks.pages                          # the tables and figures of this page",
         "```",
         "",
-        f"Commit {meta['commit']}, versions {json.dumps(meta['versions'])}, machine {json.dumps(meta['machine'])};"
-        " 2 processes on 2 cores, one torch thread each.",
+        f"Commit {meta['commit']}, versions {json.dumps(meta['versions'])}, machine {json.dumps(meta['machine'])}.",
         "",
-        "## TPE against random search",
-        "",
-        *study_lines,
-        "![best score so far](img/tuning_tpe_vs_random.png)",
-        "",
-        "Optuna's optimisation history and parameter importances (its default evaluator) of the TPE study:",
-        "",
-        "![TPE history](img/tuning_tpe_history.png)",
-        "![TPE importances](img/tuning_tpe_importances.png)",
-        "",
-        "Best parameters: "
-        + "; ".join(
-            f"{sampler}: {json.dumps({k: round(v, 4) for k, v in s['best_params'].items()})}"
-            for sampler, s in ((k, study_summary[k]) for k in SAMPLERS)
-        ),
-        "",
-        "## Held-out seeds",
-        "",
-        "The best TPE trials, the best random trial, the tuned variant with the paper's constants and Table 1's"
-        " reward x buffer grid (both readings of its original reward) retrained on seeds"
-        " 1000-1004, which no trial saw, side by side, through `benchmarks/grid.py`: tested on the trials' 50"
-        " deterministic episodes every fifth of the budget and on 1,000 at the end (200 steps at most each).",
-        "",
-        *held_lines,
-        "## The paper's sweeps (Figs. 7-10)",
-        "",
-        *sweep_lines,
     ]
-    page.write_text("\n".join(lines))
-    return page
+
+
+def write(folder: Path | None = None, docs: Path | None = None) -> Path:
+    """The fragments ``docs/generated/tuning_*.md`` that the hand-written docs/tuning_study.md includes, and their
+    figures, from the Optuna storage ``folder/tune.db`` (default :data:`FOLDER`) and the held-out runs."""
+    folder, docs = folder or FOLDER, docs or DOCS
+    storage = f"sqlite:///{folder.resolve() / 'tune.db'}"
+    images = docs / "img"
+    images.mkdir(parents=True, exist_ok=True)
+    studies = {s: optuna.load_study(study_name=s, storage=storage) for s in SAMPLERS}
+    study_lines, study_summary = study_section(studies, images)
+    best = "; ".join(
+        f"{sampler}: {json.dumps({k: round(v, 4) for k, v in study_summary[sampler]['best_params'].items()})}"
+        for sampler in SAMPLERS
+    )
+    held_lines, heldout = ["Not run yet: `python benchmarks/tune_study.py heldout`.", ""], {}
+    if (folder / "heldout" / "methods.json").exists():
+        held_lines, heldout = heldout_section(folder / "heldout", images)
+    sweep_lines = ["Not run yet: `python benchmarks/tune_study.py sweep`.", ""]
+    if "sweep" in optuna.get_all_study_names(storage):
+        sweep_lines, _ = sweep_section(optuna.load_study(study_name="sweep", storage=storage), images)
+    fragments = {
+        "tuning_answers": answers(study_summary, heldout),
+        "tuning_setup": setup(json.loads((folder / "meta.json").read_text())),
+        "tuning_samplers": [*study_lines, f"Best parameters: {best}", ""],
+        "tuning_heldout": held_lines,
+        "tuning_table_1": table_1(heldout),
+        "tuning_sweeps": sweep_lines,
+    }
+    generated = docs / "generated"
+    generated.mkdir(exist_ok=True)
+    for name, lines in fragments.items():
+        (generated / f"{name}.md").write_text("\n".join(lines).rstrip() + "\n")
+    return generated

@@ -272,7 +272,8 @@ def test_the_generalization_page_judges_each_part_against_the_method_without_it(
     for seed in (0, 1):
         record = _task_record("KukaReachPrecise", "ddpg_her", seed, [0.1, 0.3 + 0.2 * seed, 0.8], **stored)
         records.save((pilot / f"ddpg_her_seed{seed}.json"), record)
-    text = generalization.write(folder, tmp_path / "page.md").read_text()
+    written = generalization.write(folder, tmp_path)
+    text = "\n".join((written / f"generalization_{name}.md").read_text() for name in ("matrix", "status", "tasks"))
     # HER against DDPG alone: every HER seed above every DDPG seed (P = 1; p 0.009, ties among the DDPG seeds); the
     # threshold (0.9) first at the third test, 3,000 steps and 15 s.
     row = next(line for line in text.splitlines() if line.startswith("| ddpg_her | 5 |"))
@@ -317,9 +318,9 @@ def test_the_speed_screens_report_their_records(tmp_path: Path, monkeypatch) -> 
 
 
 def test_the_pages_reproduce_from_the_stored_records(tmp_path: Path, monkeypatch) -> None:
-    """Every generated page and fragment of docs/ is what ``python -m benchmarks.pages`` makes of the records in
-    benchmarks/results/ as committed: no figure on them is typed by hand or left behind by a study that moved on.
-    The frozen diagnostics' sections are their stored fragments, with their figures."""
+    """docs/benchmarks.md and every generated fragment of docs/ are what ``python -m benchmarks.pages`` makes of the
+    records in benchmarks/results/ as committed: no figure on them is typed by hand or left behind by a study that
+    moved on. The frozen diagnostics' sections are their stored fragments, with their figures."""
     import runpy
 
     import page_kit
@@ -330,14 +331,14 @@ def test_the_pages_reproduce_from_the_stored_records(tmp_path: Path, monkeypatch
     monkeypatch.setattr(robustness_page, "DOCS", tmp_path / "elsewhere")  # the door passes its own folder
     monkeypatch.setattr(page_kit, "IMG", tmp_path / "img")
     runpy.run_path(str(BENCHMARKS / "pages" / "__main__.py"), run_name="door")["main"]()
-    for page in ("benchmarks.md", "generalization.md"):
-        assert (tmp_path / page).read_text() == (docs / page).read_text(), page
+    assert (tmp_path / "benchmarks.md").read_text() == (docs / "benchmarks.md").read_text()
     written = sorted((tmp_path / "generated").glob("*.md"))
     assert {"dependencies.md", "robustness.md", "tuning_answers.md", "speed_matched.md"} <= {f.name for f in written}
     for fragment in written:
         assert fragment.read_text() == (docs / "generated" / fragment.name).read_text(), fragment.name
-    tuning = (docs / "tuning_study.md").read_text()  # hand-written: it includes every fragment of the study
-    assert all(f'--8<-- "generated/{f.name}"' in tuning for f in written if f.name.startswith("tuning_"))
+    for page, prefix in (("tuning_study.md", "tuning_"), ("generalization.md", "generalization_")):
+        hand_written = (docs / page).read_text()  # it includes every fragment of its study
+        assert all(f'--8<-- "generated/{f.name}"' in hand_written for f in written if f.name.startswith(prefix))
     for name in ("critic_probe", "step_cost", "tune_scaling"):
         assert (tmp_path / "img" / f"{name}.png").read_bytes() == (docs / "img" / f"{name}.png").read_bytes()
     assert (tmp_path / "img" / "distance_probe.png").is_file() and (

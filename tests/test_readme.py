@@ -48,7 +48,7 @@ def test_the_first_example_trains_the_shipped_kuka_entry():
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Pages that benchmark scripts write (and their fragments): every figure in them comes from a stored record.
-GENERATED = {"benchmarks.md", "generalization.md"}
+GENERATED = {"benchmarks.md"}
 #: What a measured figure looks like when typed: a decimal percentage, a spread, a p-value, a ratio, a time per step;
 #: and the worded claims: a count of seeds, an IQM, a probability of improvement, a success rate as an integer
 #: percentage ("reaches 95 %" is a threshold, not a measurement, and passes).

@@ -2,7 +2,7 @@
 
 The pages wing's one door: no study or measurement writes a page. It writes docs/benchmarks.md and its fragments
 (``benchmarks_page``: the training studies' sections, and each measurement's section from beside its script in
-``benchmarks/measure/``), docs/generalization.md (``generalization``), the robustness and actor-latency fragments
+``benchmarks/measure/``), docs/generalization.md's fragments (``generalization``), the robustness and actor-latency fragments
 (``robustness_page``), docs/tuning_study.md's fragments from the tuning study's Optuna storage (``tune_study_page``) and the
 dependency count's fragment. Nothing on them is typed by hand: every number comes from ``benchmarks/results/``.
 """
@@ -24,7 +24,7 @@ def main() -> None:
     import generalization
 
     benchmarks_page.write()
-    print(f"wrote {generalization.write(page_kit.RESULTS / 'cross_task', page_kit.DOCS / 'generalization.md')}")
+    print(f"wrote generalization's fragments in {generalization.write(page_kit.RESULTS / 'cross_task', page_kit.DOCS)}")
     print(f"wrote {robustness_page.write(docs=page_kit.DOCS)}")
     print(f"wrote the tuning study's fragments in {tune_study_page.write(docs=page_kit.DOCS)}")
     fragment = page_kit.DOCS / "generated" / "dependencies.md"

@@ -11,22 +11,11 @@ from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
 from .gather import gather_samples
-from .ranking import EMPTY, PRIORITY, UNIFORM, Tier, check_fractions
+from .ranking import BAND_SLACK, EMPTY, OVERDRAW, PRIORITY, REDRAW_ROUNDS, REJECTION_MIN_SHARE, UNIFORM, check_fractions
 
 # The structures under the names that pickles of earlier buffers hold (sb3_hybrid_ddpg.buffers._IndexPool).
 from .ranking import BandedSelect as _BandedSelect
 from .ranking import IndexPool as _IndexPool
-
-#: Below this share of the valid transitions the uniform set is sampled from its index list, not by rejection.
-_REJECTION_MIN_SHARE = 0.05
-#: Rejection sampling draws this many times the candidates it needs (the set's expected hit rate is inside:
-#: ``need / share``), plus a few, so that one round almost always suffices; then at most this many rounds more.
-_OVERDRAW: dict[int, float] = {Tier.PRIORITY: 1.1, Tier.UNIFORM: 1.15}
-_OVERDRAW_EXTRA: dict[int, int] = {Tier.PRIORITY: 4, Tier.UNIFORM: 8}
-_REDRAW_ROUNDS = 3
-#: The band kept around each threshold, in ranks: twice the ranks a threshold can move between two re-rankings,
-#: plus this many.
-_BAND_SLACK = 16
 
 
 class _RewardRanking:
@@ -161,10 +150,7 @@ class _RewardRanking:
         ties = np.searchsorted(self._thresholds, rewards, side="right") != tiers
         if ties.any():
             keep, priority = self._thresholds
-            for threshold, share, tier in (
-                (keep, self._tie_shares[0], UNIFORM),
-                (priority, self._tie_shares[1], PRIORITY),
-            ):
+            for threshold, share, tier in zip((keep, priority), self._tie_shares, (UNIFORM, PRIORITY), strict=True):
                 # Only a tie already in the set below can move up, so the sets stay nested when keep == priority.
                 up = (rewards == threshold) & (tiers == tier - 1)
                 tiers[up] += np.random.random(int(up.sum())) < share
@@ -176,7 +162,7 @@ class _RewardRanking:
         n = rewards.size
         n_keep = n - int(self.drop_fraction * n)
         n_priority = round(self.priority_fraction * n_keep)
-        margin = int(2 * self.rerank_fraction * n) + _BAND_SLACK
+        margin = int(2 * self.rerank_fraction * n) + BAND_SLACK
         keep = self._selects[0].kth_largest(rewards, n_keep, margin) if n_keep > 0 else np.inf
         priority = self._selects[1].kth_largest(rewards, n_priority, margin) if n_priority > 0 else np.inf
         self._thresholds = np.array([keep, priority], dtype=np.float32)
@@ -226,7 +212,7 @@ class _RewardRanking:
             return candidates[ok]
 
         picked = hits(size)[:size]  # no copy in the usual case, where the first round suffices
-        for _ in range(_REDRAW_ROUNDS):
+        for _ in range(REDRAW_ROUNDS):
             if len(picked) == size:
                 break
             picked = np.concatenate([picked, hits(size - len(picked))])[:size]
@@ -253,15 +239,15 @@ class _RewardRanking:
         picked: list[np.ndarray] = []
         pool = self._pool.view()
         if missing[PRIORITY] and len(pool):
-            over, extra = _OVERDRAW[PRIORITY], _OVERDRAW_EXTRA[PRIORITY]  # the pool's hit rate is about 1
+            over, extra = OVERDRAW[PRIORITY]  # the pool's hit rate is about 1
 
             def from_pool(need: int) -> np.ndarray:
                 return pool[(np.random.random(int(need * over) + extra) * len(pool)).astype(np.intp)]
 
             picked.append(self._draw_set(PRIORITY, missing[PRIORITY], from_pool))
             missing[PRIORITY] -= len(picked[-1])
-        if missing[UNIFORM] and shares[UNIFORM] >= _REJECTION_MIN_SHARE:
-            share, over, extra = shares[UNIFORM], _OVERDRAW[UNIFORM], _OVERDRAW_EXTRA[UNIFORM]
+        if missing[UNIFORM] and shares[UNIFORM] >= REJECTION_MIN_SHARE:
+            share, (over, extra) = shares[UNIFORM], OVERDRAW[UNIFORM]
 
             def from_valid(need: int) -> np.ndarray:  # the uniform set's hit rate among them: about its share
                 return self._valid_draw(int(need / share * over) + extra)

@@ -148,3 +148,20 @@ class PeriodicEvaluation(BaseCallback):
 
     def on_result(self, steps: int, result: dict[str, float]) -> None:
         """Called with each test's result (a subclass records or reports it)."""
+
+
+class PrioritizedReplay(BaseCallback):
+    """Makes the model it is given to :func:`prioritized` when ``learn`` starts: the route for rl-zoo3, whose
+    ``--algo ddpg`` builds SB3's own class. In the entry: ``callback: sb3_hybrid_ddpg.prioritized.PrioritizedReplay``
+    beside ``replay_buffer_class: importlib.import_module('sb3_hybrid_ddpg.prioritized').PrioritizedReplayBuffer``.
+    The model's class becomes ``prioritized(type(model))``; what it saves is unchanged.
+    """
+
+    def _init_callback(self) -> None:
+        from .prioritized import prioritized  # the buffers' module imports this one
+
+        if not getattr(self.model, "updates_priorities", False):
+            self.model.__class__ = prioritized(type(self.model))
+
+    def _on_step(self) -> bool:
+        return True

@@ -8,10 +8,9 @@ and indices to ``train()`` the way SB3's ``NStepReplayBuffer`` hands its ``disco
 error| back after every gradient step. They do so without a copy of SB3's ``train()``: while a prioritized batch is
 out, the loss the algorithm's module calls (``F.mse_loss`` for DDPG, TD3, SAC and CrossQ, ``F.smooth_l1_loss`` for
 DQN, ``quantile_huber_loss`` for TQC) is the per-sample weighted one, and every batch is checked to have met it, so a
-release that computes its loss otherwise raises instead of training on uniform replay. Compared with the designs of
-SB3 issue #1242: PR #1622 copies DQN's ``train()`` (one per algorithm, drifting from SB3), sb3-contrib PR #127 needs
-each algorithm edited to call the buffer; this needs neither and follows SB3 releases as long as the check passes.
-The priority tree is :mod:`sb3_hybrid_ddpg.priority_tree`, the weighted losses :mod:`sb3_hybrid_ddpg.weighted_loss`.
+release that computes its loss otherwise raises instead of training on uniform replay (SB3 issue #1242's designs
+compared: docs/prioritized.md). The tree: :mod:`sb3_hybrid_ddpg.priority_tree`; the losses and batches:
+:mod:`sb3_hybrid_ddpg.weighted_loss`; the rl-zoo3 route's callback: :mod:`sb3_hybrid_ddpg.callbacks`.
 """
 
 from __future__ import annotations
@@ -26,33 +25,24 @@ import torch as th
 from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
+from .callbacks import PrioritizedReplay  # noqa: F401  (its import path: YAML entries name it here)
 from .gather import gather_samples
 from .priority_tree import PriorityTree
 from .success_terminal import her_samples
-from .weighted_loss import LOSSES, STATE, batch_out, install, write_back
-
-
-class PrioritizedReplayBufferSamples(ReplayBufferSamples):
-    """SB3's ``ReplayBufferSamples`` (so that code which checks for them takes these) with each sample's importance
-    weight, ``weights`` of shape ``(batch, 1)``, and flat index ``row * n_envs + env``, ``indices``."""
-
-    weights: th.Tensor
-    indices: np.ndarray
-
-
-class PrioritizedDictReplayBufferSamples(DictReplayBufferSamples):
-    """SB3's ``DictReplayBufferSamples`` with ``weights`` and ``indices`` (:class:`PrioritizedReplayBufferSamples`)."""
-
-    weights: th.Tensor
-    indices: np.ndarray
-
-
-Samples = PrioritizedReplayBufferSamples | PrioritizedDictReplayBufferSamples
+from .weighted_loss import (
+    LOSSES,
+    STATE,
+    PrioritizedDictReplayBufferSamples,
+    PrioritizedReplayBufferSamples,
+    Samples,
+    batch_out,
+    install,
+    write_back,
+)
 
 
 def _check_positive(name: str, value: Any, upper: float | None = None) -> None:
@@ -89,12 +79,8 @@ class _Prioritized:
             raise TypeError(f"loss_adjusted must be True or False, got {loss_adjusted!r}")
         if self.optimize_memory_usage:
             raise ValueError(f"{type(self).__name__} does not support optimize_memory_usage=True")
-        self.alpha, self.beta, self.epsilon, self.loss_adjusted = (
-            float(alpha),
-            float(beta),
-            float(epsilon),
-            loss_adjusted,
-        )
+        self.alpha, self.beta, self.epsilon = float(alpha), float(beta), float(epsilon)
+        self.loss_adjusted = loss_adjusted
         self.tree = PriorityTree(self.buffer_size * self.n_envs)
         #: New transitions enter at the largest priority given so far (1 before any).
         self.max_priority = 1.0
@@ -310,18 +296,3 @@ def __getattr__(name: str) -> Any:
     if name.startswith("Prioritized") and _stock(name.removeprefix("Prioritized")) is not None:
         return prioritized(_stock(name.removeprefix("Prioritized")))
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-class PrioritizedReplay(BaseCallback):
-    """Makes the model it is given to :func:`prioritized` when ``learn`` starts: the route for rl-zoo3, whose
-    ``--algo ddpg`` builds SB3's own class. In the entry: ``callback: sb3_hybrid_ddpg.prioritized.PrioritizedReplay``
-    beside ``replay_buffer_class: importlib.import_module('sb3_hybrid_ddpg.prioritized').PrioritizedReplayBuffer``.
-    The model's class becomes ``prioritized(type(model))``; what it saves is unchanged.
-    """
-
-    def _init_callback(self) -> None:
-        if not getattr(self.model, "updates_priorities", False):
-            self.model.__class__ = prioritized(type(self.model))
-
-    def _on_step(self) -> bool:
-        return True

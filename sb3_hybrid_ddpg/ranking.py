@@ -35,6 +35,19 @@ FRACTION_RANGES = {
 }
 
 
+# How the ranked buffers sample (buffers.py).
+#: Below this share of the valid transitions the uniform set is sampled from its index list, not by rejection.
+REJECTION_MIN_SHARE = 0.05
+#: Rejection sampling draws this many times the candidates it needs (the set's expected hit rate is inside:
+#: ``need / share``), plus a few (the second number), so that one round almost always suffices; then at most
+#: ``REDRAW_ROUNDS`` rounds more.
+OVERDRAW: dict[int, tuple[float, int]] = {Tier.PRIORITY: (1.1, 4), Tier.UNIFORM: (1.15, 8)}
+REDRAW_ROUNDS = 3
+#: The band kept around each threshold, in ranks: twice the ranks a threshold can move between two re-rankings,
+#: plus this many.
+BAND_SLACK = 16
+
+
 def own_constants(buffer_class: type) -> list[str]:
     """The constants a buffer class adds to SB3's buffers: its keyword arguments with a default that no SB3 class it
     derives from takes (``priority_weight``, ``alpha``, ``terminate_on_success``), read from its signature."""

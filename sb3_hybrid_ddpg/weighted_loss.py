@@ -11,11 +11,32 @@ from collections.abc import Callable
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import torch as th
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from torch.nn import functional
 
 if TYPE_CHECKING:
-    from .prioritized import Samples, _Prioritized
+    from .prioritized import _Prioritized
+
+
+class PrioritizedReplayBufferSamples(ReplayBufferSamples):
+    """SB3's ``ReplayBufferSamples`` (so that code which checks for them takes these) with each sample's importance
+    weight, ``weights`` of shape ``(batch, 1)``, and flat index ``row * n_envs + env``, ``indices``."""
+
+    weights: th.Tensor
+    indices: np.ndarray
+
+
+class PrioritizedDictReplayBufferSamples(DictReplayBufferSamples):
+    """SB3's ``DictReplayBufferSamples`` with ``weights`` and ``indices`` (:class:`PrioritizedReplayBufferSamples`)."""
+
+    weights: th.Tensor
+    indices: np.ndarray
+
+
+Samples = PrioritizedReplayBufferSamples | PrioritizedDictReplayBufferSamples
+
 
 STATE = threading.local()  # the buffer of the prioritized train() running on this thread, and its batch out
 

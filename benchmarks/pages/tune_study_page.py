@@ -291,7 +291,7 @@ def write(folder: Path | None = None, docs: Path | None = None) -> Path:
         f"{sampler}: {json.dumps({k: round(v, 4) for k, v in study_summary[sampler]['best_params'].items()})}"
         for sampler in SAMPLERS
     )
-    held_lines, heldout = ["Not run yet: `python benchmarks/tune_study.py heldout`.", ""], {}
+    held_lines, heldout = ["Not run yet: `python benchmarks/tune_study.py heldout`.", ""], dict[str, Any]()
     if (folder / "heldout" / "methods.json").exists():
         held_lines, heldout = heldout_section(folder / "heldout", images)
     sweep_lines = ["Not run yet: `python benchmarks/tune_study.py sweep`.", ""]

@@ -1,16 +1,19 @@
-"""The package's figures: a run's learning curve (``train``), its test episodes (``evaluate --plot``) and a GIF of
-them (``evaluate --gif``)."""
+"""The package's figures: a run's learning curve (``train``), its test episodes (``evaluate --plot``), a GIF of
+them (``evaluate --gif``) and the paper's sweeps (``tune --sweep``)."""
 
 from __future__ import annotations
 
 import itertools
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 
 from .evaluation import act
+
+if TYPE_CHECKING:
+    import optuna
 
 
 def trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
@@ -118,3 +121,30 @@ def record_gif(
     images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
     with Image.open(path) as written:  # read back: the GIF writer merges identical consecutive frames
         return int(getattr(written, "n_frames", 1))
+
+
+def plot_sweep(study: optuna.Study, path: Path) -> None:
+    """Figs. 7-10: convergence episode and number of training successes per value of each constant; the paper's
+    value (the wrapper's default) in orange."""
+    import matplotlib.pyplot as plt
+    from optuna.trial import TrialState
+
+    from .presets import PRESETS
+    from .trials import SWEEP_VALUES
+
+    paper = PRESETS["paper"]
+    trials = [t for t in study.trials if t.state == TrialState.COMPLETE and "constant" in t.params]
+    figure, axes = plt.subplots(1, len(SWEEP_VALUES), figsize=(4 * len(SWEEP_VALUES), 3.2))
+    for axis, name in zip(axes, SWEEP_VALUES, strict=True):
+        rows = sorted((t.user_attrs["value"], t) for t in trials if t.params["constant"] == name)
+        labels = [f"{v:g}" for v, _ in rows]
+        colors = ["tab:orange" if v == paper[name] else "tab:blue" for v, _ in rows]
+        axis.bar(labels, [t.user_attrs.get("training_successes", 0) for _, t in rows], color=colors)
+        axis.set_title(f"{name} (paper: {paper[name]:g})")
+        axis.set_ylabel("training successes")
+        twin = axis.twinx()
+        twin.plot(labels, [t.user_attrs.get("convergence_episode") or np.nan for _, t in rows], "o-", color="tab:red")
+        twin.set_ylabel("convergence episode", color="tab:red")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)

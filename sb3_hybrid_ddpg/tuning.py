@@ -9,7 +9,6 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import optuna
 import yaml
 from optuna.trial import TrialState
@@ -17,6 +16,7 @@ from optuna.trial import TrialState
 from .callbacks import StopAtStep
 from .config import VARIANTS, load_hyperparams
 from .factory import build_model, make_env
+from .plots import plot_sweep  # noqa: F401  (its import path before plots.py held it)
 from .rundir import RunError, save_json
 from .storage import make_storage
 from .trials import (
@@ -233,28 +233,3 @@ def _zoo_buffer(config: TuneConfig, hp: dict[str, Any], reward: dict[str, Any]) 
         else (f"importlib.import_module('{cls.__module__}').{cls.__name__}")
     )
     return {"replay_buffer_class": name, "replay_buffer_kwargs": dict(model.replay_buffer_kwargs)}
-
-
-def plot_sweep(study: optuna.Study, path: Path) -> None:
-    """Figs. 7-10: convergence episode and number of training successes per value of each constant; the paper's
-    value (the wrapper's default) in orange."""
-    import matplotlib.pyplot as plt
-
-    from .wrappers import PRESETS
-
-    paper = PRESETS["paper"]
-    trials = [t for t in study.trials if t.state == TrialState.COMPLETE and "constant" in t.params]
-    figure, axes = plt.subplots(1, len(SWEEP_VALUES), figsize=(4 * len(SWEEP_VALUES), 3.2))
-    for axis, name in zip(axes, SWEEP_VALUES, strict=True):
-        rows = sorted((t.user_attrs["value"], t) for t in trials if t.params["constant"] == name)
-        labels = [f"{v:g}" for v, _ in rows]
-        colors = ["tab:orange" if v == paper[name] else "tab:blue" for v, _ in rows]
-        axis.bar(labels, [t.user_attrs.get("training_successes", 0) for _, t in rows], color=colors)
-        axis.set_title(f"{name} (paper: {paper[name]:g})")
-        axis.set_ylabel("training successes")
-        twin = axis.twinx()
-        twin.plot(labels, [t.user_attrs.get("convergence_episode") or np.nan for _, t in rows], "o-", color="tab:red")
-        twin.set_ylabel("convergence episode", color="tab:red")
-    figure.tight_layout()
-    figure.savefig(path, dpi=110)
-    plt.close(figure)

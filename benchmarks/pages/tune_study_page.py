@@ -16,8 +16,9 @@ from page_kit import DOCS
 from tasks import split_method
 
 from sb3_hybrid_ddpg.config import VARIANTS
+from sb3_hybrid_ddpg.plots import plot_sweep
 from sb3_hybrid_ddpg.trials import SWEEP_VALUES
-from sb3_hybrid_ddpg.tuning import TPE_STARTUP_TRIALS, plot_sweep
+from sb3_hybrid_ddpg.tuning import TPE_STARTUP_TRIALS
 from sb3_hybrid_ddpg.wrappers import PRESETS
 
 from common import ALPHA, compare, iqm_ci, verdict

@@ -24,9 +24,10 @@ DEFAULT_STORAGE = "sqlite:///runs/tune.db"
 
 def tune_command(args: argparse.Namespace) -> None:
     require_extra("tune", "tune")
+    from ..plots import plot_sweep
     from ..storage import make_storage
     from ..trials import TuneConfig, check_config
-    from ..tuning import plot_sweep, run_study, write_best
+    from ..tuning import run_study, write_best
 
     use_backend(args.backend, args.threads)
     import_packages(args.gym_packages)

@@ -69,9 +69,7 @@ def arms_section(answers: Summary, name: str = ARMS) -> list[str]:
     return [
         f"## Other arms ({name})",
         "",
-        "The shipped `KukaReach-v0` entry (`ranked`: −d reward, ranked buffer) and DDPG + HER with the shipped "
-        "`KukaReachGoal-v0` entry (`her`) on each arm, no retuning; env steps to the first test at ≥ 95 % success "
-        "(IQM [95 % bootstrap CI], when every seed got there) and the final test's success.",
+        "How to read the table: [the arms table](reading.md#the-arms-table).",
         "",
         "Goal (issue #39): " + ("; ".join(goal) if goal else "no runs of the shipped entry yet") + ".",
         "",
@@ -103,10 +101,8 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
     lines = [
         f"## Which replay, when ({name})",
         "",
-        "Each task's shipped entry with only the buffer changed: SB3's uniform replay, the paper's reward-ranked "
-        "replay, PER and LAP (`benchmarks/studies/replay.sh`). Env steps to the first test at ≥ 95 % (IQM [CI] when "
-        "every seed got there), the final test's success, the training seconds to the end of the run; P(better) "
-        "and Mann-Whitney p against the uniform replay (fewer steps to 95 %; higher final success).",
+        "The commands of `benchmarks/studies/replay.sh`; how to read the table: [the replay study's table]"
+        "(reading.md#the-replay-studys-table).",
         "",
         "| task | replay | seeds | reached 95 % | env steps to 95 % (median) | IQM [CI] | final success IQM [CI] | "
         "training s (median) | P(fewer steps), p | P(higher final), p |",

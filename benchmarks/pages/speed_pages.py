@@ -57,11 +57,8 @@ def speed_section() -> list[str]:
     return [
         "## Training speed (screens)",
         "",
-        "The screens of `benchmarks/studies/speed.sh`, then `python -m benchmarks.pages`; method syntax: "
-        "`ranked:net_arch=64x64,learning_rate=0.001` overrides the YAML entry. Training wall-clock leaves the test "
-        "episodes out; the methods of one study ran two at a time, seed by seed, with other work on the 2 cores: "
-        "compare wall-clock only within a study, with ms per step for the load each saw. Steps and wall-clock to "
-        "95 %: the first test at ≥ 95 %, medians over the runs that got there.",
+        "The screens of `benchmarks/studies/speed.sh`, then `python -m benchmarks.pages`; how to read them:"
+        " [the speed tables](reading.md#the-speed-tables).",
         "",
         *provenance(
             [r for name in SPEED_RUNS for rs in load_runs(name).values() for r in rs], "`benchmarks/studies/speed.sh`"
@@ -130,10 +127,7 @@ def sbx_section(answers: Summary, name: str = SBX) -> list[str]:
     return [
         f"## SBX beside SB3 ({name})",
         "",
-        "Each method with SB3 and with SBX (`:backend=sbx`), identical settings and seeds; the final test's success "
-        "(IQM [95 % bootstrap CI] over seeds), P(SBX > SB3) with the two-sided Mann-Whitney p, and the median "
-        "training seconds of SBX over SB3's, as the runs ran (`--workers` in each command: runs at a time). Commands "
-        "(`benchmarks/studies/sbx.sh`):",
+        "The commands of `benchmarks/studies/sbx.sh`; how to read the table: [the SBX table](reading.md#the-sbx-table).",
         "",
         *provenance(records),
         "",
@@ -245,8 +239,7 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
         f"The `{name}` command of `benchmarks/studies/speed.sh`, then `python -m benchmarks.pages`. {budget:,} env steps, "
         f"{config['eval_episodes']} deterministic test episodes every {config['eval_every']} steps "
         f"({config['checkpoint_episodes']} at the checkpoints and at the end), held-out seeds "
-        f"{sorted({r['seed'] for r in records})}, all arms two at a time seed by seed on the same machine. Training "
-        "seconds leave the test episodes out. Unreached seeds count as never (medians) and are left out of the IQM.",
+        f"{sorted({r['seed'] for r in records})}; how to read the table: [the speed tables](reading.md#the-speed-tables).",
         "",
         *provenance(records),
         "",
@@ -256,9 +249,7 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         *rows,
         "",
-        f"The shipped entry: `{arm}`, the arm trained with what `hyperparams/ddpg.yml`'s `KukaReach-v0` entry resolves "
-        'to today (first row); "its shipped entry": an arm whose hyperparameters are its method\'s YAML entry today. '
-        "P: probability of improvement over it, with the two-sided Mann-Whitney p.",
+        f"The shipped entry: `{arm}` (first row).",
         "",
         *lines,
         "",

@@ -244,7 +244,7 @@ def test_the_matched_comparisons_shipped_entry_is_the_arm_trained_as_the_yaml_en
         monkeypatch.setattr(page_kit, name, value)
     text = "\n".join(speed_pages.matched_section([], "matched"))
     assert "the shipped entry (`ranked:gamma=0.5`) reaches 95 %" in text
-    assert "The shipped entry: `ranked:gamma=0.5`, the arm trained with what" in text
+    assert "The shipped entry: `ranked:gamma=0.5` (first row)." in text
 
 
 def _task_record(task: str, method: str, seed: int, successes: list[float], **extra) -> dict:

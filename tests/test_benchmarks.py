@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -318,9 +319,9 @@ def test_the_speed_screens_report_their_records(tmp_path: Path, monkeypatch) -> 
 
 
 def test_the_pages_reproduce_from_the_stored_records(tmp_path: Path, monkeypatch) -> None:
-    """docs/benchmarks.md and every generated fragment of docs/ are what ``python -m benchmarks.pages`` makes of the
-    records in benchmarks/results/ as committed: no figure on them is typed by hand or left behind by a study that
-    moved on. The frozen diagnostics' sections are their stored fragments, with their figures."""
+    """Every generated fragment of docs/ is what ``python -m benchmarks.pages`` makes of the records in
+    benchmarks/results/ as committed: no figure on the pages is typed by hand or left behind by a study that moved
+    on. The frozen diagnostics' sections are their stored fragments, with their figures."""
     import runpy
 
     import page_kit
@@ -331,14 +332,13 @@ def test_the_pages_reproduce_from_the_stored_records(tmp_path: Path, monkeypatch
     monkeypatch.setattr(robustness_page, "DOCS", tmp_path / "elsewhere")  # the door passes its own folder
     monkeypatch.setattr(page_kit, "IMG", tmp_path / "img")
     runpy.run_path(str(BENCHMARKS / "pages" / "__main__.py"), run_name="door")["main"]()
-    assert (tmp_path / "benchmarks.md").read_text() == (docs / "benchmarks.md").read_text()
     written = sorted((tmp_path / "generated").glob("*.md"))
     assert {"dependencies.md", "robustness.md", "tuning_answers.md", "speed_matched.md"} <= {f.name for f in written}
     for fragment in written:
         assert fragment.read_text() == (docs / "generated" / fragment.name).read_text(), fragment.name
-    for page, prefix in (("tuning_study.md", "tuning_"), ("generalization.md", "generalization_")):
-        hand_written = (docs / page).read_text()  # it includes every fragment of its study
-        assert all(f'--8<-- "generated/{f.name}"' in hand_written for f in written if f.name.startswith(prefix))
+    # The pages are hand-written around the fragments: each fragment is included by one, none is left out.
+    included = set(re.findall(r'--8<-- "generated/([\w.]+)"', "".join(p.read_text() for p in docs.glob("*.md"))))
+    assert {f.name for f in written} <= included
     for name in ("critic_probe", "step_cost", "tune_scaling"):
         assert (tmp_path / "img" / f"{name}.png").read_bytes() == (docs / "img" / f"{name}.png").read_bytes()
     assert (tmp_path / "img" / "distance_probe.png").is_file() and (

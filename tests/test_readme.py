@@ -47,8 +47,6 @@ def test_the_first_example_trains_the_shipped_kuka_entry():
 
 
 ROOT = Path(__file__).resolve().parents[1]
-#: Pages that benchmark scripts write (and their fragments): every figure in them comes from a stored record.
-GENERATED = {"benchmarks.md"}
 #: What a measured figure looks like when typed: a decimal percentage, a spread, a p-value, a ratio, a time per step;
 #: and the worded claims: a count of seeds, an IQM, a probability of improvement, a success rate as an integer
 #: percentage ("reaches 95 %" is a threshold, not a measurement, and passes).
@@ -59,7 +57,7 @@ TYPED_FIGURE = re.compile(
 )
 HAND_WRITTEN = [
     ROOT / "README.md",
-    *(page for page in sorted((ROOT / "docs").glob("*.md")) if page.name not in GENERATED),
+    *sorted((ROOT / "docs").glob("*.md")),  # hand-written, every one: the figures are in docs/generated/
     *sorted((ROOT / "hyperparams").glob("*.yml")),
     *sorted((ROOT / "sb3_hybrid_ddpg").rglob("*.py")),
     *sorted((ROOT / "envs").rglob("*.py")),

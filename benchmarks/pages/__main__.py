@@ -1,10 +1,11 @@
-"""Every generated page of docs/ and its figures, from the stored records: ``python -m benchmarks.pages``
+"""Every generated fragment of docs/ and its figures, from the stored records: ``python -m benchmarks.pages``
 
-The pages wing's one door: no study or measurement writes a page. It writes docs/benchmarks.md and its fragments
-(``benchmarks_page``: the training studies' sections, and each measurement's section from beside its script in
-``benchmarks/measure/``), docs/generalization.md's fragments (``generalization``), the robustness and actor-latency fragments
-(``robustness_page``), docs/tuning_study.md's fragments from the tuning study's Optuna storage (``tune_study_page``) and the
-dependency count's fragment. Nothing on them is typed by hand: every number comes from ``benchmarks/results/``.
+The pages wing's one door: no study or measurement writes a page. The pages are hand-written around the fragments
+they include (``docs/generated/*.md``): docs/benchmarks.md's sections (``benchmarks_page``: the training studies'
+and, from beside each script in ``benchmarks/measure/``, the measurements'), docs/generalization.md's
+(``generalization``), the robustness and actor-latency fragments (``robustness_page``), docs/tuning_study.md's from
+its Optuna storage (``tune_study_page``) and the dependency count's. Nothing in them is typed by hand: every number
+comes from ``benchmarks/results/``.
 """
 
 import sys

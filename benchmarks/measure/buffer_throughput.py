@@ -358,7 +358,8 @@ def buffer_section(answers: Summary) -> list[str]:
         other = json.loads(path.read_text())
         lines += [
             f"Against commit `{other['against']}`: `python -m benchmarks.measure buffer_throughput --against {other['against']} "
-            f"--repeats {other['repeats']}` (commit `{other['commit']}`): this commit's ranked buffer / that commit's, "
+            f"--repeats {other['repeats']} --steps {other['steps']}` (commit `{other['commit']}`): this commit's ranked "
+            "buffer / that commit's, "
             "interleaved with the others in one run; the twin control reads what identical code does.",
             "",
             "| size | n_envs | sample | add + sample | twin: sample | twin: add + sample |",

@@ -129,6 +129,11 @@ def provenance(records: list[dict[str, Any]], earlier: str = "") -> list[str]:
 Summary = list[tuple[str, str, str]]
 
 
+def table_head(header: str) -> list[str]:
+    """A Markdown table's header row ``| a | b |`` and its separator: the pages' one table form."""
+    return [header, "|" + " --- |" * (header.count("|") - 1)]
+
+
 def ratio_cell(row: dict[str, Any], key: str) -> str:
     """A median ratio, with its range over repeats where the run had several."""
     if key not in row:

@@ -52,7 +52,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from sb3_hybrid_ddpg import RewardRankedReplayBuffer
 from sb3_hybrid_ddpg.ranking import PRIORITY
 
-from common import RESULTS, Summary, ratio_cell, save
+from common import RESULTS, Summary, ratio_cell, save, table_head
 
 OBS = spaces.Box(-np.inf, np.inf, (20,), np.float32)
 ACT = spaces.Box(-1, 1, (7,), np.float32)
@@ -298,16 +298,18 @@ def buffer_section(answers: Summary) -> list[str]:
         f"{data.get('repeats', 1)} repeat(s) of the whole measurement: medians over them, their range in brackets "
         f"(commit `{data['commit']}`). Obs dim 20, action dim 7, buffers start full.",
         "",
-        "| size | n_envs | add stock → ranked (µs) | add, between samples | add, adds alone | "
-        "sample stock → ranked (µs) | sample | add + sample | memory | full re-rank | max misplaced |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        *table_head(
+            "| size | n_envs | add stock → ranked (µs) | add, between samples | add, adds alone | "
+            "sample stock → ranked (µs) | sample | add + sample | memory | full re-rank | max misplaced |"
+        ),
     ]
     controls = [
         "",
         "The controls, at the same sizes (ratios against the stock buffer, explained below):",
         "",
-        "| size | n_envs | ranking alone: sample / add | twin stock: add / add alone / sample | busy stock: add / sample |",
-        "| --- | --- | --- | --- | --- |",
+        *table_head(
+            "| size | n_envs | ranking alone: sample / add | twin stock: add / add alone / sample | busy stock: add / sample |"
+        ),
     ]
     for r in data["results"]:
         size = f"| {r['size']:.0e} | {int(r['n_envs'])} |"
@@ -362,8 +364,7 @@ def buffer_section(answers: Summary) -> list[str]:
             "buffer / that commit's, "
             "interleaved with the others in one run; the twin control reads what identical code does.",
             "",
-            "| size | n_envs | sample | add + sample | twin: sample | twin: add + sample |",
-            "| --- | --- | --- | --- | --- | --- |",
+            *table_head("| size | n_envs | sample | add + sample | twin: sample | twin: add + sample |"),
             *(
                 f"| {r['size']:.0e} | {int(r['n_envs'])} | {ratio_cell(r, 'reference_sample_ratio')} | "
                 f"{ratio_cell(r, 'reference_step_ratio')} | {ratio_cell(r, 'twin_sample_ratio')} | {ratio_cell(r, 'twin_step_ratio')} |"

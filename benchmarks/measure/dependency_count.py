@@ -20,7 +20,7 @@ import tempfile
 import venv
 from pathlib import Path
 
-from common import RESULTS, run_metadata
+from common import RESULTS, run_metadata, table_head
 
 ROOT = Path(__file__).resolve().parents[2]
 GPU_PREFIXES = ("nvidia", "cuda", "triton")
@@ -87,7 +87,7 @@ def main() -> None:
 def dependency_section() -> list[str]:
     """docs/generated/dependencies.md (``python -m benchmarks.pages``): the counts of the stored record."""
     data = json.loads((RESULTS / "dependency_count.json").read_text())
-    rows = ["| what `pip install` resolves | distributions | without torch's GPU libraries |", "| --- | --- | --- |"]
+    rows = table_head("| what `pip install` resolves | distributions | without torch's GPU libraries |")
     for name, by_extra in data["counts"].items():
         for extra, count in by_extra.items():
             rows.append(f"| `{name}{extra}` | {count['all']} | {count['without_gpu_libraries']} |")

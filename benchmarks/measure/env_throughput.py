@@ -22,7 +22,7 @@ import panda_gym  # noqa: F401
 
 import sb3_hybrid_ddpg  # noqa: F401
 
-from common import RESULTS, Summary, save
+from common import RESULTS, Summary, save, table_head
 
 #: The envs timed: the Kuka, the other arms of issue #39 and panda-gym's reach (the bar: each arm >= 5x its rate).
 ENVS = {"kuka": "KukaReach-v0", "franka": "FrankaReach-v0", "xarm6": "XArm6Reach-v0", "panda": "PandaReach-v3"}
@@ -109,8 +109,7 @@ def env_section(answers: Summary) -> list[str]:
         f"{data['steps']} steps per env and repeat, {len(data['repeats'])} interleaved repeats (commit `{data['commit']}`, "
         f"{data['machine']['cpus']} CPUs, pybullet {data['versions']['pybullet']}, panda-gym {data['versions']['panda-gym']}).",
         "",
-        "| env | median steps/s |",
-        "| --- | --- |",
+        *table_head("| env | median steps/s |"),
         f"| `KukaReach-v0` (2 × 1/60 s physics substeps per step) | {m['kuka']:.0f} |",
         f"| panda-gym `PandaReach-v3` (20 × 1/500 s substeps) | {m['panda']:.0f} |",
         f"| Kuka `stepSimulation` only (the physical limit) | {m['kuka_physics_only']:.0f} |",

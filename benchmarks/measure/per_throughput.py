@@ -28,7 +28,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from sb3_hybrid_ddpg import RewardRankedReplayBuffer
 from sb3_hybrid_ddpg.prioritized import PrioritizedReplayBuffer
 
-from common import RESULTS, Summary, ratio_cell, save
+from common import RESULTS, Summary, ratio_cell, save, table_head
 
 TARGET = 1.5
 
@@ -145,8 +145,7 @@ def per_section(answers: Summary) -> list[str]:
         f"`{data['commit']}`): per step one `add`, one `sample({data['batch_size']})` and, for PER, the batch's "
         "priority update; CPU time of the process, medians over blocks, ratios medians over the repeats (range).",
         "",
-        "| size | n_envs | SB3 (µs) | PER (µs) | PER / SB3 | ranked / SB3 |",
-        "| --- | --- | --- | --- | --- | --- |",
+        *table_head("| size | n_envs | SB3 (µs) | PER (µs) | PER / SB3 | ranked / SB3 |"),
         *(
             f"| {r['size']:.0e} | {int(r['n_envs'])} | {r['stock_step_us']:.0f} | {r['per_step_us']:.0f} | "
             f"{ratio_cell(r, 'per_ratio')} | {ratio_cell(r, 'ranked_ratio')} |"

@@ -41,7 +41,7 @@ from tasks import TASKS
 from sb3_hybrid_ddpg.config import load_hyperparams
 from sb3_hybrid_ddpg.factory import build_model, make_env
 
-from common import RESULTS, Summary, save
+from common import RESULTS, Summary, save, table_head
 
 ENV_ID = "PandaPush-v3"
 PARTS = ("env", "act", "add", "sample", "gradient", "loop")
@@ -227,8 +227,9 @@ def step_profile_section(answers: Summary) -> list[str]:
         f"medians of {data['repeats']} repeats of {data['steps']} steps; *floor*: the gradient step's matrix products "
         f"at this core's measured {np.median(data['matmul_gflops']):.0f} GFLOP/s.",
         "",
-        "| config | env | act | add | sample | gradient | loop | total | env steps/s | / first | gradient floor |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        *table_head(
+            "| config | env | act | add | sample | gradient | loop | total | env steps/s | / first | gradient floor |"
+        ),
         *rows,
         "",
         "![step profile](img/step_profile.png)",

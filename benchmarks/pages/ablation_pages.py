@@ -19,7 +19,7 @@ from page_kit import (
 )
 from tasks import split_method
 
-from common import Summary, compare, iqm_ci, provenance
+from common import Summary, compare, iqm_ci, provenance, table_head
 
 #: Paper, Table 1: average test success rate (%) and convergence episode (Fig. 11).
 PAPER = {"original": (43.76, 2200), "hybrid": (61.34, 1100), "ranked": (70.96, 1400), "paper": (91.27, 200)}
@@ -150,11 +150,12 @@ def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
         "",
         *provenance(all_records),
         "",
-        f"| method | what | success @ {steps_at[0]} | @ {steps_at[1]} | @ {steps_at[2]} | IQM @ end [95 % CI] | "
-        "training episodes | convergence episode (median) | runs reaching 95 %, env steps and training wall-clock to it (medians) | "
-        "collapses | "
-        "paper: success / convergence |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        *table_head(
+            f"| method | what | success @ {steps_at[0]} | @ {steps_at[1]} | @ {steps_at[2]} | IQM @ end [95 % CI] | "
+            "training episodes | convergence episode (median) | runs reaching 95 %, env steps and training wall-clock to it (medians) | "
+            "collapses | "
+            "paper: success / convergence |"
+        ),
         *rows,
         "",
         "How to read the table and the figure: [the ablation tables](reading.md#the-ablation-tables).",
@@ -249,8 +250,9 @@ def terms_section(name: str = "terms5") -> list[str]:
         "γ and buffer, per reward: probability of improvement and p of γ 0.95 against γ 0.98 (same buffer) and of the "
         "ranked buffer against SB3's (same γ).",
         "",
-        "| reward | γ 0.95 vs 0.98, SB3 buffer | γ 0.95 vs 0.98, ranked buffer | ranked vs SB3, γ 0.95 | ranked vs SB3, γ 0.98 |",
-        "| --- | --- | --- | --- | --- |",
+        *table_head(
+            "| reward | γ 0.95 vs 0.98, SB3 buffer | γ 0.95 vs 0.98, ranked buffer | ranked vs SB3, γ 0.95 | ranked vs SB3, γ 0.98 |"
+        ),
         *factors,
         "",
     ]
@@ -274,14 +276,12 @@ def terms_section(name: str = "terms5") -> list[str]:
         f"{config['timesteps']} steps on {config['checkpoint_episodes']} deterministic test episodes per seed "
         "(mean ± std over seeds (number of seeds); IQM with a percentile-bootstrap 95 % interval).",
         "",
-        "| reward | " + " | ".join(heads) + " |",
-        "| --- |" + " --- |" * len(heads),
+        *table_head("| reward | " + " | ".join(heads) + " |"),
         *cells,
         "",
         "Against r1 alone in the same column (same γ and buffer): probability of improvement, two-sided Mann-Whitney p.",
         "",
-        "| reward | " + " | ".join(heads) + " |",
-        "| --- |" + " --- |" * len(heads),
+        *table_head("| reward | " + " | ".join(heads) + " |"),
         *tests,
         "",
         *(factor_lines if len(columns) > 1 else []),

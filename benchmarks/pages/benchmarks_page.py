@@ -23,7 +23,7 @@ from replay_pages import arms_section, replay_section
 from speed_pages import matched_section, sbx_section, speed_section
 from step_profile import step_profile_section
 
-from common import Summary
+from common import Summary, table_head
 
 
 def write() -> None:
@@ -58,7 +58,7 @@ def write() -> None:
     ]
     copy_figures(sections, page_kit.IMG)
     folder = write_fragments(sections)
-    table = ["| question | answer, as measured | section |", "| --- | --- | --- |"]
+    table = table_head("| question | answer, as measured | section |")
     table += [f"| {question} | {answer} | [{heading}]({anchor(heading)}) |" for question, answer, heading in answers]
     (folder / "benchmarks_answers.md").write_text("\n".join(table) + "\n")
     print(f"wrote docs/benchmarks.md's fragments in {folder}")

@@ -21,7 +21,7 @@ from tasks import BASELINES, SEEDS, TASKS, methods_of, split_method
 
 from sb3_hybrid_ddpg.her import EpisodeRankedHerReplayBuffer
 
-from common import ALPHA, compare, iqm_ci, provenance, verdict
+from common import ALPHA, compare, iqm_ci, provenance, table_head, verdict
 
 #: EpisodeRankedHerReplayBuffer's defaults (an episode that succeeds within ``trivial_steps`` steps never enters the
 #: priority set).
@@ -154,9 +154,10 @@ def task_section(
         f"≥ {_fmt(spec['threshold'], metric)}. Hyperparameters: {json.dumps(example['hyperparams'])}"
         " (per method: the algorithm, buffer, HER and reward named).",
         "",
-        f"| method | seeds | final {metric} IQM [95 % CI] | per seed | reached threshold | env steps to it "
-        "(median) | training s to it (median) | against | IQM difference | P(improvement) | p | verdict |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        *table_head(
+            f"| method | seeds | final {metric} IQM [95 % CI] | per seed | reached threshold | env steps to it "
+            "(median) | training s to it (median) | against | IQM difference | P(improvement) | p | verdict |"
+        ),
     ]
     verdicts = {}
     for method, records in methods.items():
@@ -256,8 +257,7 @@ def summary(verdicts: dict[str, dict[str, tuple[str, str]]]) -> list[str]:
     """The matrix the page opens with: part x task, each cell the part's verdict there, and a reading of the row."""
     tasks = list(verdicts)
     lines = [
-        "| part | " + " | ".join(f"{t} ({TASKS[t]['reward']})" for t in tasks) + " | reading |",
-        f"|---|{'---|' * (len(tasks) + 1)}",
+        *table_head("| part | " + " | ".join(f"{t} ({TASKS[t]['reward']})" for t in tasks) + " | reading |"),
     ]
     for method, part in PARTS.items():
         by_verdict: dict[str, list[str]] = {}

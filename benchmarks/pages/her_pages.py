@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from tasks import BASELINES, TASKS, split_method
 
-from common import ALPHA, compare, iqm_ci, provenance
+from common import ALPHA, compare, iqm_ci, provenance, table_head
 from generalization import final, to_threshold
 
 #: Issue #23's goals: pushing (median final success of ranked HER against stock HER), the precise reach (median env
@@ -118,8 +118,7 @@ def pilot_section(folder: Path, task: str) -> list[str]:
         "",
         *provenance(records, "`benchmarks/studies/her.sh`"),
         "",
-        f"| env steps | {' | '.join(f'seed {seed}' for seed in sorted(by_step))} | median |",
-        f"|---|{'---|' * len(by_step)}---|",
+        *table_head(f"| env steps | {' | '.join(f'seed {seed}' for seed in sorted(by_step))} | median |"),
     ]
     for step in steps:
         values = [by_step[seed].get(step) for seed in sorted(by_step)]

@@ -15,7 +15,7 @@ from page_kit import (
     to95,
 )
 
-from common import Summary, compare, iqm_ci, provenance, verdict
+from common import Summary, compare, iqm_ci, provenance, table_head, verdict
 
 #: Issue #39's goal: every seed of each arm's shipped entry at >= 95 % test success within the study's budget.
 ARMS = "arms"
@@ -73,8 +73,9 @@ def arms_section(answers: Summary, name: str = ARMS) -> list[str]:
         "",
         "Goal (issue #39): " + ("; ".join(goal) if goal else "no runs of the shipped entry yet") + ".",
         "",
-        "| arm | method | seeds | reached 95 % | env steps to 95 % (median) | IQM [CI] | final success IQM [CI] |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        *table_head(
+            "| arm | method | seeds | reached 95 % | env steps to 95 % (median) | IQM [CI] | final success IQM [CI] |"
+        ),
         *rows,
         "",
         f"![arms](img/{name}.png)",
@@ -104,9 +105,10 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
         "The commands of `benchmarks/studies/replay.sh`; how to read the table: [the replay study's table]"
         "(reading.md#the-replay-studys-table).",
         "",
-        "| task | replay | seeds | reached 95 % | env steps to 95 % (median) | IQM [CI] | final success IQM [CI] | "
-        "training s (median) | P(fewer steps), p | P(higher final), p |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        *table_head(
+            "| task | replay | seeds | reached 95 % | env steps to 95 % (median) | IQM [CI] | final success IQM [CI] | "
+            "training s (median) | P(fewer steps), p | P(higher final), p |"
+        ),
     ]
     verdicts: list[str | None] = []
     figure, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.2), sharey=True, squeeze=False)

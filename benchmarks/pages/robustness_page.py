@@ -19,7 +19,7 @@ from page_kit import DOCS
 from records import load_evaluation
 from robustness import CELLS, FACTORS, RADII
 
-from common import RESULTS, compare, iqm_ci, provenance, verdict
+from common import RESULTS, compare, iqm_ci, provenance, table_head, verdict
 
 BASELINE = "original"
 #: The shipped reach-and-hold entry (hyperparams/ddpg_kuka_hold.yml, as the study's method) and issue #44's goal for
@@ -80,8 +80,7 @@ def claim_table(table: dict[str, Any], methods: list[str]) -> list[str]:
     """Decision first: per cell, each method's success and hold rate at 5 cm (IQM over seeds), and the verdicts
     against the original DDPG where p < 0.05."""
     lines = [
-        "| cell | " + " | ".join(LABELS.get(m, m) for m in methods) + " |",
-        "|---|" + "---|" * len(methods),
+        *table_head("| cell | " + " | ".join(LABELS.get(m, m) for m in methods) + " |"),
     ]
     for cell in CELLS:
         cells = []
@@ -127,8 +126,7 @@ def goal_lines(records: list[dict[str, Any]], method: str = HOLD_METHOD) -> list
     lines = [
         f"`{method}` ({len(cells)} seeds, {len(held)} test episodes per cell):",
         "",
-        "| figure | measured | 95 % interval | goal | met |",
-        "|---|---|---|---|---|",
+        *table_head("| figure | measured | 95 % interval | goal | met |"),
     ]
     for key, (value, interval) in measured.items():
         low_is_good = key.startswith("median")
@@ -142,8 +140,7 @@ def goal_lines(records: list[dict[str, Any]], method: str = HOLD_METHOD) -> list
 
 def detail_table(table: dict[str, Any], method: str) -> list[str]:
     lines = [
-        "| cell | seeds | " + " | ".join(METRICS.values()) + " | P(improvement) success, held 5 cm | p |",
-        "|---|---|" + "---|" * (len(METRICS) + 2),
+        *table_head("| cell | seeds | " + " | ".join(METRICS.values()) + " | P(improvement) success, held 5 cm | p |"),
     ]
     for cell in CELLS:
         row = table[method][cell]
@@ -191,10 +188,11 @@ def latency_lines(name: str = "actor_latency") -> list[str]:
     data = json.loads(path.read_text())
     ways = {"sb3_predict": "SB3 predict", "torch_forward": "torch actor forward", "onnxruntime": "onnxruntime"}
     lines = [
-        "| network | "
-        + " | ".join(f"{label} p50 / p99 (µs)" for label in ways.values())
-        + " | onnxruntime / torch p99 |",
-        "|---|" + "---|" * (len(ways) + 1),
+        *table_head(
+            "| network | "
+            + " | ".join(f"{label} p50 / p99 (µs)" for label in ways.values())
+            + " | onnxruntime / torch p99 |"
+        ),
     ]
     for network, row in data["results"].items():
         cells = [f"{row[k]['p50_us']:.0f} / {row[k]['p99_us']:.0f}" for k in ways]

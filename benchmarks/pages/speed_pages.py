@@ -17,7 +17,7 @@ from page_kit import (
     to95,
 )
 
-from common import Summary, compare, iqm_ci, provenance, verdict
+from common import Summary, compare, iqm_ci, provenance, table_head, verdict
 
 #: Issue #26's screens (benchmarks/studies/speed.sh): the shipped entry's sample-efficiency levers and DDPG + HER's own
 #: sweep; issue 15's earlier screens are in results/archive/.
@@ -64,8 +64,9 @@ def speed_section() -> list[str]:
             [r for name in SPEED_RUNS for rs in load_runs(name).values() for r in rs], "`benchmarks/studies/speed.sh`"
         ),
         "",
-        "| study | method | seeds | ms per env step | runs reaching 95 % | env steps to 95 % | wall-clock to 95 % | final test success |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        *table_head(
+            "| study | method | seeds | ms per env step | runs reaching 95 % | env steps to 95 % | wall-clock to 95 % | final test success |"
+        ),
         *rows,
         "",
         "![speed](img/speed.png)",
@@ -131,9 +132,10 @@ def sbx_section(answers: Summary, name: str = SBX) -> list[str]:
         "",
         *provenance(records),
         "",
-        "| task | SBX method against SB3 method | seeds (SB3 / SBX) | SB3 final success | SBX final success | P(SBX > SB3) | verdict | "
-        "training seconds, SBX / SB3 |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        *table_head(
+            "| task | SBX method against SB3 method | seeds (SB3 / SBX) | SB3 final success | SBX final success | P(SBX > SB3) | verdict | "
+            "training seconds, SBX / SB3 |"
+        ),
         *rows,
         "",
     ]
@@ -243,10 +245,11 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
         "",
         *provenance(records),
         "",
-        "| method | seeds | reached 95 % | env steps to 95 % (median) | IQM of those reaching [95 % CI] | training "
-        "s to 95 % (median) | ms per env step | final test success, IQM [95 % CI] | P(fewer steps than the shipped "
-        "entry) | P(higher final success than the shipped entry) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        *table_head(
+            "| method | seeds | reached 95 % | env steps to 95 % (median) | IQM of those reaching [95 % CI] | training "
+            "s to 95 % (median) | ms per env step | final test success, IQM [95 % CI] | P(fewer steps than the shipped "
+            "entry) | P(higher final success than the shipped entry) |"
+        ),
         *rows,
         "",
         f"The shipped entry: `{arm}` (first row).",

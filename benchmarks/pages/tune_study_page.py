@@ -21,7 +21,7 @@ from sb3_hybrid_ddpg.trials import SWEEP_VALUES
 from sb3_hybrid_ddpg.tuning import TPE_STARTUP_TRIALS
 from sb3_hybrid_ddpg.wrappers import PRESETS
 
-from common import ALPHA, compare, iqm_ci, verdict
+from common import ALPHA, compare, iqm_ci, table_head, verdict
 from tune_study import FOLDER, HELD_OUT_SEEDS, PAPER_TABLE_1, SAMPLERS, TABLE_1_METHODS, TABLE_1_READINGS
 
 
@@ -65,8 +65,9 @@ def study_section(studies: dict[str, optuna.Study], images: Path) -> tuple[list[
     figure.savefig(images / "tuning_tpe_vs_random.png", dpi=110, bbox_inches="tight")
     plt.close(figure)
     lines = [
-        "| sampler | finished trials | complete / pruned | best so far after 5 / 10 / 15 / 20 / 25 trials | best score |",
-        "|---|---|---|---|---|",
+        *table_head(
+            "| sampler | finished trials | complete / pruned | best so far after 5 / 10 / 15 / 20 / 25 trials | best score |"
+        ),
         *rows,
         "",
     ]
@@ -142,24 +143,23 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
         f"Tested on {config['eval_episodes']} deterministic episodes every {config['eval_every']:,} env steps and on"
         f" {config['checkpoint_episodes']:,} at the end, {config['test_max_steps']} steps at most each.",
         "",
-        f"| method | seeds | test success at {timesteps:,} steps, per seed | IQM [95 % CI] | mean ± std | "
-        "vs -d + ranked: P(improvement), p |",
-        "|---|---|---|---|---|---|",
+        *table_head(
+            f"| method | seeds | test success at {timesteps:,} steps, per seed | IQM [95 % CI] | mean ± std | "
+            "vs -d + ranked: P(improvement), p |"
+        ),
         *rows,
         "",
         "![held-out learning curves](img/tuning_heldout.png)",
         "",
         "The tuned trials' constants (as trained: γ is DDPG's and the shaping's):",
         "",
-        f"| trial | {' | '.join(keys)} |",
-        f"|---|{'---|' * len(keys)}",
+        *table_head(f"| trial | {' | '.join(keys)} |"),
         *(f"| {methods[m]} | {' | '.join(_value(split_method(m)[1].get(k)) for k in keys)} |" for m in tuned),
         "",
         f"**Goal** (issue 13): the hybrid reward + ranked buffer at ≥ {_pct(GOAL)} mean test success on the"
         f" {len(HELD_OUT_SEEDS)} held-out seeds and not worse than -d + ranked (Mann-Whitney p < {ALPHA}):",
         "",
-        f"| method | mean | ≥ {_pct(GOAL)} | worse than -d + ranked | goal |",
-        "|---|---|---|---|---|",
+        *table_head(f"| method | mean | ≥ {_pct(GOAL)} | worse than -d + ranked | goal |"),
         *goal_rows,
         "",
     ]
@@ -171,9 +171,10 @@ def table_1(summary: dict[str, Any]) -> list[str]:
     lines = [
         f"The paper: {' < '.join(_pct(v) for v in PAPER_TABLE_1)}, averaged over its three test sizes.",
         "",
-        "| original reward | original | + hybrid reward | + ranked buffer | both (the paper's method) |"
-        " paper's order original < reward < buffer < both | reward vs original: P(impr.), p | both vs buffer |",
-        "|---|---|---|---|---|---|---|---|",
+        *table_head(
+            "| original reward | original | + hybrid reward | + ranked buffer | both (the paper's method) |"
+            " paper's order original < reward < buffer < both | reward vs original: P(impr.), p | both vs buffer |"
+        ),
     ]
     for reading, holds in table_1_orders(summary).items():
         baseline, ranked = TABLE_1_READINGS[reading]
@@ -196,8 +197,9 @@ def sweep_section(study: optuna.Study, images: Path) -> tuple[list[str], dict[st
     lines = [
         f"{len(done[0].user_attrs['seeds']) if done else '?'} seeds per value.",
         "",
-        "| constant | value | test success (mean); score per seed | training successes | convergence episode |",
-        "|---|---|---|---|---|",
+        *table_head(
+            "| constant | value | test success (mean); score per seed | training successes | convergence episode |"
+        ),
     ]
     summary: dict[str, Any] = {}
     for name in SWEEP_VALUES:
@@ -246,7 +248,7 @@ def answers(studies: dict[str, Any], heldout: dict[str, Any]) -> list[str]:
                 + (f"for {', '.join(held)} only" if held and len(held) < len(orders) else "yes" if held else "no")
                 + " | [Table 1 analogue](#table-1-analogue) |"
             )
-    return ["| question | answer, as measured | section |", "|---|---|---|", *rows, ""]
+    return [*table_head("| question | answer, as measured | section |"), *rows, ""]
 
 
 def table_1_orders(summary: dict[str, Any]) -> dict[str, bool]:

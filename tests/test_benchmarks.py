@@ -331,7 +331,11 @@ def test_the_pages_reproduce_from_the_stored_records(tmp_path: Path, monkeypatch
     monkeypatch.setattr(page_kit, "DOCS", tmp_path)
     monkeypatch.setattr(robustness_page, "DOCS", tmp_path / "elsewhere")  # the door passes its own folder
     monkeypatch.setattr(page_kit, "IMG", tmp_path / "img")
-    runpy.run_path(str(BENCHMARKS / "pages" / "__main__.py"), run_name="door")["main"]()
+    door = runpy.run_path(str(BENCHMARKS / "pages" / "__main__.py"), run_name="door")["main"]
+    with pytest.raises(SystemExit):
+        door(["--pages", "elsewhere"])  # no options: refused before anything is written
+    assert not (tmp_path / "generated").exists()
+    door([])
     written = sorted((tmp_path / "generated").glob("*.md"))
     assert {"dependencies.md", "robustness.md", "tuning_answers.md", "speed_matched.md"} <= {f.name for f in written}
     for fragment in written:

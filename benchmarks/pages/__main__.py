@@ -8,6 +8,7 @@ its Optuna storage (``tune_study_page``) and the dependency count's. Nothing in 
 comes from ``benchmarks/results/``.
 """
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -15,7 +16,11 @@ WINGS = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(WINGS / "pages"), str(WINGS / "measure"), str(WINGS)]  # the wings import each other by name
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    # No options: --help prints what it writes, anything else is refused by name.
+    parser = argparse.ArgumentParser("python -m benchmarks.pages", description=__doc__)
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.parse_args(argv)
     import benchmarks_page
     import page_kit
     import robustness_page

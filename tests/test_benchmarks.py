@@ -337,6 +337,8 @@ def test_the_pages_reproduce_from_the_stored_records(tmp_path: Path, monkeypatch
     assert not (tmp_path / "generated").exists()
     door([])
     written = sorted((tmp_path / "generated").glob("*.md"))
+    # No fragment left behind by a section that is gone: docs/generated/ holds what the door writes, no more.
+    assert [f.name for f in written] == sorted(f.name for f in (docs / "generated").glob("*.md"))
     assert {"dependencies.md", "robustness.md", "tuning_answers.md", "speed_matched.md"} <= {f.name for f in written}
     for fragment in written:
         assert fragment.read_text() == (docs / "generated" / fragment.name).read_text(), fragment.name

@@ -687,6 +687,28 @@ def test_the_replay_page_says_which_replay_helped_on_which_measure(tmp_path: Pat
     )
 
 
+def test_each_replay_is_compared_with_its_own_algorithms_uniform_replay(tmp_path: Path, monkeypatch) -> None:
+    """On a task with DDPG and TD3 rows, TD3's PER is judged against TD3 with uniform replay, not against DDPG's."""
+    import page_kit
+    import replay_pages
+
+    folder = tmp_path / "replay" / "PandaPush-v3"
+    folder.mkdir(parents=True)
+    finals = {("ddpg_her", "ddpg"): 0.1, ("td3_her", "td3"): 0.5, ("td3_her_per", "td3"): 0.5}
+    for (method, algo), final in finals.items():
+        for seed in range(5):
+            task = {"env_id": "PandaPush-v3", "task": "PandaPush-v3"}
+            record = _record(method, seed, [0.0, final / 2, final], algo=algo, **task)
+            records.save(folder / f"{method}_seed{seed}.json", record)
+    monkeypatch.setattr(page_kit, "RESULTS", tmp_path)
+    monkeypatch.setattr(page_kit, "IMG", tmp_path)
+    answers: list = []
+    rows = [line for line in replay_pages.replay_section(answers) if line.startswith("| PandaPush-v3 |")]
+    assert [row.split(" | ")[1] for row in rows] == ["`ddpg_her`", "`td3_her`", "`td3_her_per`"]  # each base first
+    assert rows[1].endswith("| — | — |") and "| 0.50, p = 1 |" in rows[2]  # td3_her is a baseline itself
+    assert answers[0][1] == "no clear difference in any of the 1 comparisons"
+
+
 def test_an_answer_names_what_helped_or_hurt_and_counts_the_rest() -> None:
     import page_kit
 

@@ -85,11 +85,15 @@ def arms_section(answers: Summary, name: str = ARMS) -> list[str]:
     ]
 
 
-#: Issue #40's "which replay, when": each task's uniform baseline, which every other replay is compared with.
 REPLAY = "replay"
-
-
-REPLAY_BASELINES = {"KukaReach-v0": "original", "KukaReachGoal-v0": "her", "KukaReachPrecise": "ddpg_her"}
+#: Issue #40's "which replay, when": per task and algorithm, the uniform replay that the algorithm's other replays
+#: are compared with (TD3's PER against TD3 with uniform replay, not against DDPG's).
+REPLAY_BASELINES = {
+    "KukaReach-v0": {"ddpg": "original"},
+    "KukaReachGoal-v0": {"ddpg": "her"},
+    "KukaReachPrecise": {"ddpg": "ddpg_her"},
+    "PandaPush-v3": {"ddpg": "ddpg_her", "td3": "td3_her"},
+}
 
 
 def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
@@ -114,18 +118,19 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
     figure, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.2), sharey=True, squeeze=False)
     for axis, task in zip(axes[0], tasks, strict=True):
         runs = {m: records for (t, m), records in by_task.items() if t == task}
-        methods = sorted(runs)
-        base = REPLAY_BASELINES.get(task, methods[0])
+        algo = {m: runs[m][0]["algo"] for m in runs}
+        baselines = REPLAY_BASELINES.get(task, {})
+        base_of = {m: baselines.get(algo[m], min(n for n in runs if algo[n] == algo[m])) for m in runs}
         measured: dict[str, dict[str, Any]] = {
             m: {
                 "steps": [to95(r, "timesteps") for r in runs[m]],
                 "final": [r["curve"][-1]["success_rate"] for r in runs[m]],
                 "seconds": float(np.median([r["curve"][-1]["train_s"] for r in runs[m]])),
             }
-            for m in methods
+            for m in runs
         }
-        for method in sorted(methods, key=lambda m: m != base):
-            m = measured[method]
+        for method in sorted(runs, key=lambda m: (algo[m], m != base_of[m], m)):
+            m, base = measured[method], base_of[method]
             reached = [v for v in m["steps"] if np.isfinite(v)]
             steps_ci = "{:,.0f} [{:,.0f}, {:,.0f}]".format(*iqm_ci(reached)) if len(reached) == len(m["steps"]) else "—"
             versus = "— | —"

@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 from page_kit import DOCS
 from records import load_evaluation
-from robustness import CELLS, FACTORS, RADII
+from robustness import CELLS, FACTORS, HOLD_TIME, RADII
 
-from common import RESULTS, compare, iqm_ci, provenance, table_head, verdict
+from common import ALPHA, RESULTS, compare, iqm_ci, provenance, table_head, verdict
 
 BASELINE = "original"
 #: The shipped reach-and-hold entry (hyperparams/ddpg_kuka_hold.yml, as the study's method) and issue #44's goal for
@@ -41,8 +41,8 @@ LABELS = {
     "ranked:arm_preset=randomized,end_on_success=false": "−d + ranked, randomized, reach and hold",
     HOLD_METHOD: "reach and hold entry (Cartesian, normalised)",
 }
-METRICS = {"success": "success", "error": "final error (mm)", "hold 5 cm": "held 1 s within 5 cm",
-           "hold 2 cm": "held 1 s within 2 cm"}  # fmt: skip
+HELD = {name: f"held {HOLD_TIME:g} s within {name}" for name in RADII}  # the hold radii's labels
+METRICS = {"success": "success", "error": "final error (mm)", **{f"hold {name}": HELD[name] for name in RADII}}
 
 
 def per_seed(cell: dict[str, Any]) -> dict[str, float]:
@@ -119,7 +119,7 @@ def goal_lines(records: list[dict[str, Any]], method: str = HOLD_METHOD) -> list
         "success_nominal": (float(np.mean(reached)), wilson_interval(sum(reached), len(reached))),
     }
     names = {
-        "held_2cm_realistic": "held 1 s within 2 cm, realistic",
+        "held_2cm_realistic": f"{HELD['2 cm']}, realistic",
         "median_error_mm_realistic": "median final error (mm), realistic",
         "success_nominal": "success, nominal",
     }
@@ -172,7 +172,7 @@ def plot(table: dict[str, Any], methods: list[str], path: Path) -> None:
         axis.set_xticks(range(len(cells)), ["0", *(c.split("=", 1)[1] for c in cells[1:])], fontsize=7)
     for axis in axes.flat[len(FACTORS) :]:
         axis.axis("off")
-    axes.flat[0].set_ylabel("held 1 s within 5 cm (IQM, 95 % CI)")
+    axes.flat[0].set_ylabel(f"{HELD['5 cm']} (IQM, 95 % CI)")
     handles, labels = axes.flat[0].get_legend_handles_labels()
     figure.legend(handles, labels, loc="lower right", fontsize=8, frameon=False)
     figure.tight_layout()
@@ -216,7 +216,7 @@ def write(study: str = "robustness", docs: Path | None = None) -> Path:
         f"Models: {len(records)} (seeds per method: {seeds}); "
         f"{records[0]['episodes'] if records else 0} test episodes per model and cell.",
         "",
-        "### Success / held 1 s within 5 cm, per cell (IQM over seeds; verdicts against the original DDPG at p < 0.05)",
+        f"### Success / {HELD['5 cm']}, per cell (IQM over seeds; verdicts against the original DDPG at p < {ALPHA})",
         "",
         *claim_table(table, methods),
         "",

@@ -5,12 +5,14 @@
 Each repeat runs ``python -m sb3_hybrid_ddpg train`` (the shipped KukaReach-v0 entry, seed 0, one thread) once in
 this checkout and once in a ``git worktree`` of REF, in alternating order, so that machine noise hits both alike;
 the figure is the median over repeats of the per-repeat ratio (this commit's seconds over REF's). The seconds are the
-whole command's, start-up and the final evaluation included, as a user waits for them.
+whole command's, start-up and the final evaluation included, as a user waits for them. Writes
+``results/train_speed_against_<REF>.json``; its page section is :func:`train_speed_section`.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 import tempfile
@@ -20,7 +22,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from common import RESULTS, save
+from common import RESULTS, Summary, save, table_head
 
 ROOT = RESULTS.parents[1]
 
@@ -62,7 +64,7 @@ def main(argv: list[str] | None = None) -> None:
     axis.axhline(1.0, color="k", linewidth=1)
     axis.set(xlabel="repeat", ylabel=f"train seconds, this / {args.against}")
     path = save(
-        "train_speed",
+        f"train_speed_against_{args.against}",  # one record per reference, as buffer_throughput's
         {
             "command": " ".join(["python -m benchmarks.measure train_speed", *(argv or sys.argv[1:])]),
             "against": args.against,
@@ -76,6 +78,36 @@ def main(argv: list[str] | None = None) -> None:
     )
     print(f"train {args.timesteps} steps: this commit / {args.against} = {np.median(ratios):.3f} (median of "
           f"{args.repeats}); wrote {path}")  # fmt: skip
+
+
+def train_speed_section(answers: Summary) -> list[str]:
+    """``make train``'s seconds at a commit against an earlier one: one row per stored comparison."""
+    records = [json.loads(path.read_text()) for path in sorted(RESULTS.glob("train_speed_against_*.json"))]
+    if not records:
+        return []
+    rows = []
+    for data in records:
+        command = data["command"].replace(
+            "python benchmarks/train_speed.py", "python -m benchmarks.measure train_speed"
+        )
+        edits = " with uncommitted edits" if data.get("dirty") else ""
+        rows.append(
+            f"| `{data['commit']}`{edits} against `{data['against']}` | `{command}` | "
+            f"{np.median(data['seconds']['this']):.1f} / {np.median(data['seconds']['reference']):.1f} | "
+            f"{data['ratio_median']:.3f}x ({' / '.join(f'{r:.2f}' for r in data['ratios'])}) |"
+        )
+    said = "; ".join(f"`{d['commit']}` / `{d['against']}`: {d['ratio_median']:.3f}x" for d in records)
+    answers.append(("Is `make train` slower than before a change?", said, "make train's wall time (train_speed)"))
+    return [
+        "## make train's wall time (train_speed)",
+        "",
+        "`python -m sb3_hybrid_ddpg train` (the shipped entry, seed 0, start-up and the final test included) at a"
+        " commit and at an earlier one, alternating per repeat; the ratio is the median of the per-repeat ratios.",
+        "",
+        *table_head("| commits | command | median seconds, this / earlier | ratio (per repeat) |"),
+        *rows,
+        "",
+    ]
 
 
 if __name__ == "__main__":

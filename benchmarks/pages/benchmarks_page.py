@@ -22,6 +22,7 @@ from per_throughput import per_section
 from replay_pages import arms_section, replay_section
 from speed_pages import matched_section, sbx_section, speed_section
 from step_profile import step_profile_section
+from train_speed import train_speed_section
 
 from common import Summary, table_head
 
@@ -55,6 +56,7 @@ def write() -> None:
         *ablation_section(answers, "speed_final"),
         *arms_section(answers),
         *replay_section(answers),
+        *train_speed_section(answers),
     ]
     copy_figures(sections, page_kit.IMG)
     folder = write_fragments(sections)

@@ -862,3 +862,28 @@ def test_the_tuning_study_answers_are_read_from_its_sections() -> None:
     assert "| no: random search did better (P = 0.20, p = 0.010) |" in rows[0]
     assert "| yes: m0.4, m1 |" in rows[1] and "| for dense -d only |" in rows[2]
     assert len(tune_study_page.answers({}, {})) == 3  # the header alone: nothing run
+
+
+def test_the_train_speed_section_lists_each_stored_comparison(tmp_path: Path, monkeypatch) -> None:
+    import train_speed
+
+    monkeypatch.setattr(train_speed, "RESULTS", tmp_path)
+    assert train_speed.train_speed_section([]) == []  # nothing measured: no section
+    seconds = {"this": [10.0, 12.0, 11.0], "reference": [10.0, 10.0, 10.0]}
+    for against, dirty in (("aaa1111", False), ("bbb2222", True)):
+        record = {"commit": "ccc3333", "dirty": dirty, "against": against, "seconds": seconds}
+        record |= {"ratios": [1.0, 1.2, 1.1]}
+        record |= {"command": f"python -m benchmarks.measure train_speed --against {against}", "ratio_median": 1.1}
+        (tmp_path / f"train_speed_against_{against}.json").write_text(json.dumps(record))
+    answers: list = []
+    text = "\n".join(train_speed.train_speed_section(answers))
+    assert "| `ccc3333` against `aaa1111` | `python -m benchmarks.measure train_speed --against aaa1111` |" in text
+    assert "| 11.0 / 10.0 | 1.100x (1.00 / 1.20 / 1.10) |" in text
+    assert "| `ccc3333` with uncommitted edits against `bbb2222` |" in text
+    assert answers == [
+        (
+            "Is `make train` slower than before a change?",
+            "`ccc3333` / `aaa1111`: 1.100x; `ccc3333` / `bbb2222`: 1.100x",
+            "make train's wall time (train_speed)",
+        )
+    ]

@@ -87,12 +87,9 @@ def train_speed_section(answers: Summary) -> list[str]:
         return []
     rows = []
     for data in records:
-        command = data["command"].replace(
-            "python benchmarks/train_speed.py", "python -m benchmarks.measure train_speed"
-        )
         edits = " with uncommitted edits" if data.get("dirty") else ""
         rows.append(
-            f"| `{data['commit']}`{edits} against `{data['against']}` | `{command}` | "
+            f"| `{data['commit']}`{edits} against `{data['against']}` | `{data['command']}` | "
             f"{np.median(data['seconds']['this']):.1f} / {np.median(data['seconds']['reference']):.1f} | "
             f"{data['ratio_median']:.3f}x ({' / '.join(f'{r:.2f}' for r in data['ratios'])}) |"
         )

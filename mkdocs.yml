@@ -1,7 +1,7 @@
 site_name: sb3-hybrid-ddpg
 docs_dir: docs
 strict: true
-# Fragments written by the benchmark scripts, included into the pages (pymdownx.snippets), not pages themselves.
+# Fragments written by `python -m benchmarks.pages`, included into the pages (pymdownx.snippets), not pages themselves.
 exclude_docs: |
   generated/
 nav:

@@ -51,8 +51,7 @@ def study_section(studies: dict[str, optuna.Study], images: Path) -> tuple[list[
             f"| {sampler} | {len(finished)} | {len(complete)} / {pruned} | {' / '.join(marks)} | {best.value:.3f} "
             f"(trial {best.number}; seeds {_pcts(best.user_attrs.get('seed_scores', []))}) |"
         )
-        summary[sampler] = {"trials": len(finished), "pruned": pruned, "best": best.value, "best_trial": best.number}
-        summary[sampler]["best_params"] = best.params
+        summary[sampler] = {"best_params": best.params}  # what the page reads back: write() and answers()
         for name, plot in (("history", "plot_optimization_history"), ("importances", "plot_param_importances")):
             if name == "importances" and len(complete) < 2:
                 continue
@@ -126,8 +125,8 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
                 f"| {methods[method]} | {_pct(np.mean(values))} | {'yes' if np.mean(values) >= GOAL else 'no'} |"
                 f" {'yes' if worse else 'no'} | **{'met' if met else 'not met'}** |"
             )
-        summary[method] = {"label": methods[method], "seeds": [r["seed"] for r in records], "success": values}
-        summary[method].update(iqm_ci=[iqm, low, high], mean=float(np.mean(values)), goal_met=bool(met) and applies)
+        summary[method] = {"label": methods[method], "success": values, "mean": float(np.mean(values))}
+        summary[method]["goal_met"] = bool(met) and applies
         steps = [p["timesteps"] for p in records[0]["curve"]]
         curves = np.array([[p["success_rate"] for p in r["curve"]] for r in records if len(r["curve"]) == len(steps)])
         axis.plot(steps, curves.mean(axis=0), marker=".", label=f"{methods[method]} ({len(curves)} seeds)")
@@ -189,7 +188,7 @@ def table_1(summary: dict[str, Any]) -> list[str]:
     return [*lines, ""]
 
 
-def sweep_section(study: optuna.Study, images: Path) -> tuple[list[str], dict[str, Any]]:
+def sweep_section(study: optuna.Study, images: Path) -> list[str]:
     """One constant at a time away from the paper's value, the others at it; the paper's value in bold."""
     plot_sweep(study, images / "tuning_sweep.png")
     paper = PRESETS["paper"]
@@ -201,7 +200,6 @@ def sweep_section(study: optuna.Study, images: Path) -> tuple[list[str], dict[st
             "| constant | value | test success (mean); score per seed | training successes | convergence episode |"
         ),
     ]
-    summary: dict[str, Any] = {}
     for name in SWEEP_VALUES:
         # Two workers on one grid can both take a point (Optuna's GridSampler): such repeats are averaged.
         points: dict[float, list[optuna.trial.FrozenTrial]] = {}
@@ -217,8 +215,7 @@ def sweep_section(study: optuna.Study, images: Path) -> tuple[list[str], dict[st
                 f"{np.mean([t.user_attrs['training_successes'] for t in trials]):.0f} | "
                 f"{f'{np.mean(episodes):.0f}' if episodes else '—'} |"
             )
-            summary.setdefault(name, {})[f"{value:g}"] = success
-    return [*lines, "", "![the sweeps](img/tuning_sweep.png)", ""], summary
+    return [*lines, "", "![the sweeps](img/tuning_sweep.png)", ""]
 
 
 def answers(studies: dict[str, Any], heldout: dict[str, Any]) -> list[str]:
@@ -299,7 +296,7 @@ def write(folder: Path | None = None, docs: Path | None = None) -> Path:
         held_lines, heldout = heldout_section(folder / "heldout", images)
     sweep_lines = ["Not run yet: `python benchmarks/tune_study.py sweep`.", ""]
     if "sweep" in optuna.get_all_study_names(storage):
-        sweep_lines, _ = sweep_section(optuna.load_study(study_name="sweep", storage=storage), images)
+        sweep_lines = sweep_section(optuna.load_study(study_name="sweep", storage=storage), images)
     fragments = {
         "tuning_answers": answers(study_summary, heldout),
         "tuning_setup": setup(json.loads((folder / "meta.json").read_text())),

@@ -7,6 +7,7 @@ import os
 import platform
 import subprocess
 from collections import Counter
+from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -88,6 +89,22 @@ def iqm_ci(values: list[float]) -> tuple[float, float, float]:
         random_state=0,
     ).confidence_interval
     return iqm, float(interval.low), float(interval.high)
+
+
+def percent(value: float, digits: int = 0) -> str:
+    """A share as every page writes it: ``41 %`` (``digits`` after the point)."""
+    return f"{100 * value:.{digits}f} %"
+
+
+def iqm_cell(values: list[float], digits: int = 0, show: Callable[[float], str] | None = None) -> str:
+    """``IQM [low, high]`` of ``values`` (:func:`iqm_ci`): the pages' one IQM cell, each figure a :func:`percent` with
+    ``digits`` or written by ``show``."""
+    return "{} [{}, {}]".format(*map(show or (lambda v: percent(v, digits)), iqm_ci(values)))
+
+
+def count(value: float) -> str:
+    """Env steps, episodes, seconds: ``12,500``."""
+    return f"{value:,.0f}"
 
 
 #: The significance level of every verdict on the pages (two-sided Mann-Whitney).

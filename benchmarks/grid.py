@@ -201,7 +201,7 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
     import torch
 
     from sb3_hybrid_ddpg.callbacks import PeriodicEvaluation
-    from sb3_hybrid_ddpg.checkpoints import has_checkpoint
+    from sb3_hybrid_ddpg.checkpoints import latest_checkpoint, steps_of
     from sb3_hybrid_ddpg.ranking import own_constants
     from sb3_hybrid_ddpg.runs import train_run
 
@@ -217,7 +217,8 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
     shared = bool(job.get("folder")) and Path(job["folder"]).is_dir()
     partial = Path(job["folder"]) / f"{job['name']}.json" if shared else None
     run_dir = Path(job["folder"]) / "runs" / job["name"] if shared else Path(tempfile.mkdtemp()) / job["name"]
-    resume = has_checkpoint(run_dir)
+    checkpoint = latest_checkpoint(run_dir)
+    resume = checkpoint is not None
     if not resume and run_dir.is_dir() and not (run_dir / "run.json").is_file():
         # This grid's own folder, left by a worker killed before the run was built: nothing in it to keep (and
         # train_run's overwrite refuses a folder without a run.json of ours).
@@ -230,13 +231,11 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
         **({"backend": job["backend"]} if "backend" in job else {}),
         "hyperparams": stored_hyperparams(job["hyperparams"]),
         "curve": [],
-        "episodes": [],
     }
-    if resume and partial is not None and partial.is_file():  # the curve up to the checkpoint: later points are redone
-        steps = max(int(p.name.removeprefix("step_")) for p in (run_dir / "checkpoints").glob("step_*"))
+    if checkpoint is not None and partial is not None and partial.is_file():  # the curve up to the checkpoint
+        steps = steps_of(checkpoint)  # later points are redone
         before = records.load(partial)
         record["curve"] = [c for c in before["curve"] if c["timesteps"] <= steps]
-        record["episodes"] = [e for e in before["episodes"] if e["t"] <= steps]
         record["resumed_from"] = [*before.get("resumed_from", []), steps]
     last = record["curve"][-1] if record["curve"] else {"wall_s": 0.0, "train_s": 0.0}
     test_env_kwargs = dict(job.get("test_env_kwargs", {}))  # the task's own settings (a success radius, say)
@@ -246,6 +245,8 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
 
     class Curve(PeriodicEvaluation):
         def _on_training_start(self) -> None:
+            # The training episodes so far, as the run's own log (the checkpoint's) has them.
+            self.trained_episodes = len(json.loads((checkpoint / "episodes.json").read_text())) if checkpoint else 0
             tested = record["curve"][-1]["timesteps"] if record["curve"] else 0
             if self.num_timesteps > tested and self.is_test_step(self.num_timesteps):  # a checkpoint not yet tested
                 self.test()
@@ -272,12 +273,8 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
             print(f"{job['name']}: {steps} steps, {score:.2f}", flush=True)
 
         def _on_step(self) -> bool:
-            for info in self.locals["infos"]:
-                if "episode" in info:
-                    success = float(info["is_success"]) if "is_success" in info else None
-                    episode = records.episode(self.num_timesteps, info["episode"]["l"], success, info["episode"]["r"])
-                    record["episodes"].append(episode)
-            stop = len(record["episodes"]) >= config.get("episodes", float("inf"))
+            self.trained_episodes += sum("episode" in info for info in self.locals["infos"])
+            stop = self.trained_episodes >= config.get("episodes", float("inf"))
             if stop or self.num_timesteps >= config["timesteps"]:  # stopped by the episodes, or the end: tested
                 if stop and self.num_timesteps not in self.checkpoints:
                     self.checkpoints.append(self.num_timesteps)
@@ -316,6 +313,11 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
             callbacks=[curve],
             backend=job.get("backend", "sb3"),
         )
+        # The training episodes as the run logged them (its episodes.json), not a second log of our own.
+        logged = json.loads((run_dir / "episodes.json").read_text())
+        record["episodes"] = [
+            records.episode(e["timesteps"], e["length"], e.get("is_success"), e["return"]) for e in logged
+        ]
     finally:
         if not shared:  # a worker elsewhere: its run folder goes with it, the record comes back to the driver
             shutil.rmtree(run_dir.parent, ignore_errors=True)

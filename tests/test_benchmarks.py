@@ -72,6 +72,17 @@ def test_a_grid_run_stopped_mid_run_resumes_from_its_checkpoint(tmp_path: Path, 
     assert steps == sorted(steps) and len(steps) == len(set(steps))  # each episode once, across the two parts
 
 
+def test_a_grid_run_with_an_episode_budget_stops_and_is_tested_there_with_the_runs_own_episode_log(tmp_path) -> None:
+    import jobs
+
+    job = jobs.job("Pendulum-v1", "ddpg", 0, smoke=True)  # 200-step episodes, a budget of 300 steps
+    job["config"] = {**job["config"], "episodes": 1}
+    record = grid.train_curve(job)
+    assert [c["timesteps"] for c in record["curve"]] == [100, 200] and record["config"]["checkpoints"][-1] == 200
+    assert record["episodes"] == [records.episode(200, 200, None, record["episodes"][0]["r"])]
+    assert record["episodes"][0]["r"] < 0  # Pendulum's return, as its Monitor logged it
+
+
 def test_a_grid_run_records_every_constant_of_the_ranked_her_buffer_it_built(tmp_path: Path) -> None:
     import jobs
 
@@ -119,7 +130,7 @@ def test_the_ablation_page_reports_the_records_and_their_commands(tmp_path: Path
     monkeypatch.setattr(page_kit, "IMG", tmp_path)
     text = "\n".join(ablation_pages.ablation_section([], "study"))
     # Means ± std over the seeds at the three checkpoints; the final column's IQM; reaching 95 % and its medians.
-    assert "| ranked | " in text and "| 80.0% ± 20.0% | 98.0% ± 2.0% | 95.0% ± 5.0% |" in text
+    assert "| ranked | " in text and "| 80.0 % ± 20.0 % | 98.0 % ± 2.0 % | 95.0 % ± 5.0 % |" in text
     assert "| 2/2, 2500 steps, 12 s |" in text  # first at >= 95 %: 2,000 and 3,000 steps, 10 s and 15 s
     assert "| original | " in text and "| 0/2, — steps, — |" in text
     assert "- `python benchmarks/ablation.py --name study` at commit `abc1234`: 3 runs" in text
@@ -314,7 +325,7 @@ def test_the_speed_screens_report_their_records(tmp_path: Path, monkeypatch) -> 
     speed = "\n".join(speed_pages.speed_section())
     # 5 ms per step (train_s = steps / 200); both seeds reach 95 % (2,000 and 3,000 steps: median 2,500, 12 s); final
     # 100 % and 97 %.
-    assert "| screen | `ranked` | [0, 1] | 5.0 | 2/2 | 2500 | 12 s | 98.5% ± 1.5% @ 3000 |" in speed
+    assert "| screen | `ranked` | [0, 1] | 5.0 | 2/2 | 2500 | 12 s | 98.5 % ± 1.5 % @ 3000 |" in speed
     assert "- `python benchmarks/ablation.py --name screen` at commit `abc1234`: 2 runs" in speed
 
 
@@ -767,7 +778,7 @@ def test_the_arms_page_meets_its_goal_only_with_every_one_of_ten_seeds_at_95_per
     monkeypatch.setattr(page_kit, "IMG", tmp_path)
     answers: list = []
     text = "\n".join(replay_pages.arms_section(answers))
-    assert "| xarm6 | `ranked` | 10 | 10/10 | 2,000 | 2,000 [2,000, 2,000] | 100.0% [100.0%, 100.0%] |" in text
+    assert "| xarm6 | `ranked` | 10 | 10/10 | 2,000 | 2,000 [2,000, 2,000] | 100.0 % [100.0 %, 100.0 %] |" in text
     assert "| franka_panda | `ranked` | 10 | 9/10 | 2,000 | — |" in text  # no IQM of steps unless every seed got there
     assert "| xarm6 | `her` | 3 | 3/3 | 1,000 |" in text
     assert answers[0][1] == (
@@ -887,3 +898,14 @@ def test_the_train_speed_section_lists_each_stored_comparison(tmp_path: Path, mo
             "make train's wall time (train_speed)",
         )
     ]
+
+
+def test_the_pages_one_iqm_cell_is_the_scipy_iqm_and_its_bootstrap_interval_in_one_percent_format() -> None:
+    from scipy import stats
+
+    values = [0.2, 0.4, 0.6, 0.8, 1.0, 0.9]
+    iqm, low, high = common.iqm_ci(values)
+    assert iqm == pytest.approx(stats.trim_mean(values, 0.25)) and low < iqm < high
+    assert common.iqm_cell(values, 1) == f"{100 * iqm:.1f} % [{100 * low:.1f} %, {100 * high:.1f} %]"
+    assert common.iqm_cell([0.5, 0.5]) == "50 % [50 %, 50 %]"  # every seed alike: no interval to resample
+    assert common.iqm_cell([1200.0, 3400.0], show=common.count).startswith("2,300 [")

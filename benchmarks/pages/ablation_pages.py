@@ -19,7 +19,7 @@ from page_kit import (
 )
 from tasks import split_method
 
-from common import Summary, compare, iqm_ci, provenance, table_head
+from common import Summary, compare, iqm_cell, iqm_ci, percent, provenance, table_head
 
 #: Paper, Table 1: average test success rate (%) and convergence episode (Fig. 11).
 PAPER = {"original": (43.76, 2200), "hybrid": (61.34, 1100), "ranked": (70.96, 1400), "paper": (91.27, 200)}
@@ -66,19 +66,18 @@ def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
         low_q, median_q, high_q = np.percentile(table, [25, 50, 75], axis=0)
         spread = [median_q - low_q, high_q - median_q]
         axes[1, 0].bar(np.arange(3) + index * width, median_q, width, yerr=spread, capsize=2, color=color)
-        iqm, low, high = iqm_ci(list(table[:, -1]))
         convergence = [converged_at(r) for r in records]
         n_episodes = [len(r["episodes"]) for r in records]
         reached = [first_reaching(r) for r in records]
         to95 = [c.get("train_s", c["wall_s"]) for c in reached if c is not None]
         steps95 = [c["timesteps"] for c in reached if c is not None]
         collapses = sum(collapsed(r) for r in records)
-        final_iqm[method] = iqm
+        final_iqm[method] = iqm_ci(list(table[:, -1]))[0]
         paper = PAPER.get(method)
         rows.append(
             f"| {method} | {LABELS.get(method, method)} | "
-            + " | ".join(f"{v.mean():.1%} ± {v.std():.1%}" for v in table.T)
-            + f" | {iqm:.1%} [{low:.1%}, {high:.1%}] | {min(n_episodes)}–{max(n_episodes)} | "
+            + " | ".join(f"{percent(v.mean(), 1)} ± {percent(v.std(), 1)}" for v in table.T)
+            + f" | {iqm_cell(list(table[:, -1]), 1)} | {min(n_episodes)}–{max(n_episodes)} | "
             f"{median_or_dash(convergence)} | {len(to95)}/{len(records)}, "
             f"{median_or_dash(steps95)} steps, {median_or_dash(to95, '{:.0f} s')} | {collapses} | "
             f"{f'{paper[0]:.1f} % / {paper[1]}' if paper else '—'} |"
@@ -112,7 +111,7 @@ def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
         )
     )
     if name == "ablation":
-        answer = ", ".join(f"`{m}` {final_iqm[m]:.0%}" for m in sorted(final_iqm, key=lambda m: -final_iqm[m]))
+        answer = ", ".join(f"`{m}` {percent(final_iqm[m])}" for m in sorted(final_iqm, key=lambda m: -final_iqm[m]))
         answers.append(
             ("Which of the paper's parts helps on KukaReach-v0 (IQM final test success)?", answer, f"Ablation ({name})")
         )
@@ -206,9 +205,8 @@ def terms_section(name: str = "terms5") -> list[str]:
                 row.append("—")
                 test.append("—")
                 continue
-            iqm, low, high = iqm_ci(values)
             row.append(
-                f"{np.mean(values):.1%} ± {np.std(values):.1%} ({len(values)}); IQM {iqm:.1%} [{low:.1%}, {high:.1%}]"
+                f"{percent(np.mean(values), 1)} ± {percent(np.std(values), 1)} ({len(values)}); IQM {iqm_cell(values, 1)}"
             )
             test.append(
                 "—" if label == TERM_ROWS[0][0] or not base else "{:.2f}, {:.3f}".format(*compare(values, base))

@@ -21,7 +21,7 @@ from tasks import BASELINES, SEEDS, TASKS, methods_of, split_method
 
 from sb3_hybrid_ddpg.her import EpisodeRankedHerReplayBuffer
 
-from common import ALPHA, compare, iqm_ci, provenance, table_head, verdict
+from common import ALPHA, compare, iqm_cell, iqm_ci, percent, provenance, table_head, verdict
 
 #: EpisodeRankedHerReplayBuffer's defaults (an episode that succeeds within ``trivial_steps`` steps never enters the
 #: priority set).
@@ -123,7 +123,7 @@ def priority_shares(record: dict[str, Any]) -> list[float] | None:
 
 
 def _fmt(value: float, metric: str) -> str:
-    return f"{100 * value:.1f} %" if metric == "success_rate" else f"{value:.0f}"
+    return percent(value, 1) if metric == "success_rate" else f"{value:.0f}"
 
 
 def plot_curves(task: str, methods: dict[str, list[dict[str, Any]]], path: Path) -> None:
@@ -162,7 +162,6 @@ def task_section(
     verdicts = {}
     for method, records in methods.items():
         values = [final(r) for r in records]
-        iqm, low, high = iqm_ci(values)
         reached = [hit for hit in map(to_threshold, records) if hit is not None]
         steps = f"{np.median([h['timesteps'] for h in reached]):,.0f}" if reached else "—"
         seconds = f"{np.median([h['train_s'] for h in reached]):.0f}" if reached else "—"
@@ -172,12 +171,12 @@ def task_section(
             base = [final(r) for r in methods[baseline]]
             pi, p = compare(values, base)
             against, probability, p_value, judged = baseline, f"{pi:.2f}", f"{p:.3f}", verdict(pi, p)
-            change = iqm - iqm_ci(base)[0]
+            change = iqm_ci(values)[0] - iqm_ci(base)[0]
             short = f"{100 * change:+.1f}" if metric == "success_rate" else f"{change:+.0f}"
             difference = f"{short} points" if metric == "success_rate" else short
             verdicts[method] = (judged, short)
         lines.append(
-            f"| {method} | {len(records)} | {_fmt(iqm, metric)} [{_fmt(low, metric)}, {_fmt(high, metric)}] | "
+            f"| {method} | {len(records)} | {iqm_cell(values, show=lambda v: _fmt(v, metric))} | "
             f"{' / '.join(_fmt(v, metric) for v in values)} | {len(reached)}/{len(records)} | {steps} | {seconds} | "
             f"{against} | {difference} | {probability} | {p_value} | {judged} |"
         )
@@ -187,15 +186,15 @@ def task_section(
         lines += [
             "",
             f"Training episodes that succeeded within their first {TRIVIAL_STEPS} steps, kept out of episode-ranked HER's priority "
-            f"set: {100 * np.median(share):.1f} % (median over its {len(trivial)} runs that count them; range "
-            f"{100 * min(share):.1f}-{100 * max(share):.1f} %).",
+            f"set: {percent(np.median(share), 1)} (median over its {len(trivial)} runs that count them; range "
+            f"{100 * min(share):.1f}-{percent(max(share), 1)}).",
         ]
     if spec["goal"]:  # what training itself achieved, beside the deterministic tests
         late = {m: np.nanmedian([late_success(r) for r in rs]) for m, rs in methods.items()}
         lines += [
             "",
             "Training episodes that succeeded in the budget's last quarter (median over seeds): "
-            + ", ".join(f"{m} {100 * v:.0f} %" for m, v in late.items())
+            + ", ".join(f"{m} {percent(v)}" for m, v in late.items())
             + ".",
         ]
     lines += priority_lines(methods)
@@ -222,13 +221,13 @@ def priority_lines(methods: dict[str, list[dict[str, Any]]]) -> list[str]:
         middle = len(runs[0][0]["curve"]) // 2 - 1
         lines += [
             "",
-            f"`{method}`: its priority set, {100 * weight:.0f} % of every batch, held {100 * median:.1f} % of the sampled "
+            f"`{method}`: its priority set, {percent(weight)} of every batch, held {percent(median, 1)} of the sampled "
             f"transitions at the end (median over {len(runs)} runs), so each of them was replayed "
             f"{weight / median:.1f}× as often as a uniform one. Per seed, final {TASKS[records[0]['task']]['metric']}: "
             f"share at {runs[0][0]['curve'][middle]['timesteps']:,} steps → at the end (training episodes that "
             "succeeded in the budget's last quarter): "
             + ", ".join(
-                f"{100 * final(r):.0f} %: {100 * sh[middle]:.1f} → {100 * sh[-1]:.1f} % ({100 * late_success(r):.0f} %)"
+                f"{percent(final(r))}: {100 * sh[middle]:.1f} → {percent(sh[-1], 1)} ({percent(late_success(r))})"
                 for r, sh in runs
             )
             + ".",

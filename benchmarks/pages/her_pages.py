@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from tasks import BASELINES, TASKS, split_method
 
-from common import ALPHA, compare, iqm_ci, provenance, table_head
+from common import ALPHA, compare, iqm_ci, percent, provenance, table_head
 from generalization import final, to_threshold
 
 #: Issue #23's goals: pushing (median final success of ranked HER against stock HER), the precise reach (median env
@@ -36,7 +36,7 @@ def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
         met = ratio >= PUSH_RATIO and pi >= PUSH_P_IMPROVEMENT and p < ALPHA
         lines.append(
             f"- PandaPush-v3, DDPG + ranked HER (`{form}`) against stock DDPG + HER ({len(ranked)} and {len(stock)} "
-            f"seeds): median final success {100 * np.median(ranked):.1f} % against {100 * np.median(stock):.1f} % "
+            f"seeds): median final success {percent(np.median(ranked), 1)} against {percent(np.median(stock), 1)} "
             f"({ratio:.2f}×, goal ≥ {PUSH_RATIO}×), P(improvement) {pi:.2f} (goal ≥ {PUSH_P_IMPROVEMENT}), p = {p:.3f} "
             f"(goal < {ALPHA}): {_status(met, min(len(ranked), len(stock)))}."
         )
@@ -52,7 +52,7 @@ def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
         met = bool(np.isfinite(ratio) and ratio <= PRECISE_RATIO)
         shown = f"{'< ' if bound else ''}{ratio:.2f}×" if np.isfinite(ratio) else "none: a median is never"
         lines.append(
-            f"- KukaReachPrecise, median env steps to {100 * TASKS['KukaReachPrecise']['threshold']:.0f} % test success"
+            f"- KukaReachPrecise, median env steps to {percent(TASKS['KukaReachPrecise']['threshold'])} test success"
             f" (unreached seeds count as never), DDPG + ranked HER (`{form}`) against stock DDPG + HER ({len(ranked)} "
             f"and {len(stock)} seeds): {_steps(ranked)} against {_steps(stock)} (ratio "
             f"{shown}{f', against the {budget:,}-step budget' if bound else ''}, goal ≤ {PRECISE_RATIO}×), "
@@ -69,7 +69,7 @@ def goal_section(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
         met = 100 * (iqm["ddpg_her"] - best) <= HYBRID_POINTS
         lines.append(
             f"- {task}, the hybrid reward with HER (each form run) against stock DDPG + HER's final IQM "
-            f"({100 * iqm['ddpg_her']:.1f} %): {'; '.join(cells)}; goal (within {HYBRID_POINTS:.0f} points, ≥ 5 seeds) for its"
+            f"({percent(iqm['ddpg_her'], 1)}): {'; '.join(cells)}; goal (within {HYBRID_POINTS:.0f} points, ≥ 5 seeds) for its"
             f" best form: **{'met' if met else 'not met'}**."
         )
     for task in ("PandaReach-v3", "FetchReach-v4", "KukaReachGoal-v0"):  # standard reach: ranked HER no worse
@@ -123,6 +123,6 @@ def pilot_section(folder: Path, task: str) -> list[str]:
     for step in steps:
         values = [by_step[seed].get(step) for seed in sorted(by_step)]
         seen = [v for v in values if v is not None]
-        cells = " | ".join("—" if v is None else f"{100 * v:.0f} %" for v in values)
-        lines.append(f"| {step:,} | {cells} | {100 * float(np.median(seen)):.0f} % ({len(seen)} seeds) |")
+        cells = " | ".join("—" if v is None else percent(v) for v in values)
+        lines.append(f"| {step:,} | {cells} | {percent(float(np.median(seen)))} ({len(seen)} seeds) |")
     return [*lines, ""]

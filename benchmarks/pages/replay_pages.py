@@ -15,7 +15,7 @@ from page_kit import (
     to95,
 )
 
-from common import Summary, compare, iqm_ci, provenance, table_head, verdict
+from common import Summary, compare, count, iqm_cell, provenance, table_head, verdict
 
 #: Issue #39's goal: every seed of each arm's shipped entry at >= 95 % test success within the study's budget.
 ARMS = "arms"
@@ -36,12 +36,12 @@ def arms_section(answers: Summary, name: str = ARMS) -> list[str]:
             steps = [to95(r, "timesteps") for r in records]
             final = [r["curve"][-1]["success_rate"] for r in records]
             reached = [v for v in steps if np.isfinite(v)]
-            steps_ci = "{:,.0f} [{:,.0f}, {:,.0f}]".format(*iqm_ci(reached)) if len(reached) == len(steps) else "—"
+            steps_ci = iqm_cell(reached, show=count) if len(reached) == len(steps) else "—"
             budget = records[0]["curve"][-1]["timesteps"]
             base = method.partition(":")[0]
             rows.append(
                 f"| {arm} | `{base}` | {len(records)} | {len(reached)}/{len(records)} | {median_to95(steps)} | "
-                f"{steps_ci} | {'{:.1%} [{:.1%}, {:.1%}]'.format(*iqm_ci(final))} |"
+                f"{steps_ci} | {iqm_cell(final, 1)} |"
             )
             if base == "ranked":
                 met = len(reached) == len(steps) == 10
@@ -132,7 +132,7 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
         for method in sorted(runs, key=lambda m: (algo[m], m != base_of[m], m)):
             m, base = measured[method], base_of[method]
             reached = [v for v in m["steps"] if np.isfinite(v)]
-            steps_ci = "{:,.0f} [{:,.0f}, {:,.0f}]".format(*iqm_ci(reached)) if len(reached) == len(m["steps"]) else "—"
+            steps_ci = iqm_cell(reached, show=count) if len(reached) == len(m["steps"]) else "—"
             versus = "— | —"
             if method != base and base in measured:
                 fewer, p_steps = compare(measured[base]["steps"], m["steps"])
@@ -149,7 +149,7 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
                 verdicts.append(f"`{method}` on {task}: {', '.join(said)}" if said else None)
             lines.append(
                 f"| {task} | `{method}` | {len(m['final'])} | {len(reached)}/{len(m['final'])} | "
-                f"{median_to95(m['steps'])} | {steps_ci} | {'{:.1%} [{:.1%}, {:.1%}]'.format(*iqm_ci(m['final']))} | "
+                f"{median_to95(m['steps'])} | {steps_ci} | {iqm_cell(m['final'], 1)} | "
                 f"{m['seconds']:,.0f} | {versus} |"
             )
             grid = sorted({c["timesteps"] for r in runs[method] for c in r["curve"]})

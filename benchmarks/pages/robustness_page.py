@@ -19,7 +19,7 @@ from page_kit import DOCS
 from records import load_evaluation
 from robustness import CELLS, FACTORS, HOLD_TIME, RADII
 
-from common import ALPHA, RESULTS, compare, iqm_ci, provenance, table_head, verdict
+from common import ALPHA, RESULTS, compare, count, iqm_cell, iqm_ci, percent, provenance, table_head, verdict
 
 BASELINE = "original"
 #: The shipped reach-and-hold entry (hyperparams/ddpg_kuka_hold.yml, as the study's method) and issue #44's goal for
@@ -66,16 +66,6 @@ def load(study: str) -> tuple[dict[str, dict[str, dict[str, list[float]]]], list
     return table, records
 
 
-def _pct(value: float) -> str:
-    return f"{100 * value:.0f} %"
-
-
-def _iqm(values: list[float], percent: bool) -> str:
-    iqm, low, high = iqm_ci(values)
-    show = _pct if percent else (lambda v: f"{v:.0f}")
-    return f"{show(iqm)} [{show(low)}, {show(high)}]"
-
-
 def claim_table(table: dict[str, Any], methods: list[str]) -> list[str]:
     """Decision first: per cell, each method's success and hold rate at 5 cm (IQM over seeds), and the verdicts
     against the original DDPG where p < 0.05."""
@@ -86,7 +76,7 @@ def claim_table(table: dict[str, Any], methods: list[str]) -> list[str]:
         cells = []
         for method in methods:
             row = table[method][cell]
-            text = f"{_pct(iqm_ci(row['success'])[0])} / {_pct(iqm_ci(row['hold 5 cm'])[0])}"
+            text = f"{percent(iqm_ci(row['success'])[0])} / {percent(iqm_ci(row['hold 5 cm'])[0])}"
             if method != BASELINE:
                 said = [
                     f"{name}: {word}"
@@ -131,8 +121,8 @@ def goal_lines(records: list[dict[str, Any]], method: str = HOLD_METHOD) -> list
     for key, (value, interval) in measured.items():
         low_is_good = key.startswith("median")
         met = value <= GOAL[key] if low_is_good else value >= GOAL[key]
-        show = (lambda v: f"{v:.1f}") if low_is_good else _pct
-        span = "—" if interval is None else f"[{_pct(interval[0])}, {_pct(interval[1])}]"
+        show = (lambda v: f"{v:.1f}") if low_is_good else percent
+        span = "—" if interval is None else f"[{percent(interval[0])}, {percent(interval[1])}]"
         bound = f"{'≤' if low_is_good else '≥'} {show(GOAL[key])}"
         lines.append(f"| {names[key]} | {show(value)} | {span} | {bound} | {'yes' if met else 'no'} |")
     return lines
@@ -144,7 +134,7 @@ def detail_table(table: dict[str, Any], method: str) -> list[str]:
     ]
     for cell in CELLS:
         row = table[method][cell]
-        texts = [_iqm(row[metric], metric != "error") for metric in METRICS]
+        texts = [iqm_cell(row[metric], show=count if metric == "error" else None) for metric in METRICS]
         if method == BASELINE:
             versus = ["—", "—"]
         else:

@@ -17,7 +17,7 @@ from page_kit import (
     to95,
 )
 
-from common import Summary, compare, iqm_ci, provenance, table_head, verdict
+from common import Summary, compare, count, iqm_cell, percent, provenance, table_head, verdict
 
 #: Issue #26's screens (benchmarks/studies/speed.sh): the shipped entry's sample-efficiency levers and DDPG + HER's own
 #: sweep; issue 15's earlier screens are in results/archive/.
@@ -39,7 +39,7 @@ def speed_section() -> list[str]:
             rows.append(
                 f"| {name} | `{method}` | {seeds} | {np.median(ms):.1f} | {len(to95)}/{len(records)} | "
                 f"{median_or_dash(steps95)} | {median_or_dash(to95, '{:.0f} s')} | "
-                f"{np.mean(final):.1%} ± {np.std(final):.1%} @ {steps} |"
+                f"{percent(np.mean(final), 1)} ± {percent(np.std(final), 1)} @ {steps} |"
             )
             points.append((method, name, np.median(to95) if len(to95) == len(records) else np.nan, np.mean(final)))
     if not rows:
@@ -115,7 +115,7 @@ def sbx_section(answers: Summary, name: str = SBX) -> list[str]:
             )
             rows.append(
                 f"| {task} | `{method}` against `{base}` | {len(sb3_runs)} / {len(sbx_runs)} | "
-                + " | ".join("{:.0%} [{:.0%}, {:.0%}]".format(*iqm_ci(v)) for v in (sb3_final, sbx_final))
+                + " | ".join(iqm_cell(v) for v in (sb3_final, sbx_final))
                 + f" | {probability:.2f} (p = {p_value:.2f}) | {verdict(probability, p_value)} | {seconds:.2f}× |"
             )
             judged = verdict(probability, p_value)
@@ -164,8 +164,8 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
     rows = []
     for method, m in measured.items():
         reached = [s for s in m["steps"] if np.isfinite(s)]
-        steps_iqm = "{:,.0f} [{:,.0f}, {:,.0f}]".format(*iqm_ci(reached)) if reached else "—"
-        final = "{:.1%} [{:.1%}, {:.1%}]".format(*iqm_ci(m["final"]))
+        steps_iqm = iqm_cell(reached, show=count) if reached else "—"
+        final = iqm_cell(m["final"], 1)
         if method == arm:
             tests = "— | —"
         else:  # fewer steps is better: P(this arm needs fewer steps than the shipped entry) = P(shipped > arm)

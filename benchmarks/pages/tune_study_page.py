@@ -21,16 +21,12 @@ from sb3_hybrid_ddpg.trials import SWEEP_VALUES
 from sb3_hybrid_ddpg.tuning import TPE_STARTUP_TRIALS
 from sb3_hybrid_ddpg.wrappers import PRESETS
 
-from common import ALPHA, compare, iqm_ci, table_head, verdict
+from common import ALPHA, compare, iqm_cell, percent, table_head, verdict
 from tune_study import FOLDER, HELD_OUT_SEEDS, PAPER_TABLE_1, SAMPLERS, TABLE_1_METHODS, TABLE_1_READINGS
 
 
 def _value(value: float | None) -> str:
     return "—" if value is None else f"{value:.4g}"
-
-
-def _pct(value: float) -> str:
-    return f"{100 * value:.1f} %"
 
 
 def study_section(studies: dict[str, optuna.Study], images: Path) -> tuple[list[str], dict[str, Any]]:
@@ -84,7 +80,7 @@ def study_section(studies: dict[str, optuna.Study], images: Path) -> tuple[list[
 
 
 def _pcts(values: list[float]) -> str:
-    return " / ".join(_pct(v) for v in values)
+    return " / ".join(percent(v, 1) for v in values)
 
 
 #: The issue-13 goal: the hybrid reward + ranked buffer at this mean test success on the held-out seeds, and no worse
@@ -107,14 +103,13 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
             continue
         records.sort(key=lambda r: r["seed"])
         values = [r["curve"][-1]["success_rate"] for r in records]
-        iqm, low, high = iqm_ci(values)
         versus, probability, p_value = "—", 0.5, 1.0
         if method != "ranked" and len(reference) >= 2 and len(values) >= 2:
             probability, p_value = compare(values, reference)
             versus = f"{probability:.2f}, {p_value:.3f}"
         rows.append(
-            f"| {methods[method]} | {len(values)} | {_pcts(values)} | {_pct(iqm)} [{_pct(low)}, {_pct(high)}] | "
-            f"{_pct(np.mean(values))} ± {_pct(np.std(values))} | {versus} |"
+            f"| {methods[method]} | {len(values)} | {_pcts(values)} | {iqm_cell(values, 1)} | "
+            f"{percent(np.mean(values), 1)} ± {percent(np.std(values), 1)} | {versus} |"
         )
         worse = p_value < ALPHA and probability < 0.5
         met = len(values) == len(HELD_OUT_SEEDS) and np.mean(values) >= GOAL and not worse
@@ -122,7 +117,7 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
         applies = bool(variant["zone_shaping"]) and variant["buffer"] == "ranked"  # the goal: hybrid reward + ranked
         if applies:
             goal_rows.append(
-                f"| {methods[method]} | {_pct(np.mean(values))} | {'yes' if np.mean(values) >= GOAL else 'no'} |"
+                f"| {methods[method]} | {percent(np.mean(values), 1)} | {'yes' if np.mean(values) >= GOAL else 'no'} |"
                 f" {'yes' if worse else 'no'} | **{'met' if met else 'not met'}** |"
             )
         summary[method] = {"label": methods[method], "success": values, "mean": float(np.mean(values))}
@@ -155,10 +150,10 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
         *table_head(f"| trial | {' | '.join(keys)} |"),
         *(f"| {methods[m]} | {' | '.join(_value(split_method(m)[1].get(k)) for k in keys)} |" for m in tuned),
         "",
-        f"**Goal** (issue 13): the hybrid reward + ranked buffer at ≥ {_pct(GOAL)} mean test success on the"
+        f"**Goal** (issue 13): the hybrid reward + ranked buffer at ≥ {percent(GOAL, 1)} mean test success on the"
         f" {len(HELD_OUT_SEEDS)} held-out seeds and not worse than -d + ranked (Mann-Whitney p < {ALPHA}):",
         "",
-        *table_head(f"| method | mean | ≥ {_pct(GOAL)} | worse than -d + ranked | goal |"),
+        *table_head(f"| method | mean | ≥ {percent(GOAL, 1)} | worse than -d + ranked | goal |"),
         *goal_rows,
         "",
     ]
@@ -168,7 +163,7 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
 def table_1(summary: dict[str, Any]) -> list[str]:
     """Table 1's rows (original, reward, buffer, both) for each reading of "original", and whether its order holds."""
     lines = [
-        f"The paper: {' < '.join(_pct(v) for v in PAPER_TABLE_1)}, averaged over its three test sizes.",
+        f"The paper: {' < '.join(percent(v, 1) for v in PAPER_TABLE_1)}, averaged over its three test sizes.",
         "",
         *table_head(
             "| original reward | original | + hybrid reward | + ranked buffer | both (the paper's method) |"
@@ -180,7 +175,8 @@ def table_1(summary: dict[str, Any]) -> list[str]:
         cells = [baseline, "hybrid", ranked, "paper"]
         means = [summary[c]["mean"] for c in cells]
         shown = " | ".join(
-            f"{_pct(m)} ± {_pct(float(np.std(summary[c]['success'])))}" for c, m in zip(cells, means, strict=True)
+            f"{percent(m, 1)} ± {percent(float(np.std(summary[c]['success'])), 1)}"
+            for c, m in zip(cells, means, strict=True)
         )
         pairs = [compare(summary[a]["success"], summary[b]["success"]) for a, b in ((cells[1], cells[0]), cells[:1:-1])]
         tests = " | ".join(f"{probability:.2f}, {p_value:.3f}" for probability, p_value in pairs)
@@ -211,7 +207,7 @@ def sweep_section(study: optuna.Study, images: Path) -> list[str]:
             episodes = [t.user_attrs["convergence_episode"] for t in trials if t.user_attrs.get("convergence_episode")]
             shown = f"**{value:g}**" if value == paper[name] else f"{value:g}"
             lines.append(
-                f"| {name} | {shown} | {_pct(success)}; {' / '.join(f'{v:.3f}' for v in scores)} | "
+                f"| {name} | {shown} | {percent(success, 1)}; {' / '.join(f'{v:.3f}' for v in scores)} | "
                 f"{np.mean([t.user_attrs['training_successes'] for t in trials]):.0f} | "
                 f"{f'{np.mean(episodes):.0f}' if episodes else '—'} |"
             )

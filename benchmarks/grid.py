@@ -1,21 +1,12 @@
-"""Many training runs on Ray: this laptop with nothing to start, or a cluster with ``--address``.
+"""Many training runs on Ray: this laptop with nothing to start, or a cluster with ``--address`` (docs/grid.md: how to
+run it, why Ray, where the records land, how a killed run resumes).
 
-Why Ray: it is what RL practitioners already use for many seeds (RLlib, Ray Tune), ``ray.init()`` starts a
-local cluster on one machine with nothing to set up, the same code fans out over a cluster given its address
-(``ray start --head`` on one machine, ``ray start --address=<head>:6379`` on the others, or a Slurm allocation,
-docs/generalization.md), and it re-runs a task whose worker died (``max_retries``), which is what makes a killed
-run restart without a scheduler of our own. Slurm through submitit was the other candidate: it needs a Slurm
-cluster to fan out and resubmitting a killed job would be ours to write.
-
-Each job is one training run, a dict with a ``name``; its record is written to ``<folder>/<name>.json`` by this
-driver when the run finishes, atomically, so a finished run is never written twice and a run that was killed
-leaves no finished record. Finished records are skipped when the grid is run again. A worker on a machine that
-shares the folder also writes the record after every evaluation (``finished: false``) so long runs can be
-watched, and trains in ``<folder>/runs/<name>/`` through the package's run path, checkpointing at each test: a
-run whose worker died (or a grid stopped at a session's end) resumes from its last test when run again. Workers
-elsewhere return their records when done. Each finished record carries the driver's command, commit and versions
-(``records.py``: the schema). ``sb3_hybrid_ddpg`` (and the envs' packages) must be installed on every machine;
-this folder travels to the workers as Ray's ``working_dir``.
+Each job is one training run, a dict with a ``name``; the driver writes its record (``records.py``: the schema) to
+``<folder>/<name>.json`` atomically when the run finishes, and skips finished records when run again. A worker that
+shares the folder trains in ``<folder>/runs/<name>/`` through the package's run path, checkpointing and writing the
+record (``finished: false``) at each test, so a run whose worker died resumes from its last test. ``sb3_hybrid_ddpg``
+(and the envs' packages) must be installed on every machine; this folder travels to the workers as Ray's
+``working_dir``.
 """
 
 from __future__ import annotations

@@ -2,28 +2,12 @@
 
     python -m benchmarks.measure buffer_throughput [--steps 24000] [--block 1000] [--warmup 200] [--repeats 3]
 
-The buffers start full (and wrapped) at 1e5 and 1e6 transitions (obs dim 20, action dim 7), with
-n_envs 1 and 4, then run the realistic schedule of one ``add`` + one ``sample(256)`` per step, in
-blocks of ``--block`` steps, all buffers in a random order per block so machine noise hits all alike;
-between them, blocks of adds alone (no sample). Every block starts with ``--warmup`` untimed steps:
-CPython 3.11 specialises the bytecode of ``ReplayBuffer.add`` for the type it last ran on, so a buffer timed
-right after one of another type pays for re-specialising, which a training process, holding one buffer,
-never does (before the warm-up, in a fixed rotation where the twin always ran right after the ranked buffer,
-the twin read 1.03-1.06x in adds alone: commit 3b7dc82's results). Next to the stock buffer run:
-
-- the ranked buffer;
-- *twin*: a second stock buffer; its ratio to the first is what the measurement reads for identical code;
-- *busy*: stock, drawing two arrays of ``batch_size`` random floats before each sample (work that touches
-  nothing ``add`` uses): its add ratio is how much of the work done in a ``sample`` the timing of the ``add``
-  after it picks up;
-- *no copy*: stock, handing its (freshly gathered) batches to torch without a second copy, as the ranked
-  buffer does: the ranked buffer against it is the cost of the ranking alone.
-
-Per-call times are medians over blocks, so the occasional re-ranking inside ``sample`` is amortised within a
-block. Rewards drift upwards over the run (as in learning), the worst case for stale ranking thresholds: the
-share of the stored transitions that sits in the wrong set because of staleness is reported too.
-The whole measurement runs ``--repeats`` times, all sizes in turn; the figures are medians over the repeats,
-with their range.
+The buffers start full (and wrapped) at 1e5 and 1e6 transitions (obs dim 20, action dim 7), with n_envs 1 and 4, then
+run one ``add`` + one ``sample(256)`` per step (and blocks of adds alone), in blocks of ``--block`` steps after
+``--warmup`` untimed ones, all buffers in a random order per block, beside the controls *twin*, *busy* and *no copy*
+(:class:`BusyReplayBuffer`, :class:`NoCopyReplayBuffer`). What each column and control reads, and why the warm-up:
+docs/reading.md, "The replay buffer tables". Rewards drift upwards over the run, the worst case for stale ranking
+thresholds. Per-call times are medians over blocks; the figures medians over ``--repeats``, with their range.
 """
 
 from __future__ import annotations

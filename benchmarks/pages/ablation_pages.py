@@ -53,10 +53,8 @@ def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
     final_iqm: dict[str, float] = {}
     steps_at = [c["timesteps"] for c in checkpoint_points(next(iter(runs.values()))[0])]
     for index, (method, records) in enumerate(runs.items()):
-        steps = np.array([c["timesteps"] for c in records[0]["curve"]])
-        success = np.array([[c["success_rate"] for c in r["curve"]] for r in records])
         color = f"C{index}"
-        page_kit.median_band(axes[0, 0], steps, success, label=method, color=color)
+        page_kit.median_band(axes[0, 0], records, label=method, color=color)
         table = np.array([[c["success_rate"] for c in checkpoint_points(r)] for r in records])
         for key, panel, scale in (("l", axes[0, 1], 1), ("r", axes[0, 2], 1), ("success", axes[1, 1], 100)):
             values = per_episode(records, key) * scale

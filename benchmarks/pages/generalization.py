@@ -130,9 +130,7 @@ def plot_curves(task: str, methods: dict[str, list[dict[str, Any]]], path: Path)
     metric = TASKS[task]["metric"]
     figure, axis = plt.subplots(figsize=(7, 4))
     for method, records in methods.items():
-        steps = [p["timesteps"] for p in records[0]["curve"]]
-        values = np.array([[p[metric] for p in r["curve"]] for r in records if len(r["curve"]) == len(steps)])
-        median_band(axis, steps, values, label=f"{method} ({len(values)} seeds)")
+        median_band(axis, records, metric, label=f"{method} ({len(records)} seeds)")
     axis.axhline(TASKS[task]["threshold"], color="grey", linestyle=":", linewidth=1)
     axis.set(xlabel="env steps", ylabel=metric.replace("_", " "), title=f"{task}: median over seeds, IQR band")
     legend_beside(figure, axis)

@@ -14,7 +14,7 @@ from records import load as load_record
 
 from sb3_hybrid_ddpg.trials import convergence_episode
 
-from common import RESULTS
+from common import RESULTS, count, iqm_cell
 from grid import stored_hyperparams
 
 DOCS = Path(__file__).resolve().parents[2] / "docs"
@@ -125,6 +125,16 @@ def task_runs(name: str) -> dict[tuple[str, str], list[dict[str, Any]]]:
     return runs
 
 
+def reach_cells(records: list[dict[str, Any]]) -> str:
+    """The cells ``seeds | reached 95 % | env steps to 95 % (median) | IQM [CI] | final success IQM [CI]`` of a method's
+    runs (the steps' IQM only when every run got there)."""
+    steps = [to95(r, "timesteps") for r in records]
+    reached = [v for v in steps if np.isfinite(v)]
+    steps_iqm = iqm_cell(reached, show=count) if len(reached) == len(steps) else "—"
+    final = iqm_cell([r["curve"][-1]["success_rate"] for r in records], 1)
+    return f"{len(records)} | {len(reached)}/{len(records)} | {median_to95(steps)} | {steps_iqm} | {final}"
+
+
 def median_or_dash(values: list[Any], fmt: str = "{:.0f}") -> str:
     present = [v for v in values if v is not None]
     return fmt.format(float(np.median(present))) if present else "—"
@@ -136,10 +146,13 @@ def label(method: str) -> str:
     return re.sub(r"\d+\.\d{4,}", lambda number: f"{float(number.group()):.3g}", method)
 
 
-def median_band(axis: Any, steps: Any, curves: Any, **style: Any) -> None:
-    """One learning curve as every page draws it: the median over seeds (rows of ``curves``) with the interquartile
-    band; a seed not tested at a step is left out there."""
-    low, median, high = np.nanpercentile(np.asarray(curves, dtype=float), [25, 50, 75], axis=0)
+def median_band(axis: Any, records: list[dict[str, Any]], key: str = "success_rate", **style: Any) -> None:
+    """One learning curve as every page draws it: the median over the runs ``records`` of their tests' ``key`` with the
+    interquartile band, at every step any run was tested; a run not tested at a step is left out there."""
+    steps = sorted({c["timesteps"] for r in records for c in r["curve"]})
+    tested = [{c["timesteps"]: c[key] for c in r["curve"]} for r in records]
+    curves = np.array([[at.get(step, np.nan) for step in steps] for at in tested], dtype=float)
+    low, median, high = np.nanpercentile(curves, [25, 50, 75], axis=0)
     if "label" in style:
         style["label"] = label(style["label"])
     (line,) = axis.plot(steps, median, **style)

@@ -8,12 +8,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 import page_kit
-from page_kit import (
-    load_runs,
-    median_to95,
-    task_runs,
-    to95,
-)
+from page_kit import load_runs, reach_cells, task_runs, to95
 
 from common import Summary, compare, count, iqm_cell, provenance, table_head, verdict
 
@@ -33,30 +28,18 @@ def arms_section(answers: Summary, name: str = ARMS) -> list[str]:
     for axis, arm in zip(axes[0], arms, strict=True):
         for method in sorted(m for m in runs if m.endswith(f"robot={arm}")):
             records = runs[method]
-            steps = [to95(r, "timesteps") for r in records]
-            final = [r["curve"][-1]["success_rate"] for r in records]
-            reached = [v for v in steps if np.isfinite(v)]
-            steps_ci = iqm_cell(reached, show=count) if len(reached) == len(steps) else "—"
-            budget = records[0]["curve"][-1]["timesteps"]
             base = method.partition(":")[0]
-            rows.append(
-                f"| {arm} | `{base}` | {len(records)} | {len(reached)}/{len(records)} | {median_to95(steps)} | "
-                f"{steps_ci} | {iqm_cell(final, 1)} |"
-            )
+            rows.append(f"| {arm} | `{base}` | {reach_cells(records)} |")
             if base == "ranked":
+                steps = [to95(r, "timesteps") for r in records]
+                reached = [v for v in steps if np.isfinite(v)]
                 met = len(reached) == len(steps) == 10
+                steps_ci = iqm_cell(reached, show=count) if len(reached) == len(steps) else "—"
                 goal.append(
                     f"{arm}: {'met' if met else 'not met'} ({len(reached)} of {len(steps)} seeds within "
-                    f"{budget:,}, IQM {steps_ci} env steps)"
+                    f"{records[0]['curve'][-1]['timesteps']:,}, IQM {steps_ci} env steps)"
                 )
-            grid = sorted({c["timesteps"] for r in records for c in r["curve"]})
-            curves = np.array(
-                [
-                    [next((c["success_rate"] for c in r["curve"] if c["timesteps"] == t), np.nan) for t in grid]
-                    for r in records
-                ]
-            )
-            page_kit.median_band(axis, grid, curves, label=base)
+            page_kit.median_band(axis, records, label=base)
         axis.set_title(arm)
         axis.set_xlabel("env steps")
     axes[0][0].set_ylabel("test success (median, IQR band)")
@@ -131,8 +114,6 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
         }
         for method in sorted(runs, key=lambda m: (algo[m], m != base_of[m], m)):
             m, base = measured[method], base_of[method]
-            reached = [v for v in m["steps"] if np.isfinite(v)]
-            steps_ci = iqm_cell(reached, show=count) if len(reached) == len(m["steps"]) else "—"
             versus = "— | —"
             if method != base and base in measured:
                 fewer, p_steps = compare(measured[base]["steps"], m["steps"])
@@ -147,17 +128,8 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
                     if judged != "no clear difference"
                 ]
                 verdicts.append(f"`{method}` on {task}: {', '.join(said)}" if said else None)
-            lines.append(
-                f"| {task} | `{method}` | {len(m['final'])} | {len(reached)}/{len(m['final'])} | "
-                f"{median_to95(m['steps'])} | {steps_ci} | {iqm_cell(m['final'], 1)} | "
-                f"{m['seconds']:,.0f} | {versus} |"
-            )
-            grid = sorted({c["timesteps"] for r in runs[method] for c in r["curve"]})
-            curves = np.array(
-                [[next((c["success_rate"] for c in r["curve"] if c["timesteps"] == t), np.nan) for t in grid]
-                 for r in runs[method]]
-            )  # fmt: skip
-            page_kit.median_band(axis, grid, curves, label=method)
+            lines.append(f"| {task} | `{method}` | {reach_cells(runs[method])} | {m['seconds']:,.0f} | {versus} |")
+            page_kit.median_band(axis, runs[method], label=method)
         axis.set_title(task)
         axis.set_xlabel("env steps")
         axis.legend(loc="lower right", fontsize=7)

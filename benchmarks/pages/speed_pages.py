@@ -225,9 +225,7 @@ def matched_section(answers: Summary, name: str = MATCHED) -> list[str]:
         )
     figure, axis = plt.subplots(figsize=(8, 4.5))
     for index, (method, records) in enumerate(runs.items()):
-        steps = [c["timesteps"] for c in records[0]["curve"]]
-        success = np.array([[c["success_rate"] for c in r["curve"]] for r in records])
-        page_kit.median_band(axis, steps, success, color=f"C{index}", label=method)
+        page_kit.median_band(axis, records, color=f"C{index}", label=method)
     axis.axhline(0.95, color="k", lw=0.6, ls=":")
     axis.set_xlabel("env steps")
     axis.set_ylabel("test success (median, IQR over seeds)")

@@ -151,6 +151,12 @@ def table_head(header: str) -> list[str]:
     return [header, "|" + " --- |" * (header.count("|") - 1)]
 
 
+def settings_table(settings: dict[str, Any]) -> list[str]:
+    """A section's settings as its records hold them, one ``| setting | value |`` row each (the prose around them is
+    the hand-written page's)."""
+    return [*table_head("| setting | value |"), *(f"| {key} | {value} |" for key, value in settings.items())]
+
+
 def ratio_cell(row: dict[str, Any], key: str) -> str:
     """A median ratio, with its range over repeats where the run had several."""
     if key not in row:

@@ -19,7 +19,7 @@ from page_kit import (
 )
 from tasks import split_method
 
-from common import Summary, compare, iqm_cell, iqm_ci, percent, provenance, table_head
+from common import Summary, compare, iqm_cell, iqm_ci, percent, provenance, settings_table, table_head
 
 #: Paper, Table 1: average test success rate (%) and convergence episode (Fig. 11).
 PAPER = {"original": (43.76, 2200), "hybrid": (61.34, 1100), "ranked": (70.96, 1400), "paper": (91.27, 200)}
@@ -127,23 +127,24 @@ def ablation_section(answers: Summary, name: str = "ablation") -> list[str]:
     else:
         command = "Commands stored with the runs"
     limits = {(r.get("hyperparams", {}).get("env_kwargs") or {}).get("max_episode_steps") for r in all_records}
-    episode_limit = (
-        f"training episodes of at most {next(iter(limits))} steps"
-        if len(limits) == 1 and None not in limits
-        else "training episodes' step limit: not in every record"
-    )
     return [
         f"## Ablation ({name})",
         "",
-        f"{command}, then `python -m benchmarks.pages` (meta.json: commit `{meta['commit']}`, "
-        f"{meta['machine']['cpus']} CPUs, stable-baselines3 {meta['versions']['stable-baselines3']}, "
-        f"torch {meta['versions']['torch']}).",
+        f"{command}, then `python -m benchmarks.pages`.",
         "",
-        "Hyperparameters from `hyperparams/<algo>.yml` "
-        f"(learning rate: {learning_rates}), {config['timesteps']} env steps, {episode_limit}; test: "
-        "deterministic episodes on the native env, "
-        f"at most {config.get('test_max_steps', 1000)} steps, {episodes} at each checkpoint "
-        f"and {config['eval_episodes']} every {config['eval_every']} steps in between. Seeds: {seeds}.",
+        *settings_table(
+            {
+                "commit (meta.json)": f"`{meta['commit']}`",
+                "CPUs": meta["machine"]["cpus"],
+                "stable-baselines3, torch": f"{meta['versions']['stable-baselines3']}, {meta['versions']['torch']}",
+                "learning rate": learning_rates,
+                "env steps": config["timesteps"],
+                "training episode limit": next(iter(limits)) if len(limits) == 1 and None not in limits else "—",
+                "test episode limit": config.get("test_max_steps", 1000),
+                "test episodes": f"{episodes} at each checkpoint, {config['eval_episodes']} every {config['eval_every']} steps",
+                "seeds": seeds,
+            }
+        ),
         "",
         *provenance(all_records),
         "",
@@ -243,11 +244,8 @@ def terms_section(name: str = "terms5") -> list[str]:
     seeds = sorted({r["seed"] for records in runs.values() for r in records})
     algo = next(iter(runs.values()))[0]["algo"]
     factor_lines = [
-        "γ and buffer, per reward: probability of improvement and p of γ 0.95 against γ 0.98 (same buffer) and of the "
-        "ranked buffer against SB3's (same γ).",
-        "",
         *table_head(
-            "| reward | γ 0.95 vs 0.98, SB3 buffer | γ 0.95 vs 0.98, ranked buffer | ranked vs SB3, γ 0.95 | ranked vs SB3, γ 0.98 |"
+            "| γ and buffer: P, p | γ 0.95 vs 0.98, SB3 buffer | γ 0.95 vs 0.98, ranked buffer | ranked vs SB3, γ 0.95 | ranked vs SB3, γ 0.98 |"
         ),
         *factors,
         "",
@@ -264,20 +262,21 @@ def terms_section(name: str = "terms5") -> list[str]:
             else f"` with the {len(runs)} methods `<variant>:use_sparse=false,...,gamma=<γ>` listed in "
             f"`benchmarks/results/{name}/meta.json`"
         )
-        + " (variant `hybrid` / `hybrid_potential`: SB3's buffer, `paper` / `potential`: the ranked buffer; `td3_`: "
-        f"TD3), then `python -m benchmarks.pages` (commit `{meta['commit']}`, {meta['machine']['cpus']} CPUs).",
+        + ", then `python -m benchmarks.pages`.",
         "",
-        f"{algo.upper()}, `hyperparams/{algo}.yml`'s KukaReach-v0 entry (overrides in the method), the paper's "
-        "constants, γ for the algorithm and the potential shaping alike; test success at "
-        f"{config['timesteps']} steps on {config['checkpoint_episodes']} deterministic test episodes per seed "
-        "(mean ± std over seeds (number of seeds); IQM with a percentile-bootstrap 95 % interval).",
+        *settings_table(
+            {
+                "commit (meta.json)": f"`{meta['commit']}`",
+                "CPUs": meta["machine"]["cpus"],
+                "algorithm": f"{algo.upper()}, `hyperparams/{algo}.yml`'s KukaReach-v0 entry",
+                "tested at": f"{config['timesteps']} env steps, {config['checkpoint_episodes']} episodes per seed",
+            }
+        ),
         "",
         *table_head("| reward | " + " | ".join(heads) + " |"),
         *cells,
         "",
-        "Against r1 alone in the same column (same γ and buffer): probability of improvement, two-sided Mann-Whitney p.",
-        "",
-        *table_head("| reward | " + " | ".join(heads) + " |"),
+        *table_head("| against r1 alone: P, p | " + " | ".join(heads) + " |"),
         *tests,
         "",
         *(factor_lines if len(columns) > 1 else []),

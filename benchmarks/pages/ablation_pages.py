@@ -236,9 +236,9 @@ def terms_section(name: str = "terms5") -> list[str]:
             axis.scatter([x] * len(values), values, s=8, color="k", zorder=3)
     axis.set_xticks(np.arange(len(TERM_ROWS)) + 0.4 - width / 2, [r[0] for r in TERM_ROWS], rotation=15, fontsize=8)
     axis.set_ylabel("test success at the end (dots: seeds)")
-    axis.legend(fontsize=8)
     figure.tight_layout()
-    figure.savefig(page_kit.IMG / f"{name}.png", dpi=100)
+    page_kit.legend_beside(figure, axis)
+    figure.savefig(page_kit.IMG / f"{name}.png", dpi=100, bbox_inches="tight")
     plt.close(figure)
     config = meta["config"]
     seeds = sorted({r["seed"] for records in runs.values() for r in records})

@@ -132,7 +132,7 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
             page_kit.median_band(axis, runs[method], label=method)
         axis.set_title(task)
         axis.set_xlabel("env steps")
-        axis.legend(loc="lower right", fontsize=7)
+        axis.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), fontsize=7, frameon=False)  # its own methods
     axes[0][0].set_ylabel("test success (median, IQR band)")
     figure.savefig(page_kit.IMG / f"{name}.png", dpi=120, bbox_inches="tight")
     plt.close(figure)

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import optuna
 from jobs import KUKA_METHODS
-from page_kit import DOCS
+from page_kit import DOCS, legend_beside, median_band
 from tasks import split_method
 
 from sb3_hybrid_ddpg.config import VARIANTS
@@ -56,7 +56,7 @@ def study_section(studies: dict[str, optuna.Study], images: Path) -> tuple[list[
             )
             plt.close("all")
     axis.set(xlabel="finished trial", ylabel="best score so far (mean of 3 seeds)")
-    axis.legend()
+    legend_beside(figure, axis)
     figure.savefig(images / "tuning_tpe_vs_random.png", dpi=110, bbox_inches="tight")
     plt.close(figure)
     lines = [
@@ -98,7 +98,7 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
     reference = [r["curve"][-1]["success_rate"] for r in runs["ranked"]]
     rows, goal_rows, summary = [], [], {}
     figure, axis = plt.subplots(figsize=(7, 4))
-    for method, records in runs.items():
+    for index, (method, records) in enumerate(runs.items()):
         if not records:
             continue
         records.sort(key=lambda r: r["seed"])
@@ -122,12 +122,12 @@ def heldout_section(folder: Path, images: Path) -> tuple[list[str], dict[str, An
             )
         summary[method] = {"label": methods[method], "success": values, "mean": float(np.mean(values))}
         summary[method]["goal_met"] = bool(met) and applies
-        steps = [p["timesteps"] for p in records[0]["curve"]]
-        curves = np.array([[p["success_rate"] for p in r["curve"]] for r in records if len(r["curve"]) == len(steps)])
-        axis.plot(steps, curves.mean(axis=0), marker=".", label=f"{methods[method]} ({len(curves)} seeds)")
+        median_band(
+            axis, records, marker=".", color=plt.cm.tab20(index % 20), label=f"{methods[method]} ({len(records)} seeds)"
+        )
     timesteps = next(r for rs in runs.values() for r in rs)["curve"][-1]["timesteps"]
-    axis.set(xlabel="env steps", ylabel="test success (mean over seeds)", title="held-out seeds 1000-1004")
-    axis.legend(fontsize=7, loc="lower right")
+    axis.set(xlabel="env steps", ylabel="test success (median, IQR band)", title="held-out seeds 1000-1004")
+    legend_beside(figure, axis)
     figure.savefig(images / "tuning_heldout.png", dpi=110, bbox_inches="tight")
     plt.close(figure)
     tuned = [m for m in methods if ":" in m and m not in TABLE_1_METHODS]

@@ -553,39 +553,42 @@ def test_a_methods_reward_constants_reach_the_wrapper_or_are_refused_naming_them
         jobs.job("KukaReach-v0", "original:zone1_reward=1", 0)
 
 
-def test_the_priority_share_rebuilt_from_a_runs_episodes_is_what_the_buffer_reports(tmp_path: Path) -> None:
-    import pytest
-    from test_her import add_episode, make, vec_env
-
+def test_the_priority_lines_read_the_share_each_test_recorded() -> None:
     import generalization
 
-    buffers, episodes = (make(vec_env(), fractions_of="episodes"), make(vec_env(), fractions_of="episodes")), []
-    for e in range(40):  # lengths 2-11, the shorter the better; every one of 2 steps succeeds at once (trivial)
-        length = 2 + e % 10
-        successes = [False] * (length - 1) + [length < 8]
-        for buffer in buffers[: 1 if e >= 25 else 2]:  # the second buffer: what the first test, at 1,000 steps, saw
-            add_episode(buffer, e, [-1.0] * length, successes=successes)
-        episodes.append({"t": 1000 if e < 25 else 2000, "l": length, "success": float(length < 8), "r": -float(length)})
-    shares = [buffers[1].priority_share, buffers[0].priority_share]
-    assert 0 < shares[1] < 0.2 and shares[0] != shares[1] and buffers[0].trivial_episodes == 4
     record = _task_record("PandaPush-v3", "ddpg_her_ranked", 0, [0.2, 0.5], buffer_class="EpisodeRankedHerReplayBuffer")
-    record |= {"episodes": episodes, "buffer_kwargs": {}, "hyperparams": {"buffer_size": 1000}}
-    assert generalization.priority_shares(record) == pytest.approx(shares)
-    for point, share in zip(record["curve"], (0.1, 0.3), strict=True):  # what a newer run's buffer reported: as is
+    record["buffer_kwargs"] = {}
+    for point, share in zip(record["curve"], (0.1, 0.3), strict=True):  # what the run's buffer reported at each test
         point["priority_share"] = share
+    # 15 training episodes ended in the budget's last quarter (after 1,500 of 2,000 steps), 7 of them successful.
+    record["episodes"] = [records.episode(1600 + i, 50, float(i < 7), -50.0) for i in range(15)]
     assert generalization.priority_shares(record) == [0.1, 0.3]
     lines = "\n".join(generalization.priority_lines({"ddpg_her_ranked": [record]}))
     assert "held 30.0 % of the sampled transitions" in lines and "replayed 1.7× as often" in lines  # noqa: RUF001
-    # The 15 episodes ended at 2,000 steps (the last quarter): the 7 shorter than 8 steps succeeded.
     assert (
         "share at 1,000 steps → at the end (training episodes that succeeded in the budget's last quarter): 50 %:"
         in lines
     )
     assert "50 %: 10.0 → 30.0 % (47 %)." in lines
-    record["buffer_kwargs"] = {"score": "progress"}  # not rebuilt where the record cannot say what the buffer did
-    for point in record["curve"]:
-        del point["priority_share"]
-    assert generalization.priority_shares(record) is None
+
+
+def test_every_stored_episode_ranked_her_record_carries_its_priority_share_at_every_test() -> None:
+    """The records are one schema: a page never rebuilds what a run's buffer did (31 runs from before the buffer
+    reported it were given theirs once, from their own training episodes, and say so)."""
+    import generalization
+
+    found = 0
+    for path in sorted(common.RESULTS.rglob("*_seed*.json")):
+        record = json.loads(path.read_text())
+        if "runs" in path.parts or not record.get("finished"):
+            continue
+        if record.get("buffer_class") == "EpisodeRankedHerReplayBuffer":
+            found += 1
+            assert all("priority_share" in point for point in record["curve"]), path
+            assert generalization.priority_shares(record) == [p["priority_share"] for p in record["curve"]]
+    assert found >= 139
+    rebuilt = [p for p in common.RESULTS.rglob("*_seed*.json") if "priority_share_rebuilt" in json.loads(p.read_text())]
+    assert len(rebuilt) == 31
 
 
 def _robustness_record(method: str, seed: int, held: float) -> dict:

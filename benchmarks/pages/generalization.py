@@ -95,31 +95,11 @@ def to_threshold(record: dict[str, Any]) -> dict[str, Any] | None:
 
 
 def priority_shares(record: dict[str, Any]) -> list[float] | None:
-    """Episode-ranked HER's priority set's share of the sampled transitions at each test of a run: as the buffer
-    reported it, or, for a run recorded before it did, rebuilt from the training episodes stored by then where that
-    is exact up to ties (the default constants and score, no episode overwritten, trivial = successful within
-    ``trivial_steps`` steps, exact in an env that ends at success)."""
+    """Episode-ranked HER's priority set's share of the sampled transitions at each test of a run, as its buffer
+    reported it (31 runs recorded before it did carry it rebuilt once from their episodes: ``priority_share_rebuilt``)."""
     if record.get("buffer_class") != "EpisodeRankedHerReplayBuffer":
         return None
-    if all("priority_share" in point for point in record["curve"]):
-        return [float(point["priority_share"]) for point in record["curve"]]
-    kwargs = {**RECORDED_BEFORE, **record["buffer_kwargs"]}
-    episodes = record["episodes"]
-    lengths = np.array([e["l"] for e in episodes])
-    constants = ("priority_fraction", "drop_fraction", "score", "fractions_of", "trivial_steps")
-    if any(kwargs[k] != RECORDED_BEFORE[k] for k in constants) or lengths.sum() > record["hyperparams"]["buffer_size"]:
-        return None
-    trivial = np.array([bool(e["success"]) and e["l"] <= TRIVIAL_STEPS for e in episodes])
-    returns, ended = np.array([e["r"] for e in episodes]), np.array([e["t"] for e in episodes])
-    shares = []
-    for point in record["curve"]:
-        stored = np.flatnonzero(ended <= point["timesteps"])
-        ranked = stored[np.argsort(returns[stored], kind="stable")]
-        kept = ranked[int(kwargs["drop_fraction"] * len(ranked)) :]
-        candidates = kept[~trivial[kept]]
-        n_priority = min(round(kwargs["priority_fraction"] * len(kept)), len(candidates))
-        shares.append(float(lengths[candidates[len(candidates) - n_priority :]].sum() / max(lengths[kept].sum(), 1)))
-    return shares
+    return [float(point["priority_share"]) for point in record["curve"]]
 
 
 def _fmt(value: float, metric: str) -> str:

@@ -183,21 +183,35 @@ def reference_buffer(ref: str) -> type:
     return importlib.import_module(f"{name}.buffers").RewardRankedReplayBuffer
 
 
+def over_repeats(rows: list[dict[str, float]]) -> dict[str, Any]:
+    """One size's figures over the repeats: the median of each, the range of each ratio, the size as it was."""
+    summary: dict[str, Any] = {key: float(np.median([r[key] for r in rows])) for key in rows[0]}
+    summary.update({f"{k}_range": [min(r[k] for r in rows), max(r[k] for r in rows)] for k in rows[0] if "ratio" in k})
+    return {**summary, "size": rows[0]["size"], "n_envs": rows[0]["n_envs"]}
+
+
+def ratio_bars(axis: Any, results: list[dict[str, Any]], width: float, bars: list[tuple[float, str, str]]) -> Any:
+    """Per size, a bar per ``(offset, key, label)``: the median ratio over repeats with their range; returns x."""
+    x = np.arange(len(results))
+    for offset, key, label in bars:
+        values = np.array([r[key] for r in results])
+        spread = np.abs(np.array([r[f"{key}_range"] for r in results]).T - values)
+        axis.bar(x + offset, values, width, yerr=spread, capsize=2, label=label)
+    return x
+
+
 def plot(results: list[dict[str, Any]]) -> Figure:
     """The ratios per size, medians over repeats with their range."""
     figure, axis = plt.subplots(figsize=(8, 4))
     labels = [f"{r['size']:.0e}\nn_envs={r['n_envs']}" for r in results]
-    x = np.arange(len(results))
-    for offset, key, label in (
+    bars = [
         (-0.32, "twin_add_ratio", "add, stock twin (identical code)"),
         (-0.16, "add_alone_ratio", "add, adds alone"),
         (0.0, "add_ratio", "add, between samples"),
         (0.16, "sample_ratio", "sample(256)"),
         (0.32, "ranking_sample_ratio", "sample, the ranking alone (vs stock without the copy)"),
-    ):
-        values = np.array([r[key] for r in results])
-        spread = np.abs(np.array([r[f"{key}_range"] for r in results]).T - values)  # the range over repeats
-        axis.bar(x + offset, values, 0.16, yerr=spread, capsize=2, label=label)
+    ]
+    x = ratio_bars(axis, results, 0.16, bars)
     axis.axhline(1.15, color="tab:orange", linestyle="--", label="sample target 1.15x")
     axis.axhline(1.05, color="tab:blue", linestyle=":", label="add target 1.05x")
     axis.set_xticks(x, labels)
@@ -245,13 +259,7 @@ def main() -> None:
     # Per size: the median over repeats of every figure, and the range of the ratios.
     results = []
     for rows in repeats:
-        summary: dict[str, Any] = {key: float(np.median([r[key] for r in rows])) for key in rows[0]}
-        summary.update(size=rows[0]["size"], n_envs=rows[0]["n_envs"])
-        summary["max_misplaced_share"] = max(r["max_misplaced_share"] for r in rows)
-        summary.update(
-            {f"{k}_range": [min(r[k] for r in rows), max(r[k] for r in rows)] for k in rows[0] if "ratio" in k}
-        )
-        results.append(summary)
+        results.append({**over_repeats(rows), "max_misplaced_share": max(r["max_misplaced_share"] for r in rows)})
     save(
         f"buffer_throughput_against_{args.against}" if args.against else "buffer_throughput",
         {

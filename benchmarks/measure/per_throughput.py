@@ -21,7 +21,7 @@ from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
-from buffer_throughput import BATCH, filled
+from buffer_throughput import BATCH, filled, over_repeats, ratio_bars
 from matplotlib.figure import Figure
 from stable_baselines3.common.buffers import ReplayBuffer
 
@@ -77,11 +77,9 @@ def measure(size: int, n_envs: int, steps: int, block_steps: int, warmup: int) -
 
 def plot(results: list[dict[str, Any]]) -> Figure:
     figure, axis = plt.subplots(figsize=(7, 3.5))
-    x = np.arange(len(results))
-    for offset, key, label in ((-0.15, "per_ratio", "PER (+ priority update)"), (0.15, "ranked_ratio", "ranked")):
-        values = np.array([r[key] for r in results])
-        spread = np.abs(np.array([r[f"{key}_range"] for r in results]).T - values)
-        axis.bar(x + offset, values, 0.3, yerr=spread, capsize=2, label=label)
+    x = ratio_bars(
+        axis, results, 0.3, [(-0.15, "per_ratio", "PER (+ priority update)"), (0.15, "ranked_ratio", "ranked")]
+    )
     axis.axhline(TARGET, color="tab:red", linestyle="--", label=f"target {TARGET}x")
     axis.set_xticks(x, [f"{r['size']:.0e}, n_envs={r['n_envs']}" for r in results])
     axis.set_ylabel("buffer time per step / SB3's")
@@ -108,14 +106,7 @@ def main() -> None:
                 f"({row['ranked_ratio']:.3f}x)",
                 flush=True,
             )
-    results = []
-    for rows in repeats:
-        summary: dict[str, Any] = {key: float(np.median([r[key] for r in rows])) for key in rows[0]}
-        summary.update(size=rows[0]["size"], n_envs=rows[0]["n_envs"])
-        summary.update(
-            {f"{k}_range": [min(r[k] for r in rows), max(r[k] for r in rows)] for k in rows[0] if "ratio" in k}
-        )
-        results.append(summary)
+    results = [over_repeats(rows) for rows in repeats]
     save(
         "per_throughput",
         {

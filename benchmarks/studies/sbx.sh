@@ -17,3 +17,7 @@ python benchmarks/run.py --task KukaReachPrecise --study sbx --seeds 0 1 2 3 4 -
 #    on 2 cores.
 python benchmarks/run.py --task PandaPush-v3 --study sbx --seeds 0 1 2 3 4 5 6 7 8 9 --workers 2 \
   --methods td3_her td3_her:backend=sbx,train_freq=16,gradient_steps=16
+# 4. SBX without the lever on PandaPush-v3 (train_freq 1, as SB3 runs it), 10 seeds: whether the success the lever's
+#    runs lost in 3 is the lever's or SBX's own.
+python benchmarks/run.py --task PandaPush-v3 --study sbx --seeds 0 1 2 3 4 5 6 7 8 9 --workers 2 \
+  --methods td3_her td3_her:backend=sbx td3_her:backend=sbx,train_freq=16,gradient_steps=16

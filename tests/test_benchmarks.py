@@ -443,7 +443,7 @@ def test_the_task_section_reports_how_often_an_episode_succeeds_at_once(tmp_path
     for record, late in zip(runs, ([1.0, 0.0], [0.0, 0.0], [1.0, 1.0]), strict=True):
         record["episodes"] += [records.episode(1600 + i, 50, success, -50.0) for i, success in enumerate(late)]
     lines, _ = generalization.task_section("PandaPush-v3", {"ddpg_her_ranked": runs}, tmp_path / "curves.png")
-    assert "succeeded in the budget's last quarter (median over seeds): ddpg_her_ranked 50 %." in "\n".join(lines)
+    assert "| ddpg_her_ranked | 50 % |" in lines  # training episodes that succeeded in the budget's last quarter
     assert "first 2 steps, kept out of episode-ranked HER's priority set: 20.0 % (median over its 3 runs" in "\n".join(
         lines
     )

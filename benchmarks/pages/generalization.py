@@ -171,9 +171,10 @@ def task_section(
         late = {m: np.nanmedian([late_success(r) for r in rs]) for m, rs in methods.items()}
         lines += [
             "",
-            "Training episodes that succeeded in the budget's last quarter (median over seeds): "
-            + ", ".join(f"{m} {percent(v)}" for m, v in late.items())
-            + ".",
+            *table_head(
+                "| method | training episodes that succeeded in the budget's last quarter (median over seeds) |"
+            ),
+            *(f"| {m} | {percent(v)} |" for m, v in late.items()),
         ]
     lines += priority_lines(methods)
     lines += ["", f"![{task} learning curves](img/{image.name})", ""]

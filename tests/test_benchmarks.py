@@ -565,11 +565,8 @@ def test_the_priority_lines_read_the_share_each_test_recorded() -> None:
     assert generalization.priority_shares(record) == [0.1, 0.3]
     lines = "\n".join(generalization.priority_lines({"ddpg_her_ranked": [record]}))
     assert "held 30.0 % of the sampled transitions" in lines and "replayed 1.7× as often" in lines  # noqa: RUF001
-    assert (
-        "share at 1,000 steps → at the end (training episodes that succeeded in the budget's last quarter): 50 %:"
-        in lines
-    )
-    assert "50 %: 10.0 → 30.0 % (47 %)." in lines
+    assert "| final success_rate | priority share at 1,000 steps | at the end |" in lines
+    assert "| 50 % | 10.0 % | 30.0 % | 47 % |" in lines
 
 
 def test_every_stored_episode_ranked_her_record_carries_its_priority_share_at_every_test() -> None:

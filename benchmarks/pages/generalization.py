@@ -202,14 +202,17 @@ def priority_lines(methods: dict[str, list[dict[str, Any]]]) -> list[str]:
             "",
             f"`{method}`: its priority set, {percent(weight)} of every batch, held {percent(median, 1)} of the sampled "
             f"transitions at the end (median over {len(runs)} runs), so each of them was replayed "
-            f"{weight / median:.1f}× as often as a uniform one. Per seed, final {TASKS[records[0]['task']]['metric']}: "
-            f"share at {runs[0][0]['curve'][middle]['timesteps']:,} steps → at the end (training episodes that "
-            "succeeded in the budget's last quarter): "
-            + ", ".join(
-                f"{percent(final(r))}: {100 * sh[middle]:.1f} → {percent(sh[-1], 1)} ({percent(late_success(r))})"
+            f"{weight / median:.1f}× as often as a uniform one. Per seed:",
+            "",
+            *table_head(
+                f"| final {TASKS[records[0]['task']]['metric']} | priority share at "
+                f"{runs[0][0]['curve'][middle]['timesteps']:,} steps | at the end | training episodes that succeeded "
+                "in the budget's last quarter |"
+            ),
+            *(
+                f"| {percent(final(r))} | {percent(sh[middle], 1)} | {percent(sh[-1], 1)} | {percent(late_success(r))} |"
                 for r, sh in runs
-            )
-            + ".",
+            ),
         ]
     return lines
 

@@ -6,7 +6,7 @@ import ctypes
 import os
 import sys
 from collections.abc import Iterator
-from contextlib import ExitStack, contextmanager
+from contextlib import contextmanager
 from typing import TextIO
 
 
@@ -19,27 +19,40 @@ def quiet_output(stderr: bool = True) -> Iterator[None]:
     :param stderr: silence descriptor 2 too (``False``: only stdout, where panda-gym's ``argv[...]`` lines go, so that
         warnings and errors still show)
     """
-    with ExitStack() as stack:
-        for stream in (sys.stdout, sys.stderr) if stderr else (sys.stdout,):
-            stack.enter_context(_to_null(stream))
-        yield
-
-
-@contextmanager
-def _to_null(stream: TextIO) -> Iterator[None]:
+    out, err = _descriptor(sys.stdout), _descriptor(sys.stderr) if stderr else None
+    saved_out, saved_err = (os.dup(fd) if fd is not None else -1 for fd in (out, err))
+    null = os.open(os.devnull, os.O_WRONLY)
     try:
-        fd = stream.fileno()
-    except (AttributeError, OSError, ValueError):  # pytest's capture or a notebook: no real descriptor
-        yield
-        return
-    stream.flush()
-    saved, null = os.dup(fd), os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(null, fd)
+        if out is not None:
+            os.dup2(null, out)
+        if err is not None:
+            os.dup2(null, err)
         yield
     finally:
-        # C's stdio buffers what it printed when the stream is a pipe: flush it into the null device first.
-        ctypes.CDLL(None).fflush(None)
-        os.dup2(saved, fd)
-        os.close(saved)
-        os.close(null)
+        # A stop signal's handler raises where Python next checks for one: after a call returns. Landing in the
+        # flush, it must not leave a descriptor at the null device (the run's last words, "nothing was saved", would
+        # go there): so each descriptor is put back in a block of its own whose first call is the one putting it back.
+        try:
+            ctypes.CDLL(None).fflush(None)  # C's stdio buffers what it printed to a pipe: into the null device first
+        finally:
+            try:
+                if out is not None:
+                    os.dup2(saved_out, out)
+            finally:
+                if err is not None:
+                    os.dup2(saved_err, err)
+                for descriptor in (saved_out, saved_err, null):
+                    if descriptor >= 0:
+                        os.close(descriptor)
+
+
+def _descriptor(stream: TextIO | None) -> int | None:
+    """The stream's file descriptor, flushed; None for one without (pytest's capture, a notebook)."""
+    if stream is None:
+        return None
+    try:
+        fd = stream.fileno()
+    except (AttributeError, OSError, ValueError):
+        return None
+    stream.flush()
+    return fd

@@ -291,3 +291,39 @@ def test_a_stop_signal_in_training_lands_at_the_next_env_step(tmp_path, monkeypa
             signal.signal(number, handler)
     assert SignalMidWrite.finished_writes == 1 and steps[-1] == 120  # stopped before step 121's callbacks
     assert checkpoints.steps_of(checkpoints.latest_checkpoint(tmp_path / "run")) == 121
+
+
+def test_a_stop_signal_while_output_is_silenced_leaves_the_descriptors_whole(tmp_path, monkeypatch, request):
+    """PyBullet's C output goes to the null device while an env is made; a stop that lands as the descriptors are put
+    back (in the flush of C's buffers) must not leave them there: the run's last words would be lost (seen as a flake
+    of test_a_stop_while_the_envs_are_made_leaves_nothing under load)."""
+    from sb3_hybrid_ddpg import cli
+    from sb3_hybrid_ddpg.envs import quiet
+
+    streams = [(tmp_path / f"{name}.txt").open("w") for name in ("stdout", "stderr")]
+    for stream in streams:
+        request.addfinalizer(stream.close)
+    monkeypatch.setattr(sys, "stdout", streams[0])
+    monkeypatch.setattr(sys, "stderr", streams[1])
+    before = [os.fstat(stream.fileno()) for stream in streams]
+
+    class Library:  # ctypes.CDLL(None): the stop lands in its fflush, the worst moment
+        def __init__(self, name):
+            pass
+
+        def fflush(self, stream):
+            os.kill(os.getpid(), signal.SIGTERM)  # the handler raises as this call returns
+
+    monkeypatch.setattr(quiet.ctypes, "CDLL", Library)
+    previous = {number: signal.getsignal(number) for number in cli.STOP_SIGNALS}  # the handler ignores them all
+    signal.signal(signal.SIGTERM, cli._stop)
+    try:
+        with pytest.raises(cli.Stopped, match="SIGTERM"), quiet.quiet_output():
+            print("silenced", flush=True)
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+    for stream, stat in zip(streams, before, strict=True):
+        assert os.path.samestat(os.fstat(stream.fileno()), stat)
+        print("heard", file=stream, flush=True)
+    assert [(tmp_path / f"{name}.txt").read_text() for name in ("stdout", "stderr")] == ["heard\n", "heard\n"]

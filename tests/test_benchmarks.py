@@ -909,3 +909,18 @@ def test_the_pages_one_iqm_cell_is_the_scipy_iqm_and_its_bootstrap_interval_in_o
     assert common.iqm_cell(values, 1) == f"{100 * iqm:.1f} % [{100 * low:.1f} %, {100 * high:.1f} %]"
     assert common.iqm_cell([0.5, 0.5]) == "50 % [50 %, 50 %]"  # every seed alike: no interval to resample
     assert common.iqm_cell([1200.0, 3400.0], show=common.count).startswith("2,300 [")
+
+
+def test_the_moonshot_is_decided_only_at_its_seeds_and_by_all_three_of_its_bars() -> None:
+    import replay_pages
+
+    base_of = {"ddpg_her": "ddpg_her", "ddpg_her_per": "ddpg_her", "td3_her": "td3_her", "td3_her_per": "td3_her"}
+    uniform, better = [0.30 + 0.01 * i for i in range(10)], [0.45 + 0.01 * i for i in range(10)]
+    finals = {"ddpg_her": uniform, "ddpg_her_per": better, "td3_her": uniform, "td3_her_per": uniform}
+    said, sentence = replay_pages.moonshot(finals, base_of)
+    assert said == "met" and sentence.startswith("`ddpg_her_per` against `ddpg_her`, median final success 1.43×")  # noqa: RUF001
+    assert "P(improvement) 1.00" in sentence and "10 and 10 seeds" in sentence
+    assert replay_pages.moonshot({**finals, "ddpg_her_per": better[:9]}, base_of)[0] == "not decided"
+    close = [0.36 + 0.01 * i for i in range(10)]  # 1.17x: P and p pass, the ratio does not
+    assert replay_pages.moonshot({**finals, "ddpg_her_per": close}, base_of)[0] == "not met"
+    assert replay_pages.moonshot({"ddpg_her": uniform}, base_of)[0] == "not decided"

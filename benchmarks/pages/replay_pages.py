@@ -10,7 +10,7 @@ import numpy as np
 import page_kit
 from page_kit import load_runs, reach_cells, task_runs, to95
 
-from common import Summary, compare, count, iqm_cell, provenance, table_head, verdict
+from common import ALPHA, Summary, compare, count, iqm_cell, provenance, table_head, verdict
 
 #: Issue #39's goal: every seed of each arm's shipped entry at >= 95 % test success within the study's budget.
 ARMS = "arms"
@@ -79,6 +79,34 @@ REPLAY_BASELINES = {
 }
 
 
+#: Issue #40's moonshot: a prioritized replay beats uniform HER on this task by at least this ratio of median final
+#: success, with P(improvement) and seeds at least these, at p < ALPHA.
+MOONSHOT: dict[str, Any] = {"task": "PandaPush-v3", "ratio": 1.3, "probability": 0.75, "seeds": 10}
+
+
+def moonshot(finals: dict[str, list[float]], base_of: dict[str, str]) -> tuple[str, str]:
+    """The moonshot's verdict ("met", "not met", "not decided": fewer seeds than it asks) and its sentence, for the
+    replay with the highest median final success over its algorithm's uniform replay."""
+    ratios = {
+        m: float(np.median(finals[m]) / max(np.median(finals[base_of[m]]), 1e-9))
+        for m in finals
+        if m != base_of[m] and base_of[m] in finals
+    }
+    if not ratios:
+        return "not decided", "no prioritized replay has finished runs yet"
+    best = max(ratios, key=lambda m: ratios[m])
+    base = base_of[best]
+    probability, p_value = compare(finals[best], finals[base])
+    seeds = min(len(finals[best]), len(finals[base]))
+    met = ratios[best] >= MOONSHOT["ratio"] and probability >= MOONSHOT["probability"] and p_value < ALPHA
+    said = "not decided" if seeds < MOONSHOT["seeds"] else "met" if met else "not met"
+    return said, (
+        f"`{best}` against `{base}`, median final success {ratios[best]:.2f}× (goal ≥ {MOONSHOT['ratio']}×), "
+        f"P(improvement) {probability:.2f} (goal ≥ {MOONSHOT['probability']}), p = {p_value:.2g} (goal < {ALPHA}), "
+        f"{len(finals[best])} and {len(finals[base])} seeds (goal {MOONSHOT['seeds']} each)"
+    )
+
+
 def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
     """Uniform, reward-ranked, PER and LAP side by side per task: env steps to 95 %, final success, training seconds,
     and P(improvement) with the Mann-Whitney p against the task's uniform replay; curves as median and IQR band."""
@@ -98,6 +126,7 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
         ),
     ]
     verdicts: list[str | None] = []
+    shot: tuple[str, str] | None = None
     figure, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.2), sharey=True, squeeze=False)
     for axis, task in zip(axes[0], tasks, strict=True):
         runs = {m: records for (t, m), records in by_task.items() if t == task}
@@ -112,6 +141,8 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
             }
             for m in runs
         }
+        if task == MOONSHOT["task"]:
+            shot = moonshot({m: measured[m]["final"] for m in runs}, base_of)
         for method in sorted(runs, key=lambda m: (algo[m], m != base_of[m], m)):
             m, base = measured[method], base_of[method]
             versus = "— | —"
@@ -138,6 +169,10 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
     plt.close(figure)
     answer = page_kit.findings(verdicts)
     answers.append(("Which replay beats SB3's uniform replay, and where?", answer, f"Which replay, when ({name})"))
+    if shot:
+        question = f"Does a prioritized replay beat uniform HER on {MOONSHOT['task']} by ≥ {MOONSHOT['ratio']}× (#40)?"
+        answers.append((question, f"{shot[0]}: {shot[1]}", f"Which replay, when ({name})"))
+        lines += ["", f"Moonshot (issue #40), the best replay on {MOONSHOT['task']}: {shot[1]}: **{shot[0]}**."]
     return [
         *lines,
         "",

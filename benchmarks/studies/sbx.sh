@@ -18,6 +18,8 @@ python benchmarks/run.py --task KukaReachPrecise --study sbx --seeds 0 1 2 3 4 -
 python benchmarks/run.py --task PandaPush-v3 --study sbx --seeds 0 1 2 3 4 5 6 7 8 9 --workers 2 \
   --methods td3_her td3_her:backend=sbx,train_freq=16,gradient_steps=16
 # 4. SBX without the lever on PandaPush-v3 (train_freq 1, as SB3 runs it), 10 seeds: whether the success the lever's
-#    runs lost in 3 is the lever's or SBX's own.
+#    runs lost in 3 is the lever's or SBX's own. Stopped after seed 0 (issue #43's closing note): at train_freq 1 SBX's
+#    step is no faster than SB3's (step_profile, and that seed's training seconds in the SBX table), so its success
+#    decides nothing for #43; the two cores went to the replay study. Resumable as it stands.
 python benchmarks/run.py --task PandaPush-v3 --study sbx --seeds 0 1 2 3 4 5 6 7 8 9 --workers 2 \
   --methods td3_her td3_her:backend=sbx td3_her:backend=sbx,train_freq=16,gradient_steps=16

@@ -21,7 +21,7 @@ from tasks import BASELINES, SEEDS, TASKS, methods_of, split_method
 
 from sb3_hybrid_ddpg.her import EpisodeRankedHerReplayBuffer
 
-from common import ALPHA, compare, iqm_cell, iqm_ci, percent, provenance, table_head, verdict
+from common import ALPHA, compare, iqm_cell, iqm_ci, percent, provenance, settings_table, table_head, verdict
 
 #: EpisodeRankedHerReplayBuffer's defaults (an episode that succeeds within ``trivial_steps`` steps never enters the
 #: priority set).
@@ -288,9 +288,16 @@ def write(folder: Path, docs: Path) -> Path:
     smallest_p = compare(list(range(len(SEEDS))), list(range(len(SEEDS), 2 * len(SEEDS))))[1]
     status = [
         f"{len(SEEDS)} seeds per method, verdicts at p < {ALPHA} (the smallest p these seeds can give: {smallest_p:.3f}); "
-        + (f"not complete yet: {', '.join(pending)}. " if pending else "every task complete. ")
-        + f"Runs found: {json.dumps(counts)}. Commit {meta.get('commit', '?')}, versions"
-        f" {json.dumps(meta.get('versions'))}, machine {json.dumps(meta.get('machine'))}.",
+        + (f"not complete yet: {', '.join(pending)}." if pending else "every task complete."),
+        "",
+        *settings_table(
+            {
+                "runs found": ", ".join(f"{task} {n}" for task, n in counts.items()),
+                "commit (meta.json)": f"`{meta.get('commit', '?')}`",
+                "versions": ", ".join(f"{k} {v}" for k, v in (meta.get("versions") or {}).items()),
+                "machine": json.dumps(meta.get("machine")),
+            }
+        ),
         "",
     ]
     tasks = [

@@ -29,9 +29,10 @@ def quiet_output(stderr: bool = True) -> Iterator[None]:
             os.dup2(null, err)
         yield
     finally:
-        # A stop signal's handler raises where Python next checks for one: after a call returns. Landing in the
-        # flush, it must not leave a descriptor at the null device (the run's last words, "nothing was saved", would
-        # go there): so each descriptor is put back in a block of its own whose first call is the one putting it back.
+        # A stop signal's handler raises where Python next checks for one (as a call returns, at a function's start,
+        # at a loop's jump back). Landing in the flush, it must not leave a descriptor at the null device (the run's
+        # last words, "nothing was saved", would go there): so each descriptor is put back in a block of its own
+        # whose first call, with no loop or function entry before it, is the one putting it back.
         try:
             ctypes.CDLL(None).fflush(None)  # C's stdio buffers what it printed to a pipe: into the null device first
         finally:

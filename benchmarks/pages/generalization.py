@@ -96,7 +96,7 @@ def to_threshold(record: dict[str, Any]) -> dict[str, Any] | None:
 
 def priority_shares(record: dict[str, Any]) -> list[float] | None:
     """Episode-ranked HER's priority set's share of the sampled transitions at each test of a run, as its buffer
-    reported it (31 runs recorded before it did carry it rebuilt once from their episodes: ``priority_share_rebuilt``)."""
+    reported it (the runs recorded before it did carry it rebuilt once from their episodes: ``priority_share_rebuilt``)."""
     if record.get("buffer_class") != "EpisodeRankedHerReplayBuffer":
         return None
     return [float(point["priority_share"]) for point in record["curve"]]

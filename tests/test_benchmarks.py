@@ -673,13 +673,15 @@ def test_the_replay_page_says_which_replay_helped_on_which_measure(tmp_path: Pat
     }
     for method, runs in curves.items():
         for seed, successes in enumerate(runs):
-            record = _record(method, seed, successes, env_id="KukaReach-v0", task="KukaReach-v0")
+            record = _record(method, seed, successes, env_id="KukaReach-v0", task="KukaReach-v0", **RUN_BY)
             records.save(folder / f"{method}_seed{seed}.json", record)
     monkeypatch.setattr(page_kit, "RESULTS", tmp_path)
     monkeypatch.setattr(page_kit, "IMG", tmp_path)
     answers: list = []
     text = "\n".join(replay_pages.replay_section(answers))
     assert "| KukaReach-v0 | `ranked` | 5 | 5/5 | 2,000 |" in text
+    # The uniform replay's seconds; ranked's time over them.
+    assert "| 20 s | — | — |" in text and "| 1.00× (5) | 1.00, p = 0.004 |" in text  # noqa: RUF001
     (question, answer, heading) = answers[0]
     assert question == "Which replay beats SB3's uniform replay, and where?"
     assert (
@@ -689,13 +691,30 @@ def test_the_replay_page_says_which_replay_helped_on_which_measure(tmp_path: Pat
     assert heading == "Which replay, when (replay)" and (tmp_path / "replay.png").is_file()
     # PER's last test as uniform replay's: nothing to say of it but that it made no clear difference.
     for seed in range(5):
-        record = _record("ddpg_per", seed, [0.2, 0.5, 0.96, 1.0], env_id="KukaReach-v0", task="KukaReach-v0")
+        record = _record("ddpg_per", seed, [0.2, 0.5, 0.96, 1.0], env_id="KukaReach-v0", task="KukaReach-v0", **RUN_BY)
         records.save(folder / f"ddpg_per_seed{seed}.json", record)
     answers = []
     replay_pages.replay_section(answers)
     assert answers[0][1] == (
         "`ranked` on KukaReach-v0: helped (env steps to 95 %); no clear difference in the other 1 of 2 comparisons"
     )
+
+
+RUN_BY = {"command": "python benchmarks/run.py --study replay", "commit": "abc1234"}
+
+
+def test_a_replays_training_time_is_over_the_uniform_replays_of_the_same_seed_and_invocation() -> None:
+    import replay_pages
+
+    def run(seed: int, seconds: float, commit: str = "abc1234") -> dict:
+        return {"seed": seed, "curve": [{"train_s": seconds}], **RUN_BY, "commit": commit}
+
+    uniform = [run(0, 100.0), run(1, 200.0), run(2, 50.0, commit="def5678")]
+    assert replay_pages.time_cell(uniform, uniform, is_uniform=True) == "100 s"  # the median seconds
+    # Seeds 0 and 1 ran with their uniform runs (ratios 1.5 and 1.2); seed 2 by another invocation: not paired.
+    per = [run(0, 150.0), run(1, 240.0), run(2, 60.0)]
+    assert replay_pages.time_cell(per, uniform, is_uniform=False) == "1.35× (2)"  # noqa: RUF001
+    assert replay_pages.time_cell([run(3, 10.0)], uniform, is_uniform=False) == "—"
 
 
 def test_each_replay_is_compared_with_its_own_algorithms_uniform_replay(tmp_path: Path, monkeypatch) -> None:
@@ -709,7 +728,7 @@ def test_each_replay_is_compared_with_its_own_algorithms_uniform_replay(tmp_path
     for (method, algo), final in finals.items():
         for seed in range(5):
             task = {"env_id": "PandaPush-v3", "task": "PandaPush-v3"}
-            record = _record(method, seed, [0.0, final / 2, final], algo=algo, **task)
+            record = _record(method, seed, [0.0, final / 2, final], algo=algo, **task, **RUN_BY)
             records.save(folder / f"{method}_seed{seed}.json", record)
     monkeypatch.setattr(page_kit, "RESULTS", tmp_path)
     monkeypatch.setattr(page_kit, "IMG", tmp_path)

@@ -107,8 +107,21 @@ def moonshot(finals: dict[str, list[float]], base_of: dict[str, str]) -> tuple[s
     )
 
 
+def time_cell(records: list[dict[str, Any]], uniform: list[dict[str, Any]], is_uniform: bool) -> str:
+    """The uniform replay's median training seconds; another replay's training time over the uniform replay's of the
+    same seed run by the same command at the same commit (one invocation: the same load on the machine), the median
+    over those pairs and their count; "—" with no pair."""
+    seconds = [r["curve"][-1]["train_s"] for r in records]
+    if is_uniform:
+        return f"{np.median(seconds):,.0f} s"
+    uniform_s = {(r["seed"], r["command"], r["commit"]): r["curve"][-1]["train_s"] for r in uniform}
+    keys = [(r["seed"], r["command"], r["commit"]) for r in records]
+    ratios = [s / uniform_s[key] for s, key in zip(seconds, keys, strict=True) if key in uniform_s]
+    return f"{np.median(ratios):.2f}× ({len(ratios)})" if ratios else "—"
+
+
 def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
-    """Uniform, reward-ranked, PER and LAP side by side per task: env steps to 95 %, final success, training seconds,
+    """Uniform, reward-ranked, PER and LAP side by side per task: env steps to 95 %, final success, training time,
     and P(improvement) with the Mann-Whitney p against the task's uniform replay; curves as median and IQR band."""
     by_task = task_runs(name)
     tasks = sorted({task for task, _ in by_task})
@@ -122,7 +135,7 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
         "",
         *table_head(
             "| task | replay | seeds | reached 95 % | env steps to 95 % (median) | IQM [CI] | final success IQM [CI] | "
-            "training s (median) | P(fewer steps), p | P(higher final), p |"
+            "training time | P(fewer steps), p | P(higher final), p |"
         ),
     ]
     verdicts: list[str | None] = []
@@ -137,7 +150,6 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
             m: {
                 "steps": [to95(r, "timesteps") for r in runs[m]],
                 "final": [r["curve"][-1]["success_rate"] for r in runs[m]],
-                "seconds": float(np.median([r["curve"][-1]["train_s"] for r in runs[m]])),
             }
             for m in runs
         }
@@ -159,7 +171,8 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
                     if judged != "no clear difference"
                 ]
                 verdicts.append(f"`{method}` on {task}: {', '.join(said)}" if said else None)
-            lines.append(f"| {task} | `{method}` | {reach_cells(runs[method])} | {m['seconds']:,.0f} | {versus} |")
+            cost = time_cell(runs[method], runs.get(base, []), method == base)
+            lines.append(f"| {task} | `{method}` | {reach_cells(runs[method])} | {cost} | {versus} |")
             page_kit.median_band(axis, runs[method], label=method)
         axis.set_title(task)
         axis.set_xlabel("env steps")

@@ -12,7 +12,7 @@ import yaml
 from sb3_hybrid_ddpg.buffers import RewardRankedReplayBuffer
 from sb3_hybrid_ddpg.config import VARIANTS
 from sb3_hybrid_ddpg.her import EpisodeRankedHerReplayBuffer
-from sb3_hybrid_ddpg.prioritized import PrioritizedReplayBuffer
+from sb3_hybrid_ddpg.prioritized import PrioritizedHerReplayBuffer
 from sb3_hybrid_ddpg.ranking import own_constants
 from sb3_hybrid_ddpg.success_terminal import SuccessTerminalHerReplayBuffer
 from sb3_hybrid_ddpg.wrappers import HybridRewardWrapper
@@ -196,7 +196,7 @@ BASELINES = {
 #: from their signatures) and HER's.
 BUFFER_KEYS = {"n_sampled_goal", "goal_selection_strategy"}
 BUFFER_KEYS |= {k for cls in (RewardRankedReplayBuffer, EpisodeRankedHerReplayBuffer, SuccessTerminalHerReplayBuffer,
-                              PrioritizedReplayBuffer) for k in own_constants(cls)}  # fmt: skip
+                              PrioritizedHerReplayBuffer) for k in own_constants(cls)}  # fmt: skip
 #: The studies' episode-ranked HER methods count their fractions in episodes, as every record made before the
 #: buffer's default became ``"transitions"`` did (those records store no ``fractions_of``): a name keeps its meaning,
 #: and ``<method>:fractions_of=transitions`` names the buffer's default.

@@ -9,176 +9,26 @@ error| back after every gradient step. They do so without a copy of SB3's ``trai
 out, the loss the algorithm's module calls (``F.mse_loss`` for DDPG, TD3, SAC and CrossQ, ``F.smooth_l1_loss`` for
 DQN, ``quantile_huber_loss`` for TQC) is the per-sample weighted one, and every batch is checked to have met it, so a
 release that computes its loss otherwise raises instead of training on uniform replay (SB3 issue #1242's designs
-compared: docs/prioritized.md). The tree: :mod:`sb3_hybrid_ddpg.priority_tree`; the losses and batches:
-:mod:`sb3_hybrid_ddpg.weighted_loss`; the rl-zoo3 route's callback: :mod:`sb3_hybrid_ddpg.callbacks`.
+compared: docs/prioritized.md). The tree and the buffers' mixin: :mod:`sb3_hybrid_ddpg.priority_tree`; the losses
+and batches: :mod:`sb3_hybrid_ddpg.weighted_loss`; the rl-zoo3 route's callback: :mod:`sb3_hybrid_ddpg.callbacks`.
 """
 
 from __future__ import annotations
 
 import functools
 import importlib
-import sys
 from typing import Any
 
 import numpy as np
-import torch as th
 from stable_baselines3 import HerReplayBuffer
-from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
 from .callbacks import PrioritizedReplay  # noqa: F401  (its import path: YAML entries name it here)
-from .gather import gather_samples
-from .priority_tree import PriorityTree
+from .priority_tree import _Prioritized
 from .success_terminal import her_samples
-from .weighted_loss import (
-    LOSSES,
-    STATE,
-    PrioritizedDictReplayBufferSamples,
-    PrioritizedReplayBufferSamples,
-    Samples,
-    batch_out,
-    install,
-    write_back,
-)
-
-
-def _check_positive(name: str, value: Any, upper: float | None = None) -> None:
-    number = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
-    if not number or not np.isfinite(value) or value < 0 or (upper is not None and value > upper):
-        allowed = f"a number in [0, {upper}]" if upper is not None else "a finite number >= 0"
-        raise ValueError(f"{name} must be {allowed}, got {value!r}")
-
-
-class _Prioritized:
-    """The priorities of a flat or Dict replay buffer (the mixin of the two classes below)."""
-
-    buffer_size: int
-    n_envs: int
-    pos: int
-    full: bool
-    optimize_memory_usage: bool
-    device: th.device
-
-    def __init__(
-        self,
-        *args: Any,
-        alpha: float = 0.6,
-        beta: float = 0.4,
-        epsilon: float = 1e-6,
-        loss_adjusted: bool = False,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(*args, **kwargs)
-        _check_positive("alpha", alpha)
-        _check_positive("beta", beta, upper=1)
-        _check_positive("epsilon", epsilon)
-        if not isinstance(loss_adjusted, bool):
-            raise TypeError(f"loss_adjusted must be True or False, got {loss_adjusted!r}")
-        if self.optimize_memory_usage:
-            raise ValueError(f"{type(self).__name__} does not support optimize_memory_usage=True")
-        self.alpha, self.beta, self.epsilon = float(alpha), float(beta), float(epsilon)
-        self.loss_adjusted = loss_adjusted
-        self.tree = PriorityTree(self.buffer_size * self.n_envs)
-        #: New transitions enter at the largest priority given so far (1 before any).
-        self.max_priority = 1.0
-        #: The share of the run done (``1 - progress_remaining``), set by the algorithm before each ``train()``:
-        #: beta anneals from ``beta`` to 1 with it.
-        self.progress = 0.0
-        # Writes not yet in the tree, in order (new transitions, then priorities): one tree update per batch.
-        self._pending: list[tuple[np.ndarray, np.ndarray]] = []
-
-    @property
-    def current_beta(self) -> float:
-        return self.beta + (1.0 - self.beta) * min(max(self.progress, 0.0), 1.0)
-
-    def add(self, *args: Any, **kwargs: Any) -> None:
-        flat = self.pos * self.n_envs + np.arange(self.n_envs)
-        super().add(*args, **kwargs)  # type: ignore[misc]
-        self._pending.append((flat, np.full(self.n_envs, self.max_priority)))
-
-    def priorities_of(self, td_errors: np.ndarray) -> np.ndarray:
-        """PER's ``(|td| + epsilon) ** alpha``, or LAP's ``max(|td| ** alpha, 1)``."""
-        magnitude = np.abs(np.asarray(td_errors, dtype=np.float64)).reshape(-1)
-        return (
-            np.maximum(magnitude**self.alpha, 1.0) if self.loss_adjusted else (magnitude + self.epsilon) ** self.alpha
-        )
-
-    def update_priorities(self, indices: np.ndarray, td_errors: np.ndarray | th.Tensor) -> None:
-        """Give the transitions at flat ``indices`` (a batch's ``indices``) the priorities of their new TD errors;
-        of repeated indices the last wins."""
-        if isinstance(td_errors, th.Tensor):
-            td_errors = td_errors.detach().cpu().numpy()
-        priorities = self.priorities_of(td_errors)
-        if len(priorities) != len(indices):
-            raise ValueError(f"update_priorities got {len(indices)} indices and {len(priorities)} TD errors")
-        self.max_priority = max(self.max_priority, float(priorities.max(initial=0.0)))
-        self._pending.append((np.asarray(indices, dtype=np.intp), priorities))
-
-    def _flush(self) -> None:
-        if self._pending:
-            indices, values = (np.concatenate(parts) for parts in zip(*self._pending, strict=True))
-            self.tree.update(indices, values)
-            self._pending = []
-
-    def _stored(self) -> int:
-        return (self.buffer_size if self.full else self.pos) * self.n_envs
-
-    def sample_indices(self, batch_size: int) -> np.ndarray:
-        """Flat indices drawn in proportion to priority, one in each of ``batch_size`` equal slices of the total (as
-        Schaul et al.), in a random order."""
-        self._flush()
-        stored, total = self._stored(), self.tree.total
-        if stored == 0:
-            raise ValueError(f"{type(self).__name__} is empty: nothing to sample")
-        if total <= 0:  # rows marked stored but never added (SB3's dtype test sets `full` by hand): uniform
-            return np.random.randint(0, stored, size=batch_size)
-        # The global generator, which SB3's set_random_seed seeds, as SB3's buffers draw.
-        indices = self.tree.find((np.arange(batch_size) + np.random.random(batch_size)) * (total / batch_size))
-        # Rounding can put a prefix on a leaf of priority 0 (past the last stored one, or, with HER, a transition of
-        # an unfinished episode): drawn again, anywhere.
-        for _ in range(8):
-            zero = np.flatnonzero(self.tree.leaves(indices) <= 0)
-            if not len(zero):
-                break
-            indices[zero] = self.tree.find(np.random.random(len(zero)) * total)
-        # The slices are in tree order; HER relabels the first part of a batch: no order may carry meaning.
-        return indices[np.random.permutation(batch_size)]
-
-    def importance_weights(self, indices: np.ndarray) -> np.ndarray:
-        """``(N P(i)) ** -beta`` over its largest value among all stored transitions (LAP: ones), float32."""
-        if self.loss_adjusted or self.tree.total <= 0:  # LAP's Huber loss is the correction (Fujimoto et al. §4)
-            return np.ones(len(indices), dtype=np.float32)
-        # w_i / max_j w_j = (p_i / p_min) ** -beta: N and the total cancel.
-        return ((self.tree.leaves(indices) / self.tree.minimum) ** -self.current_beta).astype(np.float32)
-
-    def _gather(self, indices: np.ndarray, env: VecNormalize | None) -> tuple[Any, np.ndarray]:
-        """The batch at ``indices`` and its indices in the batch's order."""
-        return gather_samples(self, indices, env), indices
-
-    def sample(self, batch_size: int, env: VecNormalize | None = None) -> Any:
-        caller = sys._getframe(1).f_locals.get("self")
-        if isinstance(caller, BaseAlgorithm) and type(caller).__module__.startswith("sbx."):
-            raise TypeError(
-                f"SBX's {type(caller).__name__} ignores {type(self).__name__}'s importance weights and priorities "
-                "(its jitted loss takes none): train it with SB3's or sb3-contrib's class, made prioritized()"
-            )
-        if isinstance(caller, BaseAlgorithm) and not getattr(caller, "updates_priorities", False):
-            # A train() that would ignore the weights and never update a priority: uniform replay in disguise.
-            raise TypeError(
-                f"{type(caller).__name__} ignores {type(self).__name__}'s importance weights and priorities: "
-                f"train with sb3_hybrid_ddpg.prioritized.prioritized({type(caller).__name__}) (rl-zoo3: the callback "
-                "sb3_hybrid_ddpg.prioritized.PrioritizedReplay)"
-            )
-        samples, indices = self._gather(self.sample_indices(batch_size), env)
-        kind = PrioritizedDictReplayBufferSamples if isinstance(samples, DictReplayBufferSamples) else None
-        batch: Samples = (kind or PrioritizedReplayBufferSamples)(*samples)
-        batch.weights = self.to_torch(self.importance_weights(indices).reshape(-1, 1))  # type: ignore[attr-defined]
-        batch.indices = indices
-        batch_out(self, batch)
-        return batch
+from .weighted_loss import LOSSES, STATE, install, write_back
 
 
 class PrioritizedReplayBuffer(_Prioritized, ReplayBuffer):
@@ -208,13 +58,38 @@ class PrioritizedDictReplayBuffer(_Prioritized, DictReplayBuffer):
 
 class PrioritizedHerReplayBuffer(_Prioritized, HerReplayBuffer):
     """SB3's ``HerReplayBuffer`` sampled by prioritized replay: one priority per stored transition, and a relabelled
-    sample's new |TD error| written back to the transition it was drawn as (per transition, not per episode: the
-    write-back is then the flat buffer's, and a transition's goal is redrawn at every sample anyway).
+    sample's new |TD error| written back to the transition it was drawn as.
 
     As SB3's HER samples only finished episodes, a transition enters at priority 0 (never drawn) and its episode at
     the largest priority so far when it ends; an episode being overwritten leaves at once. The positional arguments
     and HER's keyword arguments are SB3's; the prioritized ones are :class:`PrioritizedReplayBuffer`'s.
+
+    :param priority_scope: ``"transition"`` (the default: each drawn transition gets its own new priority) or
+        ``"episode"`` (every transition of a drawn episode gets the mean of the new priorities of the batch's samples
+        from that episode). Which one learns better is measured in docs/prioritized.md, "Which replay, when".
     """
+
+    #: Buffers pickled before the option existed sample per transition.
+    priority_scope = "transition"
+
+    def __init__(self, *args: Any, priority_scope: str = "transition", **kwargs: Any) -> None:
+        if priority_scope not in ("transition", "episode"):
+            raise ValueError(f"priority_scope must be 'transition' or 'episode', got {priority_scope!r}")
+        super().__init__(*args, **kwargs)
+        self.priority_scope = priority_scope
+
+    def _written(self, indices: np.ndarray, priorities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.priority_scope == "transition":
+            return indices, priorities
+        rows, envs = np.divmod(indices, self.n_envs)
+        starts = self.ep_start[rows, envs]
+        # One entry per drawn episode (its first row and env), with the mean of its samples' new priorities.
+        _, first, inverse = np.unique(starts * self.n_envs + envs, return_index=True, return_inverse=True)
+        means = np.bincount(inverse, weights=priorities) / np.bincount(inverse)
+        lengths = self.ep_length[rows, envs][first].astype(np.intp)
+        offsets = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+        episode_rows = (np.repeat(starts[first], lengths) + offsets) % self.buffer_size
+        return episode_rows * self.n_envs + np.repeat(envs[first], lengths), np.repeat(means, lengths)
 
     def add(self, *args: Any, **kwargs: Any) -> None:
         flat = [self.pos * self.n_envs + np.arange(self.n_envs)]

@@ -1,9 +1,20 @@
-"""The priority tree of :mod:`sb3_hybrid_ddpg.prioritized`: sums of a buffer's priorities and their smallest positive
-one, updated and searched for a whole batch at once in NumPy."""
+"""The priorities of :mod:`sb3_hybrid_ddpg.prioritized`'s buffers: the tree (sums of a buffer's priorities and their
+smallest positive one, updated and searched for a whole batch at once in NumPy) and the buffers' mixin that keeps
+them (new transitions, TD errors written back, draws and importance weights)."""
 
 from __future__ import annotations
 
+import sys
+from typing import Any
+
 import numpy as np
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
+from stable_baselines3.common.vec_env import VecNormalize
+
+from .gather import gather_samples
+from .weighted_loss import PrioritizedDictReplayBufferSamples, PrioritizedReplayBufferSamples, Samples, batch_out
 
 #: Children per node of the priority tree below its top level.
 BRANCHING = 32
@@ -95,3 +106,143 @@ class PriorityTree:
             prefixes = prefixes - (cumulative[rows, child] - children[rows, child])
             nodes = nodes * BRANCHING + child
         return nodes
+
+
+def _check_positive(name: str, value: Any, upper: float | None = None) -> None:
+    number = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
+    if not number or not np.isfinite(value) or value < 0 or (upper is not None and value > upper):
+        allowed = f"a number in [0, {upper}]" if upper is not None else "a finite number >= 0"
+        raise ValueError(f"{name} must be {allowed}, got {value!r}")
+
+
+class _Prioritized:
+    """The priorities of a flat, Dict or HER buffer: the mixin of :mod:`sb3_hybrid_ddpg.prioritized`'s buffers."""
+
+    buffer_size: int
+    n_envs: int
+    pos: int
+    full: bool
+    optimize_memory_usage: bool
+    device: th.device
+
+    def __init__(
+        self,
+        *args: Any,
+        alpha: float = 0.6,
+        beta: float = 0.4,
+        epsilon: float = 1e-6,
+        loss_adjusted: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(*args, **kwargs)
+        _check_positive("alpha", alpha)
+        _check_positive("beta", beta, upper=1)
+        _check_positive("epsilon", epsilon)
+        if not isinstance(loss_adjusted, bool):
+            raise TypeError(f"loss_adjusted must be True or False, got {loss_adjusted!r}")
+        if self.optimize_memory_usage:
+            raise ValueError(f"{type(self).__name__} does not support optimize_memory_usage=True")
+        self.alpha, self.beta, self.epsilon = float(alpha), float(beta), float(epsilon)
+        self.loss_adjusted = loss_adjusted
+        self.tree = PriorityTree(self.buffer_size * self.n_envs)
+        #: New transitions enter at the largest priority given so far (1 before any).
+        self.max_priority = 1.0
+        #: The share of the run done (``1 - progress_remaining``), set by the algorithm before each ``train()``:
+        #: beta anneals from ``beta`` to 1 with it.
+        self.progress = 0.0
+        # Writes not yet in the tree, in order (new transitions, then priorities): one tree update per batch.
+        self._pending: list[tuple[np.ndarray, np.ndarray]] = []
+
+    @property
+    def current_beta(self) -> float:
+        return self.beta + (1.0 - self.beta) * min(max(self.progress, 0.0), 1.0)
+
+    def add(self, *args: Any, **kwargs: Any) -> None:
+        flat = self.pos * self.n_envs + np.arange(self.n_envs)
+        super().add(*args, **kwargs)  # type: ignore[misc]
+        self._pending.append((flat, np.full(self.n_envs, self.max_priority)))
+
+    def priorities_of(self, td_errors: np.ndarray) -> np.ndarray:
+        """PER's ``(|td| + epsilon) ** alpha``, or LAP's ``max(|td| ** alpha, 1)``."""
+        magnitude = np.abs(np.asarray(td_errors, dtype=np.float64)).reshape(-1)
+        return (
+            np.maximum(magnitude**self.alpha, 1.0) if self.loss_adjusted else (magnitude + self.epsilon) ** self.alpha
+        )
+
+    def update_priorities(self, indices: np.ndarray, td_errors: np.ndarray | th.Tensor) -> None:
+        """Give the transitions at flat ``indices`` (a batch's ``indices``) the priorities of their new TD errors;
+        of repeated indices the last wins."""
+        if isinstance(td_errors, th.Tensor):
+            td_errors = td_errors.detach().cpu().numpy()
+        priorities = self.priorities_of(td_errors)
+        if len(priorities) != len(indices):
+            raise ValueError(f"update_priorities got {len(indices)} indices and {len(priorities)} TD errors")
+        self.max_priority = max(self.max_priority, float(priorities.max(initial=0.0)))
+        self._pending.append(self._written(np.asarray(indices, dtype=np.intp), priorities))
+
+    def _written(self, indices: np.ndarray, priorities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The leaves a batch's new priorities go to: the drawn transitions themselves."""
+        return indices, priorities
+
+    def _flush(self) -> None:
+        if self._pending:
+            indices, values = (np.concatenate(parts) for parts in zip(*self._pending, strict=True))
+            self.tree.update(indices, values)
+            self._pending = []
+
+    def _stored(self) -> int:
+        return (self.buffer_size if self.full else self.pos) * self.n_envs
+
+    def sample_indices(self, batch_size: int) -> np.ndarray:
+        """Flat indices drawn in proportion to priority, one in each of ``batch_size`` equal slices of the total (as
+        Schaul et al.), in a random order."""
+        self._flush()
+        stored, total = self._stored(), self.tree.total
+        if stored == 0:
+            raise ValueError(f"{type(self).__name__} is empty: nothing to sample")
+        if total <= 0:  # rows marked stored but never added (SB3's dtype test sets `full` by hand): uniform
+            return np.random.randint(0, stored, size=batch_size)
+        # The global generator, which SB3's set_random_seed seeds, as SB3's buffers draw.
+        indices = self.tree.find((np.arange(batch_size) + np.random.random(batch_size)) * (total / batch_size))
+        # Rounding can put a prefix on a leaf of priority 0 (past the last stored one, or, with HER, a transition of
+        # an unfinished episode): drawn again, anywhere.
+        for _ in range(8):
+            zero = np.flatnonzero(self.tree.leaves(indices) <= 0)
+            if not len(zero):
+                break
+            indices[zero] = self.tree.find(np.random.random(len(zero)) * total)
+        # The slices are in tree order; HER relabels the first part of a batch: no order may carry meaning.
+        return indices[np.random.permutation(batch_size)]
+
+    def importance_weights(self, indices: np.ndarray) -> np.ndarray:
+        """``(N P(i)) ** -beta`` over its largest value among all stored transitions (LAP: ones), float32."""
+        if self.loss_adjusted or self.tree.total <= 0:  # LAP's Huber loss is the correction (Fujimoto et al. §4)
+            return np.ones(len(indices), dtype=np.float32)
+        # w_i / max_j w_j = (p_i / p_min) ** -beta: N and the total cancel.
+        return ((self.tree.leaves(indices) / self.tree.minimum) ** -self.current_beta).astype(np.float32)
+
+    def _gather(self, indices: np.ndarray, env: VecNormalize | None) -> tuple[Any, np.ndarray]:
+        """The batch at ``indices`` and its indices in the batch's order."""
+        return gather_samples(self, indices, env), indices
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> Any:
+        caller = sys._getframe(1).f_locals.get("self")
+        if isinstance(caller, BaseAlgorithm) and type(caller).__module__.startswith("sbx."):
+            raise TypeError(
+                f"SBX's {type(caller).__name__} ignores {type(self).__name__}'s importance weights and priorities "
+                "(its jitted loss takes none): train it with SB3's or sb3-contrib's class, made prioritized()"
+            )
+        if isinstance(caller, BaseAlgorithm) and not getattr(caller, "updates_priorities", False):
+            # A train() that would ignore the weights and never update a priority: uniform replay in disguise.
+            raise TypeError(
+                f"{type(caller).__name__} ignores {type(self).__name__}'s importance weights and priorities: "
+                f"train with sb3_hybrid_ddpg.prioritized.prioritized({type(caller).__name__}) (rl-zoo3: the callback "
+                "sb3_hybrid_ddpg.prioritized.PrioritizedReplay)"
+            )
+        samples, indices = self._gather(self.sample_indices(batch_size), env)
+        kind = PrioritizedDictReplayBufferSamples if isinstance(samples, DictReplayBufferSamples) else None
+        batch: Samples = (kind or PrioritizedReplayBufferSamples)(*samples)
+        batch.weights = self.to_torch(self.importance_weights(indices).reshape(-1, 1))  # type: ignore[attr-defined]
+        batch.indices = indices
+        batch_out(self, batch)
+        return batch

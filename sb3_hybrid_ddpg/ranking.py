@@ -49,12 +49,15 @@ BAND_SLACK = 16
 
 
 def own_constants(buffer_class: type) -> list[str]:
-    """The constants a buffer class adds to SB3's buffers: its keyword arguments with a default that no SB3 class it
-    derives from takes (``priority_weight``, ``alpha``, ``terminate_on_success``), read from its signature."""
+    """The constants a buffer class adds to SB3's buffers: the keyword arguments with a default that no SB3 class it
+    derives from takes (``priority_weight``, ``alpha``, ``terminate_on_success``), read from the signatures of the
+    ``__init__`` of its own classes, the class's first (a subclass's ``__init__`` may pass its bases' on in
+    ``**kwargs``)."""
     sb3 = [c for c in buffer_class.__mro__ if c.__module__.startswith("stable_baselines3")]
     taken = {name for c in sb3 for name in inspect.signature(c).parameters}
-    own = inspect.signature(buffer_class).parameters.values()
-    return [p.name for p in own if p.default is not p.empty and p.name not in taken]
+    ours = [c for c in buffer_class.__mro__ if c not in sb3 and c is not object and "__init__" in vars(c)]
+    own = [p for c in ours for p in inspect.signature(vars(c)["__init__"]).parameters.values()]
+    return list(dict.fromkeys(p.name for p in own if p.default is not p.empty and p.name not in taken))
 
 
 def check_fractions(**values: Any) -> None:

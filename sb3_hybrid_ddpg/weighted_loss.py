@@ -17,7 +17,7 @@ from stable_baselines3.common.type_aliases import DictReplayBufferSamples, Repla
 from torch.nn import functional
 
 if TYPE_CHECKING:
-    from .prioritized import _Prioritized
+    from .priority_tree import _Prioritized
 
 
 class PrioritizedReplayBufferSamples(ReplayBufferSamples):

@@ -427,6 +427,7 @@ def test_a_buffers_own_constants_are_read_from_its_signature():
         "drop_fraction",
         "rerank_fraction",
     ]
-    assert own_constants(PrioritizedHerReplayBuffer) == ["alpha", "beta", "epsilon", "loss_adjusted"]
+    # Its own __init__ passes the prioritized constants on in **kwargs: they are read from the mixin's.
+    assert own_constants(PrioritizedHerReplayBuffer) == ["priority_scope", "alpha", "beta", "epsilon", "loss_adjusted"]
     assert "n_sampled_goal" not in own_constants(EpisodeRankedHerReplayBuffer)  # SB3's HER's own, not the package's
     assert own_constants(HerReplayBuffer) == own_constants(ReplayBuffer) == []

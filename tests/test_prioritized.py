@@ -385,22 +385,54 @@ def test_her_samples_only_finished_episodes_and_writes_back_to_the_drawn_transit
     assert np.allclose(buffer.tree.leaves(np.array(list(last))), np.array(list(last.values())) + 1)
 
 
-def test_prioritized_her_trains_and_survives_save_load(tmp_path):
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_per_episode_priorities_give_each_drawn_episode_the_mean_of_its_samples(n_envs):
+    env = _goal_env(n_envs)
+    buffer = _her(env, size=55 * n_envs, alpha=1.0, epsilon=0.0, priority_scope="episode")
+    _play(buffer, env, 75)  # past the buffer's end (55 rows): an episode wraps around it, old ones overwritten
+    np.random.seed(0)
+    batch = buffer.sample(64)
+    td_errors = np.random.default_rng(0).exponential(1.0, 64)
+    before = buffer.tree.leaves(np.arange(buffer.buffer_size * n_envs))
+    buffer.update_priorities(batch.indices, td_errors)
+    buffer._flush()
+    after = buffer.tree.leaves(np.arange(buffer.buffer_size * n_envs))
+    # The naive reference: each stored transition's episode (its env and first row), the drawn ones' mean |TD|.
+    rows, envs = np.divmod(np.arange(buffer.buffer_size * n_envs), n_envs)
+    episode = list(zip(envs, buffer.ep_start[rows, envs], strict=True))
+    drawn: dict = {}
+    for index, td in zip(batch.indices, td_errors, strict=True):
+        drawn.setdefault(episode[index], []).append(td)
+    expected = np.array([np.mean(drawn[e]) if e in drawn else old for e, old in zip(episode, before, strict=True)])
+    assert np.allclose(after, expected, rtol=1e-6)
+    assert len(drawn) > 1 and any(len(tds) > 1 for tds in drawn.values())  # several episodes, some drawn twice
+    ends = (buffer.ep_start + buffer.ep_length).ravel()[batch.indices]
+    assert np.any(ends > buffer.buffer_size)  # a drawn episode wrapped around the buffer's end
+    with pytest.raises(ValueError, match="priority_scope must be 'transition' or 'episode', got 'batch'"):
+        _her(env, priority_scope="batch")
+
+
+@pytest.mark.parametrize("scope", ["transition", "episode"])
+def test_prioritized_her_trains_and_survives_save_load(tmp_path, scope):
     env = _goal_env(2)
     for algo in (SAC,):  # DDPG + HER: the command line's test (tests/test_cli.py)
         model = prioritized(algo)(
             "MultiInputPolicy", env, replay_buffer_class=PrioritizedHerReplayBuffer, learning_starts=30,
-            policy_kwargs={"net_arch": [16]}, batch_size=32, seed=0,
+            replay_buffer_kwargs={"priority_scope": scope}, policy_kwargs={"net_arch": [16]}, batch_size=32, seed=0,
         )  # fmt: skip
         model.learn(120)
         buffer = model.replay_buffer
         buffer._flush()
-        valid = (buffer.ep_length > 0).ravel()
-        assert len(np.unique(buffer.tree.leaves(np.flatnonzero(valid)))) > 20
+        valid = np.flatnonzero((buffer.ep_length > 0).ravel())
+        priorities = len(np.unique(buffer.tree.leaves(valid)))
+        episodes = len(np.unique(buffer.ep_start.ravel()[valid] * 2 + valid % 2))  # first row and env of each
+        # Per transition: the TD errors came back one by one; per episode: one priority each, all of them moved.
+        assert priorities > 20 if scope == "transition" else priorities == episodes > 10
         model.save(tmp_path / "model")
         model.save_replay_buffer(tmp_path / "buffer")
         loaded = prioritized(algo).load(tmp_path / "model", env=env)
         loaded.load_replay_buffer(tmp_path / "buffer")
+        assert loaded.replay_buffer.priority_scope == scope
         loaded.learn(40, reset_num_timesteps=False)
 
 

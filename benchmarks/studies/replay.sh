@@ -13,6 +13,9 @@ python benchmarks/run.py --study replay --timesteps 25000 --eval-every 1000 --ev
 python benchmarks/run.py --study replay --timesteps 25000 --eval-every 1000 --eval-episodes 20 --checkpoint-episodes 100 \
   --seeds 10 11 12 13 14 --workers 2 --methods her her_ranked ddpg_her_per ddpg_her_per:loss_adjusted=true \
   ddpg_her_per:epsilon=0.1
+#    ... and PER's per-episode priorities (PrioritizedHerReplayBuffer's priority_scope), beside the runs above.
+python benchmarks/run.py --study replay --timesteps 25000 --eval-every 1000 --eval-episodes 20 --checkpoint-episodes 100 \
+  --seeds 10 11 12 13 14 --workers 2 --methods ddpg_her_per:priority_scope=episode
 # 3. The precise reach (its protocol in tasks.py), 5 seeds.
 python benchmarks/run.py --task KukaReachPrecise --study replay --seeds 0 1 2 3 4 --workers 2 --methods $REPLAYS_HER
 # 4. PandaPush-v3 (its protocol: 100k steps, about 25 minutes a run), 10 seeds: DDPG's four replays first (the

@@ -157,7 +157,8 @@ def launch(
 ) -> None:
     """Record this invocation in ``<folder>/meta.json`` and run ``jobs`` through :func:`train_curve`; exit non-zero
     when a run failed. One folder, many invocations: the lists and dicts of ``accumulated`` (methods, tasks) add to
-    what earlier ones recorded; the machine, the versions and ``latest`` are this one's."""
+    what earlier ones recorded; the machine, the versions and ``latest`` are this one's; what only earlier ones
+    recorded (a task study's ``tasks`` in a folder that a KukaReach-v0 study shares) stays."""
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "meta.json"
     known = json.loads(path.read_text()) if path.exists() else {}
@@ -167,7 +168,7 @@ def launch(
         else [*known.get(key, []), *(v for v in value if v not in known.get(key, []))]
         for key, value in accumulated.items()
     }
-    save_json(path, {**run_metadata(), **latest, **merged})
+    save_json(path, {**known, **run_metadata(), **latest, **merged})
     if failed := run_grid(train_curve, jobs, folder, address=address, workers=workers):
         raise SystemExit(f"{failed} runs failed; run the command again to retry them")
 

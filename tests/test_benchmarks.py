@@ -660,6 +660,16 @@ def test_a_figure_labels_a_method_with_its_long_numbers_shortened() -> None:
     assert page_kit.label("her:learning_rate=0.001,train_freq=2") == "her:learning_rate=0.001,train_freq=2"
 
 
+def test_an_invocation_keeps_what_earlier_ones_recorded_in_the_folders_meta(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setattr(grid, "run_grid", lambda *args, **kwargs: 0)
+    grid.launch(tmp_path, [], {}, {"tasks": {"PandaPush-v3": {"timesteps": 100}}}, None, 1)
+    grid.launch(tmp_path, [], {"config": {"timesteps": 25}}, {"methods": ["her"]}, None, 1)
+    grid.launch(tmp_path, [], {"config": {"timesteps": 50}}, {"methods": ["her", "ranked"]}, None, 1)
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    assert meta["tasks"] == {"PandaPush-v3": {"timesteps": 100}}  # a task study's, kept by the KukaReach-v0 studies
+    assert meta["methods"] == ["her", "ranked"] and meta["config"] == {"timesteps": 50}  # added to; the latest's
+
+
 def test_the_replay_page_says_which_replay_helped_on_which_measure(tmp_path: Path, monkeypatch) -> None:
     import page_kit
     import replay_pages

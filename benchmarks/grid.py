@@ -191,6 +191,7 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
     import tempfile
 
     import torch
+    from tasks import BUFFER_KEYS, split_method
 
     from sb3_hybrid_ddpg.callbacks import PeriodicEvaluation
     from sb3_hybrid_ddpg.checkpoints import latest_checkpoint, steps_of
@@ -251,6 +252,11 @@ def train_curve(job: dict[str, Any]) -> dict[str, Any]:
             if hasattr(model.replay_buffer, "fractions_of"):  # EpisodeRankedHerReplayBuffer: its own constants too
                 own = own_constants(type(model.replay_buffer))
                 record["buffer_kwargs"].update({name: getattr(model.replay_buffer, name) for name in own})
+            # A method's buffer key that the buffer built did not take (PER's alpha on uniform HER): never a record
+            # named for a constant it did not train with.
+            given = set(split_method(job["method"])[1]) & BUFFER_KEYS
+            if dropped := sorted(given - set(model.replay_buffer_kwargs or {})):
+                raise ValueError(f"{job['method']}: {record['buffer_class']} takes no {', '.join(dropped)}")
 
         def on_result(self, steps: int, result: dict[str, float]) -> None:
             wall = time.perf_counter() - start

@@ -486,6 +486,17 @@ def test_one_runner_builds_the_jobs_the_studies_own_commands_build(monkeypatch) 
     assert launched[-1][0] == "cross_task" and len(launched[-1][1]) == 5  # the study's folder and seeds by default
 
 
+def test_a_grid_run_refuses_a_buffer_constant_its_buffer_does_not_take(tmp_path: Path) -> None:
+    import jobs
+
+    job = jobs.job("KukaReachGoal-v0", "ddpg_her:alpha=0.5", 0, smoke=True)  # PER's alpha; uniform HER trains
+    with pytest.raises(ValueError, match=r"ddpg_her:alpha=0\.5: HerReplayBuffer takes no alpha"):
+        grid.train_curve(job)
+    job = jobs.job("KukaReachGoal-v0", "ddpg_her_per:priority_scope=episode", 0, smoke=True)
+    job["config"] = {**job["config"], "timesteps": 200, "checkpoints": [200]}
+    assert grid.train_curve(job)["buffer_kwargs"]["priority_scope"] == "episode"
+
+
 def test_a_task_methods_overrides_reach_the_hyperparameters_the_buffer_and_the_budget() -> None:
     import jobs
 

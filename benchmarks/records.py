@@ -3,6 +3,7 @@
 A record (``grid.train_curve``'s) is two files: ``<name>.json`` holds the run's settings, its ``curve`` (one test per
 point), ``command``, ``commit`` and ``versions``; ``<name>.episodes.json.gz`` its training episodes, as columns
 (:data:`EPISODE_KEYS`), compressed: no page shows them one by one, and they were most of the records' size in git.
+Both are compact JSON (one line: ``python -m json.tool`` shows a record indented), for the same reason.
 :func:`load` gives the record whole again, with ``episodes`` as a list of dicts. An evaluation record (the
 robustness grid's, ``robustness.evaluate_model``) keeps its cells' per-episode lists the same way, in
 ``<name>.cells.json.gz`` (:func:`save_evaluation`, :func:`load_evaluation`).
@@ -15,8 +16,6 @@ import json
 import os
 from pathlib import Path
 from typing import Any
-
-from sb3_hybrid_ddpg.rundir import save_json
 
 SCHEMA = 3
 #: A training episode: the env steps when it ended, its length, its success (None: the env reports none), its return
@@ -32,12 +31,14 @@ def episodes_path(path: Path) -> Path:
     return path.with_name(f"{path.stem}.episodes.json.gz")
 
 
-def _write_side(side: Path, data: Any) -> None:
-    """``data`` as compressed JSON, atomically; no timestamp in the gzip, so the same data gives the same bytes."""
-    partial = side.with_name(f".{side.name}.partial")
-    side.parent.mkdir(parents=True, exist_ok=True)
-    partial.write_bytes(gzip.compress(json.dumps(data, separators=(",", ":"), allow_nan=False).encode(), mtime=0))
-    os.replace(partial, side)
+def _write(path: Path, data: Any, compress: bool = False) -> None:
+    """``data`` as strict compact JSON (compressed, with no timestamp in the gzip: the same data gives the same bytes),
+    atomically: a reader never finds half a file."""
+    text = json.dumps(data, separators=(",", ":"), allow_nan=False).encode()
+    partial = path.with_name(f".{path.name}.partial")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial.write_bytes(gzip.compress(text, mtime=0) if compress else text + b"\n")
+    os.replace(partial, path)
 
 
 def _read(path: Path) -> dict[str, Any]:
@@ -51,8 +52,8 @@ def save(path: Path, record: dict[str, Any]) -> None:
     """Write ``record`` as its two files, each atomically, the episodes first (a reader of the ``.json`` never
     finds episodes older than it)."""
     episodes = record.get("episodes", [])
-    _write_side(episodes_path(path), {key: [e[key] for e in episodes] for key in EPISODE_KEYS})
-    save_json(path, {**{k: v for k, v in record.items() if k != "episodes"}, "schema": SCHEMA})
+    _write(episodes_path(path), {key: [e[key] for e in episodes] for key in EPISODE_KEYS}, compress=True)
+    _write(path, {**{k: v for k, v in record.items() if k != "episodes"}, "schema": SCHEMA})
 
 
 def cells_path(path: Path) -> Path:
@@ -62,9 +63,10 @@ def cells_path(path: Path) -> Path:
 def save_evaluation(path: Path, record: dict[str, Any]) -> None:
     """Write an evaluation record as two files: each cell's per-episode lists compressed, then the rest."""
     cells = record["cells"]
-    _write_side(cells_path(path), {c: {k: v for k, v in f.items() if isinstance(v, list)} for c, f in cells.items()})
+    lists = {c: {k: v for k, v in f.items() if isinstance(v, list)} for c, f in cells.items()}
+    _write(cells_path(path), lists, compress=True)
     summary = {c: {k: v for k, v in f.items() if not isinstance(v, list)} for c, f in cells.items()}
-    save_json(path, {**record, "cells": summary, "schema": SCHEMA})
+    _write(path, {**record, "cells": summary, "schema": SCHEMA})
 
 
 def load_evaluation(path: Path) -> dict[str, Any]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import subprocess
 import sys
 from pathlib import Path
 
@@ -484,6 +485,26 @@ def test_one_runner_builds_the_jobs_the_studies_own_commands_build(monkeypatch) 
     assert task_jobs[0]["name"] == "PandaPush-v3/ddpg_her_seed10"  # no overrides: the records' names as before
     run.main(["--task", "PandaPush-v3", "--methods", "ddpg_her"])  # the runner writes no page
     assert launched[-1][0] == "cross_task" and len(launched[-1][1]) == 5  # the study's folder and seeds by default
+
+
+def test_every_stored_study_command_builds_its_jobs(monkeypatch) -> None:
+    """Each `python benchmarks/run.py ...` of benchmarks/studies/*.sh, as bash expands it, names methods, tasks and
+    settings the runner takes: a stored command cannot drift from the code it documents."""
+    import run
+
+    stub = 'python() { printf "%s\\0" "$@"; printf "\\n"; }'  # each call's arguments, NUL-separated, a line each
+    calls = []
+    for script in sorted((BENCHMARKS / "studies").glob("*.sh")):
+        out = subprocess.run(["bash", "-c", f"{stub}; source {script}"], capture_output=True, text=True, check=True)
+        calls += [line.split("\0")[:-1] for line in out.stdout.splitlines() if line]
+    commands = [args[1:] for args in calls if args[0] == "benchmarks/run.py"]
+    launched: list[list] = []
+    monkeypatch.setattr(grid, "launch", lambda folder, jobs, *rest: launched.append(jobs))
+    for argv in commands:
+        run.main(argv)
+    assert len(commands) > 40 and len(launched) == len(commands) and all(launched)
+    methods = {job["method"] for jobs in launched for job in jobs}
+    assert {"ddpg_her_per:priority_scope=episode", "td3_her_per:loss_adjusted=true"} <= methods
 
 
 def test_a_grid_run_refuses_a_buffer_constant_its_buffer_does_not_take(tmp_path: Path) -> None:

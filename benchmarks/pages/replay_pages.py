@@ -109,8 +109,8 @@ def moonshot(finals: dict[str, list[float]], base_of: dict[str, str]) -> tuple[s
 
 def time_cell(records: list[dict[str, Any]], uniform: list[dict[str, Any]], is_uniform: bool) -> str:
     """The uniform replay's median training seconds; another replay's training time over the uniform replay's of the
-    same seed run by the same command at the same commit (one invocation: the same load on the machine), the median
-    over those pairs and their count; "—" with no pair."""
+    same seed run by the same command at the same commit (one invocation: the closest to one load on the machine),
+    the median over those pairs and their count; "—" with no pair."""
     seconds = [r["curve"][-1]["train_s"] for r in records]
     if is_uniform:
         return f"{np.median(seconds):,.0f} s"

@@ -40,6 +40,7 @@ from .prioritized import (
     PrioritizedReplayBuffer,
     prioritized,
 )
+from .ranking import init_parameters
 from .success_terminal import SuccessTerminalHerReplayBuffer, check_her_kwargs
 from .wrappers import HybridRewardWrapper
 
@@ -246,11 +247,7 @@ _SET_BY_SB3 |= {"optimize_memory_usage"}
 
 def buffer_keywords(cls: type) -> set[str]:
     """The keyword arguments ``cls`` takes in ``replay_buffer_kwargs``: its own and its SB3 bases'."""
-    names: set[str] = set()
-    for klass in cls.__mro__:
-        if "__init__" in vars(klass) and klass is not object:
-            names |= set(inspect.signature(vars(klass)["__init__"]).parameters)
-    return names - _SET_BY_SB3
+    return {p.name for p in init_parameters(cls)} - _SET_BY_SB3
 
 
 def _known_keys() -> str:

@@ -48,16 +48,21 @@ REDRAW_ROUNDS = 3
 BAND_SLACK = 16
 
 
+def init_parameters(buffer_class: type) -> list[inspect.Parameter]:
+    """The parameters of the ``__init__`` of every class ``buffer_class`` derives from, the class's own first: a
+    subclass's ``__init__`` may pass its bases' keyword arguments on in ``**kwargs``."""
+    own = [c for c in buffer_class.__mro__ if c is not object and "__init__" in vars(c)]
+    return [p for c in own for p in inspect.signature(vars(c)["__init__"]).parameters.values()]
+
+
 def own_constants(buffer_class: type) -> list[str]:
-    """The constants a buffer class adds to SB3's buffers: the keyword arguments with a default that no SB3 class it
-    derives from takes (``priority_weight``, ``alpha``, ``terminate_on_success``), read from the signatures of the
-    ``__init__`` of its own classes, the class's first (a subclass's ``__init__`` may pass its bases' on in
-    ``**kwargs``)."""
+    """The constants a buffer class adds to SB3's buffers: the keyword arguments with a default (of any
+    :func:`init_parameters`) that no SB3 class it derives from takes (``priority_weight``, ``alpha``,
+    ``terminate_on_success``)."""
     sb3 = [c for c in buffer_class.__mro__ if c.__module__.startswith("stable_baselines3")]
     taken = {name for c in sb3 for name in inspect.signature(c).parameters}
-    ours = [c for c in buffer_class.__mro__ if c not in sb3 and c is not object and "__init__" in vars(c)]
-    own = [p for c in ours for p in inspect.signature(vars(c)["__init__"]).parameters.values()]
-    return list(dict.fromkeys(p.name for p in own if p.default is not p.empty and p.name not in taken))
+    names = (p.name for p in init_parameters(buffer_class) if p.default is not p.empty and p.name not in taken)
+    return list(dict.fromkeys(names))
 
 
 def check_fractions(**values: Any) -> None:

@@ -495,7 +495,9 @@ def test_every_stored_study_command_builds_its_jobs(monkeypatch) -> None:
     stub = 'python() { printf "%s\\0" "$@"; printf "\\n"; }'  # each call's arguments, NUL-separated, a line each
     calls = []
     for script in sorted((BENCHMARKS / "studies").glob("*.sh")):
-        out = subprocess.run(["bash", "-c", f"{stub}; source {script}"], capture_output=True, text=True, check=True)
+        out = subprocess.run(
+            ["bash", "-c", f'{stub}; source "$0"', str(script)], capture_output=True, text=True, check=True
+        )
         calls += [line.split("\0")[:-1] for line in out.stdout.splitlines() if line]
     commands = [args[1:] for args in calls if args[0] == "benchmarks/run.py"]
     launched: list[list] = []

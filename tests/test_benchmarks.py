@@ -981,8 +981,15 @@ def test_the_moonshot_is_decided_only_at_its_seeds_and_by_all_three_of_its_bars(
     uniform, better = [0.30 + 0.01 * i for i in range(10)], [0.45 + 0.01 * i for i in range(10)]
     finals = {"ddpg_her": uniform, "ddpg_her_per": better, "td3_her": uniform, "td3_her_per": uniform}
     said, sentence = replay_pages.moonshot(finals, base_of)
-    assert said == "met" and sentence.startswith("`ddpg_her_per` against `ddpg_her`, median final success 1.43×")  # noqa: RUF001
+    assert said == "met" and sentence.startswith("`ddpg_her_per` (the highest of 2 replays' ratios) against `ddpg_her`")
+    assert "median final success 1.43× [" in sentence  # noqa: RUF001
     assert "P(improvement) 1.00" in sentence and "10 and 10 seeds" in sentence
+    # The ratio's interval: around the ratio, and narrower for less spread seeds.
+    low, high = replay_pages.ratio_ci(better, uniform)
+    assert low < 0.495 / 0.345 < high and high - low < 1
+    tight = replay_pages.ratio_ci([0.495 + 0.001 * i for i in range(10)], [0.345 + 0.001 * i for i in range(10)])
+    assert tight[0] > low and tight[1] < high
+    assert replay_pages.ratio_ci([0.4] * 5, [0.2] * 5) == (2.0, 2.0)
     assert replay_pages.moonshot({**finals, "ddpg_her_per": better[:9]}, base_of)[0] == "not decided"
     close = [0.36 + 0.01 * i for i in range(10)]  # 1.17x: P and p pass, the ratio does not
     assert replay_pages.moonshot({**finals, "ddpg_her_per": close}, base_of)[0] == "not met"

@@ -9,6 +9,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import page_kit
 from page_kit import load_runs, reach_cells, task_runs, to95
+from scipy import stats
 
 from common import ALPHA, Summary, compare, count, iqm_cell, provenance, table_head, verdict
 
@@ -100,11 +101,29 @@ def moonshot(finals: dict[str, list[float]], base_of: dict[str, str]) -> tuple[s
     seeds = min(len(finals[best]), len(finals[base]))
     met = ratios[best] >= MOONSHOT["ratio"] and probability >= MOONSHOT["probability"] and p_value < ALPHA
     said = "not decided" if seeds < MOONSHOT["seeds"] else "met" if met else "not met"
+    low, high = ratio_ci(finals[best], finals[base])
     return said, (
-        f"`{best}` against `{base}`, median final success {ratios[best]:.2f}× (goal ≥ {MOONSHOT['ratio']}×), "
+        f"`{best}` (the highest of {len(ratios)} replays' ratios) against `{base}`, median final success "
+        f"{ratios[best]:.2f}× [{low:.2f}, {high:.2f}] (goal ≥ {MOONSHOT['ratio']}×), "
         f"P(improvement) {probability:.2f} (goal ≥ {MOONSHOT['probability']}), p = {p_value:.2g} (goal < {ALPHA}), "
         f"{len(finals[best])} and {len(finals[base])} seeds (goal {MOONSHOT['seeds']} each)"
     )
+
+
+def ratio_ci(values: list[float], base: list[float]) -> tuple[float, float]:
+    """A percentile-bootstrap 95 % interval of the ratio of two medians, each sample resampled on its own."""
+    if np.ptp(values) == 0 and np.ptp(base) == 0:  # every seed alike: the bootstrap has nothing to resample
+        ratio = float(np.median(values) / max(np.median(base), 1e-9))
+        return ratio, ratio
+    interval = stats.bootstrap(
+        (np.asarray(values, dtype=float), np.asarray(base, dtype=float)),
+        lambda x, y, axis=-1: np.median(x, axis=axis) / np.maximum(np.median(y, axis=axis), 1e-9),
+        vectorized=True,
+        confidence_level=0.95,
+        method="percentile",
+        random_state=0,
+    ).confidence_interval
+    return float(interval.low), float(interval.high)
 
 
 def time_cell(records: list[dict[str, Any]], uniform: list[dict[str, Any]], is_uniform: bool) -> str:

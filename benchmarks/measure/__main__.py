@@ -1,9 +1,9 @@
 """The measurements, one door: ``python -m benchmarks.measure NAME [options]`` (``--help`` after NAME: its own).
 
 Each NAME is a script of this folder (``env_throughput``, ``buffer_throughput``, ``her_throughput``,
-``per_throughput``, ``step_profile``, ``actor_latency``, ``train_speed``, ``dependency_count``): it measures, prints
-and saves its record in ``benchmarks/results/``; its page section is beside it, written by ``python -m
-benchmarks.pages``.
+``per_throughput``, ``her_priorities``, ``step_profile``, ``actor_latency``, ``train_speed``, ``dependency_count``):
+it measures, prints and saves its record in ``benchmarks/results/``; its page section is beside it, written by
+``python -m benchmarks.pages``.
 """
 
 import runpy

@@ -16,6 +16,7 @@ import page_kit
 from ablation_pages import ablation_section, terms_section
 from buffer_throughput import buffer_section
 from env_throughput import env_section
+from her_priorities import priorities_section
 from her_throughput import her_throughput_section
 from page_kit import anchor, copy_figures, frozen
 from per_throughput import per_section
@@ -35,6 +36,7 @@ def write() -> None:
         *buffer_section(answers),
         *her_throughput_section(answers),
         *per_section(answers),
+        *priorities_section(answers),
         *frozen("tune_scaling"),
         *ablation_section(answers, "ablation"),
         *ablation_section(answers, "ablation_50k"),

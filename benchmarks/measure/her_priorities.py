@@ -1,0 +1,226 @@
+"""What prioritized HER's priorities carry (issue #40's measured reason, where no replay beats uniform HER): the
+final models of a study's finished runs, on transitions their own policies collect.
+
+    python -m benchmarks.measure her_priorities [--study replay] [--task PandaPush-v3]
+        [--methods ddpg_her_per ddpg_her] [--steps 10000] [--transitions 4096]
+
+For each finished run of each method that kept its model (``results/<study>/runs/<task>/<run>/model.zip``): the model
+plays ``--steps`` env steps with its own exploration noise into SB3's ``HerReplayBuffer`` (no gradient step). Then
+``--transitions`` of the stored transitions, drawn at random, are each sampled twice as HER samples them (a future
+goal of their episode with probability ``her_ratio``, else their own goal), and each draw gets PER's priority
+``(|TD| + epsilon) ** alpha`` (``PrioritizedHerReplayBuffer``'s defaults) from the model's critic (the larger |TD|
+over twin critics, the one the prioritized algorithms write back). Per run:
+
+- *rank correlation*: Spearman's rho between the two draws' priorities over the transitions: how much of a written
+  priority belongs to the transition rather than to the goal drawn with it (1: all of it, as without relabelling);
+- *spread*: the effective sample size of drawing those transitions in proportion to their first draws' priorities,
+  as a share of their count (1: uniform replay; the smaller, the more PER's draws differ from uniform ones);
+- *moving*: the share of the transitions in which the achieved goal (on pushing, the object) moves more than 1 mm,
+  drawn uniformly and drawn in proportion to those priorities.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import inspect
+import json
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import matplotlib.pyplot as plt
+import numpy as np
+import torch as th
+from matplotlib.figure import Figure
+from scipy import stats
+from stable_baselines3 import DDPG, TD3
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.her import HerReplayBuffer
+from tasks import TASKS
+
+from sb3_hybrid_ddpg.priority_tree import _Prioritized
+
+from common import RESULTS, Summary, save, table_head
+
+ALGOS: dict[str, type[OffPolicyAlgorithm]] = {"ddpg": DDPG, "td3": TD3}
+#: PER's constants as its buffers default them.
+PER = {p.name: p.default for p in inspect.signature(_Prioritized.__init__).parameters.values() if p.default != p.empty}
+#: The achieved goal moves in a transition when it changes by more than this (metres).
+MOVED = 1e-3
+
+
+def play(run: Path, steps: int) -> Any:
+    """The run's final model after ``steps`` env steps of its noisy policy into an SB3 ``HerReplayBuffer``."""
+    info = json.loads((run / "run.json").read_text())
+    her_keys = set(inspect.signature(HerReplayBuffer.__init__).parameters)
+    her_kwargs = {k: v for k, v in info["hyperparams"]["replay_buffer_kwargs"].items() if k in her_keys}
+    env = DummyVecEnv([lambda: gym.make(info["env_id"], **info["hyperparams"].get("env_kwargs", {}))])
+    replaced = {"replay_buffer_class": HerReplayBuffer, "replay_buffer_kwargs": her_kwargs, "buffer_size": steps}
+    replaced |= {"learning_starts": 0, "gradient_steps": 0, "tensorboard_log": None}  # the policy acts, none learns
+    model = ALGOS[info["algo"]].load(run / "model.zip", env=env, custom_objects=replaced, device="cpu")
+    model.set_random_seed(info["seed"])
+    model.learn(steps, reset_num_timesteps=True)
+    return model
+
+
+def draw(model: Any, transitions: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Two HER draws of ``transitions`` stored transitions (at random, without repeats): their priorities, and
+    whether each transition's achieved goal moves. HER's future goals come from the global ``np.random`` (SB3's)."""
+    buffer: HerReplayBuffer = model.replay_buffer
+    valid = np.flatnonzero(buffer.ep_length > 0)  # transitions of finished episodes, as HER samples
+    chosen = rng.choice(valid, size=min(transitions, len(valid)), replace=False)
+    rows, envs = np.unravel_index(chosen, buffer.ep_length.shape)
+    priorities = [_priorities(model, _sample(buffer, rows, envs, rng)) for _ in range(2)]
+    goal = buffer.observations["achieved_goal"][rows, envs], buffer.next_observations["achieved_goal"][rows, envs]
+    moving = np.linalg.norm(goal[1] - goal[0], axis=-1) > MOVED
+    return {"first": priorities[0], "second": priorities[1], "moving": moving}
+
+
+def _sample(buffer: HerReplayBuffer, rows: np.ndarray, envs: np.ndarray, rng: np.random.Generator) -> Any:
+    """HER's samples of the transitions at ``rows``, ``envs``: each relabelled with probability ``her_ratio``."""
+    virtual = rng.random(len(rows)) < buffer.her_ratio
+    real = buffer._get_real_samples(rows, envs)
+    relabelled = buffer._get_virtual_samples(rows, envs)
+    pick = th.as_tensor(virtual)
+
+    def mix(a: th.Tensor, b: th.Tensor) -> th.Tensor:
+        return th.where(pick.reshape(-1, *[1] * (a.dim() - 1)), b, a)
+
+    fields: dict[str, Any] = {
+        name: {k: mix(getattr(real, name)[k], getattr(relabelled, name)[k]) for k in real.observations}
+        for name in ("observations", "next_observations")
+    }
+    fields |= {name: mix(getattr(real, name), getattr(relabelled, name)) for name in ("actions", "dones", "rewards")}
+    return real._replace(**fields)
+
+
+def _priorities(model: Any, batch: Any) -> np.ndarray:
+    """PER's priority of each sample: the larger |TD| over the critics, as the algorithm's own target computes it."""
+    with th.no_grad():
+        next_actions = model.actor_target(batch.next_observations)
+        smoothing = getattr(model, "target_policy_noise", 0.0)
+        if smoothing:  # TD3's target policy smoothing
+            noise = (th.randn_like(next_actions) * smoothing).clamp(-model.target_noise_clip, model.target_noise_clip)
+            next_actions = (next_actions + noise).clamp(-1, 1)
+        next_q = th.cat(model.critic_target(batch.next_observations, next_actions), dim=1).min(dim=1).values
+        target = batch.rewards.flatten() + (1 - batch.dones.flatten()) * model.gamma * next_q
+        current = th.cat(model.critic(batch.observations, batch.actions), dim=1)
+        td = (current - target[:, None]).abs().max(dim=1).values.numpy()
+    return (td + PER["epsilon"]) ** PER["alpha"]
+
+
+def figures(drawn: dict[str, np.ndarray]) -> dict[str, float]:
+    """Rank correlation, spread and moving shares (the module's docstring) of one run's draws."""
+    weights = drawn["first"] / drawn["first"].sum()
+    return {
+        "rank_correlation": float(stats.spearmanr(drawn["first"], drawn["second"]).statistic),
+        "spread": float(1 / (len(weights) * np.sum(weights**2))),
+        "moving_uniform": float(drawn["moving"].mean()),
+        "moving_per": float(weights @ drawn["moving"]),
+    }
+
+
+def runs_of(study: str, task: str, methods: list[str]) -> list[tuple[str, int, Path]]:
+    """Each method's finished runs that kept their model: (method, seed, run folder)."""
+    found = []
+    for path in sorted((RESULTS / study / task).glob("*.json")):
+        record = json.loads(path.read_text())
+        folder = RESULTS / study / "runs" / task / path.stem
+        if record.get("finished") and record["method"] in methods and (folder / "model.zip").exists():
+            found.append((record["method"], record["seed"], folder))
+    return found
+
+
+def plot(rows: list[dict[str, Any]]) -> Figure:
+    methods = sorted({r["method"] for r in rows})
+    figure, (left, right) = plt.subplots(1, 2, figsize=(9, 3.5))
+    for x, method in enumerate(methods):
+        mine = [r for r in rows if r["method"] == method]
+        left.scatter([x] * len(mine), [r["rank_correlation"] for r in mine], color="tab:blue")
+        right.scatter([x - 0.1] * len(mine), [r["moving_uniform"] for r in mine], color="tab:gray")
+        right.scatter([x + 0.1] * len(mine), [r["moving_per"] for r in mine], color="tab:orange")
+    for axis, label in ((left, "rank correlation of two draws' priorities"), (right, "share with the object moving")):
+        axis.set_xticks(range(len(methods)), methods, fontsize=8)
+        axis.set_ylabel(label, fontsize=8)
+    right.legend(["drawn uniformly", "drawn by PER"], fontsize=8)
+    return figure
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--study", default="replay")
+    parser.add_argument("--task", default="PandaPush-v3", choices=sorted(TASKS))
+    parser.add_argument("--methods", nargs="+", default=["ddpg_her_per", "ddpg_her"])
+    parser.add_argument("--steps", type=int, default=10_000)
+    parser.add_argument("--transitions", type=int, default=4096)
+    args = parser.parse_args()
+    for package in TASKS[args.task].get("packages", []):
+        importlib.import_module(package)  # registers the task's env id
+    found = runs_of(args.study, args.task, args.methods)
+    if not found:
+        raise SystemExit(f"no finished run of {', '.join(args.methods)} with a model in {args.study}/{args.task}")
+    rows = []
+    for method, seed, folder in found:
+        model = play(folder, args.steps)
+        row = {"method": method, "seed": seed, **figures(draw(model, args.transitions, np.random.default_rng(seed)))}
+        row["success"] = float(np.mean(model.ep_success_buffer)) if model.ep_success_buffer else None
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    save("her_priorities", {**vars(args), "per": PER, "moved_m": MOVED, "runs": rows}, plot(rows))
+
+
+def priorities_section(answers: Summary) -> list[str]:
+    """The table of ``her_priorities.json``: per method, medians over its runs."""
+    path = RESULTS / "her_priorities.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    command = (
+        f"python -m benchmarks.measure her_priorities --study {data['study']} --task {data['task']} --methods "
+        f"{' '.join(data['methods'])} --steps {data['steps']} --transitions {data['transitions']}"
+    )
+    lines = [
+        "## What prioritized HER's priorities carry (her_priorities)",
+        "",
+        f"`{command}` (commit `{data['commit']}`): each finished run's final model plays {data['steps']:,} steps with "
+        f"its exploration noise; {data['transitions']:,} of those transitions, each sampled twice as HER samples them, "
+        f"with PER's priority (alpha {data['per']['alpha']}, epsilon {data['per']['epsilon']:g}) from the model's "
+        "critic. Medians [range] over runs; what each column means: `benchmarks/measure/her_priorities.py`.",
+        "",
+        *table_head(
+            "| method | runs | rank correlation of two draws | PER's spread (1: uniform) | object moving, drawn "
+            "uniformly | drawn by PER | success while playing |"
+        ),
+    ]
+    by_method: dict[str, list[dict[str, Any]]] = {}
+    for row in data["runs"]:
+        by_method.setdefault(row["method"], []).append(row)
+    for method, rows in by_method.items():
+        cells = [_median_range([r[key] for r in rows]) for key in ("rank_correlation", "spread")]
+        cells += [_median_range([100 * r[key] for r in rows], " %") for key in ("moving_uniform", "moving_per")]
+        cells.append(_median_range([100 * r["success"] for r in rows if r["success"] is not None], " %"))
+        lines.append(f"| `{method}` | {len(rows)} | {' | '.join(cells)} |")
+    mine = by_method.get(data["methods"][0], [])
+    if mine:
+        rho = float(np.median([r["rank_correlation"] for r in mine]))
+        answers.append(
+            (
+                f"How much of a prioritized HER priority is its transition's, not its relabelled goal's ({data['task']})?",
+                f"rank correlation {rho:.2f} between two draws (median of {len(mine)} runs of `{data['methods'][0]}`)",
+                "What prioritized HER's priorities carry (her_priorities)",
+            )
+        )
+    return [*lines, "", "![HER priorities](img/her_priorities.png)", ""]
+
+
+def _median_range(values: list[float], unit: str = "") -> str:
+    if not values:
+        return "—"
+    digits = 0 if unit else 2
+    return f"{np.median(values):.{digits}f}{unit} [{min(values):.{digits}f}, {max(values):.{digits}f}]"
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,91 @@
+"""benchmarks/measure/her_priorities.py: what prioritized HER's priorities carry, from a run folder's model."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+from scipy import stats
+from stable_baselines3 import DDPG
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.save_util import load_from_zip_file
+from stable_baselines3.her import HerReplayBuffer
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+sys.path[:0] = [str(BENCHMARKS / "measure"), str(BENCHMARKS)]
+
+import her_priorities  # noqa: E402
+
+import sb3_hybrid_ddpg  # noqa: E402, F401  (registers KukaReachGoal-v0)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory) -> Path:
+    """A run folder as the grid leaves it: DDPG + HER on a 10-step goal reach, its model and run.json."""
+    folder = tmp_path_factory.mktemp("run")
+    hyperparams = {"replay_buffer_kwargs": {"n_sampled_goal": 4}, "env_kwargs": {"max_episode_steps": 10}}
+    env = make_vec_env("KukaReachGoal-v0", env_kwargs=hyperparams["env_kwargs"], seed=0)
+    model = DDPG(
+        "MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, learning_starts=30,
+        replay_buffer_kwargs=hyperparams["replay_buffer_kwargs"], policy_kwargs={"net_arch": [16]}, batch_size=32,
+        seed=0,
+    )  # fmt: skip
+    model.learn(100)
+    model.save(folder / "model")
+    info = {"env_id": "KukaReachGoal-v0", "algo": "ddpg", "seed": 3, "hyperparams": hyperparams}
+    (folder / "run.json").write_text(json.dumps(info))
+    return folder
+
+
+def test_the_model_plays_into_a_her_buffer_without_learning(run: Path) -> None:
+    saved = load_from_zip_file(run / "model.zip")[1]["policy"]
+    model = her_priorities.play(run, 60)
+    assert type(model.replay_buffer) is HerReplayBuffer and model.replay_buffer.full  # 60 steps, no more
+    assert all(th.equal(saved[k], v) for k, v in model.policy.state_dict().items())  # no gradient step
+    assert len(model.ep_success_buffer) == 6  # six 10-step episodes played
+
+
+def test_two_draws_agree_exactly_without_relabelling_and_not_with_it(run: Path) -> None:
+    model = her_priorities.play(run, 60)
+    relabelled = her_priorities.draw(model, 40, np.random.default_rng(0))
+    model.replay_buffer.her_ratio = 0.0  # every sample keeps its own goal: the priority is the transition's alone
+    own = her_priorities.draw(model, 40, np.random.default_rng(0))
+    assert np.array_equal(own["first"], own["second"])
+    assert her_priorities.figures(own)["rank_correlation"] == pytest.approx(1.0)
+    assert not np.array_equal(relabelled["first"], relabelled["second"])
+    assert her_priorities.figures(relabelled)["rank_correlation"] < 1.0
+    assert len(own["first"]) == 40 and own["moving"].dtype == bool
+
+
+def test_the_figures_of_known_draws() -> None:
+    moving = np.array([True, False, False, False])
+    with pytest.warns(stats.ConstantInputWarning):  # equal priorities have no order to agree on
+        even = her_priorities.figures({"first": np.ones(4), "second": np.array([1.0, 3, 2, 4]), "moving": moving})
+    assert even["spread"] == 1.0 and even["moving_uniform"] == even["moving_per"] == 0.25
+    assert np.isnan(even["rank_correlation"])
+    one = her_priorities.figures({"first": np.array([3.0, 1, 0, 0]), "second": np.arange(4.0), "moving": moving})
+    assert one["spread"] == pytest.approx(16 / 40) and one["moving_per"] == pytest.approx(0.75)
+    assert one["rank_correlation"] < 0  # the first draw falls where the second rises
+
+
+def test_the_section_shows_each_method_and_answers_for_the_first(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setattr(her_priorities, "RESULTS", tmp_path)
+    assert her_priorities.priorities_section([]) == []  # nothing measured: no section
+    rows = [
+        {"method": m, "seed": s, "rank_correlation": 0.2 + s / 10, "spread": 0.8, "moving_uniform": 0.1,
+         "moving_per": 0.3, "success": 0.5 if s else None}
+        for m in ("ddpg_her_per", "ddpg_her") for s in range(3)
+    ]  # fmt: skip
+    data = {"study": "replay", "task": "PandaPush-v3", "methods": ["ddpg_her_per", "ddpg_her"], "steps": 10000}
+    data |= {"transitions": 4096, "commit": "abc1234", "per": {"alpha": 0.6, "epsilon": 1e-6}, "runs": rows}
+    (tmp_path / "her_priorities.json").write_text(json.dumps(data))
+    answers: list = []
+    text = "\n".join(her_priorities.priorities_section(answers))
+    assert "| `ddpg_her_per` | 3 | 0.30 [0.20, 0.40] | 0.80 [0.80, 0.80] | 10 % [10, 10] | 30 % [30, 30] |" in text
+    assert "| 50 % [50, 50] |" in text  # the one run without a success rate left out
+    assert "--methods ddpg_her_per ddpg_her --steps 10000 --transitions 4096" in text
+    assert answers[0][1].startswith("rank correlation 0.30 between two draws (median of 3 runs of `ddpg_her_per`)")

@@ -134,7 +134,7 @@ def runs_of(study: str, task: str, methods: list[str]) -> list[tuple[str, int, P
 
 
 def plot(rows: list[dict[str, Any]]) -> Figure:
-    methods = sorted({r["method"] for r in rows})
+    methods = list(dict.fromkeys(r["method"] for r in rows))
     figure, (left, right) = plt.subplots(1, 2, figsize=(9, 3.5))
     for x, method in enumerate(methods):
         mine = [r for r in rows if r["method"] == method]
@@ -144,6 +144,7 @@ def plot(rows: list[dict[str, Any]]) -> Figure:
     for axis, label in ((left, "rank correlation of two draws' priorities"), (right, "share with the object moving")):
         axis.set_xticks(range(len(methods)), methods, fontsize=8)
         axis.set_ylabel(label, fontsize=8)
+        axis.set_ylim(0, 1)
     right.legend(["drawn uniformly", "drawn by PER"], fontsize=8)
     return figure
 

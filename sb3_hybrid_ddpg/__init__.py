@@ -31,6 +31,7 @@ for _env_id, (_entry_point, _kwargs) in ENV_IDS.items():
 
 _LAZY = {
     "HybridRewardWrapper": "sb3_hybrid_ddpg.wrappers",
+    "SeededResets": "sb3_hybrid_ddpg.seeding",
     "RewardTermsCallback": "sb3_hybrid_ddpg.callbacks",
     "RewardRankedReplayBuffer": "sb3_hybrid_ddpg.buffers",
     "RewardRankedDictReplayBuffer": "sb3_hybrid_ddpg.buffers",

@@ -89,3 +89,11 @@ def test_the_section_shows_each_method_and_answers_for_the_first(tmp_path: Path,
     assert "| 50 % [50, 50] |" in text  # the one run without a success rate left out
     assert "--methods ddpg_her_per ddpg_her --steps 10000 --transitions 4096" in text
     assert answers[0][1].startswith("rank correlation 0.30 between two draws (median of 3 runs of `ddpg_her_per`)")
+
+
+def test_a_run_measures_the_same_twice(run: Path) -> None:
+    measured = [
+        her_priorities.figures(her_priorities.draw(her_priorities.play(run, 60), 40, np.random.default_rng(3)))
+        for _ in range(2)
+    ]
+    assert measured[0] == measured[1]

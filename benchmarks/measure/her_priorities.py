@@ -5,7 +5,8 @@ final models of a study's finished runs, on transitions their own policies colle
         [--methods ddpg_her_per ddpg_her] [--steps 10000] [--transitions 4096]
 
 For each finished run of each method that kept its model (``results/<study>/runs/<task>/<run>/model.zip``): the model
-plays ``--steps`` env steps with its own exploration noise into SB3's ``HerReplayBuffer`` (no gradient step). Then
+plays ``--steps`` env steps with its own exploration noise into SB3's ``HerReplayBuffer`` (no gradient step; every
+episode seeded from the run's seed, ``SeededResets``). Then
 ``--transitions`` of the stored transitions, drawn at random, are each sampled twice as HER samples them (a future
 goal of their episode with probability ``her_ratio``, else their own goal), and each draw gets PER's priority
 ``(|TD| + epsilon) ** alpha`` (``PrioritizedHerReplayBuffer``'s defaults) from the model's critic (the larger |TD|
@@ -41,6 +42,7 @@ from stable_baselines3.her import HerReplayBuffer
 from tasks import TASKS
 
 from sb3_hybrid_ddpg.priority_tree import _Prioritized
+from sb3_hybrid_ddpg.seeding import SeededResets
 
 from common import RESULTS, Summary, save, table_head
 
@@ -56,7 +58,8 @@ def play(run: Path, steps: int) -> Any:
     info = json.loads((run / "run.json").read_text())
     her_keys = set(inspect.signature(HerReplayBuffer.__init__).parameters)
     her_kwargs = {k: v for k, v in info["hyperparams"]["replay_buffer_kwargs"].items() if k in her_keys}
-    env = DummyVecEnv([lambda: gym.make(info["env_id"], **info["hyperparams"].get("env_kwargs", {}))])
+    # Seeded episodes: panda-gym's would otherwise follow the seed for the first episode only (SeededResets).
+    env = DummyVecEnv([lambda: SeededResets(gym.make(info["env_id"], **info["hyperparams"].get("env_kwargs", {})))])
     replaced = {"replay_buffer_class": HerReplayBuffer, "replay_buffer_kwargs": her_kwargs, "buffer_size": steps}
     replaced |= {"learning_starts": 0, "gradient_steps": 0, "tensorboard_log": None}  # the policy acts, none learns
     model = ALGOS[info["algo"]].load(run / "model.zip", env=env, custom_objects=replaced, device="cpu")

@@ -88,7 +88,9 @@ def test_the_section_shows_each_method_and_answers_for_the_first(tmp_path: Path,
     assert "| `ddpg_her_per` | 3 | 0.30 [0.20, 0.40] | 0.80 [0.80, 0.80] | 10 % [10, 10] | 30 % [30, 30] |" in text
     assert "| 50 % [50, 50] |" in text  # the one run without a success rate left out
     assert "--methods ddpg_her_per ddpg_her --steps 10000 --transitions 4096" in text
-    assert answers[0][1].startswith("rank correlation 0.30 between two draws (median of 3 runs of `ddpg_her_per`)")
+    said = "a rank correlation of 0.30; drawn by those priorities, 30 % of the transitions have the object moving, "
+    said += "against 10 %"
+    assert said in answers[0][1] and "With `ddpg_her_per`'s final critics, two draws" in text
 
 
 def test_a_run_measures_the_same_twice(run: Path) -> None:

@@ -206,13 +206,22 @@ def priorities_section(answers: Summary) -> list[str]:
         cells += [_median_range([100 * r[key] for r in rows], " %") for key in ("moving_uniform", "moving_per")]
         cells.append(_median_range([100 * r["success"] for r in rows if r["success"] is not None], " %"))
         lines.append(f"| `{method}` | {len(rows)} | {' | '.join(cells)} |")
-    mine = by_method.get(data["methods"][0], [])
+    method = data["methods"][0]
+    mine = by_method.get(method, [])
     if mine:
-        rho = float(np.median([r["rank_correlation"] for r in mine]))
+        rho, uniform, per = (
+            float(np.median([r[k] for r in mine])) for k in ("rank_correlation", "moving_uniform", "moving_per")
+        )
+        said = (
+            f"two draws of a transition agree on its priority with a rank correlation of {rho:.2f}; drawn by those "
+            f"priorities, {100 * per:.0f} % of the transitions have the object moving, against {100 * uniform:.0f} % "
+            f"drawn uniformly (medians over the {len(mine)} runs of `{method}`)"
+        )
+        lines += ["", f"With `{method}`'s final critics, {said}."]
         answers.append(
             (
-                f"How much of a prioritized HER priority is its transition's, not its relabelled goal's ({data['task']})?",
-                f"rank correlation {rho:.2f} between two draws (median of {len(mine)} runs of `{data['methods'][0]}`)",
+                f"What do prioritized HER's priorities pick out on {data['task']}?",
+                said,
                 "What prioritized HER's priorities carry (her_priorities)",
             )
         )

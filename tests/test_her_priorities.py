@@ -20,6 +20,8 @@ sys.path[:0] = [str(BENCHMARKS / "measure"), str(BENCHMARKS)]
 
 import her_priorities  # noqa: E402
 
+PER = {"alpha": 0.6, "epsilon": 1e-6, "loss_adjusted": False}
+
 import sb3_hybrid_ddpg  # noqa: E402, F401  (registers KukaReachGoal-v0)
 
 
@@ -51,9 +53,9 @@ def test_the_model_plays_into_a_her_buffer_without_learning(run: Path) -> None:
 
 def test_two_draws_agree_exactly_without_relabelling_and_not_with_it(run: Path) -> None:
     model = her_priorities.play(run, 60)
-    relabelled = her_priorities.draw(model, 40, np.random.default_rng(0))
+    relabelled = her_priorities.draw(model, 40, np.random.default_rng(0), PER)
     model.replay_buffer.her_ratio = 0.0  # every sample keeps its own goal: the priority is the transition's alone
-    own = her_priorities.draw(model, 40, np.random.default_rng(0))
+    own = her_priorities.draw(model, 40, np.random.default_rng(0), PER)
     assert np.array_equal(own["first"], own["second"])
     assert her_priorities.figures(own)["rank_correlation"] == pytest.approx(1.0)
     assert not np.array_equal(relabelled["first"], relabelled["second"])
@@ -62,12 +64,18 @@ def test_two_draws_agree_exactly_without_relabelling_and_not_with_it(run: Path) 
 
 
 def test_the_figures_of_known_draws() -> None:
-    moving = np.array([True, False, False, False])
+    moving, td = np.array([True, False, False, False]), np.array([0.5, 2.0, 3.0, 0.1])
     with pytest.warns(stats.ConstantInputWarning):  # equal priorities have no order to agree on
-        even = her_priorities.figures({"first": np.ones(4), "second": np.array([1.0, 3, 2, 4]), "moving": moving})
-    assert even["spread"] == 1.0 and even["moving_uniform"] == even["moving_per"] == 0.25
+        even = her_priorities.figures(
+            {"first": np.ones(4), "second": np.array([1.0, 3, 2, 4]), "td": td, "moving": moving}
+        )
+    assert (
+        even["spread"] == 1.0 and even["moving_uniform"] == even["moving_per"] == 0.25 and even["td_above_one"] == 0.5
+    )
     assert np.isnan(even["rank_correlation"])
-    one = her_priorities.figures({"first": np.array([3.0, 1, 0, 0]), "second": np.arange(4.0), "moving": moving})
+    one = her_priorities.figures(
+        {"first": np.array([3.0, 1, 0, 0]), "second": np.arange(4.0), "td": td, "moving": moving}
+    )
     assert one["spread"] == pytest.approx(16 / 40) and one["moving_per"] == pytest.approx(0.75)
     assert one["rank_correlation"] < 0  # the first draw falls where the second rises
 
@@ -77,7 +85,7 @@ def test_the_section_shows_each_method_and_answers_for_the_first(tmp_path: Path,
     assert her_priorities.priorities_section([]) == []  # nothing measured: no section
     rows = [
         {"method": m, "seed": s, "rank_correlation": 0.2 + s / 10, "spread": 0.8, "moving_uniform": 0.1,
-         "moving_per": 0.3, "success": 0.5 if s else None}
+         "moving_per": 0.3, "td_above_one": 0.05, "success": 0.5 if s else None}
         for m in ("ddpg_her_per", "ddpg_her") for s in range(3)
     ]  # fmt: skip
     data = {"study": "replay", "task": "PandaPush-v3", "methods": ["ddpg_her_per", "ddpg_her"], "steps": 10000}
@@ -85,7 +93,10 @@ def test_the_section_shows_each_method_and_answers_for_the_first(tmp_path: Path,
     (tmp_path / "her_priorities.json").write_text(json.dumps(data))
     answers: list = []
     text = "\n".join(her_priorities.priorities_section(answers))
-    assert "| `ddpg_her_per` | 3 | 0.30 [0.20, 0.40] | 0.80 [0.80, 0.80] | 10 % [10, 10] | 30 % [30, 30] |" in text
+    assert (
+        "| `ddpg_her_per` | 3 | 0.30 [0.20, 0.40] | 0.80 [0.80, 0.80] | 10 % [10, 10] | 30 % [30, 30] | 5 % [5, 5] |"
+        in text
+    )
     assert "| 50 % [50, 50] |" in text  # the one run without a success rate left out
     assert "--methods ddpg_her_per ddpg_her --steps 10000 --transitions 4096" in text
     said = "a rank correlation of 0.30; drawn by those priorities, 30 % of the transitions have the object moving, "
@@ -95,7 +106,19 @@ def test_the_section_shows_each_method_and_answers_for_the_first(tmp_path: Path,
 
 def test_a_run_measures_the_same_twice(run: Path) -> None:
     measured = [
-        her_priorities.figures(her_priorities.draw(her_priorities.play(run, 60), 40, np.random.default_rng(3)))
+        her_priorities.figures(her_priorities.draw(her_priorities.play(run, 60), 40, np.random.default_rng(3), PER))
         for _ in range(2)
     ]
     assert measured[0] == measured[1]
+
+
+def test_each_run_is_drawn_by_its_own_priority(run: Path, tmp_path: Path) -> None:
+    td = np.array([0.0, 0.5, 1.0, 4.0])
+    assert np.allclose(her_priorities.priorities(td, PER), (td + 1e-6) ** 0.6)
+    lap = {**PER, "loss_adjusted": True}
+    assert np.array_equal(her_priorities.priorities(td, lap), [1.0, 1.0, 1.0, 4.0**0.6])
+    assert her_priorities.constants_of(run) == PER  # a uniform run: PER's defaults
+    (tmp_path / "run.json").write_text(json.dumps({"buffer": {"kwargs": {"alpha": 0.7, "loss_adjusted": True}}}))
+    assert her_priorities.constants_of(tmp_path) == {"alpha": 0.7, "epsilon": 1e-6, "loss_adjusted": True}
+    drawn = her_priorities.draw(her_priorities.play(run, 60), 40, np.random.default_rng(0), lap)
+    assert np.array_equal(drawn["first"], her_priorities.priorities(drawn["td"], lap)) and drawn["first"].min() >= 1

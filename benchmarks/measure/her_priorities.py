@@ -2,22 +2,25 @@
 final models of a study's finished runs, on transitions their own policies collect.
 
     python -m benchmarks.measure her_priorities [--study replay] [--task PandaPush-v3]
-        [--methods ddpg_her_per ddpg_her] [--steps 10000] [--transitions 4096]
+        [--methods ddpg_her_per ddpg_her ddpg_her_per:loss_adjusted=true] [--steps 10000] [--transitions 4096]
 
 For each finished run of each method that kept its model (``results/<study>/runs/<task>/<run>/model.zip``): the model
 plays ``--steps`` env steps with its own exploration noise into SB3's ``HerReplayBuffer`` (no gradient step; every
-episode seeded from the run's seed, ``SeededResets``). Then
-``--transitions`` of the stored transitions, drawn at random, are each sampled twice as HER samples them (a future
-goal of their episode with probability ``her_ratio``, else their own goal), and each draw gets PER's priority
-``(|TD| + epsilon) ** alpha`` (``PrioritizedHerReplayBuffer``'s defaults) from the model's critic (the larger |TD|
-over twin critics, the one the prioritized algorithms write back). Per run:
+episode seeded from the run's seed, ``SeededResets``). Then ``--transitions`` of the stored transitions, drawn at
+random, are each sampled twice as HER samples them (a future goal of their episode with probability ``her_ratio``,
+else their own goal), and each draw gets the run's own priority from the model's critic (the larger |TD| over twin
+critics, the one the prioritized algorithms write back): PER's ``(|TD| + epsilon) ** alpha`` or LAP's
+``max(|TD| ** alpha, 1)`` with the constants its buffer took, PER's defaults for a uniform run (what PER would draw
+with that critic). Per run:
 
 - *rank correlation*: Spearman's rho between the two draws' priorities over the transitions: how much of a written
   priority belongs to the transition rather than to the goal drawn with it (1: all of it, as without relabelling);
 - *spread*: the effective sample size of drawing those transitions in proportion to their first draws' priorities,
   as a share of their count (1: uniform replay; the smaller, the more PER's draws differ from uniform ones);
 - *moving*: the share of the transitions in which the achieved goal (on pushing, the object) moves more than 1 mm,
-  drawn uniformly and drawn in proportion to those priorities.
+  drawn uniformly and drawn in proportion to those priorities;
+- *|TD| > 1*: the share of the first draws whose |TD| exceeds 1, where LAP's priority and Huber loss (kappa 1) part
+  from uniform replay and the squared error.
 """
 
 from __future__ import annotations
@@ -68,17 +71,33 @@ def play(run: Path, steps: int) -> Any:
     return model
 
 
-def draw(model: Any, transitions: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """Two HER draws of ``transitions`` stored transitions (at random, without repeats): their priorities, and
-    whether each transition's achieved goal moves. HER's future goals come from the global ``np.random`` (SB3's)."""
+def constants_of(run: Path) -> dict[str, Any]:
+    """The run's prioritized constants (alpha, epsilon, loss_adjusted) as its buffer took them; PER's defaults for a
+    run of another buffer."""
+    taken = json.loads((run / "run.json").read_text()).get("buffer", {}).get("kwargs", {})
+    return {k: taken.get(k, PER[k]) for k in ("alpha", "epsilon", "loss_adjusted")}
+
+
+def priorities(td: np.ndarray, constants: dict[str, Any]) -> np.ndarray:
+    """PER's ``(|td| + epsilon) ** alpha``, or LAP's ``max(|td| ** alpha, 1)`` (``_Prioritized.priorities_of``)."""
+    if constants["loss_adjusted"]:
+        return np.maximum(td ** constants["alpha"], 1.0)
+    return (td + constants["epsilon"]) ** constants["alpha"]
+
+
+def draw(model: Any, transitions: int, rng: np.random.Generator, constants: dict[str, Any]) -> dict[str, np.ndarray]:
+    """Two HER draws of ``transitions`` stored transitions (at random, without repeats): their priorities under
+    ``constants``, the first draw's |TD|, and whether each transition's achieved goal moves. HER's future goals come
+    from the global ``np.random`` (SB3's)."""
     buffer: HerReplayBuffer = model.replay_buffer
     valid = np.flatnonzero(buffer.ep_length > 0)  # transitions of finished episodes, as HER samples
     chosen = rng.choice(valid, size=min(transitions, len(valid)), replace=False)
     rows, envs = np.unravel_index(chosen, buffer.ep_length.shape)
-    priorities = [_priorities(model, _sample(buffer, rows, envs, rng)) for _ in range(2)]
+    td = [_td(model, _sample(buffer, rows, envs, rng)) for _ in range(2)]
     goal = buffer.observations["achieved_goal"][rows, envs], buffer.next_observations["achieved_goal"][rows, envs]
     moving = np.linalg.norm(goal[1] - goal[0], axis=-1) > MOVED
-    return {"first": priorities[0], "second": priorities[1], "moving": moving}
+    first, second = (priorities(t, constants) for t in td)
+    return {"first": first, "second": second, "td": td[0], "moving": moving}
 
 
 def _sample(buffer: HerReplayBuffer, rows: np.ndarray, envs: np.ndarray, rng: np.random.Generator) -> Any:
@@ -99,8 +118,8 @@ def _sample(buffer: HerReplayBuffer, rows: np.ndarray, envs: np.ndarray, rng: np
     return real._replace(**fields)
 
 
-def _priorities(model: Any, batch: Any) -> np.ndarray:
-    """PER's priority of each sample: the larger |TD| over the critics, as the algorithm's own target computes it."""
+def _td(model: Any, batch: Any) -> np.ndarray:
+    """Each sample's |TD|: the larger over the critics, against the algorithm's own target."""
     with th.no_grad():
         next_actions = model.actor_target(batch.next_observations)
         smoothing = getattr(model, "target_policy_noise", 0.0)
@@ -110,8 +129,7 @@ def _priorities(model: Any, batch: Any) -> np.ndarray:
         next_q = th.cat(model.critic_target(batch.next_observations, next_actions), dim=1).min(dim=1).values
         target = batch.rewards.flatten() + (1 - batch.dones.flatten()) * model.gamma * next_q
         current = th.cat(model.critic(batch.observations, batch.actions), dim=1)
-        td = (current - target[:, None]).abs().max(dim=1).values.numpy()
-    return (td + PER["epsilon"]) ** PER["alpha"]
+        return (current - target[:, None]).abs().max(dim=1).values.numpy()
 
 
 def figures(drawn: dict[str, np.ndarray]) -> dict[str, float]:
@@ -122,6 +140,7 @@ def figures(drawn: dict[str, np.ndarray]) -> dict[str, float]:
         "spread": float(1 / (len(weights) * np.sum(weights**2))),
         "moving_uniform": float(drawn["moving"].mean()),
         "moving_per": float(weights @ drawn["moving"]),
+        "td_above_one": float(np.mean(drawn["td"] > 1)),
     }
 
 
@@ -148,7 +167,7 @@ def plot(rows: list[dict[str, Any]]) -> Figure:
         axis.set_xticks(range(len(methods)), methods, fontsize=8)
         axis.set_ylabel(label, fontsize=8)
         axis.set_ylim(0, 1)
-    right.legend(["drawn uniformly", "drawn by PER"], fontsize=8)
+    right.legend(["drawn uniformly", "drawn by priority"], fontsize=8)
     return figure
 
 
@@ -156,7 +175,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--study", default="replay")
     parser.add_argument("--task", default="PandaPush-v3", choices=sorted(TASKS))
-    parser.add_argument("--methods", nargs="+", default=["ddpg_her_per", "ddpg_her"])
+    parser.add_argument("--methods", nargs="+", default=["ddpg_her_per", "ddpg_her", "ddpg_her_per:loss_adjusted=true"])
     parser.add_argument("--steps", type=int, default=10_000)
     parser.add_argument("--transitions", type=int, default=4096)
     args = parser.parse_args()
@@ -168,7 +187,9 @@ def main() -> None:
     rows = []
     for method, seed, folder in found:
         model = play(folder, args.steps)
-        row = {"method": method, "seed": seed, **figures(draw(model, args.transitions, np.random.default_rng(seed)))}
+        constants = constants_of(folder)
+        drawn = draw(model, args.transitions, np.random.default_rng(seed), constants)
+        row = {"method": method, "seed": seed, "loss_adjusted": constants["loss_adjusted"], **figures(drawn)}
         row["success"] = float(np.mean(model.ep_success_buffer)) if model.ep_success_buffer else None
         rows.append(row)
         print(json.dumps(row), flush=True)
@@ -190,12 +211,12 @@ def priorities_section(answers: Summary) -> list[str]:
         "",
         f"`{command}` (commit `{data['commit']}`): each finished run's final model plays {data['steps']:,} steps with "
         f"its exploration noise; {data['transitions']:,} of those transitions, each sampled twice as HER samples them, "
-        f"with PER's priority (alpha {data['per']['alpha']}, epsilon {data['per']['epsilon']:g}) from the model's "
-        "critic. Medians [range] over runs; what each column means: `benchmarks/measure/her_priorities.py`.",
+        "with the run's own priority (PER's or LAP's; PER's defaults for uniform HER) from the model's critic. "
+        "Medians [range] over runs; what each column means: `benchmarks/measure/her_priorities.py`.",
         "",
         *table_head(
-            "| method | runs | rank correlation of two draws | PER's spread (1: uniform) | object moving, drawn "
-            "uniformly | drawn by PER | success while playing |"
+            "| method | runs | rank correlation of two draws | spread of the draws (1: uniform) | object moving, drawn "
+            "uniformly | drawn by priority | \\|TD\\| > 1 | success while playing |"
         ),
     ]
     by_method: dict[str, list[dict[str, Any]]] = {}
@@ -203,7 +224,8 @@ def priorities_section(answers: Summary) -> list[str]:
         by_method.setdefault(row["method"], []).append(row)
     for method, rows in by_method.items():
         cells = [_median_range([r[key] for r in rows]) for key in ("rank_correlation", "spread")]
-        cells += [_median_range([100 * r[key] for r in rows], " %") for key in ("moving_uniform", "moving_per")]
+        keys = ("moving_uniform", "moving_per", "td_above_one")
+        cells += [_median_range([100 * r[key] for r in rows], " %") for key in keys]
         cells.append(_median_range([100 * r["success"] for r in rows if r["success"] is not None], " %"))
         lines.append(f"| `{method}` | {len(rows)} | {' | '.join(cells)} |")
     method = data["methods"][0]

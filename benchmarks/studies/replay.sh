@@ -25,6 +25,7 @@ python benchmarks/run.py --task PandaPush-v3 --study replay --seeds 0 1 2 3 4 5 
 python benchmarks/run.py --task PandaPush-v3 --study replay --seeds 0 1 2 3 4 5 6 7 8 9 --workers 2 \
   --methods $REPLAYS_HER td3_her td3_her_per td3_her_per:loss_adjusted=true
 # 5. What prioritized HER's priorities carry on pushing (the moonshot's measured reason where it is missed): every
-#    finished PandaPush-v3 run of DDPG's PER and uniform HER, its final model replayed (about 20 s a run).
-python -m benchmarks.measure her_priorities --study replay --task PandaPush-v3 --methods ddpg_her_per ddpg_her
+#    finished PandaPush-v3 run of DDPG's PER, uniform HER and LAP, its final model replayed (about 20 s a run).
+python -m benchmarks.measure her_priorities --study replay --task PandaPush-v3 \
+  --methods ddpg_her_per ddpg_her ddpg_her_per:loss_adjusted=true
 python -m benchmarks.pages

@@ -155,8 +155,8 @@ def runs_of(study: str, task: str, methods: list[str]) -> list[tuple[str, int, P
     return found
 
 
-def plot(rows: list[dict[str, Any]]) -> Figure:
-    methods = list(dict.fromkeys(r["method"] for r in rows))
+def plot(rows: list[dict[str, Any]], methods: list[str]) -> Figure:
+    methods = [m for m in methods if any(r["method"] == m for r in rows)]
     figure, (left, right) = plt.subplots(1, 2, figsize=(9, 3.5))
     for x, method in enumerate(methods):
         mine = [r for r in rows if r["method"] == method]
@@ -193,7 +193,7 @@ def main() -> None:
         row["success"] = float(np.mean(model.ep_success_buffer)) if model.ep_success_buffer else None
         rows.append(row)
         print(json.dumps(row), flush=True)
-    save("her_priorities", {**vars(args), "per": PER, "moved_m": MOVED, "runs": rows}, plot(rows))
+    save("her_priorities", {**vars(args), "per": PER, "moved_m": MOVED, "runs": rows}, plot(rows, args.methods))
 
 
 def priorities_section(answers: Summary) -> list[str]:
@@ -222,7 +222,7 @@ def priorities_section(answers: Summary) -> list[str]:
     by_method: dict[str, list[dict[str, Any]]] = {}
     for row in data["runs"]:
         by_method.setdefault(row["method"], []).append(row)
-    for method, rows in by_method.items():
+    for method, rows in ((m, by_method[m]) for m in data["methods"] if m in by_method):  # the command's order
         cells = [_median_range([r[key] for r in rows]) for key in ("rank_correlation", "spread")]
         keys = ("moving_uniform", "moving_per", "td_above_one")
         cells += [_median_range([100 * r[key] for r in rows], " %") for key in keys]

@@ -102,6 +102,14 @@ def test_the_section_shows_each_method_and_answers_for_the_first(tmp_path: Path,
     said = "a rank correlation of 0.30; drawn by those priorities, 30 % of the transitions have the object moving, "
     said += "against 10 %"
     assert said in answers[0][1] and "With `ddpg_her_per`'s final critics, two draws" in text
+    assert "(LAP) draws" not in text  # no loss-adjusted run
+    rows += [{**rows[0], "method": "ddpg_her_per:loss_adjusted=true", "loss_adjusted": True, "spread": 0.9}]
+    data["methods"].append("ddpg_her_per:loss_adjusted=true")
+    (tmp_path / "her_priorities.json").write_text(json.dumps(data))
+    text = "\n".join(her_priorities.priorities_section([]))
+    assert (
+        "`ddpg_her_per:loss_adjusted=true` (LAP) draws with a spread of 0.90: 5 % of its TD errors lie outside" in text
+    )
 
 
 def test_a_run_measures_the_same_twice(run: Path) -> None:

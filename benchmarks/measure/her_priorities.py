@@ -216,7 +216,7 @@ def priorities_section(answers: Summary) -> list[str]:
         "",
         *table_head(
             "| method | runs | rank correlation of two draws | spread of the draws (1: uniform) | object moving, drawn "
-            "uniformly | drawn by priority | \\|TD\\| > 1 | success while playing |"
+            "uniformly | drawn by priority | TD error outside [-1, 1] | success while playing |"
         ),
     ]
     by_method: dict[str, list[dict[str, Any]]] = {}
@@ -247,6 +247,15 @@ def priorities_section(answers: Summary) -> list[str]:
                 "What prioritized HER's priorities carry (her_priorities)",
             )
         )
+    for lap in (m for m in data["methods"] if any(r.get("loss_adjusted") for r in by_method.get(m, []))):
+        spread, above = (float(np.median([r[k] for r in by_method[lap]])) for k in ("spread", "td_above_one"))
+        lines += [
+            "",
+            f"`{lap}` (LAP) draws with a spread of {spread:.2f}: {100 * above:.0f} % of its TD errors lie outside "
+            "[-1, 1], where alone its priority max(|TD| ** alpha, 1) rises above 1 and its Huber loss parts from the "
+            "squared error; inside, the Huber loss is half the squared error (medians over its "
+            f"{len(by_method[lap])} runs).",
+        ]
     return [*lines, "", "![HER priorities](img/her_priorities.png)", ""]
 
 

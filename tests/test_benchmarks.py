@@ -909,6 +909,18 @@ def test_the_her_buffer_cost_answer_is_judged_by_the_median_ratio(tmp_path, monk
         text = "\n".join(her_throughput.her_throughput_section(answers))
         assert f"EpisodeRankedHerReplayBuffer {ratio:.2f} ms per step" in text
         assert answers[0][1] == f"{said}: {ratio:.2f}\u00d7 ({ratio - 0.01:.2f}\u2013{ratio:.2f})"
+        assert len(answers) == 1 and "Prioritized" not in text  # measured before PER was beside
+    # With the prioritized HER buffer beside: its own answer, against issue #40's bar.
+    for ratio, said in ((0.4, "yes"), (1.6, "no")):
+        times = {"stock": [1.0, 1.0], "ranked": [0.5, 0.5], "per": [ratio, ratio]}
+        record = {**data, "ms_per_step": times, "ratio_median": 0.5, "ratio_range": [0.5, 0.5]}
+        record |= {"per_ratio_median": ratio, "per_ratio_range": [ratio, ratio + 0.1]}
+        (tmp_path / "her_throughput.json").write_text(json.dumps(record))
+        answers = []
+        text = "\n".join(her_throughput.her_throughput_section(answers))
+        assert f"priority update of the batch {ratio:.2f} ms, {ratio:.2f}\u00d7 SB3's add + sample" in text
+        assert answers[1][0].startswith("Does prioritized HER's add + sample + priority update cost \u2264 1.5\u00d7")
+        assert answers[1][1] == f"{said}: {ratio:.2f}\u00d7 ({ratio:.2f}\u2013{ratio + 0.1:.2f})"
 
 
 def test_the_measure_door_names_its_measurements_and_runs_one() -> None:

@@ -71,13 +71,12 @@ def filled(cls: type[HerReplayBuffer], size: int, env: DummyVecEnv) -> HerReplay
 def run_block(buffer: HerReplayBuffer, steps: int, step0: int, rng: np.random.Generator) -> float:
     obs = {k: np.zeros((1, *v.shape[2:]), np.float32) for k, v in buffer.observations.items()}
     td_errors = rng.exponential(1.0, (steps, 256))
-    prioritized = isinstance(buffer, PrioritizedHerReplayBuffer)
     start = time.process_time()
     for i, step in enumerate(range(step0, step0 + steps)):
         done = np.array([(step + 1) % EPISODE == 0])
         buffer.add(obs, obs, np.zeros((1, 4)), np.array([-1.0]), done, [{"is_success": False}])
         batch: Any = buffer.sample(256)
-        if prioritized:
+        if isinstance(buffer, PrioritizedHerReplayBuffer):
             buffer.update_priorities(batch.indices, td_errors[i])
     return (time.process_time() - start) / steps
 

@@ -41,6 +41,7 @@ from .prioritized import (
     prioritized,
 )
 from .ranking import init_parameters
+from .seeding import SeededResets
 from .success_terminal import SuccessTerminalHerReplayBuffer, check_her_kwargs
 from .wrappers import HybridRewardWrapper
 
@@ -69,6 +70,7 @@ def make_env(
     def make(rank: int) -> gym.Env:
         with quiet_output(stderr=False):  # PyBullet envs of other packages print their options once per env
             env = gym.make(env_id, **env_kwargs)
+        env = SeededResets(env)  # every episode from the seed, not the first alone (panda-gym: seeding.py)
         if shaping is not None:
             env = HybridRewardWrapper(env, **{**(reward_kwargs or {}), "zone_shaping": shaping})
         if seed is not None:

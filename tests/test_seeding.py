@@ -50,3 +50,22 @@ def test_panda_push_repeats_every_episode_wrapped() -> None:
     first, second = goals(True), goals(True)
     assert all(np.array_equal(a, b) for a, b in zip(first, second, strict=True))
     assert not np.array_equal(first[1], first[2])
+
+
+def test_the_package_envs_repeat_every_episode_of_a_seed() -> None:
+    pytest.importorskip("panda_gym")
+    from sb3_hybrid_ddpg.factory import make_env
+
+    def goals(seed: int) -> list[np.ndarray]:
+        env = make_env("PandaPush-v3", "original", seed=seed)
+        found = [env.reset()["desired_goal"].copy()]
+        for _ in range(2 * 50):  # two episodes of 50 steps: the vectorised env resets itself
+            obs, _, dones, _ = env.step(np.zeros((1, 3)))
+            if dones[0]:
+                found.append(obs["desired_goal"].copy())
+        env.close()
+        return found
+
+    first = goals(0)
+    assert len(first) == 3 and all(np.array_equal(a, b) for a, b in zip(first, goals(0), strict=True))
+    assert not np.array_equal(first[1], goals(1)[1])

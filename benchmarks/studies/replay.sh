@@ -22,6 +22,11 @@ python benchmarks/run.py --task KukaReachPrecise --study replay --seeds 0 1 2 3 
 #    moonshot's question: 32 runs left after seed 1, about 13 hours of one worker), then TD3's three (seeds 0-1 ran
 #    with DDPG's; the rest after).
 python benchmarks/run.py --task PandaPush-v3 --study replay --seeds 0 1 2 3 4 5 6 7 8 9 --workers 2 --methods $REPLAYS_HER
+#    From seed 8 on (session 31), the same runs with PER listed second: the two workers take a seed's runs in this
+#    order, two at a time, so each prioritized run trains beside a uniform one, as the page's paired training time
+#    needs (above, uniform HER ran beside ranked HER and PER beside LAP, at different times and loads).
+python benchmarks/run.py --task PandaPush-v3 --study replay --seeds 0 1 2 3 4 5 6 7 8 9 --workers 2 \
+  --methods ddpg_her ddpg_her_per ddpg_her_ranked ddpg_her_per:loss_adjusted=true
 python benchmarks/run.py --task PandaPush-v3 --study replay --seeds 0 1 2 3 4 5 6 7 8 9 --workers 2 \
   --methods $REPLAYS_HER td3_her td3_her_per td3_her_per:loss_adjusted=true
 # 5. What prioritized HER's priorities carry on pushing (the moonshot's measured reason where it is missed): every

@@ -57,6 +57,14 @@ def test_two_draws_agree_exactly_without_relabelling_and_not_with_it(run: Path) 
     model.replay_buffer.her_ratio = 0.0  # every sample keeps its own goal: the priority is the transition's alone
     own = her_priorities.draw(model, 40, np.random.default_rng(0), PER)
     assert np.array_equal(own["first"], own["second"])
+    # Each |TD| is its own transition's: against SB3's own real samples of the same transitions, in their order.
+    flat = np.arange(0, 60, 3)
+    real = model.replay_buffer._get_real_samples(*np.unravel_index(flat, model.replay_buffer.ep_length.shape))
+    mine = her_priorities._relabelled_td(model, flat, np.random.default_rng(5))
+    assert np.allclose(mine, her_priorities._td(model, real))
+    model.replay_buffer.her_ratio = 0.8  # 16 of the 20 relabelled: the other 4 keep their own goal and |TD|
+    mine = her_priorities._relabelled_td(model, flat, np.random.default_rng(5))
+    assert np.isclose(mine, her_priorities._td(model, real)).sum() >= 4
     assert her_priorities.figures(own)["rank_correlation"] == pytest.approx(1.0)
     assert not np.array_equal(relabelled["first"], relabelled["second"])
     assert her_priorities.figures(relabelled)["rank_correlation"] < 1.0

@@ -7,8 +7,8 @@ final models of a study's finished runs, on transitions their own policies colle
 For each finished run of each method that kept its model (``results/<study>/runs/<task>/<run>/model.zip``): the model
 plays ``--steps`` env steps with its own exploration noise into SB3's ``HerReplayBuffer`` (no gradient step; every
 episode seeded from the run's seed, ``SeededResets``). Then ``--transitions`` of the stored transitions, drawn at
-random, are each sampled twice as HER samples them (a future goal of their episode with probability ``her_ratio``,
-else their own goal), and each draw gets the run's own priority from the model's critic (the larger |TD| over twin
+random, are each sampled twice in a batch built as ``PrioritizedHerReplayBuffer`` builds its batches (``her_samples``:
+a ``her_ratio`` share of it relabelled with a future goal of its episode, which share drawn anew), and each draw gets the run's own priority from the model's critic (the larger |TD| over twin
 critics, the one the prioritized algorithms write back): PER's ``(|TD| + epsilon) ** alpha`` or LAP's
 ``max(|TD| ** alpha, 1)`` with the constants its buffer took, PER's defaults for a uniform run (what PER would draw
 with that critic). Per run:
@@ -30,6 +30,7 @@ import importlib
 import inspect
 import json
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import gymnasium as gym
@@ -46,6 +47,7 @@ from tasks import TASKS
 
 from sb3_hybrid_ddpg.priority_tree import _Prioritized
 from sb3_hybrid_ddpg.seeding import SeededResets
+from sb3_hybrid_ddpg.success_terminal import her_samples
 
 from common import RESULTS, Summary, save, table_head
 
@@ -79,10 +81,8 @@ def constants_of(run: Path) -> dict[str, Any]:
 
 
 def priorities(td: np.ndarray, constants: dict[str, Any]) -> np.ndarray:
-    """PER's ``(|td| + epsilon) ** alpha``, or LAP's ``max(|td| ** alpha, 1)`` (``_Prioritized.priorities_of``)."""
-    if constants["loss_adjusted"]:
-        return np.maximum(td ** constants["alpha"], 1.0)
-    return (td + constants["epsilon"]) ** constants["alpha"]
+    """The buffers' own priority of ``td`` (``_Prioritized.priorities_of``: PER's or LAP's) under ``constants``."""
+    return _Prioritized.priorities_of(SimpleNamespace(**constants), td)  # type: ignore[arg-type]
 
 
 def draw(model: Any, transitions: int, rng: np.random.Generator, constants: dict[str, Any]) -> dict[str, np.ndarray]:
@@ -92,30 +92,24 @@ def draw(model: Any, transitions: int, rng: np.random.Generator, constants: dict
     buffer: HerReplayBuffer = model.replay_buffer
     valid = np.flatnonzero(buffer.ep_length > 0)  # transitions of finished episodes, as HER samples
     chosen = rng.choice(valid, size=min(transitions, len(valid)), replace=False)
-    rows, envs = np.unravel_index(chosen, buffer.ep_length.shape)
-    td = [_td(model, _sample(buffer, rows, envs, rng)) for _ in range(2)]
+    rows, envs = np.unravel_index(chosen, buffer.ep_length.shape)  # flat = row * n_envs + env, as the buffers index
+    td = [_relabelled_td(model, chosen, rng) for _ in range(2)]
     goal = buffer.observations["achieved_goal"][rows, envs], buffer.next_observations["achieved_goal"][rows, envs]
     moving = np.linalg.norm(goal[1] - goal[0], axis=-1) > MOVED
     first, second = (priorities(t, constants) for t in td)
     return {"first": first, "second": second, "td": td[0], "moving": moving}
 
 
-def _sample(buffer: HerReplayBuffer, rows: np.ndarray, envs: np.ndarray, rng: np.random.Generator) -> Any:
-    """HER's samples of the transitions at ``rows``, ``envs``: each relabelled with probability ``her_ratio``."""
-    virtual = rng.random(len(rows)) < buffer.her_ratio
-    real = buffer._get_real_samples(rows, envs)
-    relabelled = buffer._get_virtual_samples(rows, envs)
-    pick = th.as_tensor(virtual)
-
-    def mix(a: th.Tensor, b: th.Tensor) -> th.Tensor:
-        return th.where(pick.reshape(-1, *[1] * (a.dim() - 1)), b, a)
-
-    fields: dict[str, Any] = {
-        name: {k: mix(getattr(real, name)[k], getattr(relabelled, name)[k]) for k in real.observations}
-        for name in ("observations", "next_observations")
-    }
-    fields |= {name: mix(getattr(real, name), getattr(relabelled, name)) for name in ("actions", "dones", "rewards")}
-    return real._replace(**fields)
+def _relabelled_td(model: Any, flat: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The |TD| of each transition at ``flat`` in one HER batch as the prioritized HER buffer builds it
+    (``her_samples``: the first ``her_ratio`` share relabelled), the transitions in a random order, so that which of
+    them are relabelled is drawn anew."""
+    order = rng.permutation(len(flat))
+    td = _td(model, her_samples(model.replay_buffer, flat[order]))
+    relabelled = int(model.replay_buffer.her_ratio * len(flat))  # the batch is np.roll(flat[order], -relabelled)
+    out = np.empty(len(flat))
+    out[order] = np.roll(td, relabelled)
+    return out
 
 
 def _td(model: Any, batch: Any) -> np.ndarray:

@@ -8,8 +8,9 @@ For each finished run of each method that kept its model (``results/<study>/runs
 plays ``--steps`` env steps with its own exploration noise into SB3's ``HerReplayBuffer`` (no gradient step; every
 episode seeded from the run's seed, ``SeededResets``). Then ``--transitions`` of the stored transitions, drawn at
 random, are each sampled twice in a batch built as ``PrioritizedHerReplayBuffer`` builds its batches (``her_samples``:
-a ``her_ratio`` share of it relabelled with a future goal of its episode, which share drawn anew), and each draw gets the run's own priority from the model's critic (the larger |TD| over twin
-critics, the one the prioritized algorithms write back): PER's ``(|TD| + epsilon) ** alpha`` or LAP's
+a ``her_ratio`` share of it relabelled with a future goal of its episode, which share drawn anew), and each draw
+gets the run's own priority from the model's critic (the larger |TD| over twin critics, the one the prioritized
+algorithms write back): PER's ``(|TD| + epsilon) ** alpha`` or LAP's
 ``max(|TD| ** alpha, 1)`` with the constants its buffer took, PER's defaults for a uniform run (what PER would draw
 with that critic). Per run:
 

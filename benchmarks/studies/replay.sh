@@ -19,8 +19,7 @@ python benchmarks/run.py --study replay --timesteps 25000 --eval-every 1000 --ev
 # 3. The precise reach (its protocol in tasks.py), 5 seeds.
 python benchmarks/run.py --task KukaReachPrecise --study replay --seeds 0 1 2 3 4 --workers 2 --methods $REPLAYS_HER
 # 4. PandaPush-v3 (its protocol: 100k steps, about 25 minutes a run), 10 seeds: DDPG's four replays first (the
-#    moonshot's question: 32 runs left after seed 1, about 13 hours of one worker), then TD3's three (seeds 0-1 ran
-#    with DDPG's; the rest after).
+#    moonshot's question), then TD3's three (seeds 0-1 ran with DDPG's; the rest after).
 python benchmarks/run.py --task PandaPush-v3 --study replay --seeds 0 1 2 3 4 5 6 7 8 9 --workers 2 --methods $REPLAYS_HER
 #    From seed 8 on (session 31), the same runs with PER listed second: the two workers take a seed's runs in this
 #    order, two at a time, so each prioritized run trains beside a uniform one, as the page's paired training time

@@ -1,6 +1,6 @@
 # Prioritized replay by TD error (PER, sb3_hybrid_ddpg.prioritized) with every other setting of the shipped
-# KukaReach-v0 entry of ddpg.yml (tests/test_zoo.py checks that they are the same). Not a default: whether PER or the
-# ranked buffer learns faster is issue #40's study (benchmarks/studies/replay.sh; docs/prioritized.md). The callback
+# KukaReach-v0 entry of ddpg.yml (tests/test_zoo.py checks that they are the same). Not a default: which replay to
+# use where is issue #40's study (benchmarks/studies/replay.sh), its table in docs/buffer.md#which-replay. The callback
 # makes rl-zoo3's stock DDPG prioritized (its critic loss weighted, its priorities written back):
 #   python -m rl_zoo3.train --algo ddpg --env KukaReach-v0 --gym-packages sb3_hybrid_ddpg \
 #     --conf-file "$(python -m sb3_hybrid_ddpg hyperparams)/ddpg_kuka_per.yml"

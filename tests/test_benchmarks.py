@@ -733,6 +733,12 @@ def test_the_replay_page_says_which_replay_helped_on_which_measure(tmp_path: Pat
         == "`ddpg_per` on KukaReach-v0: hurt (final success); `ranked` on KukaReach-v0: helped (env steps to 95 %)"
     )
     assert heading == "Which replay, when (replay)" and (tmp_path / "replay.png").is_file()
+    # The users' table: a row per replay, a column per task and its uniform replay, and the row's reading.
+    parts = text.split("## Which replay, for your task (replay_parts)")[1]
+    assert "| replay | KukaReach-v0 (`original`) | reading |" in parts
+    reading = "use it on tasks like KukaReach-v0 (`original`)"
+    assert f"| the paper's reward ranking | helped (env steps to 95 %) | {reading} |" in parts
+    assert "| PER | hurt (final success) | leave it out: it only hurt where it made a difference |" in parts
     # PER's last test as uniform replay's: nothing to say of it but that it made no clear difference.
     for seed in range(5):
         record = _record("ddpg_per", seed, [0.2, 0.5, 0.96, 1.0], env_id="KukaReach-v0", task="KukaReach-v0", **RUN_BY)
@@ -769,6 +775,7 @@ def test_each_replay_is_compared_with_its_own_algorithms_uniform_replay(tmp_path
     folder = tmp_path / "replay" / "PandaPush-v3"
     folder.mkdir(parents=True)
     finals = {("ddpg_her", "ddpg"): 0.1, ("td3_her", "td3"): 0.5, ("td3_her_per", "td3"): 0.5}
+    finals |= {("ddpg_her_ranked", "ddpg"): 0.1}
     for (method, algo), final in finals.items():
         for seed in range(5):
             task = {"env_id": "PandaPush-v3", "task": "PandaPush-v3"}
@@ -777,10 +784,16 @@ def test_each_replay_is_compared_with_its_own_algorithms_uniform_replay(tmp_path
     monkeypatch.setattr(page_kit, "RESULTS", tmp_path)
     monkeypatch.setattr(page_kit, "IMG", tmp_path)
     answers: list = []
-    rows = [line for line in replay_pages.replay_section(answers) if line.startswith("| PandaPush-v3 |")]
-    assert [row.split(" | ")[1] for row in rows] == ["`ddpg_her`", "`td3_her`", "`td3_her_per`"]  # each base first
-    assert rows[1].endswith("| — | — |") and "| 0.50, p = 1 |" in rows[2]  # td3_her is a baseline itself
-    assert answers[0][1] == "no clear difference in any of the 1 comparisons"
+    lines = replay_pages.replay_section(answers)
+    rows = [line for line in lines if line.startswith("| PandaPush-v3 |")]
+    methods = ["`ddpg_her`", "`ddpg_her_ranked`", "`td3_her`", "`td3_her_per`"]  # each base first
+    assert [row.split(" | ")[1] for row in rows] == methods
+    assert rows[2].endswith("| — | — |") and "| 0.50, p = 1 |" in rows[3]  # td3_her is a baseline itself
+    assert answers[0][1] == "no clear difference in any of the 2 comparisons"
+    # The users' table: each replay's column is its own algorithm's uniform replay; elsewhere it did not run.
+    assert "| replay | PandaPush-v3 (`ddpg_her`) | PandaPush-v3 (`td3_her`) | reading |" in lines
+    assert "| PER | not run | ≈ | no task here gives a measured reason to add it |" in lines
+    assert "| the paper's reward ranking | ≈ | not run | no task here gives a measured reason to add it |" in lines
 
 
 def test_an_answer_names_what_helped_or_hurt_and_counts_the_rest() -> None:

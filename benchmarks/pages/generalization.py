@@ -15,7 +15,7 @@ from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
-from page_kit import copy_figures, frozen, legend_beside, median_band
+from page_kit import SHORT, advice, copy_figures, frozen, legend_beside, median_band
 from records import load as load_record
 from tasks import BASELINES, SEEDS, TASKS, methods_of, split_method
 
@@ -215,23 +215,6 @@ def priority_lines(methods: dict[str, list[dict[str, Any]]]) -> list[str]:
             ),
         ]
     return lines
-
-
-def advice(by_verdict: dict[str, list[str]]) -> str:
-    """A plain-language reading of one part's verdicts over the tasks."""
-    helped, hurt = by_verdict.get("helped", []), by_verdict.get("hurt", [])
-    if helped and not hurt:  # named, not generalised to a reward type: a like task elsewhere may show no difference
-        elsewhere = "; elsewhere here it made no clear difference" if "no clear difference" in by_verdict else ""
-        return f"use it on tasks like {', '.join(helped)}{elsewhere}"
-    if hurt and not helped:
-        return "leave it out: it only hurt where it made a difference"
-    if helped and hurt:
-        return "it depends on the task: measure it on yours"
-    return "no task here gives a measured reason to add it"
-
-
-#: A verdict as the matrix writes it.
-SHORT = {"helped": "helped", "hurt": "hurt", "no clear difference": "≈"}
 
 
 def summary(verdicts: dict[str, dict[str, tuple[str, str]]]) -> list[str]:

@@ -175,3 +175,20 @@ def findings(judged: list[str | None]) -> str:
     if others:
         found.append(f"no clear difference in the other {others} of {len(judged)} comparisons")
     return "; ".join(found)
+
+
+def advice(by_verdict: dict[str, list[str]]) -> str:
+    """A plain-language reading of one part's verdicts over the tasks (``verdict -> [task]``)."""
+    helped, hurt = by_verdict.get("helped", []), by_verdict.get("hurt", [])
+    if helped and not hurt:  # named, not generalised to a reward type: a like task elsewhere may show no difference
+        elsewhere = "; elsewhere here it made no clear difference" if "no clear difference" in by_verdict else ""
+        return f"use it on tasks like {', '.join(helped)}{elsewhere}"
+    if hurt and not helped:
+        return "leave it out: it only hurt where it made a difference"
+    if helped and hurt:
+        return "it depends on the task: measure it on yours"
+    return "no task here gives a measured reason to add it"
+
+
+#: A verdict as the part x task matrices write it.
+SHORT = {"helped": "helped", "hurt": "hurt", "no clear difference": "≈"}

@@ -84,6 +84,47 @@ REPLAY_BASELINES = {
 #: success, with P(improvement) and seeds at least these, at p < ALPHA.
 MOONSHOT: dict[str, Any] = {"task": "PandaPush-v3", "ratio": 1.3, "probability": 0.75, "seeds": 10}
 
+#: The study's replays as a user picks one, each by the mark its methods' names carry (the first that matches).
+PARTS = {
+    "LAP (`loss_adjusted=True`)": "loss_adjusted=true",
+    "PER with `epsilon=0.1`": "epsilon=0.1",
+    'PER, one priority per episode (`priority_scope="episode"`)': "priority_scope=episode",
+    "the paper's reward ranking": "ranked",
+    "PER": "per",
+}
+
+
+def part_of(method: str) -> str:
+    """The replay a study method is, as :data:`PARTS` names it (the method itself where none matches)."""
+    return next((part for part, mark in PARTS.items() if mark in method), f"`{method}`")
+
+
+def parts_section(judged: dict[str, dict[str, list[tuple[str, str]]]], columns: list[str]) -> list[str]:
+    """Issue #40's table for users: replay x task (with its uniform replay), each cell what the replay did there
+    (``judged``: part -> column -> [(measure, verdict)]), and a reading of the row."""
+    lines = [
+        "## Which replay, for your task (replay_parts)",
+        "",
+        "Each cell: the replay against the uniform replay named in its column (the same algorithm, settings and seeds), "
+        f"helped or hurt at p < {ALPHA} on env steps to 95 % or on final success; ≈: no clear difference on either. "
+        "The measured figures: [Which replay, when](benchmarks.md#which-replay-when-replay).",
+        "",
+        *table_head("| replay | " + " | ".join(columns) + " | reading |"),
+    ]
+    for part in sorted(judged, key=lambda p: list(PARTS).index(p) if p in PARTS else len(PARTS)):
+        cells, by_verdict = [], {}
+        for column in columns:
+            said = judged[part].get(column)
+            if said is None:
+                cells.append("not run")
+                continue
+            shown = [f"{judgement} ({what})" for what, judgement in said if judgement != "no clear difference"]
+            cells.append("; ".join(shown) or page_kit.SHORT["no clear difference"])
+            for judgement in {j for _, j in said if j != "no clear difference"} or {"no clear difference"}:
+                by_verdict.setdefault(judgement, []).append(column)
+        lines.append(f"| {part} | {' | '.join(cells)} | {page_kit.advice(by_verdict)} |")
+    return [*lines, ""]
+
 
 def moonshot(finals: dict[str, list[float]], base_of: dict[str, str]) -> tuple[str, str]:
     """The moonshot's verdict ("met", "not met", "not decided": fewer seeds than it asks) and its sentence, for the
@@ -158,6 +199,8 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
         ),
     ]
     verdicts: list[str | None] = []
+    judged: dict[str, dict[str, list[tuple[str, str]]]] = {}
+    columns: list[str] = []
     shot: tuple[str, str] | None = None
     figure, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.2), sharey=True, squeeze=False)
     for axis, task in zip(axes[0], tasks, strict=True):
@@ -181,15 +224,15 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
                 fewer, p_steps = compare(measured[base]["steps"], m["steps"])
                 higher, p_final = compare(m["final"], measured[base]["final"])
                 versus = f"{fewer:.2f}, p = {p_steps:.2g} | {higher:.2f}, p = {p_final:.2g}"
-                said = [
-                    f"{judged} ({what})"
-                    for what, judged in (
-                        ("env steps to 95 %", verdict(fewer, p_steps)),
-                        ("final success", verdict(higher, p_final)),
-                    )
-                    if judged != "no clear difference"
+                measures = [
+                    ("env steps to 95 %", verdict(fewer, p_steps)),
+                    ("final success", verdict(higher, p_final)),
                 ]
+                said = [f"{judgement} ({what})" for what, judgement in measures if judgement != "no clear difference"]
                 verdicts.append(f"`{method}` on {task}: {', '.join(said)}" if said else None)
+                column = f"{task} (`{base}`)"
+                columns += [column] * (column not in columns)
+                judged.setdefault(part_of(method), {})[column] = measures
             cost = time_cell(runs[method], runs.get(base, []), method == base)
             lines.append(f"| {task} | `{method}` | {reach_cells(runs[method])} | {cost} | {versus} |")
             page_kit.median_band(axis, runs[method], label=method)
@@ -212,4 +255,5 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
         "",
         *provenance([r for rs in by_task.values() for r in rs]),
         "",
+        *parts_section(judged, columns),
     ]

@@ -8,7 +8,7 @@ TORCH ?= torch==2.13.0
 # Test processes (pytest-xdist), each on one torch thread: the 2 cores of the CI machine.
 TEST_WORKERS ?= 2
 
-.PHONY: install train test test-wheel test-slow lint docs bench clean
+.PHONY: install train test test-wheel test-sb3 test-slow lint docs bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,10 @@ test: install lint docs
 # The wheel as users get it: built, installed into a fresh venv with the core alone, then the extras.
 test-wheel: install
 	$(PY) -m pytest -q -m wheel -s tests/test_wheel.py
+
+# SB3's own tests/test_buffers.py and tests/test_her.py with the prioritized classes swapped in (part of make test).
+test-sb3: install
+	$(PY) -m pytest -q tests/test_sb3_suites.py
 
 test-slow: install
 	$(PY) -m pytest -q -m slow

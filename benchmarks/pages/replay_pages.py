@@ -112,7 +112,8 @@ def parts_section(judged: dict[str, dict[str, list[tuple[str, str]]]], columns: 
         *table_head("| replay | " + " | ".join(columns) + " | reading |"),
     ]
     for part in sorted(judged, key=lambda p: list(PARTS).index(p) if p in PARTS else len(PARTS)):
-        cells, by_verdict = [], {}
+        cells: list[str] = []
+        by_verdict: dict[str, list[str]] = {}
         for column in columns:
             said = judged[part].get(column)
             if said is None:

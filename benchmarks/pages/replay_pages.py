@@ -105,10 +105,6 @@ def parts_section(judged: dict[str, dict[str, list[tuple[str, str]]]], columns: 
     lines = [
         "## Which replay, for your task (replay_parts)",
         "",
-        "Each cell: the replay against the uniform replay named in its column (the same algorithm, settings and seeds), "
-        f"helped or hurt at p < {ALPHA} on env steps to 95 % or on final success; ≈: no clear difference on either. "
-        "The measured figures: [Which replay, when](benchmarks.md#which-replay-when-replay).",
-        "",
         *table_head("| replay | " + " | ".join(columns) + " | reading |"),
     ]
     for part in sorted(judged, key=lambda p: list(PARTS).index(p) if p in PARTS else len(PARTS)):
@@ -232,7 +228,8 @@ def replay_section(answers: Summary, name: str = REPLAY) -> list[str]:
                 said = [f"{judgement} ({what})" for what, judgement in measures if judgement != "no clear difference"]
                 verdicts.append(f"`{method}` on {task}: {', '.join(said)}" if said else None)
                 column = f"{task} (`{base}`)"
-                columns += [column] * (column not in columns)
+                if column not in columns:
+                    columns.append(column)
                 judged.setdefault(part_of(method), {})[column] = measures
             cost = time_cell(runs[method], runs.get(base, []), method == base)
             lines.append(f"| {task} | `{method}` | {reach_cells(runs[method])} | {cost} | {versus} |")

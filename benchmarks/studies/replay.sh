@@ -9,8 +9,8 @@ REPLAYS_HER="ddpg_her ddpg_her_ranked ddpg_her_per ddpg_her_per:loss_adjusted=tr
 # 1. KukaReach-v0, DDPG with the shipped entry's settings, 10 held-out seeds.
 python benchmarks/run.py --study replay --timesteps 25000 --eval-every 1000 --eval-episodes 20 --checkpoint-episodes 100 \
   --seeds 10 11 12 13 14 15 16 17 18 19 --workers 2 --methods original ranked ddpg_per ddpg_per:loss_adjusted=true
-# 2. KukaReachGoal-v0 with HER (the KukaReachGoal-v0 entry), 5 seeds; PER's epsilon at 0.1 too: a
-#    one-off pilot on SB3's bit-flipping HER test lost PER's learning at 1e-6 and not at 0.1 (issue #40's note).
+# 2. KukaReachGoal-v0 with HER (the KukaReachGoal-v0 entry), 5 seeds; PER's epsilon at 0.1 too, beside its default:
+#    with the default, PER does not pass SB3's one-seed bit-flipping HER test (tests/test_sb3_suites.py).
 python benchmarks/run.py --study replay --timesteps 25000 --eval-every 1000 --eval-episodes 20 --checkpoint-episodes 100 \
   --seeds 10 11 12 13 14 --workers 2 --methods her her_ranked ddpg_her_per ddpg_her_per:loss_adjusted=true \
   ddpg_her_per:epsilon=0.1
